@@ -1,0 +1,237 @@
+"""Reading and writing mesh animations: OBJ frame folders, ``.npz``, ``.pc2`` and ``.mdd`` caches.
+
+Every reader returns a validated :class:`~animcollage.animation.MeshAnimation` or raises
+:class:`~animcollage.errors.InputError` naming the file (and line or frame). Writers go
+through :func:`atomic_output`, so a failed write never leaves a partial file.
+"""
+
+import contextlib
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .animation import MeshAnimation
+from .errors import InputError
+
+_PC2_MAGIC = b"POINTCACHE2\0"
+_PC2_HEADER = np.dtype([("magic", "S12"), ("version", "<i4"), ("points", "<i4"),
+                        ("start", "<f4"), ("rate", "<f4"), ("samples", "<i4")])
+
+
+@contextlib.contextmanager
+def atomic_output(path):
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
+
+    The temporary name keeps the suffix of ``path`` (numpy and Blender look at it).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+# ----------------------------------------------------------------------------- OBJ
+
+def _natural_key(path: Path):
+    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", path.name)]
+
+
+def _read_bytes(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as e:
+        raise InputError(f"{path}: cannot read ({e.strerror or e})") from None
+
+
+def _obj_vertices(lines, path: Path) -> np.ndarray:
+    """(V, 3) float from the ``v`` lines of an OBJ (extra components such as w or colours are ignored)."""
+    body = [ln[2:] for ln in lines if ln.startswith(b"v ")]
+    flat = np.fromstring(b" ".join(body), sep=" ") if body else np.zeros(0)
+    if len(flat) == 3 * len(body):
+        return flat.reshape(-1, 3)
+    out = np.empty((len(body), 3))
+    k = 0
+    for number, ln in enumerate(lines, 1):
+        if not ln.startswith(b"v "):
+            continue
+        try:
+            out[k] = [float(t) for t in ln.split()[1:4]]
+            if len(ln.split()) < 4:
+                raise ValueError
+        except ValueError:
+            raise InputError(f"{path}:{number}: bad vertex line {ln.decode(errors='replace')!r}") from None
+        k += 1
+    return out
+
+
+def _obj_faces(lines, path: Path, n_vertices: int) -> np.ndarray:
+    """(T, 3) int, 0-based, from the ``f`` lines of an OBJ; polygons are split into fans."""
+    body = [ln[2:] for ln in lines if ln.startswith(b"f ")]
+    if body and b"/" not in body[0] and b"-" not in body[0]:
+        flat = np.fromstring(b" ".join(body), sep=" ", dtype=np.int64)
+        if len(flat) == 3 * len(body):
+            return flat.reshape(-1, 3) - 1
+    tris = []
+    for number, ln in enumerate(lines, 1):
+        if not ln.startswith(b"f "):
+            continue
+        try:
+            idx = [int(t.split(b"/")[0]) for t in ln.split()[1:]]
+            if len(idx) < 3 or 0 in idx:
+                raise ValueError
+        except ValueError:
+            raise InputError(f"{path}:{number}: bad face line {ln.decode(errors='replace')!r}") from None
+        idx = [i - 1 if i > 0 else n_vertices + i for i in idx]
+        tris.extend((idx[0], idx[j], idx[j + 1]) for j in range(1, len(idx) - 1))
+    return np.array(tris, dtype=np.int64).reshape(-1, 3)
+
+
+def read_obj(path):
+    """Read one OBJ mesh.
+
+    Returns
+    -------
+    vertices : (V, 3) float
+    faces : (T, 3) int, 0-based
+    """
+    path = Path(path)
+    lines = _read_bytes(path).splitlines()
+    vertices = _obj_vertices(lines, path)
+    faces = _obj_faces(lines, path, len(vertices))
+    if len(vertices) == 0 or len(faces) == 0:
+        raise InputError(f"{path}: no {'vertices' if len(vertices) == 0 else 'faces'} in OBJ file")
+    if faces.min() < 0 or faces.max() >= len(vertices):
+        raise InputError(f"{path}: a face refers to a vertex outside 1..{len(vertices)}")
+    return vertices, faces
+
+
+def write_obj(path, vertices: np.ndarray, faces: np.ndarray):
+    """Write a triangle mesh, (V, 3) float vertices and (T, 3) int 0-based faces, as OBJ (atomically)."""
+    with atomic_output(path) as tmp, open(tmp, "w") as fh:
+        np.savetxt(fh, vertices, fmt="v %.7g %.7g %.7g")
+        np.savetxt(fh, np.asarray(faces) + 1, fmt="f %d %d %d")
+
+
+def read_obj_sequence(folder, fps: float = 24.0) -> MeshAnimation:
+    """Read a folder of OBJ files, one per frame, in natural order (``2.obj`` before ``10.obj``).
+
+    Every frame must have the connectivity of the first; the animation is named after the folder.
+    """
+    folder = Path(folder)
+    files = sorted((p for p in folder.iterdir() if p.suffix.lower() == ".obj"), key=_natural_key)
+    if len(files) < 2:
+        raise InputError(f"{folder}: needs at least 2 OBJ frames, found {len(files)}")
+    vertices, faces = read_obj(files[0])
+    face_text = [ln for ln in _read_bytes(files[0]).splitlines() if ln.startswith(b"f ")]
+    positions = np.empty((len(files), len(vertices), 3))
+    positions[0] = vertices
+    for i, path in enumerate(files[1:], 1):
+        lines = _read_bytes(path).splitlines()
+        v = _obj_vertices(lines, path)
+        if len(v) != len(vertices):
+            raise InputError(f"{path}: frame {i} has {len(v)} vertices, the first frame {files[0].name} has {len(vertices)}")
+        if [ln for ln in lines if ln.startswith(b"f ")] != face_text:
+            if not np.array_equal(_obj_faces(lines, path, len(v)), faces):
+                raise InputError(f"{path}: frame {i} has other faces than the first frame {files[0].name}")
+        positions[i] = v
+    return MeshAnimation(faces, positions, name=folder.name, fps=fps)
+
+
+# ----------------------------------------------------------------------------- npz
+
+def read_npz(path) -> MeshAnimation:
+    """Read an animation saved by :func:`write_npz` (arrays ``positions``, ``faces``; optional ``name``, ``fps``)."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = {"positions", "faces"} - set(data.files)
+            if missing:
+                raise InputError(f"{path}: missing array(s) {', '.join(sorted(missing))}")
+            name = str(data["name"]) if "name" in data.files else path.stem
+            fps = float(data["fps"]) if "fps" in data.files else 24.0
+            return MeshAnimation(data["faces"], data["positions"], name=name, fps=fps)
+    except InputError:
+        raise
+    except Exception as e:  # numpy raises several types for corrupt archives
+        raise InputError(f"{path}: not a readable .npz archive ({e})") from None
+
+
+def write_npz(path, anim: MeshAnimation):
+    """Save an animation as ``.npz`` (positions float32 (N,V,3), faces int32 (T,3), name, fps)."""
+    with atomic_output(path) as tmp:
+        np.savez_compressed(tmp, positions=anim.positions.astype(np.float32),
+                            faces=anim.faces.astype(np.int32), name=anim.name, fps=anim.fps)
+
+
+# ----------------------------------------------------------------------------- point caches
+
+def _with_base(path: Path, base, positions: np.ndarray, fps: float) -> MeshAnimation:
+    if base is None:
+        raise InputError(f"{path}: a point cache holds no faces; give the base mesh (--base MESH.obj)")
+    vertices, faces = read_obj(base)
+    if positions.shape[1] != len(vertices):
+        raise InputError(f"{path}: cache has {positions.shape[1]} points, base mesh {base} has {len(vertices)} vertices")
+    return MeshAnimation(faces, positions, name=path.stem, fps=fps)
+
+
+def read_pc2(path, base) -> MeshAnimation:
+    """Read a ``.pc2`` point cache (little-endian, POINTCACHE2) with faces from the base OBJ ``base``."""
+    path = Path(path)
+    data = _read_bytes(path)
+    if len(data) < _PC2_HEADER.itemsize or not data.startswith(_PC2_MAGIC):
+        raise InputError(f"{path}: not a PC2 point cache (missing POINTCACHE2 header)")
+    head = np.frombuffer(data, _PC2_HEADER, count=1)[0]
+    n, v = int(head["samples"]), int(head["points"])
+    body = np.frombuffer(data, "<f4", offset=_PC2_HEADER.itemsize)
+    if n < 0 or v <= 0 or body.size != n * v * 3:
+        raise InputError(f"{path}: header says {n} frames × {v} points, file holds {body.size // 3} points")
+    fps = float(head["rate"]) if head["rate"] > 0 else 24.0
+    return _with_base(path, base, body.reshape(n, v, 3).astype(np.float64), fps if fps > 1 else 24.0)
+
+
+def write_pc2(path, anim: MeshAnimation):
+    """Write the positions of ``anim`` as a ``.pc2`` point cache (start frame 0, one sample per frame)."""
+    head = np.array([(_PC2_MAGIC, 1, anim.n_vertices, 0.0, 1.0, anim.n_frames)], _PC2_HEADER)
+    with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(head.tobytes())
+        fh.write(anim.positions.astype("<f4").tobytes())
+
+
+def read_mdd(path, base, fps: float = 24.0) -> MeshAnimation:
+    """Read an ``.mdd`` point cache (big-endian: frames, points, times, positions) with faces from ``base``."""
+    path = Path(path)
+    data = _read_bytes(path)
+    if len(data) < 8:
+        raise InputError(f"{path}: too short for an MDD header")
+    n, v = (int(x) for x in np.frombuffer(data, ">i4", count=2))
+    expected = 8 + 4 * n + 12 * n * v
+    if n <= 0 or v <= 0 or len(data) != expected:
+        raise InputError(f"{path}: header says {n} frames × {v} points ({expected} bytes), file has {len(data)} bytes")
+    positions = np.frombuffer(data, ">f4", offset=8 + 4 * n).reshape(n, v, 3).astype(np.float64)
+    return _with_base(path, base, positions, fps)
+
+
+def load_animation(path, base=None, fps: float = 24.0) -> MeshAnimation:
+    """Read an animation from a folder of OBJ frames, a ``.npz``, or a ``.pc2``/``.mdd`` cache with ``base``."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{path}: no such file or folder")
+    if path.is_dir():
+        return read_obj_sequence(path, fps=fps)
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        return read_npz(path)
+    if suffix == ".pc2":
+        return read_pc2(path, base)
+    if suffix == ".mdd":
+        return read_mdd(path, base, fps=fps)
+    raise InputError(f"{path}: unknown animation format {suffix!r} (use an OBJ folder, .npz, .pc2 or .mdd)")
