@@ -1,0 +1,38 @@
+"""Solid voxelisation: known volumes, agreement with an analytic inside test, robustness to holes."""
+
+import numpy as np
+import trimesh
+
+from animcollage.voxel import Grid, voxelize
+
+
+def test_box_volume_is_exact_on_aligned_grid():
+    box = trimesh.creation.box(extents=[1.0, 2.0, 3.0])
+    grid = Grid.fitting(box.bounds, 64)
+    occ = voxelize(box.vertices, box.faces, grid)
+    assert abs(occ.sum() * grid.voxel_volume - 6.0) / 6.0 < 0.03
+
+
+def test_sphere_matches_analytic_inside_test():
+    sphere = trimesh.creation.icosphere(subdivisions=4).apply_translation([0.3, -0.2, 0.1])
+    grid = Grid.fitting(sphere.bounds, 60)
+    occ = voxelize(sphere.vertices, sphere.faces, grid)
+    distance = np.linalg.norm(grid.centers() - [0.3, -0.2, 0.1], axis=-1)
+    clear = np.abs(distance - 1.0) > 2 * grid.pitch  # away from the faceted surface
+    assert np.array_equal(occ[clear], distance[clear] < 1.0)
+
+
+def test_a_small_hole_does_not_empty_the_solid():
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    faces = sphere.faces[5:]  # punch a hole
+    grid = Grid.fitting(sphere.bounds, 40)
+    occ = voxelize(sphere.vertices, faces, grid)
+    full = voxelize(sphere.vertices, sphere.faces, grid)
+    assert (occ != full).sum() < 0.01 * full.sum()
+
+
+def test_orientation_does_not_matter():
+    box = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    grid = Grid.fitting(box.bounds, 20)
+    assert np.array_equal(voxelize(box.vertices, box.faces, grid),
+                          voxelize(box.vertices, box.faces[:, ::-1], grid))
