@@ -37,16 +37,20 @@ class Grid:
 
     @classmethod
     def around(cls, bounds, pitch: float, pad: int = 2) -> "Grid":
-        """The grid covering ``bounds`` (2, 3) [min, max] with ``pad`` empty voxels on every side."""
+        """The grid covering ``bounds`` (2, 3) [min, max] with ``pad`` empty voxels on every side.
+
+        The bounds fall on voxel faces, not centres, so flat sides of a mesh never pass
+        exactly through voxel centres.
+        """
         lo, hi = np.asarray(bounds, float)
-        shape = tuple(int(n) for n in np.ceil((hi - lo) / pitch).astype(int) + 1 + 2 * pad)
-        return cls(lo - pad * pitch, float(pitch), shape)
+        shape = tuple(int(n) for n in np.maximum(np.ceil((hi - lo) / pitch - 1e-9), 1).astype(int) + 2 * pad)
+        return cls(lo - (pad - 0.5) * pitch, float(pitch), shape)
 
     @classmethod
     def fitting(cls, bounds, resolution: int, pad: int = 2) -> "Grid":
         """The grid over ``bounds`` whose longest side has ``resolution`` voxels (plus padding)."""
         lo, hi = np.asarray(bounds, float)
-        pitch = max(float((hi - lo).max()), 1e-12) / max(resolution - 1, 1)
+        pitch = max(float((hi - lo).max()), 1e-12) / max(resolution, 1)
         return cls.around(bounds, pitch, pad)
 
     def centers(self) -> np.ndarray:
