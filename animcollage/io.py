@@ -9,6 +9,7 @@ import contextlib
 import os
 import re
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -52,10 +53,17 @@ def _read_bytes(path: Path) -> bytes:
         raise InputError(f"{path}: cannot read ({e.strerror or e})") from None
 
 
+def _numbers(body, dtype=float) -> np.ndarray:
+    """All numbers of the byte strings ``body``, parsed at C speed; a short result means a bad token."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # numpy warns where it stops at a bad token
+        return np.fromstring(b" ".join(body), sep=" ", dtype=dtype) if body else np.zeros(0, dtype)
+
+
 def _obj_vertices(lines, path: Path) -> np.ndarray:
     """(V, 3) float from the ``v`` lines of an OBJ (extra components such as w or colours are ignored)."""
     body = [ln[2:] for ln in lines if ln.startswith(b"v ")]
-    flat = np.fromstring(b" ".join(body), sep=" ") if body else np.zeros(0)
+    flat = _numbers(body)
     if len(flat) == 3 * len(body):
         return flat.reshape(-1, 3)
     out = np.empty((len(body), 3))
@@ -77,7 +85,7 @@ def _obj_faces(lines, path: Path, n_vertices: int) -> np.ndarray:
     """(T, 3) int, 0-based, from the ``f`` lines of an OBJ; polygons are split into fans."""
     body = [ln[2:] for ln in lines if ln.startswith(b"f ")]
     if body and b"/" not in body[0] and b"-" not in body[0]:
-        flat = np.fromstring(b" ".join(body), sep=" ", dtype=np.int64)
+        flat = _numbers(body, np.int64)
         if len(flat) == 3 * len(body):
             return flat.reshape(-1, 3) - 1
     tris = []
