@@ -16,5 +16,27 @@ $(VENV)/.installed: requirements.txt
 test: $(VENV)/.installed
 	$(PY) -m pytest -q tests
 
+# `make extension`: one dist/animcollage-<version>-<platform>.zip per platform of blender_manifest.toml
+# (DIST=folder to put them elsewhere), built and validated by Blender's own extension tool (bpy ships it).
+# The zips bundle the wheels the manifest lists (unmodified PyPI files; the manifest is the one list),
+# downloaded into wheels/ (numpy is left out: Blender has its own).
+BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
+WHEEL_PLATFORMS := manylinux_2_28_x86_64 win_amd64 macosx_12_0_arm64
+DIST ?= dist
+# dist==version of every wheel the manifest lists (tests/test_extension.py checks them against requirements.txt).
+WHEEL_PINS = $(shell sed -n 's|^ *"\./wheels/\([^-]*\)-\([^-]*\)-.*|\1==\2|p' blender_manifest.toml | sort -u)
+
+wheels/.downloaded: blender_manifest.toml $(VENV)/.installed
+	for platform in $(WHEEL_PLATFORMS); do \
+	  $(PY) -m pip download --quiet --only-binary=:all: --no-deps --python-version 3.11 \
+	    --platform $$platform --dest wheels $(WHEEL_PINS) || exit 1; \
+	done
+	touch $@
+
+extension: $(VENV)/.installed wheels/.downloaded
+	mkdir -p $(DIST) && rm -f $(DIST)/animcollage-*.zip
+	$(PY) $(BLENDER_EXT) build --source-dir . --output-dir $(DIST) --split-platforms
+	for zip in $(DIST)/animcollage-*.zip; do $(PY) $(BLENDER_EXT) validate $$zip || exit 1; done
+
 clean:
 	rm -rf out dist

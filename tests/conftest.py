@@ -1,5 +1,8 @@
 """Shared fixtures: the real data in ../shared/data and small synthetic animations."""
 
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -7,6 +10,16 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
+
+# bpy reads these when first imported: Blender's user config, scripts and extensions of a test run
+# live in a throw-away folder, never in the user's own (~/.config/blender).
+BLENDER_HOME = tempfile.mkdtemp(prefix="animcollage-blender-")
+for _kind in ("RESOURCES", "CONFIG", "SCRIPTS", "EXTENSIONS", "DATAFILES"):
+    os.environ[f"BLENDER_USER_{_kind}"] = os.path.join(BLENDER_HOME, _kind.lower())
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(BLENDER_HOME, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,138 @@
+"""Mesh animations in and out of a Blender scene, as :class:`animcollage.MeshAnimation`.
+
+Reading goes through the evaluated depsgraph, so it sees whatever moves a mesh: shape keys,
+MeshCache (MDD/PC2), MeshSequenceCache (Alembic), armatures, any modifier stack and object
+transforms. Writing makes one shape key per frame. Bulk data moves with ``foreach_get`` and
+``foreach_set``; there is no per-vertex Python loop.
+"""
+
+import bpy
+import numpy as np
+
+from ._core import animcollage
+
+
+def _depsgraph(context_or_scene, obj):
+    """(scene, depsgraph) for a Context, or for a Scene (its active view layer if it is the context's)."""
+    if isinstance(context_or_scene, bpy.types.Scene):
+        scene = context_or_scene
+        layer = bpy.context.view_layer if bpy.context.scene == scene else scene.view_layers[0]
+        layer.update()  # objects linked since the last update join the layer
+        if obj.name not in layer.objects:
+            raise animcollage.InputError(f"object {obj.name!r} is not in view layer {layer.name!r} of scene {scene.name!r}")
+        return scene, layer.depsgraph
+    return context_or_scene.scene, context_or_scene.evaluated_depsgraph_get()
+
+
+def read_object_animation(context_or_scene, obj, frame_start=None, frame_end=None):
+    """The evaluated geometry of a mesh object over a frame range, in world space.
+
+    Parameters
+    ----------
+    context_or_scene : bpy.types.Context or bpy.types.Scene
+        Where to evaluate ``obj``.
+    obj : bpy.types.Object
+        A mesh object; shape keys, modifiers, constraints and drivers are applied.
+    frame_start, frame_end : int, optional
+        Inclusive frame range; the scene's range by default.
+
+    Returns
+    -------
+    MeshAnimation
+        faces (T, 3): the loop triangles of the first frame; positions (N, V, 3) float64 in scene
+        units, N = frame_end - frame_start + 1; named after the object, fps of the scene.
+
+    Raises
+    ------
+    InputError
+        ``obj`` is not a mesh, the range has fewer than 2 frames, or the vertex or face count
+        changes between frames. The scene's current frame is restored in every case.
+    """
+    if obj.type != 'MESH':
+        raise animcollage.InputError(f"object {obj.name!r} is not a mesh (type {obj.type})")
+    scene, depsgraph = _depsgraph(context_or_scene, obj)
+    start = scene.frame_start if frame_start is None else int(frame_start)
+    end = scene.frame_end if frame_end is None else int(frame_end)
+    if end <= start:
+        raise animcollage.InputError(f"{obj.name}: frame range {start}..{end} has fewer than 2 frames")
+    frame, subframe = scene.frame_current, scene.frame_subframe
+    positions, faces, counts = None, None, None
+    try:
+        for i, f in enumerate(range(start, end + 1)):
+            scene.frame_set(f)
+            evaluated = obj.evaluated_get(depsgraph)
+            mesh = evaluated.to_mesh()
+            try:
+                n = (len(mesh.vertices), len(mesh.polygons))
+                if positions is None:
+                    counts = n
+                    positions = np.empty((end - start + 1, n[0], 3))
+                    tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
+                    mesh.loop_triangles.foreach_get("vertices", tris)
+                    faces = tris.reshape(-1, 3)
+                elif n != counts:
+                    raise animcollage.InputError(
+                        f"{obj.name}: frame {f} has {n[0]} vertices and {n[1]} faces, "
+                        f"frame {start} has {counts[0]} and {counts[1]}; topology must not change"
+                    )
+                co = np.empty(3 * n[0], np.float32)
+                mesh.vertices.foreach_get("co", co)
+                matrix = np.array(evaluated.matrix_world, dtype=np.float64)
+            finally:
+                evaluated.to_mesh_clear()
+            positions[i] = co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3]
+    finally:
+        scene.frame_set(frame, subframe=subframe)
+    fps = scene.render.fps / scene.render.fps_base
+    return animcollage.MeshAnimation(faces, positions, name=obj.name, fps=fps)
+
+
+def animation_to_object(anim, collection, name):
+    """A new mesh object that plays ``anim`` over frames 1..N with one shape key per frame.
+
+    The mesh is frame 0; key ``frame_<i>`` (i = 1..N) holds frame i-1 and is keyed to 1 on
+    frame i and 0 on frames i-1 and i+1, linearly, so playback (and sub-frames) interpolate
+    positions linearly between neighbouring frames. Triangles with a repeated vertex, and
+    repeated triangles, are dropped (Blender's ``Mesh.validate``); all vertices are kept.
+
+    Parameters
+    ----------
+    anim : MeshAnimation
+        faces (T, 3), positions (N, V, 3) in scene units.
+    collection : bpy.types.Collection
+        Where the object is linked.
+    name : str
+        Name of the new object and mesh (Blender may add a suffix).
+
+    Returns
+    -------
+    bpy.types.Object
+    """
+    n_verts, n_tris = anim.n_vertices, anim.n_faces
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(n_verts)
+    mesh.vertices.foreach_set("co", anim.positions[0].astype(np.float32).ravel())
+    mesh.loops.add(3 * n_tris)
+    mesh.loops.foreach_set("vertex_index", anim.faces.astype(np.int32).ravel())
+    mesh.polygons.add(n_tris)
+    mesh.polygons.foreach_set("loop_start", np.arange(0, 3 * n_tris, 3, dtype=np.int32))
+    mesh.validate()  # drops degenerate or duplicate triangles Blender cannot hold; vertices stay
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    collection.objects.link(obj)
+
+    obj.shape_key_add(name="Basis", from_mix=False)
+    key = mesh.shape_keys
+    action = bpy.data.actions.new(f"{name}_frames")
+    key.animation_data_create().action = action
+    for i in range(anim.n_frames):
+        frame = i + 1
+        block = obj.shape_key_add(name=f"frame_{frame:04d}", from_mix=False)
+        block.points.foreach_set("co", anim.positions[i].astype(np.float32).ravel())
+        curve = action.fcurve_ensure_for_datablock(key, f'key_blocks["{block.name}"].value')
+        curve.keyframe_points.add(3)
+        curve.keyframe_points.foreach_set("co", [frame - 1, 0.0, frame, 1.0, frame + 1, 0.0])
+        for point in curve.keyframe_points:
+            point.interpolation = 'LINEAR'
+        curve.update()
+    return obj

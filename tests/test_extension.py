@@ -1,0 +1,133 @@
+"""`make extension` builds zips that Blender's tool validates; the zip for this machine installs and runs in bpy.
+
+The build runs once per session into a temporary folder (the wheel download into wheels/ happens
+only on the first run on a machine). Blender's user folders point into a temporary folder (see
+conftest.py), so the install touches nothing of the user's own Blender set-up.
+"""
+
+import email.parser
+import io
+import os
+import subprocess
+import sys
+import tomllib
+import zipfile
+from pathlib import Path
+
+import bpy
+import pytest
+from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name, parse_wheel_filename
+
+from animcollage.io import write_obj
+
+ROOT = Path(__file__).resolve().parents[1]
+MANIFEST = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+ADDON_FILES = {"__init__.py", "blender_manifest.toml", "animcollage", "operators", "panels", "wheels"}
+BLENDER_NUMPY = "1.26.4"  # the numpy Blender 5.0 ships (bpy 5.0.1 requires numpy<2); never bundled
+
+
+@pytest.fixture(scope="session")
+def built(tmp_path_factory):
+    """Run `make extension` into a temporary DIST folder; returns that folder."""
+    dist = tmp_path_factory.mktemp("dist")
+    run = subprocess.run(["make", "--no-print-directory", "extension", f"DIST={dist}"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    return dist
+
+
+@pytest.fixture(scope="session")
+def this_zip(built):
+    """The zip for this machine's platform (Blender's naming, e.g. linux_x64)."""
+    from bl_pkg.cli.blender_ext import platform_from_this_system
+
+    return built / f"{MANIFEST['id']}-{MANIFEST['version']}-{platform_from_this_system().replace('-', '_')}.zip"
+
+
+def _bundled_wheels(zip_path):
+    """{wheel name in the zip: its bytes} and the generated manifest of that zip."""
+    with zipfile.ZipFile(zip_path) as z:
+        manifest = tomllib.loads(z.read("blender_manifest.toml").decode())
+        wheels = {n: z.read(n) for n in z.namelist() if n.endswith(".whl")}
+    return wheels, manifest
+
+
+def test_one_validated_zip_per_platform_with_only_the_addon(built):
+    zips = sorted(p.name for p in built.glob("*.zip"))
+    assert zips == sorted(f"animcollage-0.1.0-{p.replace('-', '_')}.zip" for p in MANIFEST["platforms"])
+    for name in zips:
+        wheels, manifest = _bundled_wheels(built / name)
+        with zipfile.ZipFile(built / name) as z:
+            names = z.namelist()
+        assert {n.split("/")[0] for n in names} == ADDON_FILES
+        assert not [n for n in names if "__pycache__" in n or n.endswith((".pyc", ".zip"))]
+        platform = manifest["build"]["generated"]["platforms"]
+        assert sorted(wheels) == sorted(w.removeprefix("./") for w in manifest["build"]["generated"]["wheels"])
+        # One wheel per distribution: the compiled ones for this platform only, plus the pure ones.
+        dists = [parse_wheel_filename(Path(w).name)[0] for w in wheels]
+        assert len(dists) == len(set(dists)) == 14, (platform, sorted(dists))
+        assert "numpy" not in dists
+
+
+def test_bundled_wheels_are_the_pins_and_cover_their_dependencies(this_zip):
+    """Every wheel is at its requirements.txt pin and every dependency it declares is bundled or is Blender's numpy."""
+    pins = dict(line.split("==") for line in (ROOT / "requirements.txt").read_text().splitlines()
+                if "==" in line and not line.startswith("#"))
+    pins = {canonicalize_name(k): v.strip() for k, v in pins.items()}
+    for wheel in MANIFEST["wheels"]:
+        dist, version, _, _ = parse_wheel_filename(Path(wheel).name)
+        assert pins[dist] == str(version), f"{wheel}: requirements.txt pins {dist}=={pins[dist]}"
+    wheels, _ = _bundled_wheels(this_zip)
+    bundled = {}
+    requires = []
+    for name, data in wheels.items():
+        dist, version, _, _ = parse_wheel_filename(Path(name).name)
+        bundled[dist] = str(version)
+        with zipfile.ZipFile(io.BytesIO(data)) as whl:
+            meta = next(n for n in whl.namelist() if n.endswith(".dist-info/METADATA"))
+            text = whl.read(meta).decode()
+        requires += [(dist, Requirement(r)) for r in email.parser.Parser().parsestr(text).get_all("Requires-Dist", [])]
+    available = {**bundled, "numpy": BLENDER_NUMPY}
+    env = {"python_version": "3.11", "python_full_version": "3.11.13", "extra": ""}
+    for dist, req in requires:
+        if req.marker is not None and not req.marker.evaluate(env):
+            continue  # an optional extra or another Python
+        name = canonicalize_name(req.name)
+        assert name in available, f"{dist} needs {req}, which is not bundled"
+        assert req.specifier.contains(available[name], prereleases=True), f"{dist} needs {req}, bundled {available[name]}"
+
+
+def test_installs_into_bpy_and_runs(this_zip, tmp_path):
+    extensions_home = bpy.utils.user_resource('EXTENSIONS')
+    assert extensions_home == os.environ["BLENDER_USER_EXTENSIONS"], "Blender's user folders must be temporary"
+    assert "import_obj_sequence" not in dir(bpy.ops.animcollage), "registered by something else before the install"
+
+    prefs = bpy.context.preferences
+    repo = prefs.extensions.repos.new(name="animcollage test", module="animcollage_test",
+                                      custom_directory=str(tmp_path / "repo"))
+    module = f"bl_ext.{repo.module}.{MANIFEST['id']}"
+    try:
+        result = bpy.ops.extensions.package_install_files(filepath=str(this_zip), repo=repo.module,
+                                                          enable_on_install=True)
+        assert result == {'FINISHED'}
+        assert module in prefs.addons, f"not enabled: {sorted(prefs.addons.keys())}"
+        assert (tmp_path / "repo" / MANIFEST["id"] / "blender_manifest.toml").is_file()
+        # The bundled wheels were unpacked into Blender's extension site-packages, which is on sys.path.
+        site = Path(extensions_home, ".local", "lib", "python3.11", "site-packages")
+        assert (site / "scipy").is_dir() and (site / "sklearn").is_dir() and (site / "trimesh").is_dir()
+        assert str(site) in sys.path
+
+        assert "import_obj_sequence" in dir(bpy.ops.animcollage)
+        assert bpy.types.ANIMCOLLAGE_OT_import_obj_sequence.__module__.startswith(module + ".operators")
+        # The installed operator reaches the installed core (the _core shim's extension branch).
+        assert sys.modules[module + ".operators._core"].animcollage.__name__ == module + ".animcollage"
+        frames = tmp_path / "frames"
+        for i in range(2):
+            write_obj(frames / f"f{i}.obj", [[0, 0, i], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+        assert bpy.ops.animcollage.import_obj_sequence(directory=str(frames)) == {'FINISHED'}
+        assert bpy.context.active_object.name == "frames"
+    finally:
+        bpy.ops.preferences.addon_disable(module=module)
+        prefs.extensions.repos.remove(repo)
+    assert "import_obj_sequence" not in dir(bpy.ops.animcollage)
