@@ -9,7 +9,7 @@ import pytest
 import operators
 from animcollage.animation import MeshAnimation
 from animcollage.errors import InputError
-from animcollage.io import write_obj
+from animcollage.io import write_obj, write_pc2
 from operators.scene_io import animation_to_object, read_object_animation
 
 
@@ -142,6 +142,28 @@ def test_reads_armature_animation(scene):
     joint = np.array([0.0, 0.0, 1.0])
     quarter = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
     np.testing.assert_allclose(anim.positions[-1, top], (vertices[top] - joint) @ quarter.T + joint, atol=1e-5)
+
+
+def test_reads_point_cache_and_alembic_animation(scene, tmp_path):
+    """MeshCache (a .pc2 written by the core) and MeshSequenceCache (Alembic exported by Blender) play back as written."""
+    rng = np.random.default_rng(1)
+    vertices, faces = _grid()
+    anim = MeshAnimation(faces, vertices + rng.normal(scale=0.3, size=(4, len(vertices), 3)), name="cache")
+    scene.frame_start, scene.frame_end = 1, anim.n_frames
+    write_pc2(tmp_path / "cache.pc2", anim)
+    obj = _mesh_object(scene, "pc2", anim.positions[0], faces)
+    cache = obj.modifiers.new("cache", 'MESH_CACHE')
+    cache.cache_format, cache.filepath, cache.frame_start = 'PC2', str(tmp_path / "cache.pc2"), 1
+    np.testing.assert_allclose(read_object_animation(bpy.context, obj).positions, anim.positions, atol=1e-5)
+
+    keyed = animation_to_object(anim, scene.collection, "keyed")
+    for other in scene.objects:
+        other.select_set(other == keyed)
+    assert bpy.ops.wm.alembic_export(filepath=str(tmp_path / "cache.abc"), selected=True, start=1, end=4) == {'FINISHED'}
+    assert bpy.ops.wm.alembic_import(filepath=str(tmp_path / "cache.abc")) == {'FINISHED'}
+    imported = bpy.context.selected_objects[0]
+    assert imported not in (obj, keyed) and imported.modifiers[0].type == 'MESH_SEQUENCE_CACHE'
+    np.testing.assert_allclose(read_object_animation(bpy.context, imported).positions, anim.positions, atol=1e-5)
 
 
 def test_round_trip_through_a_shape_keyed_object(scene):
