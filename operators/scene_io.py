@@ -19,7 +19,8 @@ def _depsgraph(context_or_scene, obj):
         layer = bpy.context.view_layer if bpy.context.scene == scene else scene.view_layers[0]
         layer.update()  # objects linked since the last update join the layer
         if obj.name not in layer.objects:
-            raise animcollage.InputError(f"object {obj.name!r} is not in view layer {layer.name!r} of scene {scene.name!r}")
+            raise animcollage.InputError(
+                f"object {obj.name!r} is not in view layer {layer.name!r} of scene {scene.name!r}")
         return scene, layer.depsgraph
     return context_or_scene.scene, context_or_scene.evaluated_depsgraph_get()
 
