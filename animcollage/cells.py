@@ -1,0 +1,258 @@
+"""Animation cells (paper Sect. 5): one closed, outward-oriented volume mesh per patch, every frame.
+
+A cell is its patch's triangles plus, for every boundary loop of the patch (cuts to the
+neighbouring patches and holes of the input surface alike), a fan of triangles around one
+added vertex. The fan vertex sits at the centroid of the loop vertices' medial-skeleton
+positions in each frame, so it moves with the animation; the connectivity is the same in
+every frame. A patch whose fan closure has (nearly) no volume in some frame, e.g. a flat or
+single-triangle patch, is instead closed as a shell: the patch, a copy pushed inward along
+its normals, and side walls along its loops; a warning says so.
+"""
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .errors import InputError
+from .io import atomic_output
+from .mesh import face_edges, signed_volume, unique_edges
+from .skeleton import medial_skeleton, outward_faces, vertex_normals
+
+
+@dataclass
+class Cell:
+    """The closed volume mesh of one patch over all frames.
+
+    Attributes
+    ----------
+    patch : int
+        Label of the patch it closes.
+    faces : (m, 3) int32
+        Closed, consistently outward-oriented triangles (the patch's own first).
+    positions : (N, n, 3) float32
+        Vertex positions in every frame, scene units.
+    source_vertex : (n,) int32
+        Mesh vertex each cell vertex copies, or -1 for an added vertex (fan centre or shell).
+    """
+
+    patch: int
+    faces: np.ndarray
+    positions: np.ndarray
+    source_vertex: np.ndarray
+
+
+def _simple_cycles(walk):
+    """Split a closed vertex walk (last vertex joins the first) at repeated vertices into simple cycles."""
+    cycles, stack, where = [], [], {}
+    for v in walk:
+        if v in where:
+            i = where[v]
+            cycles.append(np.array(stack[i:]))
+            for u in stack[i + 1:]:
+                del where[u]
+            del stack[i + 1:]
+        else:
+            where[v] = len(stack)
+            stack.append(v)
+    cycles.append(np.array(stack))
+    return cycles
+
+
+def boundary_loops(faces: np.ndarray) -> list:
+    """Boundary loops of a set of triangles as ordered, simple vertex cycles.
+
+    The boundary is counted with orientation: an edge is a boundary edge when the triangles
+    use it more often in one direction than in the other (once for an open manifold edge), so
+    non-manifold fans and holes of the surface are handled alike. Walks through a vertex
+    several times (loops touching at a vertex) are split there into simple cycles.
+
+    Parameters
+    ----------
+    faces : (T, 3) int
+
+    Returns
+    -------
+    list of (L,) int arrays, L >= 3
+        Each loop runs with the triangles' orientation: ``loop[i] -> loop[i+1]`` (and last
+        to first) is a side of a triangle.
+    """
+    directed = face_edges(faces)
+    edges, side_edge = unique_edges(faces)
+    sign = np.sign(directed[:, 1] - directed[:, 0])  # +1 along (small, large), 0 for a repeated corner
+    net = np.bincount(side_edge.ravel(), weights=sign, minlength=len(edges)).astype(np.int64)
+    half = np.repeat(np.where(net[:, None] > 0, edges, edges[:, ::-1]), np.abs(net), axis=0)  # (B, 2)
+    b = len(half)
+    if b == 0:
+        return []
+    # every vertex has as many boundary half-edges in as out: pair them up in sorted order
+    nxt = np.empty(b, np.int64)
+    nxt[np.argsort(half[:, 1], kind="stable")] = np.argsort(half[:, 0], kind="stable")
+    n_walks, walk = connected_components(csr_matrix((np.ones(b), (np.arange(b), nxt)), shape=(b, b)),
+                                         directed=True, connection="weak")
+    # order each walk by list ranking (pointer jumping): cut it before its smallest half-edge
+    head = np.full(n_walks, b)
+    np.minimum.at(head, walk, np.arange(b))
+    prev = np.empty(b, np.int64)
+    prev[nxt] = np.arange(b)
+    succ, tail = nxt.copy(), prev[head]
+    succ[tail] = tail
+    to_tail = np.ones(b, np.int64)
+    to_tail[tail] = 0
+    while not np.array_equal(succ, succ[succ]):
+        to_tail += to_tail[succ]
+        succ = succ[succ]
+    order = np.lexsort((-to_tail, walk))
+    starts = half[order, 0]
+    loops = []
+    for w in np.split(starts, np.cumsum(np.bincount(walk, minlength=n_walks))[:-1]):
+        loops.extend([w] if len(np.unique(w)) == len(w) else _simple_cycles(w.tolist()))
+    return loops
+
+
+def _fan_cell(patch_faces, loops, n_vertices):
+    """(m, 3) int: the patch faces plus one fan per loop around added vertices n_vertices, n_vertices + 1, …"""
+    fans = [np.stack([np.roll(loop, -1), loop, np.full(len(loop), n_vertices + j)], axis=1)
+            for j, loop in enumerate(loops)]
+    return np.vstack([patch_faces] + fans)
+
+
+def _fan_centres(skeleton, vertices, loops):
+    """(N, loops, 3): centroid of each loop's skeleton points per frame; loops index into ``vertices``."""
+    if not loops:
+        return np.zeros((len(skeleton), 0, 3))
+    sizes = np.array([len(loop) for loop in loops])
+    sums = np.add.reduceat(skeleton[:, vertices[np.concatenate(loops)]], np.cumsum(sizes) - sizes, axis=1)
+    return sums / sizes[None, :, None]
+
+
+def _shell(patch_faces, loops, outer, depth):
+    """Closed shell: outer layer ``outer`` (N, n, 3), inner copy ``depth`` (n,) inward, side walls on the loops."""
+    n = outer.shape[1]
+    inner = outer - depth[None, :, None] * vertex_normals(patch_faces, outer)
+    sides = []
+    for loop in loops:
+        a, b = loop, np.roll(loop, -1)
+        sides += [np.stack([b, a, a + n], axis=1), np.stack([b, a + n, b + n], axis=1)]
+    faces = np.vstack([patch_faces, patch_faces[:, ::-1] + n] + sides)
+    return faces, np.concatenate([outer, inner], axis=1)
+
+
+def _area(faces, points):
+    """Total area of triangles (T, 3) on points (V, 3)."""
+    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
+    return 0.5 * float(np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
+
+
+def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_volume_ratio: float = 1e-3,
+                shell_thickness: float = 0.05) -> list:
+    """Close every patch into a cell with the same connectivity in every frame.
+
+    Parameters
+    ----------
+    anim : MeshAnimation
+    face_labels : (T,) int
+        Patch label of every triangle (any integers; patches need not be edge-connected).
+    skeleton : (N, V, 3) float, optional
+        Medial skeleton positions; :func:`~animcollage.skeleton.medial_skeleton` when omitted.
+    reference_frame : int
+        Frame for the skeleton and for sizes.
+    min_volume_ratio : float
+        A fan closure whose volume in some frame is at most this times (patch area at the
+        reference frame)^1.5 is degenerate and replaced by a shell (with a warning).
+    shell_thickness : float
+        Least shell thickness as a fraction of sqrt(patch area); it is otherwise half the
+        vertex's skeleton depth.
+
+    Returns
+    -------
+    list of Cell
+        One per label present, ordered by label; consistently oriented, positive volume.
+        Every edge is in exactly two triangles, except where the patch itself has a
+        non-manifold edge or a shell's loops touch at a vertex: there the cell is still
+        closed in the sense that every edge is used equally often in both directions.
+    """
+    labels = np.asarray(face_labels)
+    if labels.shape != (anim.n_faces,) or not np.issubdtype(labels.dtype, np.integer):
+        raise InputError(f"{anim.name}: face labels must be {anim.n_faces} integers, got {labels.dtype} {labels.shape}")
+    if not 0 <= reference_frame < anim.n_frames:
+        raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
+    if skeleton is None:
+        skeleton = medial_skeleton(anim, reference_frame=reference_frame)
+    skeleton = np.asarray(skeleton, float)
+    if skeleton.shape != anim.positions.shape:
+        raise InputError(f"{anim.name}: skeleton must have shape {anim.positions.shape}, got {skeleton.shape}")
+    faces = outward_faces(anim, reference_frame)
+    depth = np.linalg.norm(skeleton[reference_frame] - anim.positions[reference_frame], axis=1)
+    cells = []
+    for patch in np.unique(labels):
+        vertices, local = np.unique(faces[labels == patch], return_inverse=True)
+        local = local.reshape(-1, 3)
+        loops = boundary_loops(local)
+        outer = anim.positions[:, vertices]
+        cell_faces = _fan_cell(local, loops, len(vertices))
+        positions = np.concatenate([outer, _fan_centres(skeleton, vertices, loops)], axis=1)
+        source = np.concatenate([vertices, np.full(len(loops), -1)])
+        area = _area(local, outer[reference_frame])
+        volume = signed_volume(cell_faces, positions)
+        if volume.min() <= min_volume_ratio * area ** 1.5:
+            floor = shell_thickness * np.sqrt(area)
+            cell_faces, positions = _shell(local, loops, outer, np.maximum(0.5 * depth[vertices], floor))
+            source = np.concatenate([vertices, np.full(len(vertices), -1)])
+            shell_volume = signed_volume(cell_faces, positions).min()
+            warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g} "
+                          f"<= {min_volume_ratio:g} * area^1.5; closed as a shell instead (least volume "
+                          f"{shell_volume:.3g})", stacklevel=2)
+        cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions.astype(np.float32),
+                          source.astype(np.int32)))
+    return cells
+
+
+def save_cells(path, cells: list):
+    """Save cells as ``.npz``: ``count`` and, for cell i, ``cell_{i}_faces`` (m, 3) int32,
+    ``cell_{i}_positions`` (N, n, 3) float32, ``cell_{i}_patch`` and ``cell_{i}_source_vertex`` (n,) int32.
+
+    Written atomically.
+    """
+    arrays = {"count": np.int64(len(cells))}
+    for i, c in enumerate(cells):
+        arrays[f"cell_{i}_faces"] = np.asarray(c.faces, np.int32)
+        arrays[f"cell_{i}_positions"] = np.asarray(c.positions, np.float32)
+        arrays[f"cell_{i}_patch"] = np.int64(c.patch)
+        arrays[f"cell_{i}_source_vertex"] = np.asarray(c.source_vertex, np.int32)
+    with atomic_output(path) as tmp:
+        np.savez(tmp, **arrays)
+
+
+def load_cells(path) -> list:
+    """Read cells written by :func:`save_cells`; raises InputError naming the file if it is unusable.
+
+    ``cell_{i}_source_vertex`` is optional (all -1 when missing).
+    """
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if "count" not in data.files:
+                raise InputError(f"{path}: missing array 'count' (not a cells file)")
+            cells = []
+            for i in range(int(data["count"])):
+                names = [f"cell_{i}_faces", f"cell_{i}_positions", f"cell_{i}_patch"]
+                missing = [n for n in names if n not in data.files]
+                if missing:
+                    raise InputError(f"{path}: missing array(s) {', '.join(missing)}")
+                faces, positions = data[names[0]], data[names[1]]
+                if faces.ndim != 2 or faces.shape[1:] != (3,) or positions.ndim != 3 or positions.shape[2] != 3:
+                    raise InputError(f"{path}: cell {i} has faces {faces.shape} and positions {positions.shape}, "
+                                     f"expected (m, 3) and (N, n, 3)")
+                if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[1]):
+                    raise InputError(f"{path}: cell {i} has a face index outside 0..{positions.shape[1] - 1}")
+                key = f"cell_{i}_source_vertex"
+                source = data[key] if key in data.files else np.full(positions.shape[1], -1)
+                cells.append(Cell(int(data[names[2]]), faces.astype(np.int32), positions.astype(np.float32),
+                                  source.astype(np.int32)))
+            return cells
+    except InputError:
+        raise
+    except Exception as e:  # numpy raises several types for corrupt archives
+        raise InputError(f"{path}: not a readable cells .npz archive ({e})") from None

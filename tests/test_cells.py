@@ -1,0 +1,190 @@
+"""Medial skeletons and closed animation cells: known answers, invariants, round trips, CLI contract."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from animcollage import cli, mesh
+from animcollage.animation import MeshAnimation
+from animcollage.cells import Cell, boundary_loops, build_cells, load_cells, save_cells
+from animcollage.errors import InputError
+from animcollage.io import write_npz
+from animcollage.skeleton import medial_skeleton
+
+
+def face_labels_from_vertices(faces, vertex_labels):
+    """(T,) int: the majority label of each triangle's corners."""
+    f = vertex_labels[faces]
+    return np.where(f[:, 0] == f[:, 1], f[:, 0], f[:, 2])
+
+
+def assert_closed_cell(cell):
+    """Every edge in exactly two triangles, once in each direction, and positive volume in every frame."""
+    assert (mesh.edge_face_counts(cell.faces) == 2).all()
+    directed = mesh.face_edges(cell.faces)
+    assert len(np.unique(directed, axis=0)) == len(directed), "an edge runs twice the same way: bad orientation"
+    assert (mesh.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
+    assert cell.faces.dtype == np.int32 and cell.positions.dtype == np.float32
+    assert cell.positions.shape[1] == len(cell.source_vertex)
+
+
+def rotation(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+@pytest.fixture(scope="module")
+def cylinder_cells(cylinder):
+    anim, vertex_labels = cylinder
+    labels = face_labels_from_vertices(anim.faces, vertex_labels)
+    return anim, labels, build_cells(anim, labels)
+
+
+def test_cylinder_skeleton_lies_on_the_axis(cylinder):
+    anim, _ = cylinder  # rest pose: radius 0.5 around the x axis, x in [-2, 2], open ends
+    rest = medial_skeleton(anim)[0]
+    off_axis = np.linalg.norm(rest[:, 1:], axis=1)
+    inner = np.abs(anim.positions[0, :, 0]) < 1.5
+    assert np.median(off_axis[inner]) < 0.02
+    assert off_axis.max() < 0.25
+
+
+def test_cylinder_cells_are_closed_and_fill_the_cylinder(cylinder_cells):
+    anim, labels, cells = cylinder_cells
+    assert [c.patch for c in cells] == sorted(np.unique(labels).tolist())
+    for c in cells:
+        assert_closed_cell(c)
+        own = c.source_vertex >= 0
+        np.testing.assert_array_equal(c.positions[:, own], anim.positions[:, c.source_vertex[own]].astype(np.float32))
+    # fans at the open ends cap the tube; fans on both sides of a cut meet: volumes add up to the 20-gon prism
+    total = sum(mesh.signed_volume(c.faces, c.positions[0].astype(float)) for c in cells)
+    prism = 4.0 * 0.5 * 20 * 0.25 * np.sin(2 * np.pi / 20)
+    assert total == pytest.approx(prism, rel=0.03)
+
+
+def test_band_has_two_ordered_loops(cylinder):
+    anim, _ = cylinder
+    centre_x = anim.positions[0][anim.faces].mean(axis=1)[:, 0]
+    band = anim.faces[np.abs(centre_x) < 1.0]
+    loops = boundary_loops(band)
+    assert len(loops) == 2 and all(len(loop) == 20 for loop in loops)
+    sides = {tuple(e) for e in mesh.face_edges(band)}
+    for loop in loops:  # consecutive loop vertices are sides of the band's triangles, in their direction
+        assert all((a, b) in sides for a, b in zip(loop, np.roll(loop, -1)))
+    labels = (np.abs(centre_x) < 1.0).astype(int)
+    cells = build_cells(anim, labels)
+    assert (cells[1].source_vertex == -1).sum() == 2  # one fan centre per loop
+    for c in cells:
+        assert_closed_cell(c)
+
+
+def test_loops_touching_at_a_vertex_are_split():
+    bowtie = np.array([[0, 1, 2], [0, 3, 4]])
+    loops = boundary_loops(bowtie)
+    assert sorted(sorted(loop.tolist()) for loop in loops) == [[0, 1, 2], [0, 3, 4]]
+    # an octahedron without two faces that share only its top vertex: two holes touching there
+    points = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1.0]])
+    faces = np.array([[2, 1, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    assert sorted(sorted(loop.tolist()) for loop in boundary_loops(faces)) == [[0, 2, 4], [1, 3, 4]]
+    octa = MeshAnimation(faces, np.stack([points, points + [2, 0, 0]]))
+    cells = build_cells(octa, np.zeros(6, int), skeleton=0.3 * octa.positions + [[[0, 0, 0]], [[1.4, 0, 0]]])
+    assert (cells[0].source_vertex == -1).sum() == 2
+    assert_closed_cell(cells[0])
+
+
+def test_non_manifold_fin_is_closed_as_a_chain():
+    # a closed tetrahedron with a fin on edge (0, 1): that edge has three triangles
+    points = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [0.5, -1, 0.5]])
+    faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2], [0, 1, 4]])
+    anim = MeshAnimation(faces, np.stack([points, points * 2]))
+    (cell,) = build_cells(anim, np.zeros(5, int), skeleton=0.5 * anim.positions + [0, 0.3, 0.1])
+    directed = mesh.face_edges(cell.faces)
+    edges, side = mesh.unique_edges(cell.faces)
+    net = np.bincount(side.ravel(), weights=np.sign(directed[:, 1] - directed[:, 0]), minlength=len(edges))
+    assert (net == 0).all() and (mesh.edge_face_counts(cell.faces) % 2 == 0).all()
+    assert (cell.source_vertex == -1).sum() == 1
+    assert (mesh.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
+
+
+def test_horse_cells_are_closed_including_its_holes(horse):
+    from sklearn.cluster import KMeans
+
+    centroids = horse.positions[0][horse.faces].mean(axis=1)
+    labels = mesh.face_components(horse.faces, KMeans(12, n_init=1, random_state=0).fit_predict(centroids))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no patch of this segmentation is degenerate
+        cells = build_cells(horse, labels)
+    assert len(cells) == labels.max() + 1
+    for c in cells:
+        assert_closed_cell(c)
+    # the horse's own holes (a 16-gon and a triangle) are loops too; closedness above covers them
+    assert sorted(len(loop) for loop in boundary_loops(horse.faces)) == [3, 16]
+
+
+def test_degenerate_flat_patch_warns_and_is_closed_as_a_shell():
+    xs, ys = np.meshgrid(np.arange(4.0), np.arange(4.0))
+    plane = np.stack([xs.ravel(), ys.ravel(), np.zeros(16)], axis=1)
+    ids = np.arange(16).reshape(4, 4)
+    quads = np.stack([ids[:-1, :-1], ids[:-1, 1:], ids[1:, 1:], ids[1:, :-1]], axis=-1).reshape(-1, 4)
+    faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    anim = MeshAnimation(faces, np.stack([plane, plane + [0, 0, 1]]), name="plane")
+    labels = np.zeros(len(faces), int)
+    labels[0] = 1  # a single triangle
+    with pytest.warns(UserWarning, match="closed as a shell"):
+        cells = build_cells(anim, labels, skeleton=anim.positions)  # skeleton in the plane: fans are flat
+    for c in cells:
+        assert_closed_cell(c)
+
+
+def test_rigid_motion_moves_each_cell_rigidly(cylinder):
+    anim, vertex_labels = cylinder
+    rest = anim.positions[0]
+    motions = [(rotation([1, 2, 3], a), np.array([a, -2 * a, 0.5])) for a in (0.0, 0.7, 2.0)]
+    rigid = MeshAnimation(anim.faces, np.stack([rest @ r.T + t for r, t in motions]), name="rigid")
+    cells = build_cells(rigid, face_labels_from_vertices(anim.faces, vertex_labels))
+    for c in cells:
+        p = c.positions.astype(float)
+        for (r, t), frame in zip(motions, p):
+            np.testing.assert_allclose(frame, (p[0] - motions[0][1]) @ r.T + t, atol=1e-5)
+
+
+def test_save_load_round_trip(tmp_path, cylinder_cells):
+    _, _, cells = cylinder_cells
+    save_cells(tmp_path / "cells.npz", cells)
+    back = load_cells(tmp_path / "cells.npz")
+    assert len(back) == len(cells)
+    for a, b in zip(cells, back):
+        assert isinstance(b, Cell) and a.patch == b.patch
+        for name in ("faces", "positions", "source_vertex"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    with np.load(tmp_path / "cells.npz") as data:
+        assert int(data["count"]) == len(cells) and data["cell_0_faces"].dtype == np.int32
+    np.savez(tmp_path / "broken.npz", count=1)
+    with pytest.raises(InputError, match="broken.npz: missing"):
+        load_cells(tmp_path / "broken.npz")
+
+
+def test_cli_cells(tmp_path, capsys, cylinder):
+    anim, vertex_labels = cylinder
+    write_npz(tmp_path / "cyl.npz", anim)
+    labels = face_labels_from_vertices(anim.faces, vertex_labels).astype(np.int32)
+    np.savez(tmp_path / "seg.npz", face_labels=labels, k=4)
+    out, timings = tmp_path / "cells.npz", tmp_path / "t.json"
+    assert cli.main(["cells", str(tmp_path / "cyl.npz"), "--segmentation", str(tmp_path / "seg.npz"),
+                     "-o", str(out), "--timings", str(timings)]) == 0
+    cells = load_cells(out)
+    assert sorted(c.patch for c in cells) == sorted(np.unique(labels).tolist())
+    assert set(json.loads(timings.read_text())) == {"cells"}
+
+    np.savez(tmp_path / "short.npz", face_labels=labels[:-1], k=4)
+    np.savez(tmp_path / "nolabels.npz", k=4)
+    for bad in ("short.npz", "nolabels.npz", "missing.npz"):
+        capsys.readouterr()
+        code = cli.main(["cells", str(tmp_path / "cyl.npz"), "--segmentation", str(tmp_path / bad),
+                         "-o", str(tmp_path / "bad_out.npz")])
+        err = capsys.readouterr().err
+        assert code == 2 and err.startswith("error: ") and bad in err and "Traceback" not in err
+        assert not (tmp_path / "bad_out.npz").exists()
