@@ -59,6 +59,25 @@ def cmd_info(args):
           f"{report['unused_vertices']} unused vertices")
 
 
+def cmd_library(args):
+    from pathlib import Path
+
+    from .io import write_obj
+    from .library import library_shapes, select_shapes
+
+    shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
+    if args.action == "list":
+        for s in shapes:
+            print(f"{s.name:<14} {','.join(s.tags):<38} {len(s.faces):>5} triangles")
+        return
+    out = Path(args.dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    for s in shapes:
+        write_obj(out / f"{s.name}.obj", s.vertices, s.faces)
+    print(f"wrote {len(shapes)} OBJ files to {out}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="animcollage", description="Animation collage: mesh animation to moving shape assembly.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -66,6 +85,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="frames, vertices, triangles, bounds and manifold report of an animation")
     _add_input(p)
     p.set_defaults(run=cmd_info)
+
+    p = sub.add_parser("library", help="list or export the shape library")
+    actions = p.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    ls = actions.add_parser("list", help="one line per shape: name, tags, triangle count")
+    ex = actions.add_parser("export", help="write one OBJ per shape, named <shape name>.obj")
+    ex.add_argument("dir", help="output folder (created if missing)")
+    for q in (ls, ex):
+        q.add_argument("--shapes", help="comma-separated shape names or tags (default: all)")
+        q.add_argument("--shapes-dir", help="folder of user shapes (*.obj) added to the built-in library")
+    p.set_defaults(run=cmd_library)
 
     return parser
 

@@ -1,0 +1,166 @@
+"""Shape library: every built-in shape is a clean closed solid; selection, user shapes and the library CLI."""
+
+import re
+
+import numpy as np
+import pytest
+import trimesh
+
+from animcollage import library
+from animcollage.cli import main
+from animcollage.errors import InputError
+from animcollage.io import write_obj
+from animcollage.library import Material, builtin_shapes, library_shapes, load_shapes_dir, select_shapes, user_shape
+from animcollage.mesh import edge_face_counts, face_components, face_edges, signed_volume
+
+SHAPES = builtin_shapes()
+TETRA = np.array([[0, 0, 0], [2, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+TETRA_FACES = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]])
+
+
+def test_at_least_20_shapes_with_unique_file_safe_names_and_tags():
+    names = [s.name for s in SHAPES]
+    assert len(names) >= 20 and len(set(names)) == len(names)
+    assert all(re.fullmatch(r"[a-z][a-z0-9_]*", n) for n in names)
+    tags = {t for s in SHAPES for t in s.tags}
+    assert not tags & set(names)  # a selection word is never both a name and a tag
+    assert {"fruit", "industrial"} <= tags
+    for s in SHAPES:
+        assert sum(t in s.tags for t in ("round", "long", "flat")) == 1, s.name
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
+def test_shape_is_a_clean_closed_solid(shape):
+    v, f = shape.vertices, shape.faces
+    assert v.dtype == np.float64 and f.dtype == np.int64 and v.shape[1] == 3 and f.shape[1] == 3
+    assert 500 <= len(f) <= 5000
+    assert (edge_face_counts(f) == 2).all()  # watertight and 2-manifold
+    assert len(np.unique(face_edges(f), axis=0)) == 3 * len(f)  # consistently oriented
+    assert signed_volume(f, v) > 0  # outward
+    assert (face_components(f) == 0).all()  # one piece
+    assert np.array_equal(np.unique(f), np.arange(len(v)))  # no unused vertices
+    mesh = trimesh.Trimesh(v, f, process=False)
+    assert mesh.is_watertight and mesh.is_volume
+    assert mesh.area_faces.min() > 1e-8
+    # genus 1 exactly for shapes with a hole (V - E + F = 2 - 2 genus)
+    assert mesh.euler_number == (0 if "hole" in shape.tags else 2)
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=lambda s: s.name)
+def test_shape_is_normalised_and_its_form_tag_fits_its_extents(shape):
+    lo, hi = shape.vertices.min(axis=0), shape.vertices.max(axis=0)
+    np.testing.assert_allclose(lo + hi, 0, atol=1e-12)
+    assert (hi - lo).max() == pytest.approx(1.0)
+    if "curved" in shape.tags:  # a bent shape's box says little about its thickness
+        return
+    e1, e2, e3 = np.sort(hi - lo)[::-1]
+    form = "long" if e1 >= 1.7 * e2 else "flat" if e3 <= 0.55 * e2 else "round"
+    assert form in shape.tags
+
+
+def test_shapes_are_deterministic_read_only_constants():
+    for (name, build, tags, material), shape in zip(library._CATALOGUE, SHAPES):
+        v, f = library._normalised(*build())
+        assert name == shape.name and np.array_equal(v, shape.vertices) and np.array_equal(f, shape.faces)
+    with pytest.raises(ValueError):
+        SHAPES[0].vertices[0, 0] = 1.0
+    again = builtin_shapes()
+    again.pop()
+    assert len(builtin_shapes()) == len(SHAPES)
+
+
+def test_materials_are_valid_and_patterns_complete():
+    for s in SHAPES:
+        m = s.material
+        assert all(0 <= c <= 1 for c in m.base_color) and 0 <= m.roughness <= 1 and 0 <= m.metallic <= 1
+        assert m.pattern is None or (m.pattern in library.PATTERNS and m.pattern_color is not None)
+    assert {s.name: s.material.pattern for s in SHAPES}["strawberry"] == "seeds"
+    with pytest.raises(InputError, match="pattern"):
+        Material((0.5, 0.5, 0.5), 0.5, pattern="plaid", pattern_color=(1, 1, 1))
+    with pytest.raises(InputError, match="colour"):
+        Material((2.0, 0.5, 0.5), 0.5)
+
+
+def test_select_by_names_and_tags_in_library_order():
+    assert [s.name for s in select_shapes(SHAPES, "Apple")] == ["apple"]
+    assert [s.name for s in select_shapes(SHAPES, "fastener")] == ["screw", "bolt", "nut", "washer"]
+    picked = select_shapes(SHAPES, " screw , fruit")
+    assert picked[-1].name == "screw" and {"fruit"} == {t for s in picked[:-1] for t in s.tags if t == "fruit"}
+    assert len(picked) == 1 + sum("fruit" in s.tags for s in SHAPES)
+    assert len(select_shapes(SHAPES, None)) == len(SHAPES)
+
+
+@pytest.mark.parametrize("spec, message", [("fruit,kiwi", "'kiwi'"), (" , ", "no shape names")])
+def test_select_rejects_unknown_words_and_lists_the_valid_ones(spec, message):
+    with pytest.raises(InputError, match=message) as err:
+        select_shapes(SHAPES, spec)
+    assert "banana" in str(err.value) and "fastener" in str(err.value)
+
+
+def test_export_then_load_round_trip(tmp_path, capsys):
+    assert main(["library", "export", str(tmp_path / "lib"), "--shapes", "fruit,nut"]) == 0
+    assert "wrote" in capsys.readouterr().out
+    wanted = select_shapes(SHAPES, "fruit,nut")
+    assert sorted(p.name for p in (tmp_path / "lib").iterdir()) == sorted(f"{s.name}.obj" for s in wanted)
+    loaded = {s.name: s for s in load_shapes_dir(tmp_path / "lib")}
+    assert set(loaded) == {s.name for s in wanted}
+    for s in wanted:
+        u = loaded[s.name]
+        assert u.tags == ("user",) and len(u.vertices) == len(s.vertices) and np.array_equal(u.faces, s.faces)
+        np.testing.assert_allclose(u.vertices, s.vertices, atol=1e-6)
+
+
+def test_user_shape_is_normalised_and_flipped_outward(tmp_path):
+    write_obj(tmp_path / "Wedge.obj", TETRA * 5 + 7, TETRA_FACES[:, ::-1])  # inside out, off-centre, big
+    (s,) = load_shapes_dir(tmp_path)
+    assert s.name == "Wedge" and s.material == library.DEFAULT_MATERIAL
+    assert signed_volume(s.faces, s.vertices) > 0
+    np.testing.assert_allclose(s.vertices.min(0) + s.vertices.max(0), 0, atol=1e-12)
+    assert np.ptp(s.vertices, axis=0).max() == pytest.approx(1.0)
+    assert [x.name for x in select_shapes(library_shapes(tmp_path), "user")] == ["Wedge"]
+
+
+@pytest.mark.parametrize("faces, message", [
+    (TETRA_FACES[:3], "not a closed surface"),
+    (np.vstack([TETRA_FACES[:3], TETRA_FACES[3:, ::-1]]), "not consistently oriented"),
+])
+def test_user_shape_rejects_open_or_misoriented_meshes(faces, message):
+    with pytest.raises(InputError, match=message):
+        user_shape("t", TETRA, faces, where="t.obj")
+
+
+def test_load_shapes_dir_errors_name_the_folder_or_file(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        load_shapes_dir(tmp_path / "missing")
+    with pytest.raises(InputError, match="no .obj files"):
+        load_shapes_dir(tmp_path)
+    write_obj(tmp_path / "good.obj", TETRA, TETRA_FACES)
+    (tmp_path / "broken.obj").write_text("v 0 0 0\nv 1 x 0\n")
+    with pytest.raises(InputError, match="broken.obj"):
+        load_shapes_dir(tmp_path)
+    (tmp_path / "broken.obj").unlink()
+    write_obj(tmp_path / "apple.obj", TETRA, TETRA_FACES)
+    with pytest.raises(InputError, match="apple.obj.*already exists"):
+        library_shapes(tmp_path)
+
+
+def test_cli_list_prints_name_tags_and_triangles(tmp_path, capsys):
+    write_obj(tmp_path / "wedge.obj", TETRA, TETRA_FACES)
+    assert main(["library", "list", "--shapes-dir", str(tmp_path)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == len(SHAPES) + 1
+    for line, s in zip(lines, SHAPES + [None]):
+        name, tags, count, unit = line.split()
+        if s is None:
+            assert (name, tags, count) == ("wedge", "user", "4")
+        else:
+            assert (name, tags.split(","), int(count)) == (s.name, list(s.tags), len(s.faces))
+
+
+def test_cli_errors_follow_the_contract(tmp_path, capsys):
+    assert main(["library", "list", "--shapes", "kiwi"]) == 2
+    assert "error: unknown shape or tag 'kiwi'" in capsys.readouterr().err
+    (tmp_path / "file").write_text("x")
+    assert main(["library", "export", str(tmp_path / "file")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    assert main(["library"]) == 2
