@@ -78,6 +78,46 @@ def cmd_library(args):
     print(f"wrote {len(shapes)} OBJ files to {out}")
 
 
+def _segmentation_labels(path, anim):
+    """(T,) int: ``face_labels`` of a segmentation ``.npz`` (with ``k``), checked against ``anim``."""
+    import numpy as np
+
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = {"face_labels", "k"} - set(data.files)
+            if missing:
+                raise InputError(f"{path}: missing array(s) {', '.join(sorted(missing))} (not a segmentation file)")
+            labels, k = data["face_labels"], data["k"]
+    except InputError:
+        raise
+    except Exception as e:  # a missing file, or numpy's several errors for corrupt archives
+        raise InputError(f"{path}: not a readable segmentation .npz ({e})") from None
+    if labels.shape != (anim.n_faces,) or not np.issubdtype(labels.dtype, np.integer):
+        raise InputError(f"{path}: face_labels has shape {labels.shape} ({labels.dtype}), "
+                         f"but {anim.name} has {anim.n_faces} triangles (integer labels needed)")
+    if k.shape != () or not np.issubdtype(k.dtype, np.integer):
+        raise InputError(f"{path}: k must be one integer, got {k.dtype} {k.shape}")
+    if labels.min() < 0 or labels.max() >= k:
+        raise InputError(f"{path}: face_labels outside 0..k-1 (k = {int(k)})")
+    return labels
+
+
+def cmd_cells(args):
+    import time
+
+    from .cells import build_cells, save_cells
+
+    anim = _load(args)
+    labels = _segmentation_labels(args.segmentation, anim)
+    start = time.perf_counter()
+    cells = build_cells(anim, labels)
+    seconds = time.perf_counter() - start
+    save_cells(args.output, cells)
+    if args.timings:
+        write_json(args.timings, {"cells": seconds})
+    print(f"{len(cells)} cells over {anim.n_frames} frames in {seconds:.2f} s -> {args.output}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="animcollage", description="Animation collage: mesh animation to moving shape assembly.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -95,6 +135,13 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--shapes", help="comma-separated shape names or tags (default: all)")
         q.add_argument("--shapes-dir", help="folder of user shapes (*.obj) added to the built-in library")
     p.set_defaults(run=cmd_library)
+
+    p = sub.add_parser("cells", help="close every patch of a segmentation into a volume cell per frame (.npz)")
+    _add_input(p)
+    p.add_argument("--segmentation", required=True, help="segmentation .npz with face_labels (T,) and k")
+    p.add_argument("-o", "--output", required=True, help="cells .npz to write")
+    p.add_argument("--timings", help="write {\"cells\": seconds} as JSON here")
+    p.set_defaults(run=cmd_cells)
 
     return parser
 
