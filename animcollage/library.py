@@ -579,7 +579,8 @@ def _light_bulb():
     low = prof[:, 1] < 0.3
     prof = _path((prof[low], 0.012), (prof[~low], 0.045), step=0.045)
     z = prof[:, 1:]
-    thread = 0.014 * (0.5 - 0.5 * np.cos(np.pi * _thread(z, _theta(40), 0.07)))  # rounded * ((z > 0.07) & (z < 0.28))
+    rounded = 0.5 - 0.5 * np.cos(np.pi * _thread(z, _theta(40), 0.07))
+    thread = 0.014 * rounded * ((z > 0.07) & (z < 0.28))
     return _sphere_grid(_revolve(prof[:, :1] + thread, z, 40))
 
 

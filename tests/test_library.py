@@ -164,3 +164,16 @@ def test_cli_errors_follow_the_contract(tmp_path, capsys):
     assert main(["library", "export", str(tmp_path / "file")]) == 2
     assert "not a folder" in capsys.readouterr().err
     assert main(["library"]) == 2
+
+
+def _ring_radius_spread(shape, z_lo, z_hi):
+    """Largest spread of the distance to the z axis within one horizontal vertex ring with z_lo < z < z_hi."""
+    v = shape.vertices[(shape.vertices[:, 2] > z_lo) & (shape.vertices[:, 2] < z_hi)]
+    r, z = np.hypot(v[:, 0], v[:, 1]), np.round(v[:, 2], 9)
+    return max(np.ptp(r[z == h]) for h in np.unique(z))
+
+
+def test_light_bulb_glass_is_round_and_only_its_base_is_threaded():
+    bulb = {s.name: s for s in SHAPES}["light_bulb"]
+    assert _ring_radius_spread(bulb, 0.0, 0.45) < 1e-9  # glass: surface of revolution
+    assert _ring_radius_spread(bulb, -0.4, -0.3) > 0.005  # Edison screw base
