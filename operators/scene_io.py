@@ -88,13 +88,45 @@ def read_object_animation(context_or_scene, obj, frame_start=None, frame_end=Non
     return animcollage.MeshAnimation(faces, positions, name=obj.name, fps=fps)
 
 
+def mesh_object(vertices, faces, collection, name):
+    """A new mesh object from arrays, linked to ``collection``.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        Scene units; the object sits at the origin with no transform.
+    faces : (T, 3) int
+        Triangles with a repeated vertex, and repeated triangles, are dropped
+        (Blender's ``Mesh.validate``); all vertices are kept.
+    collection : bpy.types.Collection
+    name : str
+        Name of the object and its mesh (Blender may add a suffix).
+
+    Returns
+    -------
+    bpy.types.Object
+    """
+    faces = np.asarray(faces, np.int32)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(vertices))
+    mesh.vertices.foreach_set("co", np.asarray(vertices, np.float32).ravel())
+    mesh.loops.add(3 * len(faces))
+    mesh.loops.foreach_set("vertex_index", faces.ravel())
+    mesh.polygons.add(len(faces))
+    mesh.polygons.foreach_set("loop_start", np.arange(0, 3 * len(faces), 3, dtype=np.int32))
+    mesh.validate()
+    mesh.update()
+    obj = bpy.data.objects.new(name, mesh)
+    collection.objects.link(obj)
+    return obj
+
+
 def animation_to_object(anim, collection, name):
     """A new mesh object that plays ``anim`` over frames 1..N with one shape key per frame.
 
     The mesh is frame 0; key ``frame_<i>`` (i = 1..N) holds frame i-1 and is keyed to 1 on
     frame i and 0 on frames i-1 and i+1, linearly, so playback (and sub-frames) interpolate
-    positions linearly between neighbouring frames. Triangles with a repeated vertex, and
-    repeated triangles, are dropped (Blender's ``Mesh.validate``); all vertices are kept.
+    positions linearly between neighbouring frames. The mesh is made by :func:`mesh_object`.
 
     Parameters
     ----------
@@ -109,19 +141,8 @@ def animation_to_object(anim, collection, name):
     -------
     bpy.types.Object
     """
-    n_verts, n_tris = anim.n_vertices, anim.n_faces
-    mesh = bpy.data.meshes.new(name)
-    mesh.vertices.add(n_verts)
-    mesh.vertices.foreach_set("co", anim.positions[0].astype(np.float32).ravel())
-    mesh.loops.add(3 * n_tris)
-    mesh.loops.foreach_set("vertex_index", anim.faces.astype(np.int32).ravel())
-    mesh.polygons.add(n_tris)
-    mesh.polygons.foreach_set("loop_start", np.arange(0, 3 * n_tris, 3, dtype=np.int32))
-    mesh.validate()  # drops degenerate or duplicate triangles Blender cannot hold; vertices stay
-    mesh.update()
-    obj = bpy.data.objects.new(name, mesh)
-    collection.objects.link(obj)
-
+    obj = mesh_object(anim.positions[0], anim.faces, collection, name)
+    mesh = obj.data
     obj.shape_key_add(name="Basis", from_mix=False)
     key = mesh.shape_keys
     action = bpy.data.actions.new(f"{name}_frames")

@@ -1,0 +1,188 @@
+"""The whole pipeline (paper Sects. 4-7): segment, build cells, match and fit shapes, animate them.
+
+:func:`make_collage` runs the four stages of the paper's Table 1 and times each; the result
+holds, per cell, the fitted library shape animated over every frame, plus the offset cage
+and its animation that the Blender bake binds a MeshDeform modifier to.
+"""
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .cage import offset_cage
+from .cells import build_cells
+from .errors import InputError
+from .fit import fit_cells
+from .io import atomic_output
+from .mvc import deform, mean_value_coordinates
+from .segment import segment
+
+
+@dataclass
+class Part:
+    """One library shape riding one animation cell.
+
+    Attributes
+    ----------
+    cell : int
+        Index of the cell (and of its patch label).
+    shape : str
+        Library shape name.
+    reference_frame : int
+        Frame t_m at which the shape was fitted and the cage bound.
+    faces : (m, 3) int32
+        The shape's triangles.
+    positions : (N, n, 3) float32
+        The shape's vertices at every frame, scene units.
+    cage_faces : (c, 3) int32
+        Triangles of the offset cage.
+    cage_positions : (N, k, 3) float32
+        The offset cage at every frame (it follows the cell by mean value coordinates).
+    """
+
+    cell: int
+    shape: str
+    reference_frame: int
+    faces: np.ndarray
+    positions: np.ndarray
+    cage_faces: np.ndarray
+    cage_positions: np.ndarray
+
+
+@dataclass
+class Collage:
+    """The result of :func:`make_collage`: one part per cell, the labels it came from, timings in seconds."""
+
+    parts: list
+    face_labels: np.ndarray
+    timings: dict = field(default_factory=dict)
+
+
+def default_offset(anim) -> float:
+    """Offset radius used when none is given: 1.5 % of the bounding-box diagonal of frame 0, scene units."""
+    return 0.015 * anim.diagonal(0)
+
+
+def animate_part(cell, shape_vertices, faces, reference_frame, radius):
+    """Make a fitted shape follow its cell through an offset cage.
+
+    The offset cage is built around the cell at ``reference_frame``; its vertices get mean
+    value coordinates with respect to the cell there, so the cage follows the cell at every
+    frame; the shape's vertices get coordinates with respect to the cage, so the shape follows
+    the cage. A rigid motion of the cell therefore moves the shape rigidly.
+
+    Parameters
+    ----------
+    cell : cells.Cell
+        ``faces`` (m, 3) and ``positions`` (N, n, 3).
+    shape_vertices : (p, 3) float
+        The shape placed in the cell at ``reference_frame`` (scene units).
+    faces : (q, 3) int
+        The shape's triangles.
+    reference_frame : int
+    radius : float
+        Offset of the cage from the cell, scene units.
+
+    Returns
+    -------
+    Part
+    """
+    rest = cell.positions[reference_frame].astype(float)
+    cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius)
+    cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
+    shape_positions = deform(mean_value_coordinates(cage_vertices, cage_faces, shape_vertices), cage_positions)
+    return Part(cell.patch, "", reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
+                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32))
+
+
+def make_collage(anim, k, shapes, offset=None, n_samples: int = 1500, seed: int = 0, r: int = 4,
+                 assignments=None, progress=None) -> Collage:
+    """Rebuild ``anim`` as a collage of ``shapes``.
+
+    Parameters
+    ----------
+    anim : MeshAnimation
+    k : int or "auto"
+        Number of rigid patches asked of the segmentation.
+    shapes : list of library.Shape
+        The shapes to choose from.
+    offset : float, optional
+        Cage offset radius in scene units (stiffness: larger is stiffer); default :func:`default_offset`.
+    n_samples, seed : int
+        Segmentation samples and random seed (same seed, same collage).
+    r : int
+        Representative frames per cell for matching.
+    assignments : dict[int, str], optional
+        Shape name chosen by hand for some cells (by cell index); they skip matching.
+    progress : callable(stage: str, fraction: float), optional
+        Called as the stages advance.
+
+    Returns
+    -------
+    Collage
+        Timings under the keys of the paper's Table 1: ``segment``, ``cells``, ``fit``, ``animate``.
+    """
+    if not shapes:
+        raise InputError("no shapes to build the collage from (check --shapes / --shapes-dir)")
+    radius = default_offset(anim) if offset is None else float(offset)
+    if not radius > 0:
+        raise InputError(f"--offset must be positive, got {offset}")
+    report = progress or (lambda stage, fraction: None)
+    timings = {}
+
+    t0 = time.perf_counter()
+    report("segment", 0.0)
+    seg = segment(anim, k, n_samples=n_samples, seed=seed)
+    timings["segment"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    report("cells", 0.25)
+    cells = build_cells(anim, seg.face_labels)
+    timings["cells"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    report("fit", 0.5)
+    fits = fit_cells(cells, shapes, r=r, seed=seed, assignments=assignments)
+    timings["fit"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    by_name = {s.name: s for s in shapes}
+    parts = []
+    for i, (cell, fit) in enumerate(zip(cells, fits)):
+        report("animate", 0.75 + 0.25 * i / len(cells))
+        shape = by_name[fit.shape]
+        placed = shape.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
+        part = animate_part(cell, placed, shape.faces, fit.reference_frame, radius)
+        part.shape = fit.shape
+        parts.append(part)
+    timings["animate"] = time.perf_counter() - t0
+    report("done", 1.0)
+    return Collage(parts, seg.face_labels, timings)
+
+
+def save_collage(path, collage: Collage):
+    """Write ``COLLAGE.npz`` atomically: ``count``; per part i ``part_{i}_faces``, ``part_{i}_positions``
+    (N,n,3) float32, ``part_{i}_shape`` (str), ``part_{i}_reference_frame`` (int), plus the cage
+    (``part_{i}_cage_faces``, ``part_{i}_cage_positions``), ``part_{i}_cell`` and ``face_labels``."""
+    arrays = {"count": len(collage.parts), "face_labels": collage.face_labels.astype(np.int32)}
+    for i, p in enumerate(collage.parts):
+        arrays.update({
+            f"part_{i}_faces": p.faces, f"part_{i}_positions": p.positions, f"part_{i}_shape": p.shape,
+            f"part_{i}_reference_frame": p.reference_frame, f"part_{i}_cell": p.cell,
+            f"part_{i}_cage_faces": p.cage_faces, f"part_{i}_cage_positions": p.cage_positions,
+        })
+    with atomic_output(path) as tmp:
+        np.savez_compressed(tmp, **arrays)
+
+
+def load_collage(path) -> Collage:
+    """Read a ``COLLAGE.npz`` written by :func:`save_collage` (timings are not stored)."""
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            parts = [Part(int(d[f"part_{i}_cell"]), str(d[f"part_{i}_shape"]), int(d[f"part_{i}_reference_frame"]),
+                          d[f"part_{i}_faces"], d[f"part_{i}_positions"], d[f"part_{i}_cage_faces"],
+                          d[f"part_{i}_cage_positions"]) for i in range(int(d["count"]))]
+            return Collage(parts, d["face_labels"])
+    except (OSError, KeyError, ValueError) as e:
+        raise InputError(f"{path}: not a collage file ({e})") from None

@@ -1,0 +1,156 @@
+"""Bake a core :class:`animcollage.collage.Collage` into the scene (design card, paper Sect. 7).
+
+Per part: a shape object (the library shape placed at its fit, with its material) driven by a
+MeshDeform modifier bound to an offset cage; the cage plays its animation through one shape
+key per frame, so the .blend plays on its own. Everything lives in the "Collage" collection,
+cages in its child "Collage Cages" (hidden in renders and in the viewport). Re-baking
+replaces the previous collage; no other object is touched.
+"""
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from . import materials, render, scene_io
+from ._core import animcollage
+
+COLLECTION = "Collage"
+CAGES = "Collage Cages"
+DEFAULT_PRECISION = 4
+"""MeshDeform precision: binding cost rises steeply with it (measured here for a 2k-vertex shape in a
+642-vertex cage: 4: 0.23 s, 5: 9.2 s, 6: 578 s), so 4 is the default."""
+
+
+def remove_collage(scene):
+    """Delete the "Collage" collection of ``scene`` with its objects, meshes and shape-key actions."""
+    root = bpy.data.collections.get(COLLECTION)
+    if root is None:
+        return
+    collections = [root] + list(root.children_recursive)
+    for col in collections:
+        for obj in list(col.objects):
+            mesh = obj.data if obj.type == 'MESH' else None
+            key = mesh.shape_keys if mesh is not None else None
+            action = key.animation_data.action if key is not None and key.animation_data else None
+            bpy.data.objects.remove(obj)
+            if mesh is not None and mesh.users == 0:
+                bpy.data.meshes.remove(mesh)
+            if action is not None and action.users == 0:
+                bpy.data.actions.remove(action)
+    for col in reversed(collections):
+        bpy.data.collections.remove(col)
+
+
+def _bind(obj, modifier):
+    with bpy.context.temp_override(object=obj, active_object=obj, selected_objects=[obj]):
+        bpy.ops.object.meshdeform_bind(modifier=modifier.name)
+    if not modifier.is_bound:
+        raise animcollage.InputError(f"{obj.name}: MeshDeform could not bind to its cage")
+
+
+def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None, progress=None):
+    """Build the collage's objects in ``scene`` and bind them; returns the "Collage" collection.
+
+    Parameters
+    ----------
+    scene : bpy.types.Scene
+    collage : animcollage.collage.Collage
+        Parts with faces, positions (N, n, 3), cage faces and cage positions (N, c, 3).
+    shapes : dict[str, animcollage.library.Shape]
+        The library shapes by name, for materials and pattern coordinates.
+    precision : int
+        MeshDeform precision (2..10); see :data:`DEFAULT_PRECISION`.
+    matrix : (4, 4) float, optional
+        World matrix of every new object (e.g. Y-up data turned Z-up); identity by default.
+    progress : callable(fraction: float), optional
+
+    The scene's frame range becomes 1..N; its current frame is kept.
+    """
+    if not 2 <= precision <= 10:
+        raise animcollage.InputError(f"MeshDeform precision must be 2..10, got {precision}")
+    remove_collage(scene)
+    root = bpy.data.collections.new(COLLECTION)
+    scene.collection.children.link(root)
+    cages = bpy.data.collections.new(CAGES)
+    root.children.link(cages)
+    cages.hide_render = True
+
+    frame = scene.frame_current
+    n_frames = collage.parts[0].positions.shape[0]
+    scene.frame_start, scene.frame_end = 1, n_frames
+    bindings = []
+    for i, part in enumerate(collage.parts):
+        name = f"{i:02d}_{part.shape}"
+        cage = scene_io.animation_to_object(
+            animcollage.MeshAnimation(part.cage_faces, part.cage_positions, name=f"{name}_cage"), cages, f"{name}_cage")
+        cage.display_type = 'WIRE'
+        obj = scene_io.mesh_object(part.positions[part.reference_frame], part.faces, root, name)
+        if matrix is not None:
+            cage.matrix_world = obj.matrix_world = Matrix(np.asarray(matrix).tolist())
+        shape = shapes[part.shape]
+        materials.assign(obj, shape.name, shape.material, shape.vertices)
+        obj["animcollage_cell"] = part.cell
+        obj["animcollage_shape"] = part.shape
+        obj["animcollage_reference_frame"] = part.reference_frame
+        modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
+        modifier.object = cage
+        modifier.precision = precision
+        bindings.append((part.reference_frame, obj, modifier))
+    try:
+        # Bind every part with the cage at its reference frame (key frame_<t_m + 1>), one frame change per t_m.
+        for done, (t, obj, modifier) in enumerate(sorted(bindings, key=lambda b: b[0])):
+            if scene.frame_current != t + 1:
+                scene.frame_set(t + 1)
+            _bind(obj, modifier)
+            if progress:
+                progress((done + 1) / len(bindings))
+    finally:
+        scene.frame_set(frame)
+    for layer in scene.view_layers:
+        layer.layer_collection.children[COLLECTION].children[CAGES].hide_viewport = True
+    return root
+
+
+Y_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], float)
+"""Turns Y-up data (OBJ files, the horse, the demo creature) Z-up, as Blender's OBJ importer does."""
+
+
+def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISION, y_up: bool = True,
+                  render_png=None, render_frame: int = 1):
+    """Write a new .blend holding the collage and the input animation, optionally rendering one frame.
+
+    The file starts from an empty scene: the input plays as a shape-keyed object (collection
+    "Source Animation") in its original size and place, beside the baked "Collage". The frame
+    range is 1..N at the input's fps. With ``y_up`` every object is turned so that the data's
+    +Y is Blender's +Z. Both files are written atomically.
+
+    Parameters
+    ----------
+    anim : MeshAnimation
+    collage : animcollage.collage.Collage
+    shapes : dict[str, animcollage.library.Shape]
+    path : str or Path
+        The .blend to write.
+    precision : int
+        MeshDeform precision.
+    y_up : bool
+    render_png : str or Path, optional
+        Render ``render_frame`` (1-based) with Cycles to this PNG, framing the animation.
+    """
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = max(1, round(anim.fps)), max(1, round(anim.fps)) / anim.fps
+    matrix = Y_UP if y_up else np.eye(4)
+    source = bpy.data.collections.new("Source Animation")
+    scene.collection.children.link(source)
+    obj = scene_io.animation_to_object(anim, source, anim.name)
+    obj.matrix_world = Matrix(matrix.tolist())
+    bake_collage(scene, collage, shapes, precision=precision, matrix=matrix)
+    corners = anim.bounds() @ matrix[:3, :3].T
+    render.ensure_camera_and_lights(scene, np.stack([corners.min(axis=0), corners.max(axis=0)]))
+    scene.frame_set(render_frame)
+    with animcollage.io.atomic_output(path) as tmp:
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), check_existing=False, compress=True)
+    if render_png is not None:
+        with animcollage.io.atomic_output(render_png) as tmp:
+            render.render_still(scene, tmp, render_frame)
