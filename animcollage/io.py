@@ -34,6 +34,9 @@ def atomic_output(path):
     os.close(fd)
     try:
         yield Path(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes files private; outputs get the usual mode
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
