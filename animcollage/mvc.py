@@ -1,0 +1,192 @@
+"""Mean value coordinates for closed triangle meshes (Ju, Schaefer and Warren 2005; Floater,
+Kós and Reimers 2005), and the deformation they drive.
+
+The coordinates of a point x with respect to a closed mesh with vertices p_j are weights
+w_j(x), summing to 1, with sum_j w_j(x) p_j = x (linear precision). They are defined
+everywhere off the surface: inside they are the mean value interpolant, outside they are
+its signed continuation (weights may be negative), and on a triangle they become that
+triangle's barycentric coordinates. Moving the mesh vertices and recombining with fixed
+weights deforms space smoothly; an affine map of the mesh moves every point by the same
+affine map.
+
+Per point x and triangle (unit vectors u_i from x to the corners, distances d_i), the
+integral of the unit direction over the spherical triangle is m = 1/2 sum_i theta_i n_i,
+with theta_i the arc opposite corner i and n_i = e_i / |e_i|, e_i = u_{i+1} x u_{i+2};
+writing m = sum_i lambda_i u_i gives lambda_i = e_i . m / det(u_0, u_1, u_2), and the
+triangle's share of corner i's weight is lambda_i / d_i. The dot products e_i . e_j come
+from the arcs' cosines alone (Binet-Cauchy), so the work per point-triangle pair is a few
+scalar operations on per-edge arcs. Points in a triangle's plane are handled exactly: on
+the triangle the row becomes its barycentric coordinates; outside it the triangle
+contributes nothing (its solid angle vanishes). The work is vectorised over points x
+triangles, in batches of points. For an open mesh the rows still sum to 1, so affine maps
+are still reproduced, but ``W @ vertices`` misses the points by about the holes' solid angle.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from .mesh import unique_edges
+
+# |det(u1, u2, u3)| below this means x lies in the triangle's plane: relative error of the
+# general formula there is ~1e-16 / |det|, of the in-plane limit ~|det|, so both are ~1e-8.
+_PLANE = 1e-8
+# A signed barycentric coordinate above -_EDGE counts as on the triangle.
+_EDGE = 1e-9
+# A point closer than this fraction of the mesh size to a vertex takes that vertex's weight.
+_VERTEX = 1e-12
+# Point-triangle pairs per batch (about 50 float64 numbers each are alive at once); larger
+# batches were slower here (cache).
+_PAIRS = 1 << 15
+
+
+def _chunks(n_points: int, n_faces: int, chunk):
+    size = chunk if chunk else max(1, _PAIRS // max(n_faces, 1))
+    return [slice(s, min(s + size, n_points)) for s in range(0, n_points, size)]
+
+
+def _check(vertices, faces, points):
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    x = np.asarray(points, float)
+    if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"need vertices (m,3), faces (f,3), points (p,3); got {v.shape}, {f.shape}, {x.shape}")
+    if len(f) and (f.min() < 0 or f.max() >= len(v)):
+        raise ValueError("faces index outside vertices")
+    return v, f, x
+
+
+def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None) -> np.ndarray:
+    """Mean value coordinates of ``points`` with respect to a closed triangle mesh.
+
+    Parameters
+    ----------
+    cage_vertices : (m, 3) float
+        Mesh vertices, scene units.
+    cage_faces : (f, 3) int
+        Triangles of a closed mesh (either consistent orientation; outward is the convention).
+    points : (p, 3) float
+        Where to evaluate, inside or outside the mesh, or on it.
+    chunk : int, optional
+        Points per batch (memory is about 0.4 kB per point-triangle pair in a batch);
+        by default batches hold about 33 000 pairs.
+
+    Returns
+    -------
+    (p, m) float
+        Rows sum to 1 and reproduce the points: ``W @ cage_vertices == points``. A point on a
+        triangle gets its barycentric coordinates, a point on a vertex that vertex alone.
+    """
+    v, f, x = _check(cage_vertices, cage_faces, points)
+    m = len(v)
+    centre = v.mean(axis=0) if m else np.zeros(3)
+    v, x = v - centre, x - centre  # keeps det(p0 - x, p1 - x, p2 - x) = N . (p0 - x) accurate
+    scale = float(np.ptp(v, axis=0).max()) if m else 1.0
+    edges, side = unique_edges(f)
+    opp = side[:, [1, 2, 0]]  # the arc opposite corner i is side (i + 1) % 3
+    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # (f, 3), twice the area
+    offset = np.einsum("fk,fk->f", normal, v[f[:, 0]])
+    # scatter (f, 3) per-corner contributions onto the m vertices
+    gather = sp.csr_matrix((np.ones(f.size), (f.ravel(), np.arange(f.size))), shape=(m, f.size))
+    out = np.empty((len(x), m))
+    for s in _chunks(len(x), len(f), chunk):
+        rel = v[:, :, None] - x[s].T[None]  # (m, 3, p): vertices relative to the points
+        dist = np.sqrt(np.einsum("mkp,mkp->mp", rel, rel))  # (m, p)
+        u = rel / np.maximum(dist, 1e-300)[:, None]
+        # per edge and point: the arc between the two unit directions
+        chord = u[edges[:, 0]] - u[edges[:, 1]]
+        half = np.minimum(np.sqrt(np.einsum("ekp,ekp->ep", chord, chord)) / 2, 1.0)  # (E, p) sin(theta / 2)
+        theta = 2 * np.arcsin(half)
+        sin_t = 2 * half * np.sqrt(1 - half ** 2)
+        ratio = theta / np.maximum(sin_t, 1e-300)
+        # per face: with e_i = u_{i+1} x u_{i+2} (|e_i| = sin theta_i) and m = 1/2 sum_j theta_j e_j / |e_j|,
+        # corner i's weight is e_i . m / (d_i det(u0, u1, u2)); e_i . e_j = cos_i cos_j - cos_l
+        # (Binet-Cauchy), written with g = 1 - cos to keep small arcs accurate
+        g, r, ts = (2 * half ** 2)[opp], ratio[opp], (theta * sin_t)[opp]  # (f, 3, p)
+        dot = [g[:, l] - g[:, i] - g[:, j] + g[:, i] * g[:, j] for i, j, l in ((1, 2, 0), (2, 0, 1), (0, 1, 2))]
+        dc = dist[f]  # (f, 3, p)
+        det = offset[:, None] - normal @ x[s].T  # (f, p): det(p0 - x, p1 - x, p2 - x)
+        general = np.abs(det) > _PLANE * dc[:, 0] * dc[:, 1] * dc[:, 2]
+        inv = np.where(general, 1 / np.where(general, det, 1.0), 0.0)
+        w = np.empty_like(g)  # dot[k] is e_i . e_j for the pair (i, j) without k
+        w[:, 0] = (ts[:, 0] + r[:, 1] * dot[2] + r[:, 2] * dot[1]) * dc[:, 1] * dc[:, 2] * inv
+        w[:, 1] = (ts[:, 1] + r[:, 0] * dot[2] + r[:, 2] * dot[0]) * dc[:, 2] * dc[:, 0] * inv
+        w[:, 2] = (ts[:, 2] + r[:, 0] * dot[1] + r[:, 1] * dot[0]) * dc[:, 0] * dc[:, 1] * inv
+        total = gather @ w.reshape(f.size, -1)  # (m, p)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            row = (total / total.sum(axis=0)).T  # (p, m)
+
+        # in-plane pairs: signed barycentric coordinates of x in the triangle
+        ff, pp = np.nonzero(~general)
+        if len(ff):
+            corner = rel[f[ff], :, pp[:, None]]  # (k, 3, 3) corners relative to x
+            bary = np.einsum("kij,kj->ki", np.cross(corner[:, [1, 2, 0]], corner[:, [2, 0, 1]]), normal[ff])
+            bary /= np.maximum(np.einsum("kj,kj->k", normal[ff], normal[ff]), 1e-300)[:, None]
+            on = bary.min(axis=1) > -_EDGE
+            pp, ff, bary = pp[on], ff[on], np.clip(bary[on], 0, None)
+            pp, first = np.unique(pp, return_index=True)
+            row[pp] = 0.0
+            np.add.at(row, (pp[:, None], f[ff[first]]), bary[first] / bary[first].sum(axis=1, keepdims=True))
+        # points on a vertex
+        jv, pv = np.nonzero(dist <= _VERTEX * scale)
+        row[pv] = 0.0
+        row[pv, jv] = 1.0
+        out[s] = row
+    return out
+
+
+def winding_numbers(vertices, faces, points, chunk: int = None) -> np.ndarray:
+    """Generalised winding number of a triangle mesh around each point.
+
+    Parameters
+    ----------
+    vertices : (m, 3) float
+    faces : (f, 3) int
+        Outward-oriented triangles.
+    points : (p, 3) float
+    chunk : int, optional
+        Points per batch; by default batches hold about 33 000 point-triangle pairs.
+
+    Returns
+    -------
+    (p,) float
+        Sum of signed solid angles / 4 pi (van Oosterom and Strackee): 1 inside a closed
+        outward mesh, 0 outside, -1 inside an inward one; fractional near holes.
+    """
+    v, f, x = _check(vertices, faces, points)
+    centre = v.mean(axis=0) if len(v) else np.zeros(3)
+    v, x = v - centre, x - centre
+    edges, side = unique_edges(f)
+    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    offset = np.einsum("fk,fk->f", normal, v[f[:, 0]])
+    out = np.empty(len(x))
+    for s in _chunks(len(x), len(f), chunk):
+        rel = v[:, :, None] - x[s].T[None]  # (m, 3, p)
+        dist = np.sqrt(np.einsum("mkp,mkp->mp", rel, rel))
+        dots = np.einsum("ekp,ekp->ep", rel[edges[:, 0]], rel[edges[:, 1]])[side]  # (f, 3, p): sides 01, 12, 20
+        d = dist[f]
+        det = offset[:, None] - normal @ x[s].T  # det(a, b, c) for corners a, b, c relative to x
+        den = (d[:, 0] * d[:, 1] * d[:, 2] + dots[:, 0] * d[:, 2] + dots[:, 1] * d[:, 0] + dots[:, 2] * d[:, 1])
+        out[s] = np.arctan2(det, den).sum(axis=0) / (2 * np.pi)
+    return out
+
+
+def deform(weights, cage_positions) -> np.ndarray:
+    """Points driven by a moving cage through fixed coordinates.
+
+    Parameters
+    ----------
+    weights : (p, m) float
+        From :func:`mean_value_coordinates` (any weights whose rows sum to 1).
+    cage_positions : (m, 3) or (N, m, 3) float
+        The cage's vertices, at one frame or at N frames.
+
+    Returns
+    -------
+    (p, 3) or (N, p, 3) float
+        ``weights @ cage_positions`` per frame.
+    """
+    w = np.asarray(weights, float)
+    c = np.asarray(cage_positions, float)
+    if w.ndim != 2 or c.ndim not in (2, 3) or c.shape[-2:] != (w.shape[1], 3):
+        raise ValueError(f"need weights (p,m) and cage positions (m,3) or (N,m,3); got {w.shape}, {c.shape}")
+    return w @ c
