@@ -27,8 +27,9 @@ import scipy.sparse as sp
 
 from .mesh import unique_edges
 
-# |det(u1, u2, u3)| below this means x lies in the triangle's plane: relative error of the
-# general formula there is ~1e-16 / |det|, of the in-plane limit ~|det|, so both are ~1e-8.
+# x lies in a triangle's plane when its height over the plane is below this fraction of its
+# distance to the nearest corner: near the triangle the general formula's relative error is
+# then ~1e-16 / height and the in-plane limit's ~height, so both are ~1e-8.
 _PLANE = 1e-8
 # A signed barycentric coordinate above -_EDGE counts as on the triangle.
 _EDGE = 1e-9
@@ -73,8 +74,10 @@ def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None)
     Returns
     -------
     (p, m) float
-        Rows sum to 1 and reproduce the points: ``W @ cage_vertices == points``. A point on a
-        triangle gets its barycentric coordinates, a point on a vertex that vertex alone.
+        Rows sum to 1 and reproduce the points: ``W @ cage_vertices == points``, to about
+        1e-11 of the mesh size near the mesh and 1e-8 ten sizes away; further out the
+        coordinates grow large and lose digits (they are ill-conditioned there). A point on
+        a triangle gets its barycentric coordinates, a point on a vertex that vertex alone.
     """
     v, f, x = _check(cage_vertices, cage_faces, points)
     m = len(v)
@@ -85,6 +88,7 @@ def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None)
     opp = side[:, [1, 2, 0]]  # the arc opposite corner i is side (i + 1) % 3
     normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # (f, 3), twice the area
     offset = np.einsum("fk,fk->f", normal, v[f[:, 0]])
+    plane = _PLANE * np.linalg.norm(normal, axis=1)[:, None]
     # scatter (f, 3) per-corner contributions onto the m vertices
     gather = sp.csr_matrix((np.ones(f.size), (f.ravel(), np.arange(f.size))), shape=(m, f.size))
     out = np.empty((len(x), m))
@@ -105,7 +109,7 @@ def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None)
         dot = [g[:, l] - g[:, i] - g[:, j] + g[:, i] * g[:, j] for i, j, l in ((1, 2, 0), (2, 0, 1), (0, 1, 2))]
         dc = dist[f]  # (f, 3, p)
         det = offset[:, None] - normal @ x[s].T  # (f, p): det(p0 - x, p1 - x, p2 - x)
-        general = np.abs(det) > _PLANE * dc[:, 0] * dc[:, 1] * dc[:, 2]
+        general = np.abs(det) > plane * dc.min(axis=1)  # det = height * |normal|
         inv = np.where(general, 1 / np.where(general, det, 1.0), 0.0)
         w = np.empty_like(g)  # dot[k] is e_i . e_j for the pair (i, j) without k
         w[:, 0] = (ts[:, 0] + r[:, 1] * dot[2] + r[:, 2] * dot[1]) * dc[:, 1] * dc[:, 2] * inv

@@ -56,6 +56,19 @@ def test_linear_precision_and_partition_of_unity_inside_and_outside(name):
     assert np.abs(w @ v - x).max() < 1e-9 * np.ptp(v, axis=0).max()
 
 
+def test_far_outside_stays_finite_and_accurate():
+    v, f = blob()
+    rng = np.random.default_rng(6)
+    direction = rng.normal(size=(50, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    for distance, tolerance in ((3.0, 1e-10), (30.0, 1e-6), (1e5, None)):
+        x = direction * distance
+        w = mean_value_coordinates(v, f, x)
+        assert np.isfinite(w).all()
+        if tolerance:
+            assert np.abs(w @ v - x).max() < tolerance * distance
+
+
 def test_matches_the_papers_formula():
     v, f = blob()
     x = np.array([[0.1, -0.2, 0.3], [0.0, 0.0, 0.0], [2.0, 0.5, -0.4], [0.3, 1.6, 0.2]])
