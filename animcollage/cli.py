@@ -78,6 +78,21 @@ def cmd_library(args):
     print(f"wrote {len(shapes)} OBJ files to {out}")
 
 
+def cmd_match(args):
+    import numpy as np
+
+    from .descriptor import cached_descriptor, descriptor_distances, shape_descriptor
+    from .io import read_obj
+    from .library import library_shapes, select_shapes
+
+    shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
+    vertices, faces = read_obj(args.mesh)
+    query = shape_descriptor(vertices, faces)
+    d = descriptor_distances(query, np.stack([cached_descriptor(s.vertices, s.faces) for s in shapes]))
+    print(json.dumps([{"shape": shapes[i].name, "distance": round(float(d[i]), 6)} for i in np.argsort(d, kind="stable")],
+                     indent=2))
+
+
 def _segmentation_labels(path, anim):
     """(T,) int: ``face_labels`` of a segmentation ``.npz`` (with ``k``), checked against ``anim``."""
     import numpy as np
@@ -135,6 +150,12 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--shapes", help="comma-separated shape names or tags (default: all)")
         q.add_argument("--shapes-dir", help="folder of user shapes (*.obj) added to the built-in library")
     p.set_defaults(run=cmd_library)
+
+    p = sub.add_parser("match", help="rank library shapes by descriptor distance to a mesh (JSON, best first)")
+    p.add_argument("mesh", help="closed mesh, OBJ")
+    p.add_argument("--shapes", help="comma-separated shape names or tags (default: all)")
+    p.add_argument("--shapes-dir", help="folder of user shapes (*.obj) added to the built-in library")
+    p.set_defaults(run=cmd_match)
 
     p = sub.add_parser("cells", help="close every patch of a segmentation into a volume cell per frame (.npz)")
     _add_input(p)

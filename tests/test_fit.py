@@ -1,0 +1,144 @@
+"""Matching and fitting: representative frames, matching, PCA + ICP fit, volumetric IoU, assignments."""
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from animcollage.cells import Cell
+from animcollage.descriptor import shape_descriptor
+from animcollage.errors import InputError
+from animcollage.fit import fit_cells, fit_shape, match_cell, representative_frames, volume_iou
+from animcollage.library import builtin_shapes, select_shapes
+
+
+def _bend(vertices, angle):
+    """Bend a z-aligned mesh about the y axis: the part above z = 0 turns by ``angle`` * z."""
+    x, y, z = vertices.T
+    a = angle * np.clip(z, 0, None)
+    return np.stack([x * np.cos(a) + np.clip(z, 0, None) * np.sin(a), y,
+                     np.where(z > 0, -x * np.sin(a) + z * np.cos(a), z)], axis=1)
+
+
+def _animated(mesh, n_frames=8, bend=0.6, seed=0):
+    """A cell: ``mesh`` bending more and more over the frames, each frame moved rigidly at random."""
+    rng = np.random.default_rng(seed)
+    frames = []
+    for t in range(n_frames):
+        rotation = Rotation.random(random_state=rng).as_matrix()
+        frames.append(_bend(mesh.vertices, bend * t / (n_frames - 1)) @ rotation.T + rng.normal(size=3))
+    return np.stack(frames)
+
+
+def test_representative_frames_are_distinct_deterministic_and_span_the_bend():
+    positions = _animated(trimesh.creation.capsule(height=2.0, radius=0.3), n_frames=10, bend=1.2)
+    for seed in range(4):
+        frames = representative_frames(positions, 3, seed=seed)
+        assert len(set(frames)) == 3 and list(frames) == sorted(frames)
+        assert {0, 9} <= set(frames)  # the straightest and the most bent pose
+        assert np.array_equal(frames, representative_frames(positions, 3, seed=seed))
+    assert np.array_equal(representative_frames(positions, 20), np.arange(10))
+
+
+def test_representative_frames_ignore_rigid_motion():
+    capsule = trimesh.creation.capsule(height=2.0, radius=0.3)
+    a = _animated(capsule, n_frames=9, bend=1.0, seed=1)
+    b = _animated(capsule, n_frames=9, bend=1.0, seed=2)  # same bends, other rigid motions
+    assert np.array_equal(representative_frames(a, 4, seed=5), representative_frames(b, 4, seed=5))
+
+
+def test_match_cell_picks_the_right_primitive():
+    primitives = [trimesh.creation.box([0.6, 0.8, 2.0]), trimesh.creation.capsule(height=2.0, radius=0.4),
+                  trimesh.creation.torus(1.0, 0.3), trimesh.creation.icosphere(3), trimesh.creation.cone(0.8, 2.0)]
+    library = np.stack([shape_descriptor(m.vertices, m.faces) for m in primitives])
+    for i in (0, 1, 4):  # the elongated ones, bent a little as a limb would
+        cell = primitives[i]
+        ranking = match_cell(cell.faces, _animated(cell, n_frames=6, bend=0.15, seed=i), library, r=3)
+        assert ranking[0][0] == i
+        assert [d for _, d, _ in ranking] == sorted(d for _, d, _ in ranking)
+        assert all(0 <= t < 6 for _, _, t in ranking)
+
+
+@pytest.mark.parametrize("scaling", ["axes", "uniform"])
+def test_fit_into_a_moved_scaled_copy_recovers_the_shape(scaling):
+    shapes = {s.name: s for s in builtin_shapes()}
+    for k, name in enumerate(["pear", "banana", "bolt"]):
+        s = shapes[name]
+        rotation = Rotation.random(random_state=k).as_matrix()
+        target = s.vertices @ rotation.T * (0.5 + k) + [3.0, -1.0, 2.0]
+        m = fit_shape(s.vertices, s.faces, target, s.faces, scaling=scaling, fill=1.0, seed=k)
+        placed = s.vertices @ m[:3, :3].T + m[:3, 3]
+        assert volume_iou(placed, s.faces, target, s.faces) > 0.9, name
+
+
+def test_per_axis_scaling_fills_a_stretched_cell_better_than_a_similarity():
+    s = next(x for x in builtin_shapes() if x.name == "apple")
+    rotation = Rotation.random(random_state=4).as_matrix()
+    target = (s.vertices * [0.5, 1.0, 2.5]) @ rotation.T  # an apple stretched along its own axes
+    iou = {}
+    for scaling in ("axes", "uniform"):
+        m = fit_shape(s.vertices, s.faces, target, s.faces, scaling=scaling, fill=1.0)
+        iou[scaling] = volume_iou(s.vertices @ m[:3, :3].T + m[:3, 3], s.faces, target, s.faces)
+    assert iou["axes"] > 0.9 and iou["uniform"] < 0.6
+
+
+def test_larger_fill_covers_more_of_the_cell():
+    s = next(x for x in builtin_shapes() if x.name == "cucumber")
+    cell = trimesh.creation.box([0.5, 0.7, 2.0])  # a cucumber does not fill a box
+    covered = []
+    for fill in (1.0, 2.0, 4.0):
+        m = fit_shape(s.vertices, s.faces, cell.vertices, cell.faces, fill=fill)
+        placed = s.vertices @ m[:3, :3].T + m[:3, 3]
+        iou = volume_iou(placed, s.faces, cell.vertices, cell.faces)
+        shape_volume = abs(np.linalg.det(m[:3, :3])) * trimesh.Trimesh(s.vertices, s.faces).volume
+        both = iou * (shape_volume + cell.volume) / (1 + iou)  # |A ∩ B| from the IoU and the two volumes
+        covered.append(both / cell.volume)
+    assert covered[0] < covered[1] < covered[2] and covered[2] > 0.9
+
+
+def test_volume_iou_known_answers():
+    box = trimesh.creation.box([1.0, 1.0, 1.0])
+    assert volume_iou(box.vertices, box.faces, box.vertices, box.faces) == pytest.approx(1.0)
+    assert volume_iou(box.vertices, box.faces, box.vertices + [0.5, 0, 0], box.faces, 80) == pytest.approx(1 / 3, abs=0.02)
+    assert volume_iou(box.vertices, box.faces, box.vertices + [2.0, 0, 0], box.faces) == 0.0
+
+
+@pytest.fixture(scope="module")
+def two_cells():
+    """Two animated cells: a bending capsule-like limb and a rigid ring; shapes: a few built-ins."""
+    limb = trimesh.creation.capsule(height=2.0, radius=0.35)
+    ring = trimesh.creation.torus(1.0, 0.3)
+    cells = [Cell(p, m.faces.astype(np.int32), _animated(m, 6, bend, seed=p).astype(np.float32),
+                  np.arange(len(m.vertices), dtype=np.int32)) for p, m, bend in ((0, limb, 0.3), (1, ring, 0.0))]
+    return cells, select_shapes(builtin_shapes(), "cucumber,tire,apple,screw")
+
+
+def test_fit_cells_matches_and_fits(two_cells, tmp_path):
+    cells, shapes = two_cells
+    fits = fit_cells(cells, shapes, r=3, cache_dir=tmp_path)
+    assert [f.cell for f in fits] == [0, 1]
+    assert [f.shape for f in fits] == ["cucumber", "tire"]
+    for f, cell in zip(fits, cells):
+        assert f.matrix.shape == (4, 4) and 0 <= f.reference_frame < 6 and f.distance >= 0
+        shape = next(s for s in shapes if s.name == f.shape)
+        placed = shape.vertices @ f.matrix[:3, :3].T + f.matrix[:3, 3]
+        assert f.iou == pytest.approx(volume_iou(placed, shape.faces, cell.positions[f.reference_frame], cell.faces, 32))
+        assert f.iou > 0.6
+
+
+def test_assignments_override_matching(two_cells, tmp_path):
+    cells, shapes = two_cells
+    fits = fit_cells(cells, shapes, r=3, cache_dir=tmp_path, assignments={1: "screw"})
+    assert [f.shape for f in fits] == ["cucumber", "screw"]
+    with pytest.raises(InputError, match="no shape named 'pear'"):
+        fit_cells(cells, shapes, cache_dir=tmp_path, assignments={0: "pear"})
+    with pytest.raises(InputError, match="no such cell"):
+        fit_cells(cells, shapes, cache_dir=tmp_path, assignments={7: "screw"})
+
+
+def test_a_cell_without_volume_is_reported_by_number(two_cells, tmp_path):
+    cells, shapes = two_cells
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float32)
+    flat = Cell(5, np.array([[0, 1, 2], [0, 2, 3]], np.int32), np.stack([square, square + 1]), np.arange(4, dtype=np.int32))
+    with pytest.raises(InputError, match="cell 5: .*encloses"):
+        fit_cells([cells[0], flat], shapes, cache_dir=tmp_path)
