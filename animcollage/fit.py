@@ -30,7 +30,7 @@ from .voxel import Grid, voxelize
 #: Principal axes whose variances differ by less than this factor may be swapped by the fit.
 AXIS_TIE = 1.3
 #: Default weight of coverage against precision in the fit's scale search (see :func:`fit_shape`).
-FILL = 1.6
+FILL = 1.8
 _CONVERGED = 1e-3  # ICP stops when an iteration lowers the squared gap by less than this fraction
 _PROBES = 2048  # random cell voxel centres that measure the overlap of shape and cell
 _UNIFORM_STEPS = np.linspace(0.8, 1.6, 9)  # factors tried on all scales at once

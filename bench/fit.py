@@ -9,7 +9,7 @@ motion of its cell, and the union is compared with the horse there
 (:func:`animcollage.metrics.coverage_precision`, 128 voxels). Last, every library shape is
 fitted into a randomly rotated, scaled and moved copy of itself (fill=1).
 
-    .venv/bin/python bench/fit.py [--k 35] [--r 4] [--frame-step 8] [--fill 1.6]
+    .venv/bin/python bench/fit.py [--k 35] [--r 4] [--frame-step 8] [--fill 1.8]
 """
 
 import argparse
