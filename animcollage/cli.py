@@ -59,6 +59,36 @@ def cmd_info(args):
           f"{report['unused_vertices']} unused vertices")
 
 
+def _k_argument(text):
+    """``-k`` value: 'auto' or an integer (range checks are the segmentation's)."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise InputError(f"-k must be an integer or 'auto', got {text!r}") from None
+
+
+def cmd_segment(args):
+    import time
+
+    import numpy as np
+
+    from .io import atomic_output
+    from .segment import segment
+
+    anim = _load(args)
+    start = time.perf_counter()
+    seg = segment(anim, k=_k_argument(args.k), n_samples=args.samples, seed=args.seed)
+    seconds = time.perf_counter() - start
+    with atomic_output(args.output) as tmp, open(tmp, "wb") as f:
+        np.savez(f, face_labels=seg.face_labels, k=np.int64(seg.k))
+    if args.timings:
+        write_json(args.timings, {"segment": seconds})
+    asked = f"eigengap chose k={seg.eigengap_k}" if seg.requested_k is None else f"asked k={seg.requested_k}"
+    print(f"{seg.k} patches ({asked}) in {seconds:.2f} s -> {args.output}")
+
+
 def cmd_library(args):
     from pathlib import Path
 
@@ -140,6 +170,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="frames, vertices, triangles, bounds and manifold report of an animation")
     _add_input(p)
     p.set_defaults(run=cmd_info)
+
+    p = sub.add_parser("segment", help="split the animation into edge-connected, near-rigid patches (.npz)")
+    _add_input(p)
+    p.add_argument("-k", required=True, help="patch count, or 'auto' to let the eigengap choose")
+    p.add_argument("--samples", type=int, default=1500, help="sample vertices whose motion is clustered (default 1500)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same result")
+    p.add_argument("-o", "--output", required=True, help="segmentation .npz to write: face_labels (T,) int32 and k")
+    p.add_argument("--timings", help="write {\"segment\": seconds} as JSON here")
+    p.set_defaults(run=cmd_segment)
 
     p = sub.add_parser("library", help="list or export the shape library")
     actions = p.add_subparsers(dest="action", required=True, parser_class=_Parser)

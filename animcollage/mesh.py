@@ -48,13 +48,14 @@ def face_adjacency(faces: np.ndarray) -> sp.csr_matrix:
     return adj
 
 
-def face_components(faces: np.ndarray, mask: np.ndarray = None) -> np.ndarray:
+def face_components(faces: np.ndarray, mask: np.ndarray = None, adjacency: sp.spmatrix = None) -> np.ndarray:
     """(T,) int: edge-connected component of each triangle, numbered from 0.
 
     With ``mask`` (T,) int labels, triangles are connected only to neighbours with the same
-    label, so the result splits every label into its edge-connected pieces.
+    label, so the result splits every label into its edge-connected pieces. ``adjacency`` is
+    :func:`face_adjacency` of ``faces`` when the caller already has it (it is the costly part).
     """
-    adj = face_adjacency(faces).tocoo()
+    adj = (face_adjacency(faces) if adjacency is None else adjacency).tocoo()
     if mask is not None:
         keep = mask[adj.row] == mask[adj.col]
         adj = sp.coo_matrix((adj.data[keep], (adj.row[keep], adj.col[keep])), shape=adj.shape)

@@ -1,0 +1,162 @@
+"""Rigid segmentation: known answers on real and synthetic data, invariants, the CLI contract."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+from sklearn.metrics import adjusted_rand_score
+
+from animcollage.animation import MeshAnimation
+from animcollage.cli import main
+from animcollage.errors import InputError
+from animcollage.io import write_npz
+from animcollage.mesh import face_adjacency
+from animcollage.segment import (disconnected_patches, pair_motion, patch_palette, rigid_residual,
+                                 sample_vertices, segment)
+
+
+def vertex_labels(faces, face_labels, n_vertices):
+    """(V,) label of the majority of each vertex's triangles."""
+    votes = np.zeros((n_vertices, face_labels.max() + 1))
+    np.add.at(votes, (faces.ravel(), np.repeat(face_labels, 3)), 1)
+    return votes.argmax(axis=1)
+
+
+def rigidly_moved(anim, n_frames=4, seed=0):
+    """An animation whose every frame is a rigid motion of ``anim``'s frame 0."""
+    rng = np.random.default_rng(seed)
+    p = anim.positions[0]
+    frames = [p @ Rotation.random(random_state=i).as_matrix().T + rng.normal(size=3) for i in range(n_frames)]
+    return MeshAnimation(anim.faces, np.stack([p] + frames), name="rigid")
+
+
+@pytest.fixture(scope="module")
+def creature():
+    from animcollage.creature import make_creature
+
+    return make_creature()
+
+
+def test_cylinder_recovers_the_dominant_bones(cylinder):
+    anim, bones = cylinder
+    seg = segment(anim, k=4)
+    assert seg.k == 4 and seg.requested_k == 4 and seg.eigengap_k is None
+    assert adjusted_rand_score(bones, vertex_labels(anim.faces, seg.face_labels, anim.n_vertices)) >= 0.9
+    assert rigid_residual(anim, seg.face_labels) < rigid_residual(anim, segment(anim, k=4, refine=False).face_labels)
+
+
+def test_cylinder_auto_k_finds_four_bones(cylinder):
+    seg = segment(cylinder[0], k="auto")
+    assert seg.eigengap_k == 4 and seg.requested_k is None
+
+
+def test_horse_beats_dem_bones_with_connected_patches(horse):
+    seg = segment(horse, k=17)
+    labels = seg.face_labels
+    assert labels.dtype == np.int32 and labels.shape == (horse.n_faces,)
+    assert set(np.unique(labels)) == set(range(seg.k)) and seg.k >= 17
+    assert disconnected_patches(horse.faces, labels) == 0
+    assert rigid_residual(horse, labels) < 0.00788  # Dem Bones at k=17, see shared/data/README.md
+
+
+def test_creature_parts_are_recovered(creature):
+    n_parts = len(creature.part_names)
+    seg = segment(creature.animation, k=n_parts)
+    assert adjusted_rand_score(creature.face_labels, seg.face_labels) > 0.9
+    assert disconnected_patches(creature.animation.faces, seg.face_labels) == 0
+    assert segment(creature.animation, k="auto").eigengap_k == n_parts
+
+
+def test_same_seed_same_labels(cylinder):
+    anim = cylinder[0]
+    a, b = segment(anim, k=3, n_samples=200, seed=5), segment(anim, k=3, n_samples=200, seed=5)
+    assert np.array_equal(a.face_labels, b.face_labels)
+    assert np.array_equal(a.sample_vertices, b.sample_vertices)
+
+
+def test_rigid_motion_has_nothing_to_segment(cylinder):
+    with pytest.raises(InputError, match="no motion"):
+        segment(rigidly_moved(cylinder[0]), k=2)
+    still = MeshAnimation(cylinder[0].faces, np.stack([cylinder[0].positions[0]] * 3))
+    with pytest.raises(InputError, match="no motion"):
+        segment(still, k="auto")
+
+
+@pytest.mark.parametrize("k", [0, -2, 421, 2.5, True, "four"])
+def test_bad_k_is_an_input_error(cylinder, k):
+    with pytest.raises(InputError, match="k"):
+        segment(cylinder[0], k=k)
+
+
+def test_rigid_residual_known_answers(cylinder):
+    assert rigid_residual(rigidly_moved(cylinder[0]), np.zeros(cylinder[0].n_faces, int)) < 1e-12
+    # A unit square (two triangles) that doubles in size: the best rigid fit of a patch leaves
+    # each vertex |x - patch centroid| off in the second frame, none in the first.
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    anim = MeshAnimation(np.array([[0, 1, 2], [0, 2, 3]]), np.stack([square, 2 * square]))
+    diagonal = np.sqrt(2)
+    # One patch: 4 vertices at distance sqrt(1/2), over 2 frames.
+    assert rigid_residual(anim, np.array([0, 0])) == pytest.approx(np.sqrt(4 * 0.5 / 8) / diagonal)
+    # Two patches: 3 + 3 (patch, vertex) pairs, the shared vertices counted in both; each
+    # triangle's squared distances to its centroid sum to 4/3.
+    assert rigid_residual(anim, np.array([0, 1])) == pytest.approx(np.sqrt(2 * 4 / 3 / 12) / diagonal)
+
+
+def test_disconnected_patches_counts_pieces():
+    faces = np.array([[0, 1, 2], [1, 3, 2], [3, 4, 2], [4, 5, 2]])  # a fan, each triangle touching the next
+    assert disconnected_patches(faces, np.array([0, 0, 1, 1])) == 0
+    assert disconnected_patches(faces, np.array([0, 1, 0, 1])) == 2
+    assert disconnected_patches(faces, np.array([0, 1, 1, 0])) == 1
+
+
+def test_every_patch_edge_connected_and_palette_distinct(creature):
+    anim = creature.animation
+    seg = segment(anim, k=20, n_samples=600)
+    assert disconnected_patches(anim.faces, seg.face_labels) == 0
+    colours = patch_palette(anim.faces, seg.face_labels)
+    assert colours.shape == (seg.k, 4) and (colours >= 0).all() and (colours <= 1).all()
+    adj = face_adjacency(anim.faces).tocoo()
+    a, b = seg.face_labels[adj.row], seg.face_labels[adj.col]
+    cross = a != b
+    assert (np.abs(colours[a[cross]] - colours[b[cross]]).sum(axis=1) > 0).all()
+    assert np.array_equal(colours, patch_palette(anim.faces, seg.face_labels))
+
+
+def test_samples_are_spread_and_statistics_streamed(cylinder):
+    anim = cylinder[0]
+    s = sample_vertices(anim.faces, anim.positions[0], 50, seed=1)
+    assert len(np.unique(s)) == 50
+    assert len(sample_vertices(anim.faces, anim.positions[0], 10**6)) == anim.n_vertices
+    mean, std = pair_motion(iter(anim.positions), s)  # any iterable of frames
+    d = np.linalg.norm(anim.positions[:, s[:, None]] - anim.positions[:, s[None, :]], axis=3)
+    i, j = np.triu_indices(50, 1)
+    assert np.allclose(mean, d.mean(axis=0)[i, j]) and np.allclose(std, d.std(axis=0)[i, j])
+
+
+def test_cli_writes_labels_and_timings(tmp_path, cylinder):
+    write_npz(tmp_path / "cyl.npz", cylinder[0])
+    out, timings = tmp_path / "seg.npz", tmp_path / "t.json"
+    assert main(["segment", str(tmp_path / "cyl.npz"), "-k", "auto", "-o", str(out), "--timings", str(timings)]) == 0
+    z = np.load(out)
+    assert z["face_labels"].dtype == np.int32 and z["face_labels"].shape == (cylinder[0].n_faces,)
+    assert int(z["k"]) == z["face_labels"].max() + 1 == 4
+    assert json.loads(timings.read_text())["segment"] > 0
+
+
+@pytest.mark.parametrize("k", ["0", "-1", "421", "x"])
+def test_cli_bad_k_exits_2_without_output(tmp_path, cylinder, capsys, k):
+    write_npz(tmp_path / "cyl.npz", cylinder[0])
+    out = tmp_path / "seg.npz"
+    assert main(["segment", str(tmp_path / "cyl.npz"), "-k", k, "-o", str(out)]) == 2
+    assert not out.exists() and list(tmp_path.iterdir()) == [tmp_path / "cyl.npz"]
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1
+
+
+def test_cli_no_motion_exits_2_without_output(tmp_path, cylinder, capsys):
+    write_npz(tmp_path / "rigid.npz", rigidly_moved(cylinder[0]))
+    out = tmp_path / "seg.npz"
+    assert main(["segment", str(tmp_path / "rigid.npz"), "-k", "3", "-o", str(out)]) == 2
+    assert not out.exists()
+    assert "no motion" in capsys.readouterr().err
