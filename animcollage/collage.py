@@ -5,7 +5,9 @@ holds, per cell, the fitted library shape animated over every frame, plus the of
 and its animation that the Blender bake binds a MeshDeform modifier to.
 """
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -59,6 +61,12 @@ class Collage:
     timings: dict = field(default_factory=dict)
 
 
+CAGE_RESOLUTION = 48
+"""Fine voxels along a cell's longest side when its offset cage is built (offset accuracy ~1 voxel)."""
+CAGE_VERTICES = 300
+"""Vertex budget of an offset cage: weights and MeshDeform binding cost grow with it."""
+
+
 def default_offset(anim) -> float:
     """Offset radius used when none is given: 1.5 % of the bounding-box diagonal of frame 0, scene units."""
     return 0.015 * anim.diagonal(0)
@@ -89,7 +97,8 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius):
     Part
     """
     rest = cell.positions[reference_frame].astype(float)
-    cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius)
+    cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=CAGE_RESOLUTION,
+                                            max_vertices=CAGE_VERTICES)
     cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
     shape_positions = deform(mean_value_coordinates(cage_vertices, cage_faces, shape_vertices), cage_positions)
     return Part(cell.patch, "", reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
@@ -147,15 +156,19 @@ def make_collage(anim, k, shapes, offset=None, n_samples: int = 1500, seed: int 
     timings["fit"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    report("animate", 0.75)
     by_name = {s.name: s for s in shapes}
-    parts = []
-    for i, (cell, fit) in enumerate(zip(cells, fits)):
-        report("animate", 0.75 + 0.25 * i / len(cells))
+
+    def animate(cell, fit):
         shape = by_name[fit.shape]
         placed = shape.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
         part = animate_part(cell, placed, shape.faces, fit.reference_frame, radius)
         part.shape = fit.shape
-        parts.append(part)
+        return part
+
+    # numpy releases the GIL in the large array operations of cages and weights: one thread per core
+    with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
+        parts = list(pool.map(animate, cells, fits))
     timings["animate"] = time.perf_counter() - t0
     report("done", 1.0)
     return Collage(parts, seg.face_labels, timings)

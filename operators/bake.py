@@ -145,7 +145,10 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     scene.collection.children.link(source)
     obj = scene_io.animation_to_object(anim, source, anim.name)
     obj.matrix_world = Matrix(matrix.tolist())
+    source.hide_render = True
     bake_collage(scene, collage, shapes, precision=precision, matrix=matrix)
+    for layer in scene.view_layers:  # shown with its eye icon, to compare with the collage
+        layer.layer_collection.children[source.name].hide_viewport = True
     corners = anim.bounds() @ matrix[:3, :3].T
     render.ensure_camera_and_lights(scene, np.stack([corners.min(axis=0), corners.max(axis=0)]))
     scene.frame_set(render_frame)
