@@ -163,6 +163,83 @@ def cmd_cells(args):
     print(f"{len(cells)} cells over {anim.n_frames} frames in {seconds:.2f} s -> {args.output}")
 
 
+def _add_pipeline(p):
+    """Options shared by the commands that run the whole pipeline (collage, bake)."""
+    _add_input(p)
+    p.add_argument("-k", required=True, help="patch count, or 'auto' to let the eigengap choose")
+    p.add_argument("--shapes", help="comma-separated shape names or tags to match from (default: all)")
+    p.add_argument("--shapes-dir", help="folder of user shapes (*.obj) added to the built-in library")
+    p.add_argument("--offset", type=float, help="cage offset radius in scene units; larger is stiffer "
+                                                "(default 1.5%% of the bounding-box diagonal)")
+    p.add_argument("--samples", type=int, default=1500, help="sample vertices whose motion is clustered (default 1500)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same result")
+    p.add_argument("--timings", help="write the seconds of each stage as JSON here")
+
+
+def _collage(args):
+    """Run the pipeline for ``args``; returns (animation, collage, shapes by name)."""
+    from .collage import make_collage
+    from .library import library_shapes, select_shapes
+
+    shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
+    anim = _load(args)
+    collage = make_collage(anim, _k_argument(args.k), shapes, offset=args.offset, n_samples=args.samples,
+                           seed=args.seed)
+    return anim, collage, {s.name: s for s in shapes}
+
+
+def _report(collage, output):
+    t = collage.timings
+    print(f"{len(collage.parts)} parts; " + ", ".join(f"{k} {v:.2f} s" for k, v in t.items()) + f" -> {output}")
+
+
+def cmd_collage(args):
+    from .collage import save_collage
+
+    _, collage, _ = _collage(args)
+    save_collage(args.output, collage)
+    if args.timings:
+        write_json(args.timings, collage.timings)
+    _report(collage, args.output)
+
+
+def _blender_module(name):
+    """Import ``operators.<name>`` (Blender code) from the source tree; InputError when bpy is missing."""
+    import importlib
+    from pathlib import Path
+
+    try:
+        import bpy  # noqa: F401  (checked here so the message can say what to do)
+    except ImportError:
+        raise InputError("this command needs Blender: run it with the bpy module installed, "
+                         "or as blender -b --python animcollage_cli.py -- ...") from None
+    root = str(Path(__file__).resolve().parents[1])
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    return importlib.import_module(f"operators.{name}")
+
+
+def cmd_bake(args):
+    import time
+
+    if not str(args.output).endswith(".blend"):
+        raise InputError(f"{args.output}: the output of bake must be a .blend file")
+    if args.frame is not None and args.render is None:
+        raise InputError("--frame goes with --render PNG")
+    bake = _blender_module("bake")
+    anim, collage, shapes = _collage(args)
+    frame = 1 if args.frame is None else args.frame
+    if not 1 <= frame <= anim.n_frames:
+        raise InputError(f"--frame {frame} is outside the animation's frames 1..{anim.n_frames}")
+    start = time.perf_counter()
+    bake.bake_to_blend(anim, collage, shapes, args.output, precision=args.precision, y_up=not args.z_up,
+                       render_png=args.render, render_frame=frame)
+    collage.timings["bake"] = time.perf_counter() - start
+    if args.timings:
+        write_json(args.timings, collage.timings)
+    _report(collage, args.output)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="animcollage", description="Animation collage: mesh animation to moving shape assembly.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -202,6 +279,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="cells .npz to write")
     p.add_argument("--timings", help="write {\"cells\": seconds} as JSON here")
     p.set_defaults(run=cmd_cells)
+
+    p = sub.add_parser("collage", help="the whole pipeline: segment, cells, fit and animate shapes (.npz)")
+    _add_pipeline(p)
+    p.add_argument("-o", "--output", required=True, help="collage .npz to write")
+    p.set_defaults(run=cmd_collage)
+
+    p = sub.add_parser("bake", help="the whole pipeline baked into a .blend (MeshDeform on offset cages); needs bpy")
+    _add_pipeline(p)
+    p.add_argument("--precision", type=int, default=4, help="MeshDeform bind precision 2..10 (default 4; 5 is ~40x slower)")
+    p.add_argument("--z-up", action="store_true", help="the input is Z-up already (default: Y-up, as OBJ files)")
+    p.add_argument("-o", "--output", required=True, help=".blend file to write")
+    p.add_argument("--render", help="also render one frame with Cycles to this PNG")
+    p.add_argument("--frame", type=int, help="frame to render, 1..N (default 1)")
+    p.set_defaults(run=cmd_bake)
 
     return parser
 

@@ -105,6 +105,37 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius):
                 np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32))
 
 
+def animate_parts(cells, fits, shapes, radius: float) -> list:
+    """Place each fit's shape in its cell and animate it (:func:`animate_part`), one thread per core.
+
+    Parameters
+    ----------
+    cells : list of cells.Cell
+    fits : list of fit.Fit
+        One per cell, same order: shape name, reference frame, (4, 4) placement matrix.
+    shapes : list of library.Shape
+        Must hold every shape the fits name.
+    radius : float
+        Cage offset, scene units.
+
+    Returns
+    -------
+    list of Part
+    """
+    by_name = {s.name: s for s in shapes}
+
+    def animate(cell, fit):
+        shape = by_name[fit.shape]
+        placed = shape.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
+        part = animate_part(cell, placed, shape.faces, fit.reference_frame, radius)
+        part.shape = fit.shape
+        return part
+
+    # numpy releases the GIL in the large array operations of cages and weights
+    with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
+        return list(pool.map(animate, cells, fits))
+
+
 def make_collage(anim, k, shapes, offset=None, n_samples: int = 1500, seed: int = 0, r: int = 4,
                  assignments=None, progress=None) -> Collage:
     """Rebuild ``anim`` as a collage of ``shapes``.
@@ -157,18 +188,7 @@ def make_collage(anim, k, shapes, offset=None, n_samples: int = 1500, seed: int 
 
     t0 = time.perf_counter()
     report("animate", 0.75)
-    by_name = {s.name: s for s in shapes}
-
-    def animate(cell, fit):
-        shape = by_name[fit.shape]
-        placed = shape.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
-        part = animate_part(cell, placed, shape.faces, fit.reference_frame, radius)
-        part.shape = fit.shape
-        return part
-
-    # numpy releases the GIL in the large array operations of cages and weights: one thread per core
-    with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
-        parts = list(pool.map(animate, cells, fits))
+    parts = animate_parts(cells, fits, shapes, radius)
     timings["animate"] = time.perf_counter() - t0
     report("done", 1.0)
     return Collage(parts, seg.face_labels, timings)

@@ -1,0 +1,95 @@
+"""The whole pipeline: rigid invariance, the demo creature's collage, the collage and bake commands."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from animcollage.cells import Cell
+from animcollage.cli import main
+from animcollage.collage import animate_part, load_collage, make_collage, save_collage
+from animcollage.creature import make_creature
+from animcollage.fit import kabsch
+from animcollage.library import builtin_shapes
+from animcollage.metrics import coverage_precision
+
+
+def rotation(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+@pytest.fixture(scope="module")
+def demo():
+    creature = make_creature(n_frames=24)
+    collage = make_collage(creature.animation, 12, builtin_shapes(), n_samples=600)
+    return creature, collage
+
+
+def test_a_rigidly_moving_cell_moves_its_shape_rigidly():
+    box = trimesh.creation.box(extents=[1.0, 0.4, 0.3])
+    frames = [box.vertices @ rotation([1, 2, 3], 0.3 * t).T + [0.2 * t, -0.1 * t, 0.05 * t] for t in range(5)]
+    cell = Cell(0, box.faces.astype(np.int32), np.stack(frames).astype(np.float32), np.arange(8, dtype=np.int32))
+    shape = trimesh.creation.capsule(height=0.5, radius=0.12, count=[12, 12])
+    shape_rest = shape.vertices @ rotation([1, 2, 3], 0.6).T + [0.4, -0.2, 0.1]  # placed in the cell at frame 2
+    part = animate_part(cell, shape_rest, shape.faces, reference_frame=2, radius=0.05)
+    np.testing.assert_allclose(part.positions[2], shape_rest, atol=1e-4)
+    for t in range(5):
+        r, tr = kabsch(part.positions[2].astype(float), part.positions[t].astype(float))
+        moved = part.positions[2] @ r.T + tr
+        assert np.abs(moved - part.positions[t]).max() < 1e-4  # rigid, not just close
+        np.testing.assert_allclose(r, rotation([1, 2, 3], 0.3 * (t - 2)), atol=1e-4)
+
+
+def test_demo_collage_rebuilds_the_creature(demo):
+    creature, collage = demo
+    anim = creature.animation
+    assert len(collage.parts) >= 12 and set(collage.timings) == {"segment", "cells", "fit", "animate"}
+    names = {s.name for s in builtin_shapes()}
+    for part in collage.parts:
+        assert part.shape in names and 0 <= part.reference_frame < anim.n_frames
+        assert part.positions.shape[:1] == (anim.n_frames,) and part.cage_positions.shape[0] == anim.n_frames
+    for frame in (0, 9):
+        coverage, precision = coverage_precision(anim.positions[frame], anim.faces,
+                                                 [(p.positions[frame], p.faces) for p in collage.parts], resolution=64)
+        assert coverage > 0.75 and precision > 0.65, (frame, coverage, precision)
+
+
+def test_collage_file_round_trip(demo, tmp_path):
+    _, collage = demo
+    save_collage(tmp_path / "c.npz", collage)
+    back = load_collage(tmp_path / "c.npz")
+    assert [p.shape for p in back.parts] == [p.shape for p in collage.parts]
+    np.testing.assert_array_equal(back.parts[3].positions, collage.parts[3].positions)
+    np.testing.assert_array_equal(back.face_labels, collage.face_labels)
+
+
+def test_collage_command_writes_the_documented_file(tmp_path, capsys):
+    out, timings = tmp_path / "c.npz", tmp_path / "t.json"
+    assert main(["collage", "demo", "-k", "12", "--samples", "400", "--shapes", "fruit",
+                 "-o", str(out), "--timings", str(timings)]) == 0
+    with np.load(out) as data:
+        count = int(data["count"])
+        assert count >= 12
+        for i in range(count):
+            assert data[f"part_{i}_positions"].dtype == np.float32 and data[f"part_{i}_positions"].ndim == 3
+            assert data[f"part_{i}_faces"].shape[1] == 3
+            assert "fruit" in next(s.tags for s in builtin_shapes() if s.name == str(data[f"part_{i}_shape"]))
+            assert 0 <= int(data[f"part_{i}_reference_frame"]) < 48
+    assert set(json.loads(timings.read_text())) == {"segment", "cells", "fit", "animate"}
+    assert "parts" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["-k", "0"], "k"),
+    (["-k", "12", "--shapes", "no-such-shape"], "no-such-shape"),
+    (["-k", "12", "--offset", "-1"], "offset"),
+])
+def test_collage_command_errors(tmp_path, capsys, argv, message):
+    out = tmp_path / "c.npz"
+    assert main(["collage", "demo", *argv, "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1
+    assert not out.exists()
