@@ -1,0 +1,89 @@
+"""The bake command: a .blend that plays the collage through MeshDeform, beside the source animation."""
+
+import json
+
+import bpy
+import numpy as np
+import pytest
+
+from animcollage.cli import main
+from animcollage.metrics import coverage_precision
+from operators import bake
+
+
+def evaluated(obj):
+    """(vertices (n,3) world space, triangles (m,3)) of an object's evaluated mesh at the current frame."""
+    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = ev.to_mesh()
+    co = np.empty(3 * len(mesh.vertices), np.float32)
+    mesh.vertices.foreach_get("co", co)
+    mesh.calc_loop_triangles()
+    tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    matrix = np.array(ev.matrix_world)
+    ev.to_mesh_clear()
+    return co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3], tris.reshape(-1, 3)
+
+
+@pytest.fixture(scope="module")
+def baked(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("bake")
+    out = folder / "demo.blend"
+    code = main(["bake", "demo", "-k", "10", "--samples", "400", "-o", str(out),
+                 "--timings", str(folder / "t.json")])
+    assert code == 0
+    return out, json.loads((folder / "t.json").read_text())
+
+
+def test_bake_writes_a_playing_collage(baked):
+    out, timings = baked
+    assert set(timings) == {"segment", "cells", "fit", "animate", "bake"}
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    scene = bpy.context.scene
+    assert (scene.frame_start, scene.frame_end) == (1, 48)
+    parts = list(bpy.data.collections[bake.COLLECTION].objects)
+    cages = list(bpy.data.collections[bake.CAGES].objects)
+    assert len(parts) >= 10 and len(cages) == len(parts)
+    assert bpy.data.collections[bake.CAGES].hide_render
+    for obj in parts:
+        modifier = obj.modifiers["MeshDeform"]
+        assert modifier.is_bound and modifier.object in cages and obj.material_slots[0].material is not None
+    source = bpy.data.collections["Source Animation"].objects[0]
+    assert source.data.shape_keys is not None and len(source.data.shape_keys.key_blocks) == 49
+
+    # the parts follow the source: the collage fills the creature at frames far apart, and moves
+    centres = []
+    for frame in (1, 13, 30):
+        scene.frame_set(frame)
+        v, t = evaluated(source)
+        meshes = [evaluated(o) for o in parts]
+        coverage, precision = coverage_precision(v, t, meshes, resolution=64)
+        assert coverage > 0.7 and precision > 0.6, (frame, coverage, precision)
+        centres.append(np.concatenate([m[0] for m in meshes]).mean(axis=0))
+    assert np.linalg.norm(centres[1] - centres[0]) > 1e-3
+
+
+def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):
+    out, _ = baked
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    scene = bpy.context.scene
+    from animcollage.collage import Part, Collage
+    from animcollage.library import builtin_shapes
+
+    shape = builtin_shapes()[0]
+    n = 3
+    positions = np.stack([shape.vertices + [0, 0, 0.1 * f] for f in range(n)]).astype(np.float32)
+    cage = np.stack([shape.vertices * 1.3 + [0, 0, 0.1 * f] for f in range(n)]).astype(np.float32)
+    part = Part(0, shape.name, 0, shape.faces.astype(np.int32), positions, shape.faces.astype(np.int32), cage)
+    others = {o.name for o in bpy.data.objects} - {o.name for o in bpy.data.collections[bake.COLLECTION].all_objects}
+    bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
+    assert len(bpy.data.collections[bake.COLLECTION].objects) == 1
+    assert {o.name for o in bpy.data.objects} - set(others) == {f"00_{shape.name}", f"00_{shape.name}_cage"}
+
+
+def test_bake_errors(tmp_path, capsys):
+    assert main(["bake", "demo", "-k", "10", "-o", str(tmp_path / "x.txt")]) == 2
+    assert main(["bake", "demo", "-k", "10", "--frame", "3", "-o", str(tmp_path / "x.blend")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 2 and all(line.startswith("error: ") for line in err)
+    assert list(tmp_path.iterdir()) == []
