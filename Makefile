@@ -13,6 +13,10 @@ $(VENV)/.installed: requirements.txt
 	$(PY) -m pip install --quiet -r requirements.txt
 	touch $@
 
+# The main job on the embedded demo creature: out/demo.blend (the collage, playing) and out/demo.png.
+demo: $(VENV)/.installed
+	$(PY) -m animcollage bake demo -k auto -o out/demo.blend --render out/demo.png --frame 12
+
 test: $(VENV)/.installed
 	$(PY) -m pytest -q tests
 
