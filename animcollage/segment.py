@@ -9,7 +9,7 @@ Pipeline of :func:`segment`:
    patches that are not edge-connected are split, slivers folded into a neighbour.
 5. Beyond the paper: alternate per-patch, per-frame rigid fits (Kabsch) with reassignment of
    boundary triangles to the neighbouring patch whose motion explains them better, under a
-   Potts smoothness term, keeping every patch edge-connected.
+   boundary-length smoothness term, keeping every patch edge-connected.
 """
 
 from dataclasses import dataclass
@@ -20,13 +20,16 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from scipy.spatial.distance import pdist, squareform
+from sklearn.cluster import KMeans
 
 from .errors import InputError
 from .mesh import edge_length_graph, face_adjacency, face_components, unique_edges
 
-#: A rigid animation moves no pair of samples by more than this fraction of the diagonal (std over time).
+#: An animation whose sample distances vary (std over time) by at most this fraction of the
+#: diagonal is rigid: there is nothing to segment.
 RIGID_TOLERANCE = 1e-5
-FLOOR = 0.1
+#: Smallest local affinity scale, as a fraction of the mean relative stretch (see motion_affinity).
+SCALE_FLOOR = 0.1
 
 
 @dataclass
@@ -56,7 +59,8 @@ class Segmentation:
 
 # ----------------------------------------------------------------------------- sampling
 
-def sample_vertices(faces: np.ndarray, points: np.ndarray, n_samples: int, seed: int = 0) -> np.ndarray:
+def sample_vertices(faces: np.ndarray, points: np.ndarray, n_samples: int, seed: int = 0,
+                    graph: sp.csr_matrix = None) -> np.ndarray:
     """Geodesic farthest-point sampling of the vertices used by triangles.
 
     Parameters
@@ -69,12 +73,15 @@ def sample_vertices(faces: np.ndarray, points: np.ndarray, n_samples: int, seed:
     seed : int
         Picks the first sample; every next one is the vertex geodesically farthest from all
         chosen so far (each mesh component is reached, since its distance starts infinite).
+    graph : (V, V) sparse, optional
+        :func:`~animcollage.mesh.edge_length_graph` of ``faces`` and ``points``, if at hand.
 
     Returns
     -------
     (L,) int64 vertex indices, in the order they were chosen.
     """
-    graph = edge_length_graph(faces, points)
+    if graph is None:
+        graph = edge_length_graph(faces, points)
     used = np.zeros(len(points), bool)
     used[faces.ravel()] = True
     n = min(int(n_samples), int(used.sum()))
@@ -136,23 +143,23 @@ def _membership(faces: np.ndarray, face_labels: np.ndarray, n_vertices: int) -> 
     return m
 
 
-def _fit_terms(positions: np.ndarray, reference: int = 0):
-    """Per-vertex products the rigid fits of any patch are sums of.
+def _fit_terms(positions: np.ndarray, reference: int, frames: slice):
+    """Per-vertex products the rigid fits of any patch are sums of, for some frames.
 
     Returns
     -------
     x0 : (V, 3) reference positions
-    frames : (V, N*3) positions of every frame, frame-major
-    outer : (V, N*9) ``x0 x_frame^T`` of every frame, frame-major, row-major 3x3
+    moving : (V, F*3) positions in the F frames, frame-major
+    outer : (V, F*9) ``x0 x_frame^T`` of every frame, frame-major, row-major 3x3
     """
-    moving = positions.transpose(1, 0, 2)  # (V, N, 3)
+    moving = positions[frames].transpose(1, 0, 2)  # (V, F, 3)
     x0 = positions[reference]
     outer = np.einsum("vi,vfj->vfij", x0, moving)
     return x0, moving.reshape(len(x0), -1), outer.reshape(len(x0), -1)
 
 
 def _rigid_fits(terms, members: sp.csr_matrix):
-    """Best rigid motion (Kabsch, least squares) of every patch from the reference frame to every frame.
+    """Best rigid motion (Kabsch, least squares) of every patch from the reference frame to some frames.
 
     Parameters
     ----------
@@ -161,15 +168,15 @@ def _rigid_fits(terms, members: sp.csr_matrix):
 
     Returns
     -------
-    rotations : (k, N, 3, 3) float
+    rotations : (k, F, 3, 3) float
         ``x_frame ≈ rotations @ x_reference + translations``.
-    translations : (k, N, 3) float, scene units
+    translations : (k, F, 3) float, scene units
     """
-    x0, frames, outer = terms
-    n_frames = frames.shape[1] // 3
+    x0, moving, outer = terms
+    n_frames = moving.shape[1] // 3
     count = np.asarray(members.sum(axis=1)).ravel()[:, None]
     c0 = (members @ x0) / count  # (k, 3)
-    c = ((members @ frames) / count).reshape(-1, n_frames, 3)  # (k, N, 3)
+    c = ((members @ moving) / count).reshape(-1, n_frames, 3)  # (k, F, 3)
     h = ((members @ outer) / count).reshape(-1, n_frames, 3, 3)
     h -= c0[:, None, :, None] * c[:, :, None, :]  # cross-covariance of the centred points
     u, _, vt = np.linalg.svd(h)
@@ -181,19 +188,46 @@ def _rigid_fits(terms, members: sp.csr_matrix):
 
 
 def _vertex_costs(terms, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """(V, k) float: squared fit error of every vertex under every patch's motion, summed over frames.
+    """(V, k) float: squared fit error of every vertex under every patch's motion, summed over the frames.
 
-    Expands sum_f |R_f x0 + t_f - x_f|^2 into matrix products, so no (V, k, N) array is formed.
+    Expands sum_f |R_f x0 + t_f - x_f|^2 into matrix products, so no (V, k, F) array is formed.
     """
-    x0, frames, outer = terms
-    n_frames = frames.shape[1] // 3
+    x0, moving, outer = terms
+    n_frames = moving.shape[1] // 3
     k = len(rotations)
-    own = n_frames * np.einsum("vi,vi->v", x0, x0) + np.einsum("vi,vi->v", frames, frames)
+    own = n_frames * np.einsum("vi,vi->v", x0, x0) + np.einsum("vi,vi->v", moving, moving)
     cost = own[:, None] + np.einsum("kfi,kfi->k", translations, translations)[None, :]
     cost += 2 * x0 @ np.einsum("kfji,kfj->ki", rotations, translations).T
     cost -= 2 * outer @ rotations.transpose(0, 1, 3, 2).reshape(k, -1).T
-    cost -= 2 * frames @ translations.reshape(k, -1).T
+    cost -= 2 * moving @ translations.reshape(k, -1).T
     return np.maximum(cost, 0.0)
+
+
+class _Motion:
+    """An animation ready for rigid fits of patches: frames centred, fit products cached if small.
+
+    Centring each frame changes no rigid fit error (the translation absorbs it) and keeps the
+    expanded sums of :func:`_vertex_costs` accurate. Frames are handled in chunks whose
+    products hold at most ``CHUNK_VALUES`` numbers (64 MB), so memory is bounded whatever N is.
+    """
+
+    CHUNK_VALUES = 1 << 23
+
+    def __init__(self, positions: np.ndarray, reference: int = 0):
+        self.positions = positions - positions.mean(axis=1, keepdims=True)
+        self.reference = reference
+        n_frames, n_vertices, _ = positions.shape
+        step = max(1, self.CHUNK_VALUES // (12 * n_vertices))
+        self.chunks = [slice(i, i + step) for i in range(0, n_frames, step)]
+        self._cache = _fit_terms(self.positions, reference, self.chunks[0]) if len(self.chunks) == 1 else None
+
+    def vertex_costs(self, members: sp.csr_matrix) -> np.ndarray:
+        """(V, k) float: squared error of every vertex under every patch's best rigid motion, summed over frames."""
+        cost = 0.0
+        for chunk in self.chunks:
+            terms = self._cache or _fit_terms(self.positions, self.reference, chunk)
+            cost = cost + _vertex_costs(terms, *_rigid_fits(terms, members))
+        return cost
 
 
 def rigid_residual(anim, face_labels: np.ndarray) -> float:
@@ -210,17 +244,13 @@ def rigid_residual(anim, face_labels: np.ndarray) -> float:
 
     Returns
     -------
-    float, dimensionless (0 for a perfectly rigid segmentation)
+    float, dimensionless: 0 for a perfectly rigid segmentation (up to about 1e-8, as the fit
+    errors come from expanded float64 sums, see :func:`_vertex_costs`)
     """
-    labels = np.asarray(face_labels)
-    members = _membership(anim.faces, labels, anim.n_vertices)
-    rot, trans = _rigid_fits(_fit_terms(anim.positions), members)
-    members = members.tocoo()
-    patch, vertex = members.row, members.col
-    x0 = anim.positions[0, vertex]  # (P, 3)
-    fitted = np.einsum("pfij,pj->pfi", rot[patch], x0) + trans[patch]  # (P, N, 3)
-    err = fitted - anim.positions[:, vertex].transpose(1, 0, 2)
-    return float(np.sqrt(np.mean(np.einsum("pfi,pfi->pf", err, err))) / anim.diagonal(0))
+    members = _membership(anim.faces, np.asarray(face_labels), anim.n_vertices)
+    cost = _Motion(anim.positions).vertex_costs(members)
+    pairs = members.tocoo()
+    return float(np.sqrt(cost[pairs.col, pairs.row].sum() / (anim.n_frames * pairs.nnz)) / anim.diagonal(0))
 
 
 def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int = 7) -> np.ndarray:
@@ -230,7 +260,7 @@ def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int = 7) -> n
     sigma_ij over frames) the exact form used is
 
         r_ij   = sigma_ij / mu_ij                       (relative stretch, dimensionless)
-        rho_i  = max(r of sample i to its ``neighbours``-th most similar sample, 0.01 * mean(r))
+        rho_i  = max(r of sample i to its ``neighbours``-th most similar sample, SCALE_FLOOR * mean(r))
         a_ij   = exp(-r_ij^2 / (rho_i * rho_j))
 
     Why: Eq. (1) of the paper, a_ij = exp(-sigma_ij / rho^2), leaves rho loose and mixes units.
@@ -256,7 +286,7 @@ def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int = 7) -> n
     r = squareform(std / np.maximum(mean, 1e-300))
     n = len(r)
     kth = np.partition(r, min(neighbours, n - 1), axis=1)[:, min(neighbours, n - 1)]  # column 0 is self
-    rho = np.maximum(kth, FLOOR * r.sum() / max(n * (n - 1), 1))
+    rho = np.maximum(kth, SCALE_FLOOR * r.sum() / max(n * (n - 1), 1))
     r *= r
     r /= rho[:, None]
     r /= rho[None, :]
@@ -296,22 +326,23 @@ def spectral_clusters(affinity: np.ndarray, k, seed: int = 0, max_k: int = 40):
     a *= inv[None, :]
     n = len(a)
     auto = k == "auto"
-    m = min(max_k + 1, n - 1) if auto else int(k)
+    m = min(max_k + 1, n) if auto else int(k)
     v0 = rng.uniform(-1, 1, n)
-    try:
-        if m >= n - 1:
-            raise ArpackNoConvergence("too many eigenvectors for ARPACK", [], [])
-        vals, vecs = eigsh(a, k=m, which="LA", v0=v0)
-    except ArpackNoConvergence:  # nearly repeated eigenvalues (well separated clusters): dense solver
+    vals = None
+    if m < n - 1:
+        try:
+            vals, vecs = eigsh(a, k=m, which="LA", v0=v0)
+        except ArpackNoConvergence:  # nearly repeated eigenvalues (very well separated clusters)
+            pass
+    if vals is None:
         vals, vecs = scipy.linalg.eigh(a, subset_by_index=[n - m, n - 1])
-    order = np.argsort(vals)[::-1][:m]
+    order = np.argsort(vals)[::-1]
     vals, vecs = vals[order], vecs[:, order]
     if auto:
-        k = int(np.argmax(vals[1:-1] - vals[2:])) + 2  # gap after the k-th eigenvalue, k >= 2
+        gaps = vals[1:-1] - vals[2:]  # gaps[i]: drop after eigenvalue i + 2
+        k = int(np.argmax(gaps)) + 2 if len(gaps) else min(2, n)
     y = vecs[:, :k]
     y /= np.maximum(np.linalg.norm(y, axis=1, keepdims=True), 1e-300)
-    from sklearn.cluster import KMeans
-
     km = KMeans(n_clusters=k, n_init=4, random_state=int(rng.integers(2**31))).fit(y)
     return km.labels_, k
 
@@ -319,7 +350,7 @@ def spectral_clusters(affinity: np.ndarray, k, seed: int = 0, max_k: int = 40):
 # ----------------------------------------------------------------------------- triangles to patches
 
 def faces_from_samples(faces: np.ndarray, points: np.ndarray, samples: np.ndarray,
-                       sample_labels: np.ndarray) -> np.ndarray:
+                       sample_labels: np.ndarray, graph: sp.csr_matrix = None) -> np.ndarray:
     """Label every triangle with the cluster of its geodesically nearest samples.
 
     Multi-source Dijkstra over the edge graph of ``points`` gives each vertex its nearest
@@ -332,16 +363,19 @@ def faces_from_samples(faces: np.ndarray, points: np.ndarray, samples: np.ndarra
     points : (V, 3) float, the reference pose
     samples : (L,) int
     sample_labels : (L,) int
+    graph : (V, V) sparse, optional
+        :func:`~animcollage.mesh.edge_length_graph` of ``faces`` and ``points``, if at hand.
 
     Returns
     -------
     (T,) int64 labels
     """
-    graph = edge_length_graph(faces, points)
+    if graph is None:
+        graph = edge_length_graph(faces, points)
     dist, _, source = dijkstra(graph, indices=samples, min_only=True, return_predecessors=True)
     label_of = np.zeros(len(points), np.int64)
     label_of[samples] = sample_labels
-    corner = label_of[np.maximum(source, 0)][faces]  # every used vertex is reached from its component's samples
+    corner = label_of[np.maximum(source, 0)][faces]  # a component without samples gets label 0; _connect splits it off
     nearest = corner[np.arange(len(faces)), np.argmin(dist[faces], axis=1)]
     return np.where(corner[:, 0] == corner[:, 1], corner[:, 0],
                     np.where(corner[:, 2] == corner[:, 1], corner[:, 1],
@@ -512,19 +546,16 @@ def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: 
     -------
     (T,) int64 labels 0..k'-1 (k' <= k: a patch is never emptied, nor a new one created)
     """
-    points = anim.positions[reference_frame]
     if graph is None:
-        graph = _face_graph(anim.faces, points)
+        graph = _face_graph(anim.faces, anim.positions[reference_frame])
     labels = np.asarray(face_labels, np.int64).copy()
-    centred = anim.positions - anim.positions.mean(axis=1, keepdims=True)  # same fits, smaller numbers
-    terms = _fit_terms(centred, reference_frame)
+    motion = _Motion(anim.positions, reference_frame)
     neighbours, weights = _neighbour_table(graph)
-    edges, _ = unique_edges(anim.faces)
-    mean_edge = np.linalg.norm(points[edges[:, 0]] - points[edges[:, 1]], axis=1).mean()
+    mean_edge = graph.data.mean() if graph.nnz else 1.0  # mean length of the edges between triangles
     priority = np.random.default_rng(seed).permutation(len(labels))
     for _ in range(n_iter):
         members = _membership(anim.faces, labels, anim.n_vertices)
-        cost = _vertex_costs(terms, *_rigid_fits(terms, members))[anim.faces].sum(axis=1)  # (T, k)
+        cost = motion.vertex_costs(members)[anim.faces].sum(axis=1)  # (T, k)
         penalty = smoothness * cost[np.arange(len(labels)), labels].mean() / max(mean_edge, 1e-300)
         if _relabel_boundary(neighbours, weights, labels, cost, penalty, priority) == 0:
             break
@@ -606,7 +637,8 @@ def segment(anim, k="auto", n_samples: int = 1500, seed: int = 0, reference_fram
     if int(n_samples) < 2:
         raise InputError(f"need at least 2 samples, got {n_samples}")
     points = anim.positions[reference_frame]
-    samples = sample_vertices(anim.faces, points, n_samples, seed)
+    edge_graph = edge_length_graph(anim.faces, points)
+    samples = sample_vertices(anim.faces, points, n_samples, seed, edge_graph)
     if requested is not None and requested > len(samples):
         raise InputError(f"k={requested} is more than the {len(samples)} sample vertices "
                          f"(use a smaller k or more --samples)")
@@ -617,7 +649,7 @@ def segment(anim, k="auto", n_samples: int = 1500, seed: int = 0, reference_fram
     sample_labels, k_used = spectral_clusters(motion_affinity(mean, std, neighbours),
                                               "auto" if requested is None else requested, seed, max_k)
     graph = _face_graph(anim.faces, points)
-    labels = faces_from_samples(anim.faces, points, samples, sample_labels)
+    labels = faces_from_samples(anim.faces, points, samples, sample_labels, edge_graph)
     labels = _connect(anim.faces, graph, labels, min_faces=min_patch * anim.n_faces / k_used)
     if refine:
         labels = refine_patches(anim, labels, n_iter, smoothness, reference_frame, seed, graph)
