@@ -2,13 +2,25 @@
 
 Patterns are evaluated in the shape's own library coordinates, stored on each part's mesh as
 the point attribute ``shape_co``, so they stick to the surface while MeshDeform moves it.
-The pattern names and their meaning are those of ``animcollage.library.PATTERNS``.
+The pattern names and their meaning are those of ``animcollage.library.PATTERNS``, the extent
+of their marks that of ``animcollage.pov.PATTERN_MARK``, so Cycles and POV-Ray agree. Each
+Blender material keeps its library material as JSON in the custom property ``animcollage_material``
+(read back by :func:`library_material_of`, e.g. for the POV-Ray export).
 """
+
+import dataclasses
+import json
+import math
 
 import bpy
 import numpy as np
 
+from ._core import animcollage
+
 ATTRIBUTE = "shape_co"
+PROPERTY = "animcollage_material"
+SHARP_ANGLE = math.radians(40)
+"""Edges whose faces meet at a sharper angle than this shade sharp (gear teeth, nut edges); the rest smooth."""
 
 
 def _pattern_mask(nodes, links, pattern, scale, coords):
@@ -25,19 +37,19 @@ def _pattern_mask(nodes, links, pattern, scale, coords):
                 links.new(value, socket)
         return node.outputs[0]
 
+    mark = animcollage.pov.PATTERN_MARK[pattern]
     xyz = nodes.new("ShaderNodeSeparateXYZ")
     links.new(coords, xyz.inputs[0])
-    if pattern in ("seeds", "speckles"):
+    if pattern in ("seeds", "speckles"):  # dots: distance to the nearest random cell point
         cells = nodes.new("ShaderNodeTexVoronoi")
         cells.inputs["Scale"].default_value = scale
         links.new(coords, cells.inputs["Vector"])
-        return math('LESS_THAN', cells.outputs["Distance"], 0.12 if pattern == "seeds" else 0.3)
+        return math('LESS_THAN', cells.outputs["Distance"], mark)
     if pattern == "rings":
-        return math('LESS_THAN', math('FRACT', math('MULTIPLY', xyz.outputs["Z"], scale)), 0.5)
+        return math('LESS_THAN', math('FRACT', math('MULTIPLY', xyz.outputs["Z"], scale)), mark)
     # stripes and staves run around the z axis: the azimuth in turns, times the count
     turns = math('DIVIDE', math('ARCTAN2', xyz.outputs["Y"], xyz.outputs["X"]), 2 * np.pi)
-    phase = math('FRACT', math('MULTIPLY', turns, scale))
-    return math('LESS_THAN', phase, 0.5 if pattern == "stripes" else 0.06)
+    return math('LESS_THAN', math('FRACT', math('MULTIPLY', turns, scale)), mark)
 
 
 def library_material(name, material):
@@ -47,13 +59,14 @@ def library_material(name, material):
     if existing is not None:
         return existing
     mat = bpy.data.materials.new(full)
-    mat.use_nodes = True
+    mat[PROPERTY] = json.dumps(dataclasses.asdict(material))
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
     bsdf = nodes.get("Principled BSDF")
     bsdf.inputs["Roughness"].default_value = material.roughness
     bsdf.inputs["Metallic"].default_value = material.metallic
     base = (*material.base_color, 1.0)
     mat.diffuse_color = base  # solid-mode viewport colour
+    mat.roughness, mat.metallic = material.roughness, material.metallic
     if material.pattern is None:
         bsdf.inputs["Base Color"].default_value = base
         return mat
@@ -69,8 +82,26 @@ def library_material(name, material):
     return mat
 
 
+def library_material_of(mat):
+    """The :class:`~animcollage.library.Material` behind a Blender material.
+
+    That of :func:`library_material` when ``mat`` is one; otherwise a plain surface from the
+    material's viewport colour, roughness and metallic; a light grey for None.
+    """
+    if mat is None:
+        return animcollage.library.Material((0.8, 0.8, 0.8), 0.5)
+    if PROPERTY in mat:
+        fields = json.loads(mat[PROPERTY])
+        return animcollage.library.Material(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
+    return animcollage.library.Material(tuple(mat.diffuse_color[:3]), mat.roughness, mat.metallic)
+
+
 def assign(obj, name, material, shape_coordinates):
-    """Give ``obj`` the library material of shape ``name`` and its (V, 3) library coordinates as ``shape_co``."""
+    """Give ``obj`` the library material of shape ``name`` and its (V, 3) library coordinates as ``shape_co``.
+
+    The mesh shades smooth except across edges sharper than :data:`SHARP_ANGLE`.
+    """
+    obj.data.set_sharp_from_angle(angle=SHARP_ANGLE)
     attribute = obj.data.attributes.new(ATTRIBUTE, 'FLOAT_VECTOR', 'POINT')
     attribute.data.foreach_set("vector", np.asarray(shape_coordinates, np.float32).ravel())
     obj.data.materials.append(library_material(name, material))
