@@ -5,7 +5,7 @@ consistently oriented and of positive volume in every frame (goal: all), how man
 points and fan centres fall outside the surface, and how the cells' volumes add up to the
 horse's. ``--compare`` also measures the design alternative, the inner Voronoi pole depth.
 
-    .venv/bin/python bench/cells.py [--k 35] [--stand-in] [--compare]
+    .venv/bin/python bench/cells.py [--k 35] [--compare]
 """
 
 import argparse
@@ -20,6 +20,7 @@ from scipy.spatial import Delaunay
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from animcollage.segment import segment  # noqa: E402
 from animcollage import mesh  # noqa: E402
 from animcollage.cells import build_cells  # noqa: E402
 from animcollage.io import load_animation  # noqa: E402
@@ -93,30 +94,17 @@ def voronoi_pole_depth(points, normals):
     return np.where(pole >= 0, -np.einsum("ij,ij->i", d[pole], normals[owner[pole]]), 0.0)
 
 
-def segmentation(anim, k, stand_in):
-    if not stand_in:
-        from animcollage.segment import segment
-
-        return segment(anim, k).face_labels, "segment.segment"
-    from sklearn.cluster import KMeans
-
-    centroids = anim.positions[0][anim.faces].mean(axis=1)
-    labels = KMeans(k, n_init=1, random_state=0).fit_predict(centroids)
-    return mesh.face_components(anim.faces, labels), "stand-in (k-means on frame-0 centroids, split)"
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--k", type=int, default=35)
-    ap.add_argument("--stand-in", action="store_true", help="k-means stand-in instead of segment.segment")
     ap.add_argument("--compare", action="store_true", help="also measure the inner Voronoi pole depth")
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
 
     anim = load_animation(ROOT.parent / "shared" / "data" / "horse-gallop")
     t = time.perf_counter()
-    labels, how = segmentation(anim, args.k, args.stand_in)
-    print(f"segmentation: {how}, k={args.k} -> {len(np.unique(labels))} patches ({time.perf_counter() - t:.1f} s)")
+    labels = segment(anim, args.k).face_labels
+    print(f"segmentation: segment.segment, k={args.k} -> {len(np.unique(labels))} patches ({time.perf_counter() - t:.1f} s)")
 
     stage, skel = [], []
     for _ in range(args.repeats):

@@ -1,6 +1,6 @@
 """Benchmark of offset cages and mean value coordinates (issue 6) on the horse's cells.
 
-Prints, per horse cell at frame 0 (k patches from segment.segment, or a k-means stand-in):
+Prints, per horse cell at frame 0 (k patches from segment.segment):
 the time of ``offset_cage``, the cage's vertex count and how far it stands from the cell
 (exact distance from each cage vertex to the nearest cell triangle, relative to the radius);
 then the time of mean value coordinates for the two uses in the pipeline: the cage's
@@ -8,7 +8,7 @@ vertices w.r.t. the cell, and 2000 shape points inside a cage of about 500 verti
 the cage, with their linear-precision error. Times are CPU seconds (the machine is shared)
 and wall seconds.
 
-    .venv/bin/python bench/mvc.py [--k 35] [--offset 0.1] [--resolution 64] [--stand-in]
+    .venv/bin/python bench/mvc.py [--k 35] [--offset 0.1] [--resolution 64]
 """
 
 import argparse
@@ -21,6 +21,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from animcollage.segment import segment  # noqa: E402
 from animcollage import mesh  # noqa: E402
 from animcollage.cage import offset_cage  # noqa: E402
 from animcollage.cells import build_cells  # noqa: E402
@@ -53,31 +54,18 @@ def point_triangle_distance(p, tri):
     return best.min(axis=1)
 
 
-def segmentation(anim, k, stand_in):
-    if not stand_in:
-        from animcollage.segment import segment
-
-        return segment(anim, k).face_labels, "segment.segment"
-    from sklearn.cluster import KMeans
-
-    centroids = anim.positions[0][anim.faces].mean(axis=1)
-    labels = KMeans(k, n_init=1, random_state=0).fit_predict(centroids)
-    return mesh.face_components(anim.faces, labels), "stand-in (k-means on frame-0 centroids, split)"
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--k", type=int, default=35)
     ap.add_argument("--offset", type=float, default=0.1, help="offset radius as a fraction of each cell's size")
     ap.add_argument("--resolution", type=int, default=64)
     ap.add_argument("--max-vertices", type=int, default=500)
-    ap.add_argument("--stand-in", action="store_true", help="k-means stand-in instead of segment.segment")
     args = ap.parse_args()
 
     anim = load_animation(ROOT.parent / "shared" / "data" / "horse-gallop")
-    labels, how = segmentation(anim, args.k, args.stand_in)
+    labels = segment(anim, args.k).face_labels
     cells = build_cells(anim, labels)
-    print(f"horse-gallop: {how}, k={args.k} -> {len(cells)} cells; offset {args.offset} x cell size, "
+    print(f"horse-gallop: segment.segment, k={args.k} -> {len(cells)} cells; offset {args.offset} x cell size, "
           f"resolution {args.resolution}, max_vertices {args.max_vertices}")
     print(f"{'cell':>4} {'tris':>5} {'cage V':>6} {'cage s':>7} {'d/r min':>7} {'med':>5} {'max':>5} "
           f"{'mvc s':>6} {'err/size':>8}")
