@@ -26,20 +26,6 @@ from animcollage.library import builtin_shapes  # noqa: E402
 from animcollage.metrics import coverage_precision  # noqa: E402
 
 
-def evaluated(obj, depsgraph):
-    """(vertices (n,3) world space, triangles (m,3)) of an object's evaluated mesh."""
-    ev = obj.evaluated_get(depsgraph)
-    mesh = ev.to_mesh()
-    co = np.empty(3 * len(mesh.vertices), np.float32)
-    mesh.vertices.foreach_get("co", co)
-    mesh.calc_loop_triangles()
-    tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    matrix = np.array(ev.matrix_world)
-    ev.to_mesh_clear()
-    return co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3], tris.reshape(-1, 3)
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--input", default=str(ROOT.parent / "shared" / "data" / "horse-gallop"))
@@ -65,6 +51,7 @@ def main():
         import bpy
 
         from operators import bake
+        from operators.scene_io import evaluated_mesh
 
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()
@@ -77,8 +64,8 @@ def main():
         for f in frames:
             scene.frame_set(f + 1)
             dg = bpy.context.evaluated_depsgraph_get()
-            v, t = evaluated(source, dg)
-            blender.append(coverage_precision(v, t, [evaluated(o, dg) for o in parts]))
+            v, t = evaluated_mesh(source, dg)
+            blender.append(coverage_precision(v, t, [evaluated_mesh(o, dg) for o in parts]))
         start = time.perf_counter()
         for f in range(1, anim.n_frames + 1):
             scene.frame_set(f)

@@ -25,6 +25,30 @@ def _depsgraph(context_or_scene, obj):
     return context_or_scene.scene, context_or_scene.evaluated_depsgraph_get()
 
 
+def evaluated_mesh(obj, depsgraph):
+    """The evaluated surface of a mesh object now, in world space.
+
+    Returns
+    -------
+    vertices : (V, 3) float
+        Scene units, world space.
+    triangles : (T, 3) int
+        The loop triangles.
+    """
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        co = np.empty(3 * len(mesh.vertices), np.float32)
+        mesh.vertices.foreach_get("co", co)
+        mesh.calc_loop_triangles()
+        tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
+        mesh.loop_triangles.foreach_get("vertices", tris)
+        matrix = np.array(evaluated.matrix_world, dtype=np.float64)
+    finally:
+        evaluated.to_mesh_clear()
+    return co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3], tris.reshape(-1, 3)
+
+
 def read_object_animation(context_or_scene, obj, frame_start=None, frame_end=None):
     """The evaluated geometry of a mesh object over a frame range, in world space.
 

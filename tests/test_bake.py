@@ -8,21 +8,11 @@ import pytest
 
 from animcollage.cli import main
 from animcollage.metrics import coverage_precision
-from operators import bake
+from operators import bake, scene_io
 
 
 def evaluated(obj):
-    """(vertices (n,3) world space, triangles (m,3)) of an object's evaluated mesh at the current frame."""
-    ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    mesh = ev.to_mesh()
-    co = np.empty(3 * len(mesh.vertices), np.float32)
-    mesh.vertices.foreach_get("co", co)
-    mesh.calc_loop_triangles()
-    tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    matrix = np.array(ev.matrix_world)
-    ev.to_mesh_clear()
-    return co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3], tris.reshape(-1, 3)
+    return scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())
 
 
 @pytest.fixture(scope="module")
