@@ -111,6 +111,13 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     return root
 
 
+def save_blend(path, copy: bool = False):
+    """Save the open file as ``path`` atomically (``copy``: keep the open file's own path)."""
+    with animcollage.io.atomic_output(path) as tmp:
+        tmp.unlink()  # Blender would keep an existing file as a .blend1 backup
+        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), check_existing=False, copy=copy, compress=True)
+
+
 Y_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], float)
 """Turns Y-up data (OBJ files, the horse, the demo creature) Z-up, as Blender's OBJ importer does."""
 
@@ -152,8 +159,7 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     corners = anim.bounds() @ matrix[:3, :3].T
     render.ensure_camera_and_lights(scene, np.stack([corners.min(axis=0), corners.max(axis=0)]))
     scene.frame_set(render_frame)
-    with animcollage.io.atomic_output(path) as tmp:
-        bpy.ops.wm.save_as_mainfile(filepath=str(tmp), check_existing=False, compress=True)
+    save_blend(path)
     if render_png is not None:
         with animcollage.io.atomic_output(render_png) as tmp:
             render.render_still(scene, tmp, render_frame)

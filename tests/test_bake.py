@@ -22,6 +22,7 @@ def baked(tmp_path_factory):
     code = main(["bake", "demo", "-k", "10", "--samples", "400", "-o", str(out),
                  "--timings", str(folder / "t.json")])
     assert code == 0
+    assert sorted(p.name for p in folder.iterdir()) == ["demo.blend", "t.json"]  # no temporary or backup files
     return out, json.loads((folder / "t.json").read_text())
 
 

@@ -1,0 +1,29 @@
+"""Batch bakes without the user interface (operators/batch.py).
+
+One object of a .blend:
+
+    blender -b scene.blend --python animcollage_batch.py -- --object Horse -k 35 -o horse-collage.blend
+    python animcollage_batch.py --blend scene.blend --object Horse -k 35 -o horse-collage.blend   (bpy module)
+
+A JSON job list of inputs × styles, with a progress line per job and a summary:
+
+    blender -b --python animcollage_batch.py -- --jobs jobs.json
+
+    {"output": "out/batch",
+     "inputs": [{"blend": "horse.blend", "object": "Horse"}, {"path": "gallop-frames/"}],
+     "styles": [{"name": "fruit", "k": 35, "shapes": "fruit", "render": true},
+                {"name": "steel", "k": 17, "shapes": "industrial", "offset": 0.05}]}
+
+Exit code 0, or 2 on bad input or when any job failed (the others still run).
+"""
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from operators.batch import main  # noqa: E402
+
+code = main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+if code:
+    sys.exit(code)

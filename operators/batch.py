@@ -1,0 +1,173 @@
+"""Headless batch bakes: one object of a .blend, or a JSON job list of inputs × styles.
+
+Run through ``animcollage_batch.py`` (see its docstring for the command lines). A job is an
+input (an object in a .blend, or an animation file or folder the core reads) and a style (the
+pipeline's options); each job writes ``<output>/<input>-<style>.blend`` (and a PNG when the style
+asks to render). A failing job is reported with one ``error:`` line and the others still run.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import bpy
+
+from . import bake, render, scene_io
+from ._core import animcollage
+
+STYLE_KEYS = {"name", "k", "shapes", "shapes_dir", "offset", "samples", "seed", "precision", "render_frame"}
+
+
+def _shapes(style):
+    library = animcollage.library
+    return library.select_shapes(library.library_shapes(style.get("shapes_dir")), style.get("shapes"))
+
+
+def _k(value):
+    return value if value == "auto" else int(value)
+
+
+def bake_job(source, style, output, render_png=None):
+    """Run the pipeline for one input and one style and write the .blend ``output``.
+
+    Parameters
+    ----------
+    source : dict
+        ``{"blend": FILE, "object": NAME}`` for a mesh object of a .blend (shape keys, caches,
+        armatures: whatever it plays), or ``{"path": INPUT, "base": MESH.obj}`` for an animation the
+        core reads (OBJ folder, .npz, .pc2/.mdd with base; Y-up).
+    style : dict
+        ``k`` (int or "auto"), optional ``shapes``, ``shapes_dir``, ``offset``, ``samples``, ``seed``,
+        ``precision``, ``render_frame``.
+    output : Path
+        The .blend to write; with ``render_png`` also a still of ``render_frame`` (default 1).
+
+    Returns
+    -------
+    dict
+        Seconds per stage (``segment``, ``cells``, ``fit``, ``animate``, ``bake``) and ``parts``.
+
+    A .blend input is opened, the collage is added beside the object (which is not changed) and
+    the result is saved as ``output``; the input file is never written.
+    """
+    unknown = set(style) - STYLE_KEYS
+    if unknown:
+        raise animcollage.InputError(f"style {style.get('name', '?')!r}: unknown option(s) {', '.join(sorted(unknown))}")
+    if "k" not in style:
+        raise animcollage.InputError(f"style {style.get('name', '?')!r}: needs k")
+    shapes = _shapes(style)
+    options = dict(offset=style.get("offset"), n_samples=int(style.get("samples", 1500)), seed=int(style.get("seed", 0)))
+    precision = int(style.get("precision", bake.DEFAULT_PRECISION))
+    frame = int(style.get("render_frame", 1))
+    if "blend" in source:
+        blend = Path(source["blend"])
+        if not blend.is_file():
+            raise animcollage.InputError(f"{blend}: no such .blend file")
+        bpy.ops.wm.open_mainfile(filepath=str(blend))
+        obj = bpy.data.objects.get(source.get("object", ""))
+        if obj is None:
+            raise animcollage.InputError(f"{blend}: no object named {source.get('object')!r}")
+        scene = bpy.context.scene
+        anim = scene_io.read_object_animation(scene, obj)
+        collage = animcollage.collage.make_collage(anim, _k(style["k"]), shapes, **options)
+        start = time.perf_counter()
+        bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=precision)
+        render.ensure_camera_and_lights(scene, anim.bounds())
+        scene.frame_set(frame)
+        bake.save_blend(output, copy=True)
+        if render_png is not None:
+            with animcollage.io.atomic_output(render_png) as tmp:
+                render.render_still(scene, tmp, frame)
+    else:
+        anim = animcollage.io.load_animation(source["path"], base=source.get("base"))
+        collage = animcollage.collage.make_collage(anim, _k(style["k"]), shapes, **options)
+        start = time.perf_counter()
+        bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, output, precision=precision,
+                           render_png=render_png, render_frame=frame)
+    return dict(collage.timings, bake=time.perf_counter() - start, parts=len(collage.parts))
+
+
+def _name(source):
+    return source.get("object") or Path(source["path"]).stem
+
+
+def run_jobs(jobs_path, log=print):
+    """Run every input × style of a JSON job list; returns the number of failed jobs.
+
+    The file holds ``{"output": FOLDER, "inputs": [source, …], "styles": [style, …]}`` (see
+    :func:`bake_job`; each style has a ``name``, and ``"render": true`` to also write a PNG).
+    Relative paths are taken from the job file's folder. Prints one progress line per job and
+    a summary.
+    """
+    jobs_path = Path(jobs_path)
+    try:
+        spec = json.loads(jobs_path.read_text())
+        inputs, styles = spec["inputs"], spec["styles"]
+        output = jobs_path.parent / spec.get("output", "out")
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise animcollage.InputError(f"{jobs_path}: not a job list ({e})") from None
+    if not inputs or not styles:
+        raise animcollage.InputError(f"{jobs_path}: needs at least one input and one style")
+    for source in inputs:
+        for key in ("blend", "path", "base"):
+            if key in source:
+                source[key] = str(jobs_path.parent / source[key])
+    jobs = [(source, style) for source in inputs for style in styles]
+    failed = 0
+    for i, (source, style) in enumerate(jobs, 1):
+        style = dict(style)
+        name = f"{_name(source)}-{style.pop('name', f'style{i}')}"
+        png = output / f"{name}.png" if style.pop("render", False) else None
+        start = time.perf_counter()
+        try:
+            result = bake_job(source, style, output / f"{name}.blend", png)
+            log(f"[{i}/{len(jobs)}] {name}: ok, {result['parts']} parts in {time.perf_counter() - start:.1f} s "
+                f"-> {output / (name + '.blend')}")
+        except animcollage.InputError as e:
+            failed += 1
+            log(f"[{i}/{len(jobs)}] {name}: error: {e}")
+        except Exception as e:  # a bug in one job must not stop the others; the summary counts it
+            failed += 1
+            log(f"[{i}/{len(jobs)}] {name}: error: internal failure ({type(e).__name__}: {e})")
+    log(f"batch: {len(jobs) - failed} of {len(jobs)} jobs done, {failed} failed")
+    return failed
+
+
+def main(argv):
+    """Command line of ``animcollage_batch.py``; returns the exit code (0, or 2 on bad input / a failed job)."""
+    import sys
+
+    parser = argparse.ArgumentParser(prog="animcollage_batch.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", help="JSON job list (inputs × styles)")
+    parser.add_argument("--blend", help="the .blend holding the object (default: the file Blender opened)")
+    parser.add_argument("--object", help="name of the animated mesh object to bake")
+    parser.add_argument("-k", default="auto", help="patch count or 'auto' (default auto)")
+    parser.add_argument("--shapes", help="comma-separated shape names or tags")
+    parser.add_argument("--shapes-dir", help="folder of user shapes (*.obj)")
+    parser.add_argument("--offset", type=float, help="cage offset radius, scene units")
+    parser.add_argument("--samples", type=int, default=1500)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--precision", type=int, default=bake.DEFAULT_PRECISION)
+    parser.add_argument("-o", "--output", help="the .blend to write (never the input file)")
+    parser.add_argument("--render", help="also render a still to this PNG")
+    parser.add_argument("--frame", type=int, default=1, help="frame to render (default 1)")
+    args = parser.parse_args(argv)
+    try:
+        if args.jobs:
+            return 2 if run_jobs(args.jobs) else 0
+        blend = args.blend or bpy.data.filepath
+        if not (args.object and args.output and blend):
+            raise animcollage.InputError("give --jobs FILE, or --object NAME and -o OUT.blend with a .blend "
+                                         "(opened by Blender or --blend FILE)")
+        if Path(args.output).resolve() == Path(blend).resolve():
+            raise animcollage.InputError(f"{args.output}: would overwrite the input .blend; choose another output")
+        style = {"k": args.k, "shapes": args.shapes, "shapes_dir": args.shapes_dir, "offset": args.offset,
+                 "samples": args.samples, "seed": args.seed, "precision": args.precision, "render_frame": args.frame}
+        result = bake_job({"blend": blend, "object": args.object}, style, Path(args.output), args.render)
+        print(f"{result['parts']} parts; " + ", ".join(f"{k} {v:.2f} s" for k, v in result.items() if k != "parts")
+              + f" -> {args.output}")
+        return 0
+    except animcollage.InputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2

@@ -1,0 +1,83 @@
+"""Headless batch bakes: an object of a .blend, and a JSON job list where one job fails."""
+
+import hashlib
+import json
+
+import bpy
+import numpy as np
+import pytest
+
+from animcollage.creature import make_creature
+from animcollage.io import write_npz
+from animcollage.metrics import coverage_precision
+from operators import bake, batch, scene_io
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    """A .blend with a shape-keyed creature 'Critter' (Z-up scene data) and the same animation as .npz."""
+    folder = tmp_path_factory.mktemp("batch")
+    anim = make_creature(n_frames=12).animation
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene_io.animation_to_object(anim, scene.collection, "Critter")
+    scene.frame_start, scene.frame_end = 1, 12
+    bpy.ops.wm.save_as_mainfile(filepath=str(folder / "critter.blend"))
+    write_npz(folder / "critter.npz", anim)
+    return folder
+
+
+def digest(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def test_object_of_a_blend_is_baked_beside_it(inputs, capsys):
+    blend, out = inputs / "critter.blend", inputs / "one.blend"
+    before = digest(blend)
+    assert batch.main(["--blend", str(blend), "--object", "Critter", "-k", "8", "--samples", "300",
+                       "-o", str(out)]) == 0
+    assert "parts" in capsys.readouterr().out and digest(blend) == before
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    parts = bpy.data.collections[bake.COLLECTION].objects
+    assert len(parts) >= 8 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
+    source = bpy.data.objects["Critter"]
+    assert not source.modifiers and len(source.data.shape_keys.key_blocks) == 13  # untouched
+    scene = bpy.context.scene
+    scene.frame_set(6)
+    dg = bpy.context.evaluated_depsgraph_get()
+    coverage, precision = coverage_precision(*scene_io.evaluated_mesh(source, dg),
+                                             [scene_io.evaluated_mesh(p, dg) for p in parts], resolution=64)
+    assert coverage > 0.7 and precision > 0.6, (coverage, precision)  # in the scene's own (Z-up) space
+
+
+def test_output_must_not_be_the_input(inputs, capsys):
+    blend = inputs / "critter.blend"
+    before = digest(blend)
+    assert batch.main(["--blend", str(blend), "--object", "Critter", "-o", str(blend)]) == 2
+    assert capsys.readouterr().err.startswith("error: ") and digest(blend) == before
+
+
+def test_job_list_runs_every_job_and_reports_failures(inputs):
+    jobs = inputs / "jobs.json"
+    jobs.write_text(json.dumps({
+        "output": "results",
+        "inputs": [{"blend": "critter.blend", "object": "Critter"}, {"path": "critter.npz"},
+                   {"blend": "critter.blend", "object": "Nobody"}],
+        "styles": [{"name": "fruit", "k": 8, "shapes": "fruit", "samples": 300},
+                   {"name": "broken", "k": 8, "shapes": "no-such-tag"}],
+    }))
+    lines = []
+    assert batch.run_jobs(jobs, log=lines.append) == 4
+    assert len(lines) == 7 and lines[-1] == "batch: 2 of 6 jobs done, 4 failed"
+    assert lines[0].startswith("[1/6] Critter-fruit: ok") and lines[2].startswith("[3/6] critter-fruit: ok")
+    assert "Nobody" in lines[4] and "no-such-tag" in lines[1]
+    written = sorted(p.name for p in (inputs / "results").iterdir())
+    assert written == ["Critter-fruit.blend", "critter-fruit.blend"]
+
+
+def test_bad_job_list_is_one_error(inputs, capsys):
+    bad = inputs / "bad.json"
+    bad.write_text("{not json")
+    assert batch.main(["--jobs", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "bad.json" in err and err.count("\n") == 1
