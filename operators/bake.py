@@ -21,31 +21,106 @@ DEFAULT_PRECISION = 4
 642-vertex cage: 4: 0.23 s, 5: 9.2 s, 6: 578 s), so 4 is the default."""
 
 
-def remove_collage(scene):
-    """Delete the "Collage" collection of ``scene`` with its objects, meshes and shape-key actions."""
-    root = bpy.data.collections.get(COLLECTION)
-    if root is None:
-        return
+def remove_objects(objects):
+    """Delete ``objects`` with the meshes and shape-key actions nothing else uses."""
+    for obj in list(objects):
+        mesh = obj.data if obj.type == 'MESH' else None
+        key = mesh.shape_keys if mesh is not None else None
+        action = key.animation_data.action if key is not None and key.animation_data else None
+        bpy.data.objects.remove(obj)
+        if mesh is not None and mesh.users == 0:
+            bpy.data.meshes.remove(mesh)
+        if action is not None and action.users == 0:
+            bpy.data.actions.remove(action)
+
+
+def remove_tree(root):
+    """Delete collection ``root``, its child collections and their objects (see :func:`remove_objects`)."""
     collections = [root] + list(root.children_recursive)
     for col in collections:
-        for obj in list(col.objects):
-            mesh = obj.data if obj.type == 'MESH' else None
-            key = mesh.shape_keys if mesh is not None else None
-            action = key.animation_data.action if key is not None and key.animation_data else None
-            bpy.data.objects.remove(obj)
-            if mesh is not None and mesh.users == 0:
-                bpy.data.meshes.remove(mesh)
-            if action is not None and action.users == 0:
-                bpy.data.actions.remove(action)
+        remove_objects(col.objects)
     for col in reversed(collections):
         bpy.data.collections.remove(col)
 
 
-def _bind(obj, modifier):
+def remove_collage(scene):
+    """Delete the "Collage" collection of ``scene`` with its objects, meshes and shape-key actions."""
+    root = bpy.data.collections.get(COLLECTION)
+    if root is not None:
+        remove_tree(root)
+
+
+def bind(obj):
+    """(Re)bind the MeshDeform modifier of part ``obj`` to its cage as the cage is now (call at its reference frame)."""
+    modifier = obj.modifiers["MeshDeform"]
     with bpy.context.temp_override(object=obj, active_object=obj, selected_objects=[obj]):
+        if modifier.is_bound:  # the operator toggles: a bound modifier is unbound first
+            bpy.ops.object.meshdeform_bind(modifier=modifier.name)
         bpy.ops.object.meshdeform_bind(modifier=modifier.name)
     if not modifier.is_bound:
         raise animcollage.InputError(f"{obj.name}: MeshDeform could not bind to its cage")
+
+
+def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None):
+    """The objects of one part, named ``<cell>_<shape>``: returns its shape object (in ``root``), not yet bound.
+
+    The shape object holds ``part.positions`` at its reference frame, the library material of
+    ``shape`` and custom properties ``animcollage_cell``, ``animcollage_shape`` and
+    ``animcollage_reference_frame``; its MeshDeform modifier targets the new cage object
+    ``<name>_cage`` (in ``cages``), which plays ``part.cage_positions`` on frames 1..N.
+    ``matrix`` (4, 4), optional, is the world matrix of both.
+    """
+    name = f"{part.cell:02d}_{part.shape}"
+    cage = scene_io.animation_to_object(
+        animcollage.MeshAnimation(part.cage_faces, part.cage_positions, name=f"{name}_cage"), cages, f"{name}_cage")
+    cage.display_type = 'WIRE'
+    obj = scene_io.mesh_object(part.positions[part.reference_frame], part.faces, root, name)
+    if matrix is not None:
+        cage.matrix_world = obj.matrix_world = Matrix(np.asarray(matrix).tolist())
+    materials.assign(obj, shape.name, shape.material, shape.vertices)
+    obj["animcollage_cell"] = part.cell
+    obj["animcollage_shape"] = part.shape
+    obj["animcollage_reference_frame"] = part.reference_frame
+    modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
+    modifier.object = cage
+    modifier.precision = precision
+    return obj
+
+
+def bind_parts(scene, objects):
+    """Bind every part object at its reference frame (frame t_m + 1), one frame change per t_m.
+
+    A generator: yields the fraction done after each part. The current frame is restored at
+    the end, and also when the generator is closed early.
+    """
+    frame = scene.frame_current
+    try:
+        ordered = sorted(objects, key=lambda o: o["animcollage_reference_frame"])
+        for done, obj in enumerate(ordered):
+            t = obj["animcollage_reference_frame"]
+            if scene.frame_current != t + 1:
+                scene.frame_set(t + 1)
+            bind(obj)
+            yield (done + 1) / len(ordered)
+    finally:
+        scene.frame_set(frame)
+
+
+def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None):
+    """:func:`bake_collage` as a generator yielding the fraction of parts bound; see there."""
+    if not 2 <= precision <= 10:
+        raise animcollage.InputError(f"MeshDeform precision must be 2..10, got {precision}")
+    remove_collage(scene)
+    root = bpy.data.collections.new(COLLECTION)
+    scene.collection.children.link(root)
+    cages = bpy.data.collections.new(CAGES)
+    root.children.link(cages)
+    cages.hide_render = True
+    scene.frame_start, scene.frame_end = 1, collage.parts[0].positions.shape[0]
+    objects = [add_part(part, shapes[part.shape], root, cages, precision, matrix) for part in collage.parts]
+    yield from bind_parts(scene, objects)
+    for layer in scene.view_layers:
+        layer.layer_collection.children[COLLECTION].children[CAGES].hide_viewport = True
 
 
 def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None, progress=None):
@@ -64,51 +139,13 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
         World matrix of every new object (e.g. Y-up data turned Z-up); identity by default.
     progress : callable(fraction: float), optional
 
-    The scene's frame range becomes 1..N; its current frame is kept.
+    The scene's frame range becomes 1..N; its current frame is kept. Each part is made by
+    :func:`add_part` and bound by :func:`bind_parts`.
     """
-    if not 2 <= precision <= 10:
-        raise animcollage.InputError(f"MeshDeform precision must be 2..10, got {precision}")
-    remove_collage(scene)
-    root = bpy.data.collections.new(COLLECTION)
-    scene.collection.children.link(root)
-    cages = bpy.data.collections.new(CAGES)
-    root.children.link(cages)
-    cages.hide_render = True
-
-    frame = scene.frame_current
-    n_frames = collage.parts[0].positions.shape[0]
-    scene.frame_start, scene.frame_end = 1, n_frames
-    bindings = []
-    for i, part in enumerate(collage.parts):
-        name = f"{i:02d}_{part.shape}"
-        cage = scene_io.animation_to_object(
-            animcollage.MeshAnimation(part.cage_faces, part.cage_positions, name=f"{name}_cage"), cages, f"{name}_cage")
-        cage.display_type = 'WIRE'
-        obj = scene_io.mesh_object(part.positions[part.reference_frame], part.faces, root, name)
-        if matrix is not None:
-            cage.matrix_world = obj.matrix_world = Matrix(np.asarray(matrix).tolist())
-        shape = shapes[part.shape]
-        materials.assign(obj, shape.name, shape.material, shape.vertices)
-        obj["animcollage_cell"] = part.cell
-        obj["animcollage_shape"] = part.shape
-        obj["animcollage_reference_frame"] = part.reference_frame
-        modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
-        modifier.object = cage
-        modifier.precision = precision
-        bindings.append((part.reference_frame, obj, modifier))
-    try:
-        # Bind every part with the cage at its reference frame (key frame_<t_m + 1>), one frame change per t_m.
-        for done, (t, obj, modifier) in enumerate(sorted(bindings, key=lambda b: b[0])):
-            if scene.frame_current != t + 1:
-                scene.frame_set(t + 1)
-            _bind(obj, modifier)
-            if progress:
-                progress((done + 1) / len(bindings))
-    finally:
-        scene.frame_set(frame)
-    for layer in scene.view_layers:
-        layer.layer_collection.children[COLLECTION].children[CAGES].hide_viewport = True
-    return root
+    for fraction in iter_bake(scene, collage, shapes, precision, matrix):
+        if progress:
+            progress(fraction)
+    return bpy.data.collections[COLLECTION]
 
 
 def save_blend(path, copy: bool = False):
