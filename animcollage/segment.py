@@ -21,6 +21,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
 from scipy.spatial.distance import pdist, squareform
 from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
 
 from .errors import InputError
 from .mesh import edge_length_graph, face_adjacency, face_components, unique_edges
@@ -130,127 +131,6 @@ def pair_motion(positions, samples: np.ndarray):
     squares /= n
     squares -= mean * mean
     return mean, np.sqrt(np.maximum(squares, 0.0, out=squares), out=squares)
-
-
-# ----------------------------------------------------------------------------- rigid fits
-
-def _membership(faces: np.ndarray, face_labels: np.ndarray, n_vertices: int) -> sp.csr_matrix:
-    """(k, V) sparse 0/1: which vertices belong to each patch (a vertex shared by patches is in each)."""
-    k = int(face_labels.max()) + 1
-    rows = np.repeat(face_labels, 3)
-    m = sp.csr_matrix((np.ones(len(rows)), (rows, faces.ravel())), shape=(k, n_vertices))
-    m.data[:] = 1.0  # duplicates were summed
-    return m
-
-
-def _fit_terms(positions: np.ndarray, reference: int, frames: slice):
-    """Per-vertex products the rigid fits of any patch are sums of, for some frames.
-
-    Returns
-    -------
-    x0 : (V, 3) reference positions
-    moving : (V, F*3) positions in the F frames, frame-major
-    outer : (V, F*9) ``x0 x_frame^T`` of every frame, frame-major, row-major 3x3
-    """
-    moving = positions[frames].transpose(1, 0, 2)  # (V, F, 3)
-    x0 = positions[reference]
-    outer = np.einsum("vi,vfj->vfij", x0, moving)
-    return x0, moving.reshape(len(x0), -1), outer.reshape(len(x0), -1)
-
-
-def _rigid_fits(terms, members: sp.csr_matrix):
-    """Best rigid motion (Kabsch, least squares) of every patch from the reference frame to some frames.
-
-    Parameters
-    ----------
-    terms : the tuple of :func:`_fit_terms`
-    members : (k, V) sparse 0/1, from :func:`_membership`
-
-    Returns
-    -------
-    rotations : (k, F, 3, 3) float
-        ``x_frame ≈ rotations @ x_reference + translations``.
-    translations : (k, F, 3) float, scene units
-    """
-    x0, moving, outer = terms
-    n_frames = moving.shape[1] // 3
-    count = np.asarray(members.sum(axis=1)).ravel()[:, None]
-    c0 = (members @ x0) / count  # (k, 3)
-    c = ((members @ moving) / count).reshape(-1, n_frames, 3)  # (k, F, 3)
-    h = ((members @ outer) / count).reshape(-1, n_frames, 3, 3)
-    h -= c0[:, None, :, None] * c[:, :, None, :]  # cross-covariance of the centred points
-    u, _, vt = np.linalg.svd(h)
-    v, ut = vt.transpose(0, 1, 3, 2), u.transpose(0, 1, 3, 2)
-    v[..., :, 2] *= np.sign(np.linalg.det(v @ ut))[..., None]  # a rotation, not a reflection
-    rotations = v @ ut
-    translations = c - np.einsum("kfij,kj->kfi", rotations, c0)
-    return rotations, translations
-
-
-def _vertex_costs(terms, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """(V, k) float: squared fit error of every vertex under every patch's motion, summed over the frames.
-
-    Expands sum_f |R_f x0 + t_f - x_f|^2 into matrix products, so no (V, k, F) array is formed.
-    """
-    x0, moving, outer = terms
-    n_frames = moving.shape[1] // 3
-    k = len(rotations)
-    own = n_frames * np.einsum("vi,vi->v", x0, x0) + np.einsum("vi,vi->v", moving, moving)
-    cost = own[:, None] + np.einsum("kfi,kfi->k", translations, translations)[None, :]
-    cost += 2 * x0 @ np.einsum("kfji,kfj->ki", rotations, translations).T
-    cost -= 2 * outer @ rotations.transpose(0, 1, 3, 2).reshape(k, -1).T
-    cost -= 2 * moving @ translations.reshape(k, -1).T
-    return np.maximum(cost, 0.0)
-
-
-class _Motion:
-    """An animation ready for rigid fits of patches: frames centred, fit products cached if small.
-
-    Centring each frame changes no rigid fit error (the translation absorbs it) and keeps the
-    expanded sums of :func:`_vertex_costs` accurate. Frames are handled in chunks whose
-    products hold at most ``CHUNK_VALUES`` numbers (64 MB), so memory is bounded whatever N is.
-    """
-
-    CHUNK_VALUES = 1 << 23
-
-    def __init__(self, positions: np.ndarray, reference: int = 0):
-        self.positions = positions - positions.mean(axis=1, keepdims=True)
-        self.reference = reference
-        n_frames, n_vertices, _ = positions.shape
-        step = max(1, self.CHUNK_VALUES // (12 * n_vertices))
-        self.chunks = [slice(i, i + step) for i in range(0, n_frames, step)]
-        self._cache = _fit_terms(self.positions, reference, self.chunks[0]) if len(self.chunks) == 1 else None
-
-    def vertex_costs(self, members: sp.csr_matrix) -> np.ndarray:
-        """(V, k) float: squared error of every vertex under every patch's best rigid motion, summed over frames."""
-        cost = 0.0
-        for chunk in self.chunks:
-            terms = self._cache or _fit_terms(self.positions, self.reference, chunk)
-            cost = cost + _vertex_costs(terms, *_rigid_fits(terms, members))
-        return cost
-
-
-def rigid_residual(anim, face_labels: np.ndarray) -> float:
-    """How far a segmentation is from rigid, as a fraction of the bounding-box diagonal of frame 0.
-
-    For every patch, the best rigid transform (Kabsch) from frame 0 to each frame; the RMS of
-    the fit error over all (patch, vertex) pairs and frames (a vertex shared by patches counts
-    in each), divided by ``anim.diagonal(0)``.
-
-    Parameters
-    ----------
-    anim : MeshAnimation
-    face_labels : (T,) int, labels 0..k-1
-
-    Returns
-    -------
-    float, dimensionless: 0 for a perfectly rigid segmentation (up to about 1e-8, as the fit
-    errors come from expanded float64 sums, see :func:`_vertex_costs`)
-    """
-    members = _membership(anim.faces, np.asarray(face_labels), anim.n_vertices)
-    cost = _Motion(anim.positions).vertex_costs(members)
-    pairs = members.tocoo()
-    return float(np.sqrt(cost[pairs.col, pairs.row].sum() / (anim.n_frames * pairs.nnz)) / anim.diagonal(0))
 
 
 def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int = 7) -> np.ndarray:
@@ -435,6 +315,127 @@ def _connect(faces: np.ndarray, adjacency: sp.csr_matrix, labels: np.ndarray, co
     return new_label[piece]
 
 
+# ----------------------------------------------------------------------------- rigid fits
+
+def _membership(faces: np.ndarray, face_labels: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """(k, V) sparse 0/1: which vertices belong to each patch (a vertex shared by patches is in each)."""
+    k = int(face_labels.max()) + 1
+    rows = np.repeat(face_labels, 3)
+    m = sp.csr_matrix((np.ones(len(rows)), (rows, faces.ravel())), shape=(k, n_vertices))
+    m.data[:] = 1.0  # duplicates were summed
+    return m
+
+
+def _fit_terms(positions: np.ndarray, reference: int, frames: slice):
+    """Per-vertex products the rigid fits of any patch are sums of, for some frames.
+
+    Returns
+    -------
+    x0 : (V, 3) reference positions
+    moving : (V, F*3) positions in the F frames, frame-major
+    outer : (V, F*9) ``x0 x_frame^T`` of every frame, frame-major, row-major 3x3
+    """
+    moving = positions[frames].transpose(1, 0, 2)  # (V, F, 3)
+    x0 = positions[reference]
+    outer = np.einsum("vi,vfj->vfij", x0, moving)
+    return x0, moving.reshape(len(x0), -1), outer.reshape(len(x0), -1)
+
+
+def _rigid_fits(terms, members: sp.csr_matrix):
+    """Best rigid motion (Kabsch, least squares) of every patch from the reference frame to some frames.
+
+    Parameters
+    ----------
+    terms : the tuple of :func:`_fit_terms`
+    members : (k, V) sparse 0/1, from :func:`_membership`
+
+    Returns
+    -------
+    rotations : (k, F, 3, 3) float
+        ``x_frame ≈ rotations @ x_reference + translations``.
+    translations : (k, F, 3) float, scene units
+    """
+    x0, moving, outer = terms
+    n_frames = moving.shape[1] // 3
+    count = np.asarray(members.sum(axis=1)).ravel()[:, None]
+    c0 = (members @ x0) / count  # (k, 3)
+    c = ((members @ moving) / count).reshape(-1, n_frames, 3)  # (k, F, 3)
+    h = ((members @ outer) / count).reshape(-1, n_frames, 3, 3)
+    h -= c0[:, None, :, None] * c[:, :, None, :]  # cross-covariance of the centred points
+    u, _, vt = np.linalg.svd(h)
+    v, ut = vt.transpose(0, 1, 3, 2), u.transpose(0, 1, 3, 2)
+    v[..., :, 2] *= np.sign(np.linalg.det(v @ ut))[..., None]  # a rotation, not a reflection
+    rotations = v @ ut
+    translations = c - np.einsum("kfij,kj->kfi", rotations, c0)
+    return rotations, translations
+
+
+def _vertex_costs(terms, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    """(V, k) float: squared fit error of every vertex under every patch's motion, summed over the frames.
+
+    Expands sum_f |R_f x0 + t_f - x_f|^2 into matrix products, so no (V, k, F) array is formed.
+    """
+    x0, moving, outer = terms
+    n_frames = moving.shape[1] // 3
+    k = len(rotations)
+    own = n_frames * np.einsum("vi,vi->v", x0, x0) + np.einsum("vi,vi->v", moving, moving)
+    cost = own[:, None] + np.einsum("kfi,kfi->k", translations, translations)[None, :]
+    cost += 2 * x0 @ np.einsum("kfji,kfj->ki", rotations, translations).T
+    cost -= 2 * outer @ rotations.transpose(0, 1, 3, 2).reshape(k, -1).T
+    cost -= 2 * moving @ translations.reshape(k, -1).T
+    return np.maximum(cost, 0.0)
+
+
+class _Motion:
+    """An animation ready for rigid fits of patches: frames centred, fit products cached if small.
+
+    Centring each frame changes no rigid fit error (the translation absorbs it) and keeps the
+    expanded sums of :func:`_vertex_costs` accurate. Frames are handled in chunks whose
+    products hold at most ``CHUNK_VALUES`` numbers (64 MB), so memory is bounded whatever N is.
+    """
+
+    CHUNK_VALUES = 1 << 23
+
+    def __init__(self, positions: np.ndarray, reference: int = 0):
+        self.positions = positions - positions.mean(axis=1, keepdims=True)
+        self.reference = reference
+        n_frames, n_vertices, _ = positions.shape
+        step = max(1, self.CHUNK_VALUES // (12 * n_vertices))
+        self.chunks = [slice(i, i + step) for i in range(0, n_frames, step)]
+        self._cache = _fit_terms(self.positions, reference, self.chunks[0]) if len(self.chunks) == 1 else None
+
+    def vertex_costs(self, members: sp.csr_matrix) -> np.ndarray:
+        """(V, k) float: squared error of every vertex under every patch's best rigid motion, summed over frames."""
+        cost = 0.0
+        for chunk in self.chunks:
+            terms = self._cache or _fit_terms(self.positions, self.reference, chunk)
+            cost = cost + _vertex_costs(terms, *_rigid_fits(terms, members))
+        return cost
+
+
+def rigid_residual(anim, face_labels: np.ndarray) -> float:
+    """How far a segmentation is from rigid, as a fraction of the bounding-box diagonal of frame 0.
+
+    For every patch, the best rigid transform (Kabsch) from frame 0 to each frame; the RMS of
+    the fit error over all (patch, vertex) pairs and frames (a vertex shared by patches counts
+    in each), divided by ``anim.diagonal(0)``.
+
+    Parameters
+    ----------
+    anim : MeshAnimation
+    face_labels : (T,) int, labels 0..k-1
+
+    Returns
+    -------
+    float, dimensionless: 0 for a perfectly rigid segmentation (up to about 1e-8, as the fit
+    errors come from expanded float64 sums, see :func:`_vertex_costs`)
+    """
+    members = _membership(anim.faces, np.asarray(face_labels), anim.n_vertices)
+    cost = _Motion(anim.positions).vertex_costs(members)
+    pairs = members.tocoo()
+    return float(np.sqrt(cost[pairs.col, pairs.row].sum() / (anim.n_frames * pairs.nnz)) / anim.diagonal(0))
+
+
 # ----------------------------------------------------------------------------- refinement
 
 def _face_graph(faces: np.ndarray, points: np.ndarray) -> sp.csr_matrix:
@@ -471,13 +472,14 @@ def _neighbour_table(graph: sp.csr_matrix):
 
 
 def _relabel_boundary(neighbours: np.ndarray, weights: np.ndarray, labels: np.ndarray, cost: np.ndarray,
-                      penalty: float, priority: np.ndarray, max_passes: int = 50) -> int:
+                      penalty: float, priority: np.ndarray, min_faces: int = 1, max_passes: int = 50) -> int:
     """Move triangles to a neighbouring patch while that lowers data cost + boundary length (in place).
 
     Energy: ``sum_t cost[t, label_t] + penalty * (length of the edges between patches)``. Each
     pass, every boundary triangle finds its best label among its own and its neighbours'; of
     the triangles that gain, those whose ``priority`` beats every gaining neighbour move
-    together (an independent set, so the energy strictly falls). No patch is emptied.
+    together (an independent set, so the energy strictly falls). Moves that would leave a
+    patch with fewer than ``min_faces`` triangles are dropped.
 
     Returns
     -------
@@ -506,9 +508,9 @@ def _relabel_boundary(neighbours: np.ndarray, weights: np.ndarray, labels: np.nd
         rival = np.where(valid[t], rank[safe[t]], -1).max(axis=1)
         pick = want & (rank[t] > rival)
         go, target = t[pick], near[pick, best[pick]]
-        # Do not empty a patch: drop every move out of a label that would lose all its triangles.
+        # Drop every move out of a patch that would end up too small.
         left = np.bincount(labels, minlength=cost.shape[1]) - np.bincount(labels[go], minlength=cost.shape[1])
-        keep = left[labels[go]] > 0
+        keep = left[labels[go]] >= min_faces
         go, target = go[keep], target[keep]
         if len(go) == 0:
             break
@@ -517,8 +519,9 @@ def _relabel_boundary(neighbours: np.ndarray, weights: np.ndarray, labels: np.nd
     return moves
 
 
-def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: float = 0.5,
-                   reference_frame: int = 0, seed: int = 0, graph: sp.csr_matrix = None) -> np.ndarray:
+def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: float = 0.25,
+                   min_share: float = 0.25, reference_frame: int = 0, seed: int = 0,
+                   graph: sp.csr_matrix = None) -> np.ndarray:
     """Lower the rigid-fit residual of a segmentation while keeping every patch edge-connected.
 
     Alternates (1) the best rigid motion of every patch from the reference frame to every frame
@@ -535,6 +538,9 @@ def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: 
     smoothness : float
         Price of patch boundary as a length of one mean edge costing this fraction of the mean
         fit cost of a triangle (squared error of its corners summed over frames); 0 ignores it.
+    min_share : float
+        Moves never shrink a patch below this fraction of the mean patch size (a patch the
+        others' motion explains as well would otherwise dwindle to a sliver).
     reference_frame : int
         Frame the rigid motions start from; the boundary is measured in it.
     seed : int
@@ -553,30 +559,15 @@ def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: 
     neighbours, weights = _neighbour_table(graph)
     mean_edge = graph.data.mean() if graph.nnz else 1.0  # mean length of the edges between triangles
     priority = np.random.default_rng(seed).permutation(len(labels))
+    min_faces = max(1, int(min_share * len(labels) / (labels.max() + 1)))
     for _ in range(n_iter):
         members = _membership(anim.faces, labels, anim.n_vertices)
         cost = motion.vertex_costs(members)[anim.faces].sum(axis=1)  # (T, k)
         penalty = smoothness * cost[np.arange(len(labels)), labels].mean() / max(mean_edge, 1e-300)
-        if _relabel_boundary(neighbours, weights, labels, cost, penalty, priority) == 0:
+        if _relabel_boundary(neighbours, weights, labels, cost, penalty, priority, min_faces) == 0:
             break
         labels = _connect(anim.faces, graph, labels, cost)
     return labels
-
-
-# ----------------------------------------------------------------------------- reporting
-
-def disconnected_patches(faces: np.ndarray, face_labels: np.ndarray) -> int:
-    """Number of patches that are not edge-connected (made of two or more pieces).
-
-    Parameters
-    ----------
-    faces : (T, 3) int
-    face_labels : (T,) int
-    """
-    labels = np.asarray(face_labels)
-    piece = face_components(faces, labels)
-    pairs = np.unique(np.stack([labels, piece], axis=1), axis=0)
-    return int((np.bincount(pairs[:, 0] - pairs[:, 0].min()) > 1).sum())
 
 
 # ----------------------------------------------------------------------------- the stage
@@ -593,7 +584,7 @@ def _check_k(k):
 
 def segment(anim, k="auto", n_samples: int = 1500, seed: int = 0, reference_frame: int = 0,
             refine: bool = True, neighbours: int = 7, max_k: int = 40, min_patch: float = 0.5,
-            smoothness: float = 0.25, n_iter: int = 10) -> Segmentation:
+            smoothness: float = 0.25, min_share: float = 0.25, n_iter: int = 10) -> Segmentation:
     """Split an animated mesh into edge-connected patches that each move almost rigidly.
 
     Parameters
@@ -617,7 +608,7 @@ def segment(anim, k="auto", n_samples: int = 1500, seed: int = 0, reference_fram
         A cut-off piece of a patch becomes a patch of its own when it has at least this
         fraction of the mean patch size (triangles / k); smaller pieces (slivers) are folded
         into a neighbour.
-    smoothness, n_iter : float, int
+    smoothness, min_share, n_iter : float, float, int
         Passed to :func:`refine_patches`.
 
     Returns
@@ -631,31 +622,50 @@ def segment(anim, k="auto", n_samples: int = 1500, seed: int = 0, reference_fram
         ``reference_frame``, or an animation without motion (every frame a rigid motion of the
         reference frame, so there is nothing to segment).
     """
-    requested = _check_k(k)
-    if not 0 <= reference_frame < anim.n_frames:
-        raise InputError(f"reference frame {reference_frame} is outside 0..{anim.n_frames - 1}")
-    if int(n_samples) < 2:
-        raise InputError(f"need at least 2 samples, got {n_samples}")
-    points = anim.positions[reference_frame]
-    edge_graph = edge_length_graph(anim.faces, points)
-    samples = sample_vertices(anim.faces, points, n_samples, seed, edge_graph)
-    if requested is not None and requested > len(samples):
-        raise InputError(f"k={requested} is more than the {len(samples)} sample vertices "
-                         f"(use a smaller k or more --samples)")
-    mean, std = pair_motion(anim.positions, samples)
-    if std.max(initial=0.0) <= RIGID_TOLERANCE * anim.diagonal(reference_frame):
-        raise InputError(f"{anim.name}: no motion to segment (every frame is a rigid motion of frame "
-                         f"{reference_frame})")
-    sample_labels, k_used = spectral_clusters(motion_affinity(mean, std, neighbours),
-                                              "auto" if requested is None else requested, seed, max_k)
-    graph = _face_graph(anim.faces, points)
-    labels = faces_from_samples(anim.faces, points, samples, sample_labels, edge_graph)
-    labels = _connect(anim.faces, graph, labels, min_faces=min_patch * anim.n_faces / k_used)
-    if refine:
-        labels = refine_patches(anim, labels, n_iter, smoothness, reference_frame, seed, graph)
-    return Segmentation(face_labels=labels.astype(np.int32), k=int(labels.max()) + 1,
-                        requested_k=requested, eigengap_k=None if requested is not None else k_used,
-                        sample_vertices=samples)
+    # One thread for BLAS and OpenMP: the matrices are small, and waiting workers on a busy
+    # machine (or inside Blender) cost more than they save.
+    with threadpool_limits(1):
+        requested = _check_k(k)
+        if not 0 <= reference_frame < anim.n_frames:
+            raise InputError(f"reference frame {reference_frame} is outside 0..{anim.n_frames - 1}")
+        if int(n_samples) < 2:
+            raise InputError(f"need at least 2 samples, got {n_samples}")
+        points = anim.positions[reference_frame]
+        edge_graph = edge_length_graph(anim.faces, points)
+        samples = sample_vertices(anim.faces, points, n_samples, seed, edge_graph)
+        if requested is not None and requested > len(samples):
+            raise InputError(f"k={requested} is more than the {len(samples)} sample vertices "
+                             f"(use a smaller k or more --samples)")
+        mean, std = pair_motion(anim.positions, samples)
+        if std.max(initial=0.0) <= RIGID_TOLERANCE * anim.diagonal(reference_frame):
+            raise InputError(f"{anim.name}: no motion to segment (every frame is a rigid motion of frame "
+                             f"{reference_frame})")
+        sample_labels, k_used = spectral_clusters(motion_affinity(mean, std, neighbours),
+                                                  "auto" if requested is None else requested, seed, max_k)
+        graph = _face_graph(anim.faces, points)
+        labels = faces_from_samples(anim.faces, points, samples, sample_labels, edge_graph)
+        labels = _connect(anim.faces, graph, labels, min_faces=min_patch * anim.n_faces / k_used)
+        if refine:
+            labels = refine_patches(anim, labels, n_iter, smoothness, min_share, reference_frame, seed, graph)
+        return Segmentation(face_labels=labels.astype(np.int32), k=int(labels.max()) + 1,
+                            requested_k=requested, eigengap_k=None if requested is not None else k_used,
+                            sample_vertices=samples)
+
+
+# ----------------------------------------------------------------------------- reporting
+
+def disconnected_patches(faces: np.ndarray, face_labels: np.ndarray) -> int:
+    """Number of patches that are not edge-connected (made of two or more pieces).
+
+    Parameters
+    ----------
+    faces : (T, 3) int
+    face_labels : (T,) int
+    """
+    labels = np.asarray(face_labels)
+    piece = face_components(faces, labels)
+    pairs = np.unique(np.stack([labels, piece], axis=1), axis=0)
+    return int((np.bincount(pairs[:, 0] - pairs[:, 0].min()) > 1).sum())
 
 
 #: Distinct base colours (RGB, 0..1) for :func:`patch_palette`.

@@ -83,6 +83,9 @@ def main():
         plain = segment(horse, k=k, refine=False)
         print(f"        without refinement: residual {rigid_residual(horse, plain.face_labels):.5f}, "
               f"{plain.k} labels")
+        exact = segment(horse, k=k, min_patch=float("inf"))  # fold every cut-off piece, split none
+        print(f"        min_patch=inf: residual {rigid_residual(horse, exact.face_labels):.5f}, "
+              f"{disconnected_patches(horse.faces, exact.face_labels)} disconnected, {exact.k} labels")
     seg, seconds, _ = timed(horse, "auto", 0)
     print(f"  k=auto: eigengap chose {seg.eigengap_k}, {seg.k} labels, residual "
           f"{rigid_residual(horse, seg.face_labels):.5f}, {seconds:.2f} s")
