@@ -12,9 +12,11 @@ least-squares affine map from the part's library coordinates to its current vert
 (:func:`pattern_transform`): exact for a rigidly moved or uniformly scaled part, close for a
 mildly deformed one.
 
-Lighting follows Blender's units approximately: a sun of strength S (W/m²) becomes a parallel
-light of colour S/π, a point light of power P (W) a light of colour P/(4π²) at 1 unit with
-inverse-square fall-off. The world colour is the background and the ambient light.
+Lights follow Cycles' units (checked on a white diffuse plane: a sun of strength S gives it
+radiance S/π, a point light of power P at distance d gives P/(4π² d²)): a sun becomes a parallel
+light of colour S/π, a point light one whose colour falls off to P/(4π² d²). Spot and area lights
+are written as point lights. The world colour is the background and the ambient light (no
+global illumination: shadowed sides come out darker than in Cycles).
 """
 
 from pathlib import Path
@@ -25,6 +27,9 @@ import numpy as np
 from .errors import InputError
 from .io import atomic_output
 from .library import Material
+
+_FADE = 0.01
+"""POV-Ray ``fade_distance`` of point lights, scene units: their fall-off is inverse-square beyond it."""
 
 PATTERN_MARK = {"seeds": 0.12, "speckles": 0.2, "stripes": 0.5, "staves": 0.06, "rings": 0.5}
 """Extent of each pattern's mark colour: the share of its period (stripes, staves, rings) or the dot
@@ -123,16 +128,16 @@ def _rgb(c) -> str:
     return "rgb " + _vec(c)
 
 
-def _vectors(v) -> str:
-    """POV-Ray list body of (n, 3) values: ``n,`` then one ``<x, y, z>`` per line."""
+def _vectors(v, number="%.6g") -> str:
+    """POV-Ray list body of (n, 3) values: ``n,`` then one ``<x,y,z>`` per line, each written as ``number``."""
     v = np.asarray(v, float).reshape(-1, 3)
-    rows = ("<%.7g, %.7g, %.7g>,\n" * len(v)) % tuple(v.ravel())
+    rows = (f"<{number},{number},{number}>,\n" * len(v)) % tuple(v.ravel())
     return f"{len(v)},\n{rows[:-2]}\n"
 
 
 def _indices(f) -> str:
     f = np.asarray(f, np.int64).reshape(-1, 3)
-    rows = ("<%d, %d, %d>,\n" * len(f)) % tuple(f.ravel())
+    rows = ("<%d,%d,%d>,\n" * len(f)) % tuple(f.ravel())
     return f"{len(f)},\n{rows[:-2]}\n"
 
 
@@ -193,8 +198,9 @@ def _light(light) -> str:
         target = location + np.asarray(light["direction"], float)
         return (f"light_source {{ {_vec(_pov(location))} {_rgb(color * energy / np.pi)} "
                 f"parallel point_at {_vec(_pov(target))} }}\n")
-    return (f"light_source {{ {_vec(_pov(location))} {_rgb(color * energy / (8 * np.pi ** 2))} "
-            f"fade_distance 1 fade_power 2 }}\n")
+    # POV-Ray fades by 2 / (1 + (d / f)^2): with f = _FADE that is 2 f^2 / d^2 to within (f / d)^2
+    return (f"light_source {{ {_vec(_pov(location))} {_rgb(color * energy / (8 * np.pi ** 2 * _FADE ** 2))} "
+            f"fade_distance {_FADE} fade_power 2 }}\n")
 
 
 def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06)):
@@ -228,7 +234,7 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06))
             raise InputError(f"{mesh.name}: normals and shape coordinates must be ({n}, 3) like the vertices")
         out += [f"// {mesh.name}\nmesh2 {{\n",
                 "vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
-                "normal_vectors {\n", _vectors(_pov(mesh.normals)), "}\n",
+                "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n",
                 "face_indices {\n", _indices(mesh.faces), "}\n",
                 _texture(mesh), "\n}\n"]
     with atomic_output(path) as tmp:

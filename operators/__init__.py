@@ -6,10 +6,11 @@ Modules reach the core only through :mod:`._core`. To add an operator: put its c
 
 import bpy
 
-from . import import_obj_sequence
+from . import import_obj_sequence, pov_export
 
 classes = (
     import_obj_sequence.ANIMCOLLAGE_OT_import_obj_sequence,
+    pov_export.ANIMCOLLAGE_OT_export_pov,
 )
 
 
@@ -17,9 +18,11 @@ def register():
     for cls in classes:
         bpy.utils.register_class(cls)
     bpy.types.TOPBAR_MT_file_import.append(import_obj_sequence.menu_func_import)
+    bpy.types.TOPBAR_MT_file_export.append(pov_export.menu_func_export)
 
 
 def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(pov_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_import.remove(import_obj_sequence.menu_func_import)
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

@@ -62,8 +62,8 @@ def check_picture(image, part_masks):
     background = np.median(image[~grown], axis=0)
     assert np.abs(image[~grown] - background).max(axis=1).mean() < 0.01, "background is not uniform"
     differs = np.abs(image - background).max(axis=2) > 0.06
-    # dark stripes and shaded sides come close to the dark background: most, not all, covered pixels differ
-    assert min(differs[m].mean() for m in part_masks) > 0.75, "parts are missing where they project"
+    inner = [m & ~grow(~m, 1) for m in part_masks]  # silhouette pixels may be mostly background
+    assert min(differs[m].mean() for m in inner) > 0.9, "parts are missing where they project"
     assert differs[~grown].mean() < 0.01, "something is drawn where no part projects"
     assert 0.05 < differs.mean() < 0.6
     return np.array([np.median(image[m], axis=0) for m in part_masks])

@@ -1,0 +1,168 @@
+"""POV-Ray export of a baked collage: one scene per frame from the evaluated meshes, plus an animation .ini.
+
+File > Export > Animation Collage (POV-Ray). The writing itself is :mod:`animcollage.pov`;
+this module reads Blender's evaluated parts (MeshDeform applied, corner normals, the
+``shape_co`` pattern coordinates), its camera, lights and world colour.
+"""
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+from bpy.props import IntProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper
+
+from . import materials, scene_io
+from ._core import animcollage
+from .bake import COLLECTION
+
+SCENES = "frame_####.pov"
+"""File names of the per-frame scenes, ``#`` standing for the zero-padded frame number."""
+
+
+def _part(obj, depsgraph):
+    """The evaluated mesh of one part as an ``animcollage.pov.PovMesh`` in world space."""
+    evaluated = obj.evaluated_get(depsgraph)
+    mesh = evaluated.to_mesh()
+    try:
+        co = np.empty(3 * len(mesh.vertices), np.float32)
+        mesh.vertices.foreach_get("co", co)
+        loops = np.empty(3 * len(mesh.loop_triangles), np.int32)
+        mesh.loop_triangles.foreach_get("loops", loops)
+        corner_vertex = np.empty(len(mesh.loops), np.int32)
+        mesh.loops.foreach_get("vertex_index", corner_vertex)
+        corner_normals = np.empty(3 * len(mesh.loops), np.float32)
+        mesh.corner_normals.foreach_get("vector", corner_normals)
+        shape_co = None
+        if materials.ATTRIBUTE in mesh.attributes:
+            shape_co = np.empty(3 * len(mesh.vertices), np.float32)
+            mesh.attributes[materials.ATTRIBUTE].data.foreach_get("vector", shape_co)
+            shape_co = shape_co.reshape(-1, 3)
+        material = materials.library_material_of(mesh.materials[0] if len(mesh.materials) else None)
+    finally:
+        evaluated.to_mesh_clear()
+    matrix = np.array(evaluated.matrix_world, float)
+    index, normals, faces = animcollage.pov.split_corners(corner_vertex[loops].reshape(-1, 3),
+                                                          corner_normals.reshape(-1, 3)[loops].reshape(-1, 3, 3))
+    vertices = co.reshape(-1, 3)[index] @ matrix[:3, :3].T + matrix[:3, 3]
+    normals = normals @ np.linalg.inv(matrix[:3, :3])  # normals transform by the inverse transpose
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    return animcollage.pov.PovMesh(obj.name, vertices, faces, normals, material,
+                                   None if shape_co is None else shape_co[index])
+
+
+def _camera(scene, depsgraph):
+    camera = scene.camera
+    if camera is None or camera.type != 'CAMERA':
+        raise animcollage.InputError(f"scene {scene.name!r} has no camera to export")
+    if camera.data.type != 'PERSP':
+        raise animcollage.InputError(f"camera {camera.name!r}: only perspective cameras are exported")
+    width, height = _size(scene)
+    projection = np.array(camera.calc_matrix_camera(depsgraph, x=width, y=height))
+    matrix = np.array(camera.matrix_world, float)
+    return {"location": matrix[:3, 3], "look_at": matrix[:3, 3] - matrix[:3, 2], "up": matrix[:3, 1],
+            "angle_deg": float(np.degrees(2 * np.arctan(1 / projection[0, 0]))),
+            "aspect": float(projection[1, 1] / projection[0, 0])}
+
+
+def _lights(scene):
+    lights = []
+    for obj in scene.objects:
+        if obj.type != 'LIGHT' or obj.hide_render:
+            continue
+        matrix = np.array(obj.matrix_world, float)
+        lights.append({"location": matrix[:3, 3], "color": tuple(obj.data.color), "energy": obj.data.energy,
+                       "direction": -matrix[:3, 2] if obj.data.type == 'SUN' else None})
+    return lights
+
+
+def _background(scene):
+    world = scene.world
+    if world is None:
+        return (0.0, 0.0, 0.0)
+    node = world.node_tree.nodes.get("Background") if world.node_tree else None
+    if node is not None and node.type == 'BACKGROUND':
+        return tuple(np.array(node.inputs["Color"].default_value[:3]) * node.inputs["Strength"].default_value)
+    return tuple(world.color)
+
+
+def _size(scene):
+    percent = scene.render.resolution_percentage / 100
+    return max(1, round(scene.render.resolution_x * percent)), max(1, round(scene.render.resolution_y * percent))
+
+
+def export_pov(scene, folder, frames=None, name: str = "collage"):
+    """Write the baked collage of ``scene`` as POV-Ray 3.7 scenes, one per frame, and ``NAME.ini``.
+
+    Each ``frame_NNNN.pov`` holds every render-visible part of the "Collage" collection as a
+    ``mesh2`` (its evaluated mesh with Blender's shading normals and library texture), the
+    scene camera (perspective; lens shift is ignored) and the render-visible lights. Render
+    all frames with ``cd FOLDER && povray NAME.ini``, one with ``povray frame_0001.pov``.
+
+    Parameters
+    ----------
+    scene : bpy.types.Scene
+    folder : str or Path
+        Created if missing.
+    frames : sequence of int, optional
+        Consecutive scene frames; the scene's frame range by default.
+    name : str
+        Stem of the .ini (and of its driver .pov and of the rendered images).
+
+    Returns
+    -------
+    Path
+        The .ini written. The scene's current frame is kept.
+    """
+    root = next((c for c in scene.collection.children_recursive if c.name == COLLECTION), None)
+    parts = [o for o in root.objects if o.type == 'MESH' and not o.hide_render] if root else []
+    if not parts:
+        raise animcollage.InputError(f"scene {scene.name!r} has no collage parts: bake a collage first")
+    frames = list(range(scene.frame_start, scene.frame_end + 1) if frames is None else frames)
+    folder = Path(folder)
+    current = scene.frame_current
+    try:
+        for frame in frames:
+            scene.frame_set(frame)
+            _, depsgraph = scene_io._depsgraph(scene, parts[0])
+            meshes = [_part(obj, depsgraph) for obj in parts]
+            animcollage.pov.write_pov_scene(folder / SCENES.replace("####", f"{frame:04d}"), meshes,
+                                            _camera(scene, depsgraph), _lights(scene), _background(scene))
+    finally:
+        scene.frame_set(current)
+    ini = folder / f"{name}.ini"
+    animcollage.pov.write_pov_ini(ini, SCENES, frames, *_size(scene))
+    return ini
+
+
+class ANIMCOLLAGE_OT_export_pov(bpy.types.Operator, ExportHelper):
+    """Export the baked collage as POV-Ray scenes, one per frame, and an .ini that renders the animation"""
+
+    bl_idname = "animcollage.export_pov"
+    bl_label = "Export Collage to POV-Ray"
+
+    filename_ext = ".ini"
+    filter_glob: StringProperty(default="*.ini", options={'HIDDEN'})
+    frame_start: IntProperty(name="Start", default=0, min=0,
+                             description="First frame to export (0: the scene's start)")
+    frame_end: IntProperty(name="End", default=0, min=0, description="Last frame to export (0: the scene's end)")
+
+    def execute(self, context):
+        scene = context.scene
+        path = Path(bpy.path.abspath(self.filepath))
+        start = self.frame_start or scene.frame_start
+        end = self.frame_end or scene.frame_end
+        if end < start:
+            self.report({'ERROR'}, f"frame range {start}..{end} is empty")
+            return {'CANCELLED'}
+        try:
+            ini = export_pov(scene, path.parent, range(start, end + 1), name=path.stem)
+        except (animcollage.InputError, OSError) as e:
+            self.report({'ERROR'}, str(e))
+            return {'CANCELLED'}
+        self.report({'INFO'}, f"{ini}: {end - start + 1} frames; render with: cd {ini.parent} && povray {ini.name}")
+        return {'FINISHED'}
+
+
+def menu_func_export(self, context):
+    self.layout.operator(ANIMCOLLAGE_OT_export_pov.bl_idname, text="Animation Collage (POV-Ray .ini/.pov)")
