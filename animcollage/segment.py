@@ -357,7 +357,7 @@ def _rigid_fits(terms, members: sp.csr_matrix):
     """
     x0, moving, outer = terms
     n_frames = moving.shape[1] // 3
-    count = np.asarray(members.sum(axis=1)).ravel()[:, None]
+    count = np.maximum(np.asarray(members.sum(axis=1)).ravel()[:, None], 1)  # an unused label fits nothing
     c0 = (members @ x0) / count  # (k, 3)
     c = ((members @ moving) / count).reshape(-1, n_frames, 3)  # (k, F, 3)
     h = ((members @ outer) / count).reshape(-1, n_frames, 3, 3)
@@ -430,7 +430,10 @@ def rigid_residual(anim, face_labels: np.ndarray) -> float:
     float, dimensionless: 0 for a perfectly rigid segmentation (up to about 1e-8, as the fit
     errors come from expanded float64 sums, see :func:`_vertex_costs`)
     """
-    members = _membership(anim.faces, np.asarray(face_labels), anim.n_vertices)
+    labels = np.asarray(face_labels)
+    if labels.shape != (anim.n_faces,) or not np.issubdtype(labels.dtype, np.integer) or labels.min() < 0:
+        raise InputError(f"face_labels must be {anim.n_faces} non-negative integers, got {labels.dtype} {labels.shape}")
+    members = _membership(anim.faces, labels, anim.n_vertices)
     cost = _Motion(anim.positions).vertex_costs(members)
     pairs = members.tocoo()
     return float(np.sqrt(cost[pairs.col, pairs.row].sum() / (anim.n_frames * pairs.nnz)) / anim.diagonal(0))
@@ -536,8 +539,8 @@ def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: 
     n_iter : int
         Most fit/relabel rounds.
     smoothness : float
-        Price of patch boundary as a length of one mean edge costing this fraction of the mean
-        fit cost of a triangle (squared error of its corners summed over frames); 0 ignores it.
+        Price of patch boundary: a mean edge length of it costs this fraction of the mean fit
+        cost of a triangle (squared error of its corners summed over frames); 0 ignores it.
     min_share : float
         Moves never shrink a patch below this fraction of the mean patch size (a patch the
         others' motion explains as well would otherwise dwindle to a sliver).

@@ -68,6 +68,12 @@ def test_creature_parts_are_recovered(creature):
     assert segment(creature.animation, k="auto").eigengap_k == n_parts
 
 
+def test_scale_and_placement_do_not_matter(cylinder):
+    anim = cylinder[0]
+    moved = MeshAnimation(anim.faces, 250.0 * anim.positions + np.array([1e3, -2e3, 5e2]))
+    assert np.array_equal(segment(anim, k=4).face_labels, segment(moved, k=4).face_labels)
+
+
 def test_same_seed_same_labels(cylinder):
     anim = cylinder[0]
     a, b = segment(anim, k=3, n_samples=200, seed=5), segment(anim, k=3, n_samples=200, seed=5)
