@@ -638,7 +638,7 @@ def segment(anim, k="auto", n_samples: int = 1500, seed: int = 0, reference_fram
         samples = sample_vertices(anim.faces, points, n_samples, seed, edge_graph)
         if requested is not None and requested > len(samples):
             raise InputError(f"k={requested} is more than the {len(samples)} sample vertices "
-                             f"(use a smaller k or more --samples)")
+                             f"(use a smaller k or more samples)")
         mean, std = pair_motion(anim.positions, samples)
         if std.max(initial=0.0) <= RIGID_TOLERANCE * anim.diagonal(reference_frame):
             raise InputError(f"{anim.name}: no motion to segment (every frame is a rigid motion of frame "
