@@ -119,19 +119,19 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     if not parts:
         raise animcollage.InputError(f"scene {scene.name!r} has no collage parts: bake a collage first")
     frames = list(range(scene.frame_start, scene.frame_end + 1) if frames is None else frames)
-    folder = Path(folder)
+    _camera(scene, scene_io._depsgraph(scene, parts[0])[1])  # a missing or orthographic camera fails first
+    ini = Path(folder) / f"{name}.ini"
+    animcollage.pov.write_pov_ini(ini, SCENES, frames, *_size(scene))  # checks the frames
     current = scene.frame_current
     try:
         for frame in frames:
             scene.frame_set(frame)
             _, depsgraph = scene_io._depsgraph(scene, parts[0])
             meshes = [_part(obj, depsgraph) for obj in parts]
-            animcollage.pov.write_pov_scene(folder / SCENES.replace("####", f"{frame:04d}"), meshes,
+            animcollage.pov.write_pov_scene(ini.parent / SCENES.replace("####", f"{frame:04d}"), meshes,
                                             _camera(scene, depsgraph), _lights(scene), _background(scene))
     finally:
         scene.frame_set(current)
-    ini = folder / f"{name}.ini"
-    animcollage.pov.write_pov_ini(ini, SCENES, frames, *_size(scene))
     return ini
 
 

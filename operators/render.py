@@ -66,7 +66,8 @@ def ensure_camera_and_lights(scene, bounds, collection=None, points=None):
         right /= np.linalg.norm(right)
         if points is None:
             points = np.stack(np.meshgrid(*zip(lo, hi), indexing="ij"), -1).reshape(-1, 3)
-        distance = _frame_distance(np.asarray(points, float).reshape(-1, 3) - center, forward, right, np.cross(right, forward), tan_x, tan_y)
+        points = np.asarray(points, float).reshape(-1, 3) - center
+        distance = _frame_distance(points, forward, right, np.cross(right, forward), tan_x, tan_y)
         cam.location = Vector(center - forward * distance)
         _look_at(cam, center)
         cam.data.clip_start = max(distance - size, distance * 1e-3) * 0.5

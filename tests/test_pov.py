@@ -108,7 +108,7 @@ def test_scene_rejects_mismatched_normals(tmp_path):
 
 
 def test_camera_and_axes_land_where_a_pinhole_puts_them(povray, tmp_path):
-    """Red ball at +x, green at +z, seen from -y with z up: red right of centre, green above, at the projected pixels."""
+    """Red ball at +x, green at +z, seen from -y, z up: red right of centre, green above, at the projected pixels."""
     red, green = Material((0.8, 0.02, 0.02), 0.6), Material((0.02, 0.8, 0.02), 0.6)
     centers = {"red": np.array([1.5, 0, 0]), "green": np.array([0, 0, 1.2])}
     meshes = [(name, *sphere(c), mat) for (name, c), mat in zip(centers.items(), (red, green))]
@@ -125,7 +125,7 @@ def test_camera_and_axes_land_where_a_pinhole_puts_them(povray, tmp_path):
 
 
 def test_lights_follow_cycles_units(povray, tmp_path):
-    """A white matte plane facing the light: a sun of strength S gives S/π, a point light of P W gives P cosθ/(4π²r²).
+    """A white matte plane facing the light: a sun of strength S gives S/π, a point light of P watts P cosθ/(4π²r²).
 
     (Cycles gives exactly these radiances; the plane's POV-Ray diffuse is 0.9, its specular 0.)
     """
@@ -187,11 +187,14 @@ def test_pattern_follows_the_shape(povray, tmp_path):
         normals = trimesh.Trimesh(vertices, s.faces, process=False).vertex_normals
         images = []
         for material in (s.material, plain):
-            pov.write_pov_scene(tmp_path / "cylinder.pov", [("cylinder", vertices, s.faces, normals, material, s.vertices)],
-                                camera(), [HEADLIGHT])
+            mesh = ("cylinder", vertices, s.faces, normals, material, s.vertices)
+            pov.write_pov_scene(tmp_path / "cylinder.pov", [mesh], camera(), [HEADLIGHT])
             images.append(render_pov(povray, tmp_path, "cylinder.pov", (80, 60)))
         changed = np.abs(images[0] - images[1]).max(axis=2) > 0.05
-        along, across = (changed[30, 20:60], changed[25:36, 40]) if axis == "x" else (changed[10:50, 40], changed[30, 35:46])
+        if axis == "x":
+            along, across = changed[30, 20:60], changed[25:36, 40]
+        else:
+            along, across = changed[10:50, 40], changed[30, 35:46]
         # 1.5 band pairs along the cylinder's length, none across it
         assert np.count_nonzero(np.diff(along)) >= 2 and np.count_nonzero(np.diff(across)) == 0, axis
 
@@ -231,12 +234,21 @@ def test_export_renders_the_collage_in_povray(povray, baked, toy_collage, tmp_pa
 
 
 def test_export_operator(baked, tmp_path):
-    assert bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "shot.ini"), frame_start=2, frame_end=3) == {'FINISHED'}
+    done = bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "shot.ini"), frame_start=2, frame_end=3)
+    assert done == {'FINISHED'}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frame_0002.pov", "frame_0003.pov", "shot.ini", "shot.pov"]
     assert "Initial_Frame=2" in (tmp_path / "shot.ini").read_text()
+    with pytest.raises(RuntimeError, match="5..4 is empty"):
+        bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "late" / "x.ini"), frame_start=5, frame_end=4)
+    baked.camera.data.type = 'ORTHO'
+    try:
+        with pytest.raises(RuntimeError, match="only perspective"):
+            bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "ortho" / "x.ini"))
+    finally:
+        baked.camera.data.type = 'PERSP'
     empty = bpy.data.scenes.new("Empty")
     with bpy.context.temp_override(scene=empty):
         # bpy.ops raises on an ERROR report (CANCELLED)
         with pytest.raises(RuntimeError, match="bake a collage first"):
             bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "none" / "x.ini"))
-    assert not (tmp_path / "none").exists()
+    assert not any((tmp_path / d).exists() for d in ("late", "ortho", "none"))

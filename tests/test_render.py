@@ -20,7 +20,8 @@ def project(scene, points):
     bpy.context.view_layer.update()
     width, height = scene.render.resolution_x, scene.render.resolution_y
     projection = np.array(scene.camera.calc_matrix_camera(bpy.context.evaluated_depsgraph_get(), x=width, y=height))
-    h = np.column_stack([points, np.ones(len(points))]) @ (projection @ np.array(scene.camera.matrix_world.inverted())).T
+    view = np.array(scene.camera.matrix_world.inverted())
+    h = np.column_stack([points, np.ones(len(points))]) @ (projection @ view).T
     ndc = h[:, :2] / h[:, 3:]
     return np.column_stack([(ndc[:, 0] + 1) / 2 * width, (1 - ndc[:, 1]) / 2 * height])
 
