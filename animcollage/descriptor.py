@@ -151,10 +151,9 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
     h = hashlib.sha1(f"{_VERSION} {n_spheres} {bandwidth} {resolution} {_SMOOTH} {_REACH}".encode())
     h.update(vertices.tobytes())
     h.update(faces.tobytes())
-    key = h.hexdigest()
-    if key in _MEMORY:
-        return _MEMORY[key]
-    path = Path(cache_dir or default_cache_dir()) / "descriptors" / f"{key}.npy"
+    path = Path(cache_dir or default_cache_dir()) / "descriptors" / f"{h.hexdigest()}.npy"
+    if path in _MEMORY:
+        return _MEMORY[path]
     desc = None
     if path.is_file():
         try:
@@ -171,5 +170,5 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
         except OSError:
             pass  # an unwritable cache only costs time
     desc.setflags(write=False)
-    _MEMORY[key] = desc
+    _MEMORY[path] = desc
     return desc

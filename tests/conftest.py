@@ -16,6 +16,7 @@ SHARED = ROOT.parent / "shared" / "data"
 BLENDER_HOME = tempfile.mkdtemp(prefix="animcollage-blender-")
 for _kind in ("RESOURCES", "CONFIG", "SCRIPTS", "EXTENSIONS", "DATAFILES"):
     os.environ[f"BLENDER_USER_{_kind}"] = os.path.join(BLENDER_HOME, _kind.lower())
+os.environ["ANIMCOLLAGE_CACHE"] = os.path.join(BLENDER_HOME, "animcollage-cache")  # descriptor cache of the run
 
 
 def pytest_unconfigure(config):
