@@ -233,7 +233,8 @@ def cmd_bake(args):
         raise InputError(f"--frame {frame} is outside the animation's frames 1..{anim.n_frames}")
     start = time.perf_counter()
     bake.bake_to_blend(anim, collage, shapes, args.output, precision=args.precision, y_up=not args.z_up,
-                       render_png=args.render, render_frame=frame)
+                       render_png=args.render, render_frame=frame, render_folder=args.render_animation,
+                       pov_folder=args.pov)
     collage.timings["bake"] = time.perf_counter() - start
     if args.timings:
         write_json(args.timings, collage.timings)
@@ -292,6 +293,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help=".blend file to write")
     p.add_argument("--render", help="also render one frame with Cycles to this PNG")
     p.add_argument("--frame", type=int, help="frame to render, 1..N (default 1)")
+    p.add_argument("--render-animation", metavar="DIR", help="render every frame with Cycles to DIR/frame_0001.png …")
+    p.add_argument("--pov", metavar="DIR", help="export every frame as a POV-Ray scene, with DIR/collage.ini")
     p.set_defaults(run=cmd_bake)
 
     return parser

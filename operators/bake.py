@@ -160,13 +160,14 @@ Y_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], float
 
 
 def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISION, y_up: bool = True,
-                  render_png=None, render_frame: int = 1):
-    """Write a new .blend holding the collage and the input animation, optionally rendering one frame.
+                  render_png=None, render_frame: int = 1, render_folder=None, pov_folder=None):
+    """Write a new .blend holding the collage and the input animation; optionally render and export it.
 
     The file starts from an empty scene: the input plays as a shape-keyed object (collection
-    "Source Animation") in its original size and place, beside the baked "Collage". The frame
-    range is 1..N at the input's fps. With ``y_up`` every object is turned so that the data's
-    +Y is Blender's +Z. Both files are written atomically.
+    "Source Animation", hidden in renders and the viewport) in its original size and place,
+    beside the baked "Collage". The frame range is 1..N at the input's fps. With ``y_up`` every
+    object is turned so that the data's +Y is Blender's +Z. A camera and lights frame the
+    animation. Every file is written atomically.
 
     Parameters
     ----------
@@ -179,7 +180,11 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
         MeshDeform precision.
     y_up : bool
     render_png : str or Path, optional
-        Render ``render_frame`` (1-based) with Cycles to this PNG, framing the animation.
+        Render ``render_frame`` (1-based) with Cycles to this PNG.
+    render_folder : str or Path, optional
+        Render every frame with Cycles to ``frame_0001.png`` … in this folder.
+    pov_folder : str or Path, optional
+        Export every frame as a POV-Ray scene, with ``collage.ini`` to render them.
     """
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -193,10 +198,16 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     bake_collage(scene, collage, shapes, precision=precision, matrix=matrix)
     for layer in scene.view_layers:  # shown with its eye icon, to compare with the collage
         layer.layer_collection.children[source.name].hide_viewport = True
-    corners = anim.bounds() @ matrix[:3, :3].T
-    render.ensure_camera_and_lights(scene, np.stack([corners.min(axis=0), corners.max(axis=0)]))
+    points = anim.positions[:, ::7].reshape(-1, 3) @ matrix[:3, :3].T  # a sample of every frame, for framing
+    render.ensure_camera_and_lights(scene, np.stack([points.min(axis=0), points.max(axis=0)]), points=points)
     scene.frame_set(render_frame)
     save_blend(path)
     if render_png is not None:
         with animcollage.io.atomic_output(render_png) as tmp:
             render.render_still(scene, tmp, render_frame)
+    if render_folder is not None:
+        render.render_animation(scene, render_folder)
+    if pov_folder is not None:
+        from .pov_export import export_pov
+
+        export_pov(scene, pov_folder)

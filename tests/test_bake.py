@@ -78,3 +78,21 @@ def test_bake_errors(tmp_path, capsys):
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 2 and all(line.startswith("error: ") for line in err)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_bake_renders_a_still_and_exports_povray(tmp_path):
+    from PIL import Image
+
+    from animcollage.creature import make_creature
+    from animcollage.io import write_npz
+
+    write_npz(tmp_path / "short.npz", make_creature(n_frames=6).animation)
+    png, pov = tmp_path / "still.png", tmp_path / "pov"
+    assert main(["bake", str(tmp_path / "short.npz"), "-k", "8", "--samples", "300", "-o", str(tmp_path / "s.blend"),
+                 "--render", str(png), "--frame", "3", "--pov", str(pov)]) == 0
+    pixels = np.asarray(Image.open(png).convert("RGB"), float)
+    background = np.median(pixels.reshape(-1, 3), axis=0)
+    covered = np.abs(pixels - background).sum(axis=2) > 30
+    assert 0.05 < covered.mean() < 0.9  # the collage is in the picture, not all of it
+    assert sorted(p.name for p in pov.glob("frame_*.pov")) == [f"frame_{f:04d}.pov" for f in range(1, 7)]
+    assert "mesh2" in (pov / "frame_0003.pov").read_text() and (pov / "collage.ini").is_file()
