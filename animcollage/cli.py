@@ -173,7 +173,22 @@ def _add_pipeline(p):
                                                 "(default 1.5%% of the bounding-box diagonal)")
     p.add_argument("--samples", type=int, default=1500, help="sample vertices whose motion is clustered (default 1500)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same result")
+    p.add_argument("-r", "--representatives", type=int, default=4,
+                   help="representative frames per cell that matching sums over (default 4)")
+    p.add_argument("--assign", action="append", default=[], metavar="CELL=SHAPE",
+                   help="choose the shape of a cell by hand, e.g. --assign 3=pear (repeatable)")
     p.add_argument("--timings", help="write the seconds of each stage as JSON here")
+
+
+def _assignments(items):
+    """``["3=pear", …]`` as {3: "pear", …}."""
+    out = {}
+    for item in items:
+        cell, _, shape = item.partition("=")
+        if not cell.strip().isdigit() or not shape.strip():
+            raise InputError(f"--assign {item!r}: expected CELL=SHAPE, e.g. 3=pear")
+        out[int(cell)] = shape.strip()
+    return out
 
 
 def _collage(args):
@@ -184,7 +199,7 @@ def _collage(args):
     shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
     anim = _load(args)
     collage = make_collage(anim, _k_argument(args.k), shapes, offset=args.offset, n_samples=args.samples,
-                           seed=args.seed)
+                           seed=args.seed, r=args.representatives, assignments=_assignments(args.assign))
     return anim, collage, {s.name: s for s in shapes}
 
 

@@ -68,11 +68,11 @@ def test_collage_file_round_trip(demo, tmp_path):
 
 def test_collage_command_writes_the_documented_file(tmp_path, capsys):
     out, timings = tmp_path / "c.npz", tmp_path / "t.json"
-    assert main(["collage", "demo", "-k", "12", "--samples", "400", "--shapes", "fruit",
+    assert main(["collage", "demo", "-k", "12", "--samples", "400", "--shapes", "fruit", "--assign", "2=pear",
                  "-o", str(out), "--timings", str(timings)]) == 0
     with np.load(out) as data:
         count = int(data["count"])
-        assert count >= 12
+        assert count >= 12 and str(data["part_2_shape"]) == "pear"  # chosen by hand
         for i in range(count):
             assert data[f"part_{i}_positions"].dtype == np.float32 and data[f"part_{i}_positions"].ndim == 3
             assert data[f"part_{i}_faces"].shape[1] == 3
@@ -86,6 +86,8 @@ def test_collage_command_writes_the_documented_file(tmp_path, capsys):
     (["-k", "0"], "k"),
     (["-k", "12", "--shapes", "no-such-shape"], "no-such-shape"),
     (["-k", "12", "--offset", "-1"], "offset"),
+    (["-k", "12", "--assign", "2"], "--assign"),
+    (["-k", "12", "--assign", "2=no-such-shape"], "no-such-shape"),
 ])
 def test_collage_command_errors(tmp_path, capsys, argv, message):
     out = tmp_path / "c.npz"
