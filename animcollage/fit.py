@@ -31,6 +31,8 @@ from .voxel import Grid, voxelize
 AXIS_TIE = 1.3
 #: Default weight of coverage against precision in the fit's scale search (see :func:`fit_shape`).
 FILL = 1.8
+#: Default bound on how unevenly a shape may be scaled along its principal axes (largest / smallest).
+MAX_STRETCH = 2.0
 _CONVERGED = 1e-3  # ICP stops when an iteration lowers the squared gap by less than this fraction
 _PROBES = 2048  # random cell voxel centres that measure the overlap of shape and cell
 _UNIFORM_STEPS = np.linspace(0.8, 1.6, 9)  # factors tried on all scales at once
@@ -203,8 +205,15 @@ def _samples(vertices, faces, count, rng):
     return t[:, 0] + u * (t[:, 1] - t[:, 0]) + v * (t[:, 2] - t[:, 0])
 
 
+def _limit(d, stretch):
+    """Per-axis scales ``d`` (3,) pulled towards their geometric mean so that max/min <= ``stretch``."""
+    g, r = np.cbrt(np.prod(d)), np.sqrt(stretch)
+    return np.clip(d, g / r, g * r)
+
+
 def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: str = "axes", fill: float = FILL,
-              iterations: int = 10, n_samples: int = 600, resolution: int = 40, seed: int = 0) -> np.ndarray:
+              iterations: int = 10, n_samples: int = 600, resolution: int = 40, seed: int = 0,
+              max_stretch: float = MAX_STRETCH) -> np.ndarray:
     """Affine placement of a shape into a cell: PCA alignment, ICP, then a volumetric scale search.
 
     1. Centres and principal axes of the two solids are aligned and the shape scaled so its
@@ -237,6 +246,9 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     resolution : int
         Voxels along the longest side for the cell's solid and the shape's occupancy.
     seed : int
+    max_stretch : float
+        With ``"axes"``: the largest per-axis scale is at most this times the smallest, so a
+        shape stays recognisable (an apple is not squashed into a disc).
 
     Returns
     -------
@@ -270,7 +282,7 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     for m in _axis_maps(var_s, var_c):
         order = np.abs(m).argmax(axis=1)  # cell axis j takes shape axis order[j]
         if scaling == "axes":
-            d = np.sqrt(var_c / var_s[order])[np.argsort(order)]  # scale per shape axis
+            d = _limit(np.sqrt(var_c / var_s[order])[np.argsort(order)], max_stretch)  # scale per shape axis
         else:
             d = np.full(3, np.cbrt(vol_c / vol_s))
         rot = axes_c @ m
@@ -295,7 +307,8 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         if scaling == "axes":  # alternate: rotation for fixed scales, then scales for that rotation
             rot, t = kabsch(src * d, dst)
             local = (dst - t) @ rot
-            d = np.maximum((local * src).sum(0) / np.maximum((src ** 2).sum(0), 1e-30), 1e-3 * d.max())
+            d = _limit(np.maximum((local * src).sum(0) / np.maximum((src ** 2).sum(0), 1e-30), 1e-3 * d.max()),
+                       max_stretch)
             t = (dst - (src * d) @ rot.T).mean(0)
         else:  # Umeyama similarity
             rot, t = kabsch(src, dst)
@@ -310,7 +323,7 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         for k in range(3):
             steps = np.ones((len(_AXIS_STEPS), 3))
             steps[:, k] = _AXIS_STEPS
-            d = d * max(steps, key=lambda f: score(rot, d * f, t))
+            d = max((_limit(d * f, max_stretch) for f in steps), key=lambda e: score(rot, e, t))
     linear = rot @ np.diag(d) @ axes_s.T
     matrix = np.eye(4)
     matrix[:3, :3] = linear
@@ -360,7 +373,7 @@ class Fit:
 
 
 def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_dir=None, scaling: str = "axes",
-              fill: float = FILL, iou_resolution: int = 32) -> list:
+              fill: float = FILL, max_stretch: float = MAX_STRETCH, iou_resolution: int = 32) -> list:
     """Match and fit a shape into every cell.
 
     Parameters
@@ -377,7 +390,7 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
     cache_dir : path, optional
         Descriptor cache (:func:`~animcollage.descriptor.cached_descriptor`).
     scaling : {"axes", "uniform"}
-    fill : float
+    fill, max_stretch : float
         See :func:`fit_shape`.
     iou_resolution : int
         Voxels along the longest side for :attr:`Fit.iou`.
@@ -407,7 +420,7 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
                 best, d_glob, t_m = match_cell(cell.faces, cell.positions, pool, r=r, seed=seed)[0]
                 shape = shapes[best if chosen is None else chosen]
                 matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
-                                   fill=fill, seed=seed)
+                                   fill=fill, seed=seed, max_stretch=max_stretch)
             except InputError as e:
                 raise InputError(f"cell {cell.patch}: {e}") from None
             placed = shape.vertices @ matrix[:3, :3].T + matrix[:3, 3]

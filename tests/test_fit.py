@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 from animcollage.cells import Cell
 from animcollage.descriptor import shape_descriptor
 from animcollage.errors import InputError
-from animcollage.fit import fit_cells, fit_shape, match_cell, representative_frames, volume_iou
+from animcollage.fit import MAX_STRETCH, fit_cells, fit_shape, match_cell, representative_frames, volume_iou
 from animcollage.library import builtin_shapes, select_shapes
 
 
@@ -77,9 +77,18 @@ def test_per_axis_scaling_fills_a_stretched_cell_better_than_a_similarity():
     target = (s.vertices * [0.5, 1.0, 2.5]) @ rotation.T  # an apple stretched along its own axes
     iou = {}
     for scaling in ("axes", "uniform"):
-        m = fit_shape(s.vertices, s.faces, target, s.faces, scaling=scaling, fill=1.0)
+        m = fit_shape(s.vertices, s.faces, target, s.faces, scaling=scaling, fill=1.0, max_stretch=np.inf)
         iou[scaling] = volume_iou(s.vertices @ m[:3, :3].T + m[:3, 3], s.faces, target, s.faces)
     assert iou["axes"] > 0.9 and iou["uniform"] < 0.6
+
+
+def test_default_fit_keeps_the_shape_recognisable():
+    s = next(x for x in builtin_shapes() if x.name == "apple")
+    target = s.vertices * [0.5, 1.0, 2.5]  # would need a stretch of 5
+    m = fit_shape(s.vertices, s.faces, target, s.faces, fill=1.0)
+    scales = np.linalg.svd(m[:3, :3], compute_uv=False)
+    assert scales.max() / scales.min() <= MAX_STRETCH + 1e-9
+    assert scales.max() / scales.min() > 1.5  # but it does stretch towards the cell
 
 
 def test_larger_fill_covers_more_of_the_cell():
