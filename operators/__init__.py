@@ -6,17 +6,22 @@ Modules reach the core only through :mod:`._core`. To add an operator: put its c
 
 import bpy
 
-from . import import_obj_sequence, pov_export
+from . import import_obj_sequence, pov_export, preferences, stage_operators, state, thumbnails
 
 classes = (
     import_obj_sequence.ANIMCOLLAGE_OT_import_obj_sequence,
     pov_export.ANIMCOLLAGE_OT_export_pov,
+    *preferences.classes,
+    *state.classes,
+    *stage_operators.classes,
 )
 
 
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
+    state.register()
+    thumbnails.register()
     bpy.types.TOPBAR_MT_file_import.append(import_obj_sequence.menu_func_import)
     bpy.types.TOPBAR_MT_file_export.append(pov_export.menu_func_export)
 
@@ -24,5 +29,7 @@ def register():
 def unregister():
     bpy.types.TOPBAR_MT_file_export.remove(pov_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_import.remove(import_obj_sequence.menu_func_import)
+    thumbnails.unregister()
+    state.unregister()
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

@@ -1,29 +1,137 @@
 """The extension's user interface: the "Collage" tab of the 3D View sidebar (N panel).
 
-Panels only lay out operators (from ``operators``) and properties; they hold no logic.
+Panels only lay out operators (from ``operators``) and the scene's ``animcollage`` settings;
+they hold no logic. Sub-panels: Shapes (the library picker with include toggles), Cells (the
+per-cell list) and Part (swap, lock and rebind the picked part).
 """
 
 import bpy
 
+try:
+    from ..operators import preferences, shapes, stages, thumbnails  # inside the extension package
+except ImportError:  # source tree: panels and operators are top-level
+    from operators import preferences, shapes, stages, thumbnails
 
-class ANIMCOLLAGE_PT_main(bpy.types.Panel):
-    bl_label = "Animation Collage"
-    bl_idname = "ANIMCOLLAGE_PT_main"
+
+class _Collage:
     bl_space_type = 'VIEW_3D'
     bl_region_type = 'UI'
     bl_category = "Collage"
 
+
+class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
+    bl_label = "Animation Collage"
+    bl_idname = "ANIMCOLLAGE_PT_main"
+
     def draw(self, context):
         layout = self.layout
+        s = context.scene.animcollage
         layout.operator("animcollage.import_obj_sequence", icon='IMPORT')
+        layout.prop(s, "source")
+
+        col = layout.column(align=True)
+        row = col.row(align=True)
+        sub = row.row(align=True)
+        sub.enabled = not s.auto_k
+        sub.prop(s, "k", slider=True)
+        row.prop(s, "auto_k", toggle=True)
+        if s.eigengap_k:
+            col.label(text=f"Eigengap's choice: {s.eigengap_k} patches", icon='INFO')
+        col = layout.column(align=True)
+        col.prop(s, "samples")
+        col.prop(s, "seed")
+        col.prop(s, "frames")
+        col = layout.column(align=True)
+        col.prop(s, "offset_radius")
+        col.prop(s, "precision")
+        if not s.precision:
+            col.label(text=f"Precision: default {preferences.get().precision}")
+
+        states = stages.stage_states(s)
+        col = layout.column(align=True)
+        for stage, op in (("segment", "segment"), ("cells", "cells_preview"), ("match", "match"), ("bake", "bake")):
+            icon, text = states[stage]
+            col.operator(f"animcollage.{op}", text=text, icon=icon)
+        row = layout.row()
+        row.scale_y = 1.4
+        row.operator("animcollage.run_all", icon='PLAY')
+
+
+class ANIMCOLLAGE_PT_shapes(_Collage, bpy.types.Panel):
+    bl_label = "Shapes"
+    bl_parent_id = "ANIMCOLLAGE_PT_main"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.animcollage
+        library, problems = shapes.library(s)
+        layout.prop(s, "user_collection")
+        for problem in problems:
+            layout.label(text=problem, icon='ERROR')
+        layout.label(text=f"{len(shapes.included(s, library))} of {len(library)} shapes included")
+        tags = layout.grid_flow(columns=4, even_columns=True, align=True)
+        for tag in shapes.tags(library):
+            on = all(shapes.is_included(s, shape.name) for shape in library if tag in shape.tags)
+            tags.operator("animcollage.toggle_tag", text=tag, depress=on).tag = tag
+        grid = layout.grid_flow(columns=3, even_columns=True, even_rows=True)
+        cache = preferences.cache_dir()
+        for shape in library:
+            cell = grid.column(align=True)
+            cell.template_icon(icon_value=thumbnails.icon(shape, cache), scale=3.0)
+            cell.operator("animcollage.toggle_shape", text=shape.name.replace("_", " "),
+                          depress=shapes.is_included(s, shape.name)).name = shape.name
+
+
+class ANIMCOLLAGE_UL_cells(bpy.types.UIList):
+    """One row per cell entry: label, shape, lock."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
+        row = layout.row(align=True)
+        row.label(text=f"{item.cell:2d}  {item.shape}" + ("  (chosen)" if item.chosen else ""))
+        row.label(text=f"IoU {item.iou:.2f}")
+        row.prop(item, "locked", text="", emboss=False, icon='LOCKED' if item.locked else 'UNLOCKED')
+
+
+class ANIMCOLLAGE_PT_cells(_Collage, bpy.types.Panel):
+    bl_label = "Cells"
+    bl_parent_id = "ANIMCOLLAGE_PT_main"
+    bl_options = {'DEFAULT_CLOSED'}
+
+    def draw(self, context):
+        s = context.scene.animcollage
+        self.layout.template_list("ANIMCOLLAGE_UL_cells", "", s, "cells", s, "active_cell", rows=6)
+
+
+class ANIMCOLLAGE_PT_part(_Collage, bpy.types.Panel):
+    bl_label = "Part"
+    bl_parent_id = "ANIMCOLLAGE_PT_main"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.scene.animcollage
         obj = context.active_object
-        if obj is not None and obj.type == 'MESH':
-            mesh = obj.data
-            keys = mesh.shape_keys.key_blocks if mesh.shape_keys else ()
-            layout.label(text=f"{obj.name}: {len(mesh.vertices)} vertices, {max(len(keys) - 1, 0)} shape keys")
+        picked = obj is not None and "animcollage_cell" in obj
+        entry = stages.entries(s).get(obj["animcollage_cell"]) if picked else None
+        if entry is None:
+            layout.label(text="Select a part of the collage in the viewport", icon='RESTRICT_SELECT_OFF')
+            return
+        col = layout.column(align=True)
+        col.label(text=f"Cell {entry.cell}: {entry.shape}" + (" (chosen by hand)" if entry.chosen else ""))
+        col.label(text=f"Fitted at frame {entry.reference_frame + context.scene.frame_start}, IoU {entry.iou:.2f}")
+        layout.template_icon_view(s, "picked_shape", show_labels=True, scale=5.0, scale_popup=4.0)
+        row = layout.row(align=True)
+        row.prop(s, "rebake", expand=True)
+        op = row.operator("animcollage.swap_shape", icon='FILE_REFRESH')
+        op.shape, op.rebake = s.picked_shape, s.rebake
+        row = layout.row(align=True)
+        row.operator("animcollage.lock_cell", text="Locked" if entry.locked else "Lock",
+                     icon='LOCKED' if entry.locked else 'UNLOCKED', depress=entry.locked)
+        row.operator("animcollage.rebind", icon='ORIENTATION_LOCAL')
 
 
-classes = (ANIMCOLLAGE_PT_main,)
+classes = (ANIMCOLLAGE_PT_main, ANIMCOLLAGE_PT_shapes, ANIMCOLLAGE_UL_cells, ANIMCOLLAGE_PT_cells,
+           ANIMCOLLAGE_PT_part)
 
 
 def register():

@@ -1,0 +1,261 @@
+"""Long operator work as steps: progress, Esc to cancel, and the scene put back on failure or cancel.
+
+A job is a generator. It yields ``(fraction, text)`` to report progress, or a :class:`Work` (a
+Blender-free computation) whose result comes back from the ``yield``. :class:`JobOperator`
+runs it: ``execute`` (scripts, background mode) steps through it synchronously, ``invoke`` (the
+UI) as a modal operator on a timer, with Work in a worker thread so the UI stays live and Esc
+can cancel between steps. Whatever the job changed is recorded in a :class:`Backup`, which is
+discarded on success and restored on an error or a cancel.
+"""
+
+import threading
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+
+import bpy
+
+from . import bake
+from ._core import animcollage
+
+SUFFIX = " (previous)"
+
+
+class Work:
+    """``fn(*args, **kwargs)``, to run away from Blender's main thread (it must not touch bpy)."""
+
+    def __init__(self, fn, *args, **kwargs):
+        self.fn, self.args, self.kwargs = fn, args, kwargs
+
+    def __call__(self):
+        return self.fn(*self.args, **self.kwargs)
+
+
+_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="animcollage")
+_cancel = threading.Event()
+listeners = []
+"""Callables ``(operator idname, fraction, text)`` told of every progress step (a test can cancel from one)."""
+
+
+def request_cancel():
+    """Ask the running job to stop at its next step and put the scene back (what Esc does)."""
+    _cancel.set()
+
+
+class _Cancelled(Exception):
+    pass
+
+
+def _save(group):
+    """A PropertyGroup's values as a dict (collections as lists of dicts, ID pointers as references)."""
+    values = {}
+    for prop in group.bl_rna.properties:
+        key = prop.identifier
+        if key == "rna_type" or (prop.type == 'ENUM' and not prop.enum_items):
+            continue  # a dynamic enum (a UI choice; its items callback may be costly)
+        if prop.type == 'COLLECTION':
+            values[key] = [_save(item) for item in getattr(group, key)]
+        elif not prop.is_readonly:
+            value = getattr(group, key)
+            values[key] = tuple(value) if getattr(prop, "is_array", False) else value
+    return values
+
+
+def _load(group, values):
+    for key, value in values.items():
+        if isinstance(value, list):
+            items = getattr(group, key)
+            items.clear()
+            for item in value:
+                _load(items.add(), item)
+        else:
+            try:
+                setattr(group, key, value)
+            except (TypeError, ValueError):  # e.g. a dynamic enum whose item is gone
+                pass
+
+
+def _remove(idblock):
+    try:
+        if isinstance(idblock, bpy.types.Collection):
+            bake.remove_tree(idblock)
+        elif isinstance(idblock, bpy.types.Object):
+            bake.remove_objects([idblock])
+        else:
+            idblock.user_clear()
+            getattr(bpy.data, idblock.bl_rna.identifier.lower() + "s").remove(idblock)
+    except ReferenceError:  # already removed with its collection
+        pass
+
+
+class Backup:
+    """What a job changed in ``scene``, to undo it: the settings, the frame range, replaced and new data-blocks."""
+
+    def __init__(self, scene):
+        self.scene = scene
+        self.settings = _save(scene.animcollage)
+        self.frames = (scene.frame_start, scene.frame_end, scene.frame_current)
+        self._aside = []  # (data-block, [(member, name)], parent collections)
+        self._new = []
+
+    def set_aside(self, idblock):
+        """Take an object, or a collection with all it holds, out of the scene (renamed with :data:`SUFFIX`)."""
+        if isinstance(idblock, bpy.types.Collection):
+            parents = [c for c in (self.scene.collection, *bpy.data.collections) if idblock.name in c.children]
+            for parent in parents:
+                parent.children.unlink(idblock)
+            objects = list(idblock.all_objects)
+            members = [idblock, *idblock.children_recursive, *objects]
+        else:
+            parents = list(idblock.users_collection)
+            for parent in parents:
+                parent.objects.unlink(idblock)
+            objects = [idblock]
+            members = [idblock]
+        members += {o.data.as_pointer(): o.data for o in objects if o.data is not None}.values()  # meshes too
+        names = [(m, m.name) for m in members]
+        for member, name in names:
+            member.name = name + SUFFIX
+        self._aside.append((idblock, names, parents))
+
+    def track(self, idblock):
+        """Note a data-block the job made (removed again by :meth:`restore`)."""
+        self._new.append(idblock)
+
+    def restore(self):
+        """Remove what the job made, put back what it set aside, reset the settings and frames."""
+        for idblock in reversed(self._new):
+            _remove(idblock)
+        for idblock, names, parents in reversed(self._aside):
+            for member, name in names:
+                member.name = name
+            for parent in parents:
+                (parent.children if isinstance(idblock, bpy.types.Collection) else parent.objects).link(idblock)
+        _load(self.scene.animcollage, self.settings)
+        start, end, frame = self.frames
+        self.scene.frame_start, self.scene.frame_end = start, end
+        self.scene.frame_set(frame)
+        self._new, self._aside = [], []
+
+    def discard(self):
+        """Keep the job's changes: delete what it set aside."""
+        for idblock, _, _ in self._aside:
+            _remove(idblock)
+        self._new, self._aside = [], []
+
+
+class JobOperator:
+    """Mixin for operators whose ``run(self, job)`` is a job generator (see the module docstring).
+
+    ``job`` is what :meth:`make_job` returns (by default the :class:`Backup` of the scene). The
+    generator's return value, a short sentence, is reported when it ends.
+    """
+
+    bl_options = {'REGISTER', 'UNDO'}
+    modal_job = True  # False: invoke runs it synchronously too (quick jobs)
+
+    def make_job(self, context, backup):
+        return backup
+
+    # ----------------------------------------------------------------- entry points
+    def execute(self, context):
+        self._start(context, threaded=False)
+        while True:
+            result = self._step(context)
+            if result is not None:
+                return result
+
+    def invoke(self, context, event):
+        if bpy.app.background or not self.modal_job or context.window is None:
+            return self.execute(context)
+        self._start(context, threaded=True)
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.02, window=context.window)
+        wm.modal_handler_add(self)
+        return {'RUNNING_MODAL'}
+
+    def modal(self, context, event):
+        if event.type == 'ESC':
+            request_cancel()
+        elif event.type != 'TIMER':
+            return {'RUNNING_MODAL'}  # the scene stays as the job expects it until it ends
+        deadline = time.perf_counter() + 0.05
+        while True:
+            result = self._step(context)
+            if result is not None:
+                return result
+            if self._future is not None or time.perf_counter() > deadline:
+                return {'RUNNING_MODAL'}
+
+    # ----------------------------------------------------------------- machinery
+    def _start(self, context, threaded):
+        _cancel.clear()
+        self._threaded, self._timer, self._future, self._value = threaded, None, None, None
+        self._backup = Backup(context.scene)
+        self._gen = self.run(self.make_job(context, self._backup))
+        if not bpy.app.background:
+            context.window_manager.progress_begin(0.0, 1.0)
+
+    def _step(self, context):
+        """Advance the job by one yield; the operator's result once it has ended, else None."""
+        try:
+            if _cancel.is_set():
+                raise _Cancelled
+            if self._future is not None:
+                if not self._future.done():
+                    return None
+                future, self._future = self._future, None
+                error = future.exception()
+                item = self._gen.throw(error) if error is not None else self._gen.send(future.result())
+            else:
+                item = self._gen.send(None)
+            if isinstance(item, Work):
+                if self._threaded:
+                    self._future = _pool.submit(item)
+                else:
+                    self._future = Future()
+                    try:
+                        self._future.set_result(item())
+                    except Exception as e:
+                        self._future.set_exception(e)
+            else:
+                self._progress(context, *item)
+            return None
+        except StopIteration as stop:
+            return self._end(context, {'INFO'}, stop.value or "done", restore=False)
+        except _Cancelled:
+            self._gen.close()
+            return self._end(context, {'WARNING'}, "cancelled; the scene is as it was", restore=True)
+        except animcollage.InputError as e:
+            return self._end(context, {'ERROR'}, str(e), restore=True)
+        except Exception as e:  # a bug: one line for the artist, the scene put back
+            trace = e.__traceback__
+            while trace.tb_next is not None:
+                trace = trace.tb_next
+            where = f"{trace.tb_frame.f_code.co_filename.rsplit('/', 1)[-1]}:{trace.tb_lineno}"
+            return self._end(context, {'ERROR'}, f"internal error ({type(e).__name__}: {e} at {where})",
+                             restore=True)
+
+    def _progress(self, context, fraction, text):
+        for listener in list(listeners):
+            listener(self.bl_idname, fraction, text)
+        if bpy.app.background:
+            print(f"{self.bl_label}: {100 * fraction:3.0f}% {text}", flush=True)
+            return
+        context.window_manager.progress_update(fraction)
+        if context.workspace is not None:
+            context.workspace.status_text_set(f"{self.bl_label}: {text} ({100 * fraction:.0f}%)"
+                                              + (" - Esc to cancel" if self._threaded else ""))
+
+    def _end(self, context, level, message, restore):
+        try:
+            self._backup.restore() if restore else self._backup.discard()
+        except Exception as e:
+            level, message = {'ERROR'}, f"{message}; the scene could not be fully put back ({e})"
+        if self._timer is not None:
+            context.window_manager.event_timer_remove(self._timer)
+        if not bpy.app.background:
+            context.window_manager.progress_end()
+            if context.workspace is not None:
+                context.workspace.status_text_set(None)
+        self.report(level, f"{self.bl_label}: {message}")
+        return {'CANCELLED'} if restore else {'FINISHED'}

@@ -1,0 +1,111 @@
+"""The shape library as the artist sees it: built-in shapes, the user collection's meshes, include toggles.
+
+A user shape is a closed mesh object of the scene's user collection (``scene.animcollage.user_collection``),
+named after the object and tagged ``user``; its mesh is taken as it is in world space, without
+modifiers. Toggles are stored as the names of the excluded shapes, so a shape is included
+unless switched off; a tag counts as on while none of its shapes is off.
+"""
+
+import hashlib
+
+import numpy as np
+
+from . import preferences, thumbnails
+from ._core import animcollage
+
+_user_cache = {}  # content digest -> Shape, so redraws do not re-check unchanged meshes
+_enum_items = []  # Blender needs the items of a dynamic enum kept alive
+
+
+def _mesh_arrays(obj):
+    mesh = obj.data
+    co = np.empty(3 * len(mesh.vertices), np.float32)
+    mesh.vertices.foreach_get("co", co)
+    tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    return co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3], tris.reshape(-1, 3)
+
+
+def user_shapes(collection, taken=()):
+    """The closed mesh objects of ``collection`` (and its children) as shapes, sorted by name.
+
+    Parameters
+    ----------
+    collection : bpy.types.Collection or None
+    taken : set of str
+        Names already in the library (lower case); an object of such a name is refused.
+
+    Returns
+    -------
+    shapes : list of animcollage.library.Shape
+    problems : list of str
+        One line per refused object (not closed, no volume, name taken).
+    """
+    shapes, problems = [], []
+    if collection is None:
+        return shapes, problems
+    for obj in sorted((o for o in collection.all_objects if o.type == 'MESH'), key=lambda o: o.name):
+        if obj.name.lower() in taken:
+            problems.append(f"{obj.name}: a library shape has this name; rename the object")
+            continue
+        vertices, faces = _mesh_arrays(obj)
+        digest = hashlib.sha1(obj.name.encode() + vertices.tobytes() + faces.tobytes()).hexdigest()
+        if digest not in _user_cache:
+            if len(_user_cache) > 256:
+                _user_cache.clear()
+            try:
+                _user_cache[digest] = animcollage.library.user_shape(obj.name, vertices, faces,
+                                                                     where=f"object {obj.name}")
+            except animcollage.InputError as e:
+                _user_cache[digest] = str(e)
+        found = _user_cache[digest]
+        (problems if isinstance(found, str) else shapes).append(found)
+    return shapes, problems
+
+
+def library(settings):
+    """All shapes the scene can use, included or not: the built-in ones, then the user shapes.
+
+    Returns ``(shapes, problems)`` as :func:`user_shapes`.
+    """
+    builtin = animcollage.library.builtin_shapes()
+    user, problems = user_shapes(settings.user_collection, {s.name.lower() for s in builtin})
+    return builtin + user, problems
+
+
+def is_included(settings, name) -> bool:
+    return name not in settings.excluded_shapes
+
+
+def included(settings, shapes):
+    """The shapes whose toggle is on, in library order."""
+    return [s for s in shapes if is_included(settings, s.name)]
+
+
+def tags(shapes):
+    """Every tag of ``shapes``, sorted."""
+    return sorted({t for s in shapes for t in s.tags})
+
+
+def set_included(settings, names, include: bool):
+    """Switch the toggles of ``names`` on or off."""
+    excluded = settings.excluded_shapes
+    for name in names:
+        index = excluded.find(name)
+        if include and index >= 0:
+            excluded.remove(index)
+        elif not include and index < 0:
+            excluded.add().name = name
+
+
+def enum_items(settings):
+    """Items ``(name, name, tags, icon, number)`` of the included shapes, for the shape picker.
+
+    The number is the shape's place in the whole library, so a choice survives toggling others.
+    """
+    shapes, _ = library(settings)
+    cache = preferences.cache_dir()
+    _enum_items[:] = [(s.name, s.name.replace("_", " ").title(), ", ".join(s.tags), thumbnails.icon(s, cache), i)
+                      for i, s in enumerate(shapes) if is_included(settings, s.name)]
+    return _enum_items

@@ -1,0 +1,493 @@
+"""The pipeline's stages in the scene, as job generators (see :mod:`.jobs`) over the core.
+
+Each stage reads what it needs from ``scene.animcollage`` (see :mod:`.state`), runs the core's
+stage in a :class:`~.jobs.Work`, and only then changes the scene, recording every change in
+the job's :class:`~.jobs.Backup`:
+
+- :func:`segment`: the patches, shown on a copy of the source (the segmentation preview, which
+  keeps the labels), with entries of cells that did not change kept;
+- :func:`cells_preview`: the closed cells at the current frame as one object;
+- :func:`match`: a shape and fit per cell, leaving locked cells alone and refitting hand-picked shapes;
+- :func:`bake`: the animated parts, bound with MeshDeform, the artist's moves re-applied;
+- :func:`swap` and :func:`rebind`: the per-part edits.
+"""
+
+import os
+
+import bpy
+import numpy as np
+from mathutils import Matrix
+
+from . import bake as baking
+from . import preferences, scene_io, shapes
+from ._core import animcollage
+from .jobs import Work
+from .state import IDENTITY, PREVIEW
+
+LABELS = "animcollage_patch"
+"""Int face attribute of the segmentation preview: the patch label of every triangle."""
+CELL = "animcollage_cell"
+"""Int face attribute of the cells preview: the cell of every triangle."""
+COLOURS = "Patches"
+"""Face colour attribute of both previews (sRGB bytes), read by their material."""
+VIEWPORT_COLOURS = "Patches Viewport"
+"""The same colours on the face corners: the active colour attribute, shown by solid-mode views."""
+PREVIEW_MATERIAL = "Collage Patches"
+
+
+class Job:
+    """What one operator run works on, and the results its stages share.
+
+    Attributes
+    ----------
+    scene, view_layer, settings, backup
+        The scene and view layer, the scene's ``animcollage`` settings, the run's :class:`~.jobs.Backup`.
+    span : (float, float)
+        Part of the operator's progress bar the current stage fills (see :meth:`progress`).
+    """
+
+    def __init__(self, context, backup):
+        self.scene, self.settings, self.backup = context.scene, context.scene.animcollage, backup
+        self.view_layer = context.view_layer
+        self.span = (0.0, 1.0)
+        self._anim = self._labels = self._cells = self._library = None
+
+    def progress(self, fraction, text):
+        lo, hi = self.span
+        return lo + (hi - lo) * fraction, text
+
+    def animation(self):
+        """The source object's animation over the scene's frame range (read once)."""
+        if self._anim is None:
+            source = self.settings.source
+            if source is None:
+                raise animcollage.InputError("no source object: pick the animated mesh in the Collage panel")
+            self._anim = scene_io.read_object_animation(self.scene, source)
+        return self._anim
+
+    def face_labels(self):
+        """The current segmentation's labels (T,) int32; InputError if there is none that fits the source."""
+        if self._labels is None:
+            self._labels = stored_labels(self.settings, self.animation().n_faces)
+        return self._labels
+
+    def use_labels(self, labels):
+        """Labels just made by :func:`segment`: later stages of the run use them (and rebuild the cells)."""
+        self._labels, self._cells = labels, None
+
+    def cells(self):
+        """A job step giving the cells of the current segmentation (built once): ``cells = yield from job.cells()``."""
+        if self._cells is None:
+            self._cells = yield Work(animcollage.cells.build_cells, self.animation(), self.face_labels())
+        return self._cells
+
+    def library(self):
+        """Every shape of the scene's library by name (included or not)."""
+        if self._library is None:
+            self._library = {s.name: s for s in shapes.library(self.settings)[0]}
+        return self._library
+
+
+def stored_labels(settings, n_faces=None):
+    """The patch labels (T,) int32 kept on the segmentation preview.
+
+    Raises InputError when there is no segmentation, or it has another triangle count than ``n_faces``.
+    """
+    obj = settings.segmentation
+    attribute = obj.data.attributes.get(LABELS) if obj is not None and obj.type == 'MESH' else None
+    if attribute is None:
+        raise animcollage.InputError("no segmentation yet: run Segment first")
+    labels = np.empty(len(attribute.data), np.int32)
+    attribute.data.foreach_get("value", labels)
+    if n_faces is not None and len(labels) != n_faces:
+        raise animcollage.InputError(f"the segmentation has {len(labels)} triangles, the source {n_faces}: "
+                                     f"run Segment again")
+    return labels
+
+
+def unchanged_cells(old, new):
+    """Labels whose triangles are exactly the same in the label arrays ``old`` and ``new`` (T,)."""
+    pairs = np.unique(np.stack([old, new], axis=1), axis=0)
+    same = pairs[pairs[:, 0] == pairs[:, 1], 0]
+    once_old = np.unique(pairs[:, 0], return_counts=True)
+    once_new = np.unique(pairs[:, 1], return_counts=True)
+    single = set(once_old[0][once_old[1] == 1]) & set(once_new[0][once_new[1] == 1])
+    return {int(p) for p in same if p in single}
+
+
+def entries(settings):
+    """The per-cell entries by cell label."""
+    return {e.cell: e for e in settings.cells}
+
+
+def matrix_of(values):
+    """A 4x4 numpy matrix from 16 row-major values."""
+    return np.asarray(values, float).reshape(4, 4)
+
+
+def flat(matrix):
+    """16 row-major values of a 4x4 matrix (numpy or mathutils)."""
+    return tuple(float(v) for row in matrix for v in row)
+
+
+# ----------------------------------------------------------------------------- previews
+
+def _preview_collection(job):
+    collection = bpy.data.collections.get(PREVIEW)
+    if collection is None:
+        collection = bpy.data.collections.new(PREVIEW)
+        job.backup.track(collection)
+    if collection.name not in job.scene.collection.children:
+        job.scene.collection.children.link(collection)
+    layer = job.view_layer.layer_collection.children.get(PREVIEW)
+    if layer is not None:
+        layer.hide_viewport = False
+    return collection
+
+
+def _preview_material(job):
+    """A material showing the face colours of :data:`COLOURS` (in Material Preview and renders)."""
+    mat = bpy.data.materials.get(PREVIEW_MATERIAL)
+    if mat is None:
+        mat = bpy.data.materials.new(PREVIEW_MATERIAL)
+        job.backup.track(mat)
+        nodes = mat.node_tree.nodes
+        attribute = nodes.new("ShaderNodeAttribute")
+        attribute.attribute_name = COLOURS
+        mat.node_tree.links.new(attribute.outputs["Color"], nodes["Principled BSDF"].inputs["Base Color"])
+    return mat
+
+
+def _preview_object(job, vertices, faces, face_groups, colours, name, kind, attribute):
+    """A preview mesh in :data:`PREVIEW`: face colours ``colours[face_groups]`` and int attribute ``attribute``."""
+    obj = scene_io.mesh_object(vertices, faces, _preview_collection(job), name)
+    job.backup.track(obj)
+    mesh = obj.data
+    if len(mesh.polygons) != len(faces):
+        raise animcollage.InputError(f"{name}: {len(faces) - len(mesh.polygons)} repeated or degenerate "
+                                     f"triangles were dropped; the preview cannot show the {kind}")
+    mesh.attributes.new(attribute, 'INT', 'FACE').data.foreach_set("value", face_groups.astype(np.int32))
+    face_colours = colours[face_groups].astype(np.float32)
+    mesh.color_attributes.new(COLOURS, 'BYTE_COLOR', 'FACE').data.foreach_set("color_srgb", face_colours.ravel())
+    # solid-mode views show only point or corner colours: the same colours per corner
+    corner = mesh.color_attributes.new(VIEWPORT_COLOURS, 'BYTE_COLOR', 'CORNER')
+    corner.data.foreach_set("color_srgb", np.repeat(face_colours, 3, axis=0).ravel())
+    mesh.color_attributes.active_color = corner
+    mesh.materials.append(_preview_material(job))
+    obj["animcollage_preview"] = kind
+    return obj
+
+
+def segment(job):
+    """Segment the source; show and keep the labels; keep the entries of cells that did not change."""
+    s = job.settings
+    anim = job.animation()
+    k = "auto" if s.auto_k else s.k
+    yield job.progress(0.05, f"segmenting {anim.name} ({anim.n_frames} frames, {anim.n_faces} triangles)")
+    seg = yield Work(animcollage.segment.segment, anim, k, n_samples=s.samples, seed=s.seed)
+    yield job.progress(0.9, "showing the patches")
+    try:
+        old = stored_labels(s, anim.n_faces)
+    except animcollage.InputError:
+        old = None
+    if old is None or not np.array_equal(old, seg.face_labels):
+        keep = unchanged_cells(old, seg.face_labels) if old is not None else set()
+        for i in reversed(range(len(s.cells))):
+            if s.cells[i].cell not in keep:
+                s.cells.remove(i)
+        s.segment_version += 1
+        if s.cells_preview is not None:
+            job.backup.set_aside(s.cells_preview)
+    if s.segmentation is not None:
+        job.backup.set_aside(s.segmentation)
+    palette = animcollage.segment.patch_palette(anim.faces, seg.face_labels, s.seed)
+    s.segmentation = _preview_object(job, anim.positions[0], anim.faces, seg.face_labels, palette,
+                                     f"{anim.name} patches", "segmentation", LABELS)
+    s.patches = seg.k
+    if seg.eigengap_k is not None:
+        s.eigengap_k = seg.eigengap_k
+    job.use_labels(seg.face_labels)
+    chosen = f" (the eigengap chose {seg.eigengap_k})" if seg.eigengap_k is not None else ""
+    return f"{seg.k} patches{chosen}"
+
+
+def cells_preview(job):
+    """Show the cells of the current frame as one object, coloured like the patches."""
+    s = job.settings
+    anim = job.animation()
+    yield job.progress(0.1, "building cells")
+    cells = yield from job.cells()
+    frame = min(max(job.scene.frame_current - job.scene.frame_start, 0), anim.n_frames - 1)
+    sizes = np.array([len(c.positions[frame]) for c in cells])
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    vertices = np.concatenate([c.positions[frame] for c in cells])
+    faces = np.concatenate([c.faces + start for c, start in zip(cells, starts)])
+    which = np.concatenate([np.full(len(c.faces), c.patch) for c in cells])
+    palette = animcollage.segment.patch_palette(anim.faces, job.face_labels(), s.seed)
+    if s.cells_preview is not None:
+        job.backup.set_aside(s.cells_preview)
+    s.cells_preview = _preview_object(job, vertices, faces, which, palette, f"{anim.name} cells",
+                                      "cells", CELL)
+    s.cells_preview["animcollage_frame"] = job.scene.frame_current
+    s.cells_input = s.segment_version
+    return f"{len(cells)} cells at frame {job.scene.frame_current}"
+
+
+# ----------------------------------------------------------------------------- match
+
+def _fit(job, cell, candidates, chosen=None):
+    """A job step fitting one cell: the best of ``candidates``, or the shape named ``chosen``."""
+    s = job.settings
+    assignments = {cell.patch: chosen} if chosen else None
+    fits = yield Work(animcollage.fit.fit_cells, [cell], candidates, r=s.frames, seed=s.seed,
+                      assignments=assignments, cache_dir=preferences.cache_dir())
+    return fits[0]
+
+
+def _write_fit(entry, fit):
+    entry.cell, entry.shape, entry.reference_frame = fit.cell, fit.shape, fit.reference_frame
+    entry.matrix, entry.distance, entry.iou = flat(fit.matrix), fit.distance, fit.iou
+
+
+def match(job):
+    """Give every unlocked cell its best included shape (hand-picked shapes stay, refitted)."""
+    s = job.settings
+    yield job.progress(0.02, "building cells")
+    cells = yield from job.cells()
+    library = job.library()
+    candidates = shapes.included(s, library.values())
+    if not candidates:
+        raise animcollage.InputError("no shapes included: switch some on in the Shapes panel")
+    known = entries(s)
+    todo = [c for c in cells if not (c.patch in known and known[c.patch].locked)]
+    fits = []
+    for i, cell in enumerate(todo):
+        yield job.progress(0.1 + 0.9 * i / len(todo), f"matching cell {cell.patch} ({i + 1}/{len(todo)})")
+        entry = known.get(cell.patch)
+        if entry is not None and entry.chosen and entry.shape in library:
+            fits.append((yield from _fit(job, cell, [library[entry.shape]], entry.shape)))
+        else:
+            fits.append((yield from _fit(job, cell, candidates)))
+    existing = {c.patch for c in cells}
+    for i in reversed(range(len(s.cells))):
+        if s.cells[i].cell not in existing:
+            s.cells.remove(i)
+    for fit in fits:  # looked up afresh each time: adding to a collection may move its items
+        entry = entries(s).get(fit.cell)
+        if entry is None:
+            entry = s.cells.add()
+        elif entry.shape != fit.shape:
+            entry.offset = IDENTITY  # the artist's move was for another shape
+        _write_fit(entry, fit)
+    _sort_entries(s.cells)
+    s.match_version += 1
+    s.match_input = s.segment_version
+    locked = len(cells) - len(todo)
+    return f"{len(fits)} cells matched" + (f", {locked} locked" if locked else "")
+
+
+def _sort_entries(items):
+    """Order a collection of entries by their ``cell``."""
+    for target in range(len(items)):
+        smallest = min(range(target, len(items)), key=lambda i: items[i].cell)
+        if smallest != target:
+            items.move(smallest, target)
+
+
+# ----------------------------------------------------------------------------- bake
+
+def _precision(settings):
+    return settings.precision or preferences.get().precision
+
+
+def _fits(job, cells):
+    """The entries of ``cells`` as core Fits; InputError if a cell has none or its shape is gone."""
+    known = entries(job.settings)
+    missing = [c.patch for c in cells if c.patch not in known]
+    if missing:
+        raise animcollage.InputError(f"cells {', '.join(map(str, missing))} have no shape yet: run Match first")
+    unknown = sorted({known[c.patch].shape for c in cells} - set(job.library()))
+    if unknown:
+        raise animcollage.InputError(f"shapes {', '.join(unknown)} are not in the library any more: "
+                                     f"run Match or swap them")
+    return [animcollage.fit.Fit(c.patch, known[c.patch].shape, known[c.patch].reference_frame,
+                                matrix_of(known[c.patch].matrix), known[c.patch].distance, known[c.patch].iou)
+            for c in cells]
+
+
+def _animate(job, cells, fits, lo, hi):
+    """Job steps animating the fits' shapes in their cells, one cell per core at a time; gives the Parts."""
+    radius = job.settings.offset_radius or animcollage.collage.default_offset(job.animation())
+    batch = os.cpu_count() or 1
+    parts = []
+    for i in range(0, len(cells), batch):
+        last = min(i + batch, len(cells))
+        yield job.progress(lo + (hi - lo) * i / len(cells), f"animating parts {i + 1}-{last} of {len(cells)}")
+        parts += yield Work(animcollage.collage.animate_parts, cells[i:last], fits[i:last],
+                            list(job.library().values()), radius)
+    return parts
+
+
+def _bind(job, objects, lo, hi):
+    """Job steps binding part ``objects`` at their reference frames (the frame is restored even on cancel)."""
+    steps = baking.bind_parts(job.scene, objects)
+    try:
+        for done, fraction in enumerate(steps, 1):
+            yield job.progress(lo + (hi - lo) * fraction, f"binding parts ({done}/{len(objects)})")
+    finally:
+        steps.close()
+
+
+def _apply_offsets(job, root):
+    """Put the parts the artist moved back where they were and rebind them (job steps)."""
+    known = entries(job.settings)
+    moved = [obj for obj in root.objects if "animcollage_cell" in obj and obj["animcollage_cell"] in known
+             and not np.allclose(known[obj["animcollage_cell"]].offset, IDENTITY)]
+    for obj in moved:
+        obj.matrix_world = Matrix(matrix_of(known[obj["animcollage_cell"]].offset).tolist())
+    yield from _bind(job, moved, 0.95, 1.0)
+    return len(moved)
+
+
+def bake(job):
+    """Animate every cell's shape and bake the collage (replacing the previous one), moves re-applied."""
+    s = job.settings
+    yield job.progress(0.02, "building cells")
+    cells = yield from job.cells()
+    fits = _fits(job, cells)
+    parts = yield from _animate(job, cells, fits, 0.05, 0.75)
+    old = bpy.data.collections.get(baking.COLLECTION)
+    if old is not None:
+        job.backup.set_aside(old)
+    collage = animcollage.collage.Collage(parts, job.face_labels())
+    steps = baking.iter_bake(job.scene, collage, job.library(), _precision(s))
+    try:
+        for fraction in steps:
+            yield job.progress(0.75 + 0.2 * fraction, f"binding parts ({round(fraction * len(parts))}/{len(parts)})")
+    finally:
+        steps.close()
+        root = bpy.data.collections.get(baking.COLLECTION)
+        if root is not None:
+            job.backup.track(root)
+    moved = yield from _apply_offsets(job, root)
+    layer = job.view_layer.layer_collection.children.get(PREVIEW)
+    if layer is not None:
+        layer.hide_viewport = True  # the collage in sight
+    s.bake_input = s.match_version
+    return f"{len(parts)} parts baked" + (f", {moved} moved by hand" if moved else "")
+
+
+# ----------------------------------------------------------------------------- per part
+
+def part_objects(cells=None):
+    """The collage's part objects (all, or those of the given cell labels)."""
+    root = bpy.data.collections.get(baking.COLLECTION)
+    return [o for o in (root.objects if root is not None else ())
+            if "animcollage_cell" in o and (cells is None or o["animcollage_cell"] in cells)]
+
+
+def swap(job, cell_label, shape_name, rebake_all=False):
+    """Give cell ``cell_label`` the shape ``shape_name``, refit it, and rebake its part (or all parts)."""
+    s = job.settings
+    entry = entries(s).get(cell_label)
+    if entry is None:
+        raise animcollage.InputError(f"cell {cell_label} has no shape yet: run Match first")
+    library = job.library()
+    if shape_name not in library:
+        raise animcollage.InputError(f"no shape named {shape_name!r} in the library")
+    yield job.progress(0.05, "building cells")
+    cells = yield from job.cells()
+    cell = next((c for c in cells if c.patch == cell_label), None)
+    if cell is None:
+        raise animcollage.InputError(f"cell {cell_label} is not in the current segmentation")
+    yield job.progress(0.2, f"fitting {shape_name} into cell {cell_label}")
+    fit = yield from _fit(job, cell, [library[shape_name]], shape_name)
+    was_current = s.bake_input == s.match_version
+    _write_fit(entry, fit)
+    entry.chosen, entry.offset = True, IDENTITY
+    s.match_version += 1
+    root = bpy.data.collections.get(baking.COLLECTION)
+    if root is None:
+        return f"cell {cell_label}: {shape_name} (not baked yet)"
+    if rebake_all:
+        job.span = (0.3, 1.0)
+        return f"cell {cell_label}: {shape_name}; " + (yield from bake(job))
+    cages = root.children.get(baking.CAGES)
+    if cages is None:
+        raise animcollage.InputError("the collage has no cages collection: bake it again")
+    parts = yield from _animate(job, [cell], [fit], 0.3, 0.8)
+    for old in part_objects({cell_label}):
+        cage = old.modifiers["MeshDeform"].object if "MeshDeform" in old.modifiers else None
+        job.backup.set_aside(old)
+        if cage is not None:
+            job.backup.set_aside(cage)
+    obj = baking.add_part(parts[0], library[shape_name], root, cages, _precision(s))
+    job.backup.track(obj)
+    job.backup.track(obj.modifiers["MeshDeform"].object)
+    yield from _bind(job, [obj], 0.8, 1.0)
+    if was_current:
+        s.bake_input = s.match_version
+    if obj.name in job.view_layer.objects:
+        for other in job.view_layer.objects.selected:
+            other.select_set(False)
+        obj.select_set(True)
+        job.view_layer.objects.active = obj
+    return f"cell {cell_label}: {shape_name}, part rebaked"
+
+
+def rebind(job, objects):
+    """Keep where the artist moved, turned or scaled part ``objects``: store it and rebind them there."""
+    if not objects:
+        raise animcollage.InputError("no part of the collage picked: select parts in the Collage collection")
+    known = entries(job.settings)
+    for obj in objects:
+        if obj["animcollage_cell"] not in known:
+            raise animcollage.InputError(f"{obj.name}: its cell has no entry; run Match and Bake again")
+    yield from _bind(job, objects, 0.0, 1.0)
+    for obj in objects:
+        known[obj["animcollage_cell"]].offset = flat(obj.matrix_world)
+    return f"{len(objects)} part{'s' * (len(objects) != 1)} rebound where they are"
+
+
+def run_all(job):
+    """Segment, cells preview, match and bake in one go."""
+    messages, lo = [], 0.0
+    for stage, hi in ((segment, 0.15), (cells_preview, 0.2), (match, 0.45), (bake, 1.0)):
+        job.span = (lo, hi)
+        messages.append((yield from stage(job)))
+        lo = hi
+    return "; ".join(messages)
+
+
+# ----------------------------------------------------------------------------- for the panel
+
+DONE, STALE, TODO = 'CHECKMARK', 'ERROR', 'RADIOBUT_OFF'
+
+
+def stage_states(settings):
+    """(icon, text) of each stage button: done, outdated/partial, or not run yet.
+
+    Keys ``segment``, ``cells``, ``match``, ``bake``; icons :data:`DONE`, :data:`STALE`, :data:`TODO`.
+    """
+    seg = settings.segmentation
+    segmented = seg is not None and seg.type == 'MESH' and LABELS in seg.data.attributes
+    states = {"segment": (DONE, f"Segment ({settings.patches} patches)") if segmented else (TODO, "Segment")}
+    if settings.cells_preview is None:
+        states["cells"] = (TODO, "Cells")
+    else:
+        current = segmented and settings.cells_input == settings.segment_version
+        frame = settings.cells_preview.get("animcollage_frame", "?")
+        states["cells"] = (DONE if current else STALE, f"Cells (frame {frame})")
+    cells = {e.cell for e in settings.cells}
+    if not cells:
+        states["match"] = (TODO, "Match")
+    else:
+        complete = segmented and cells == set(range(settings.patches))
+        states["match"] = (DONE if complete else STALE, f"Match ({len(cells)}/{settings.patches})")
+    parts = part_objects()
+    if bpy.data.collections.get(baking.COLLECTION) is None:
+        states["bake"] = (TODO, "Bake")
+    else:
+        current = settings.bake_input == settings.match_version
+        states["bake"] = (DONE if current else STALE, f"Bake ({len(parts)} parts)")
+    return states

@@ -1,0 +1,109 @@
+"""The collage's state in the .blend, ``scene.animcollage``: settings, stage results, per-cell choices.
+
+Stage results live where they survive save and reload: the patch labels as the int face
+attribute of the segmentation preview object (:data:`stages.LABELS`), cells are rebuilt from
+them when needed, and every cell's shape, fit and the artist's edits are an entry of
+``cells``. The source object itself is never written to. Version counters let the panel tell
+a stage whose input changed since it ran.
+"""
+
+import bpy
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, PointerProperty, StringProperty)
+
+from . import bake, shapes
+
+PREVIEW = "Collage Preview"
+"""Collection of the segmentation and cells preview objects."""
+IDENTITY = tuple(float(i == j) for i in range(4) for j in range(4))
+
+
+def _is_source(self, obj):
+    """A mesh that is not one of the extension's own objects."""
+    own = {bake.COLLECTION, bake.CAGES, PREVIEW}
+    return obj.type == 'MESH' and not own.intersection(c.name for c in obj.users_collection)
+
+
+def _select_part(self, context):
+    """Picking a cell in the list selects its part in the viewport, when it is baked."""
+    if not 0 <= self.active_cell < len(self.cells):
+        return
+    root = bpy.data.collections.get(bake.COLLECTION)
+    cell = self.cells[self.active_cell].cell
+    for obj in root.objects if root is not None else ():
+        if obj.get("animcollage_cell") == cell and obj.name in context.view_layer.objects:
+            for other in context.selected_objects:
+                other.select_set(False)
+            obj.select_set(True)
+            context.view_layer.objects.active = obj
+
+
+class ANIMCOLLAGE_PG_name(bpy.types.PropertyGroup):
+    """Just a ``name`` (an excluded shape)."""
+
+
+class ANIMCOLLAGE_PG_cell(bpy.types.PropertyGroup):
+    """One cell's shape and fit, and what the artist did to it."""
+
+    cell: IntProperty(name="Cell", description="Patch label of the cell")
+    shape: StringProperty(name="Shape", description="Library shape riding the cell")
+    chosen: BoolProperty(name="Chosen", description="Shape picked by the artist: re-matching keeps it and refits it")
+    locked: BoolProperty(name="Locked", description="Re-matching leaves this cell's shape and fit as they are")
+    reference_frame: IntProperty(name="Reference Frame", min=0,
+                                 description="Frame t_m (0-based, from the scene's start) the shape was fitted at")
+    matrix: FloatVectorProperty(name="Fit", size=16, default=IDENTITY,
+                                description="Placement of the library shape at the reference frame, 4x4 row by row")
+    offset: FloatVectorProperty(name="Offset", size=16, default=IDENTITY,
+                                description="The artist's move of the part (its world matrix at the last rebind), "
+                                            "4x4 row by row")
+    distance: FloatProperty(name="Descriptor Distance", description="Matching distance of the shape, radians")
+    iou: FloatProperty(name="IoU", description="Volume overlap of the placed shape and the cell")
+
+
+class ANIMCOLLAGE_PG_settings(bpy.types.PropertyGroup):
+    source: PointerProperty(name="Source", type=bpy.types.Object, poll=_is_source,
+                            description="Animated mesh to rebuild as a collage (never modified)")
+    k: IntProperty(name="Patches", default=17, min=1, soft_min=2, soft_max=60,
+                   description="Number of rigid patches to cut the animation into")
+    auto_k: BoolProperty(name="Auto",
+                         description="Let the eigengap of the motion spectrum choose the number of patches")
+    eigengap_k: IntProperty(name="Eigengap Choice", description="Patch count the eigengap chose at the last auto run")
+    patches: IntProperty(name="Patches Made", description="Patch count of the current segmentation")
+    samples: IntProperty(name="Samples", default=1500, min=2, soft_max=5000,
+                         description="Vertices whose motion is clustered")
+    seed: IntProperty(name="Seed", min=0, description="Seed of every random choice: same seed, same collage")
+    offset_radius: FloatProperty(name="Stiffness", min=0.0, subtype='DISTANCE', precision=4, step=0.1,
+                                 description="Offset of the cages from the cells (larger is stiffer); "
+                                             "0: 1.5 % of the source's diagonal")
+    precision: IntProperty(name="Precision", min=0, max=10,
+                           description="MeshDeform precision; 0: the add-on preferences' default")
+    frames: IntProperty(name="Representative Frames", default=4, min=1, soft_max=12,
+                        description="Frames per cell compared with the library when matching")
+    excluded_shapes: CollectionProperty(type=ANIMCOLLAGE_PG_name)
+    user_collection: PointerProperty(name="User Shapes", type=bpy.types.Collection,
+                                     description="Closed meshes in this collection join the library")
+    segmentation: PointerProperty(type=bpy.types.Object, description="Preview object holding the patch labels")
+    cells_preview: PointerProperty(type=bpy.types.Object, description="Preview object of the cells")
+    cells: CollectionProperty(type=ANIMCOLLAGE_PG_cell)
+    active_cell: IntProperty(name="Cell", update=_select_part)
+    picked_shape: EnumProperty(name="Shape", items=lambda self, context: shapes.enum_items(self),
+                               description="Shape to give the picked part")
+    rebake: EnumProperty(name="Rebake", default='PART',
+                         items=[('PART', "Part", "Rebake only the changed part"),
+                                ('ALL', "All", "Rebake the whole collage")])
+    segment_version: IntProperty(description="Bumped whenever the patch labels change")
+    cells_input: IntProperty(description="segment_version the cells preview was made from")
+    match_version: IntProperty(description="Bumped whenever a cell's shape or fit changes")
+    match_input: IntProperty(description="segment_version at the last match")
+    bake_input: IntProperty(description="match_version the collage was baked from")
+
+
+classes = (ANIMCOLLAGE_PG_name, ANIMCOLLAGE_PG_cell, ANIMCOLLAGE_PG_settings)
+
+
+def register():
+    bpy.types.Scene.animcollage = PointerProperty(type=ANIMCOLLAGE_PG_settings)
+
+
+def unregister():
+    del bpy.types.Scene.animcollage

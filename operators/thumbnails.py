@@ -1,0 +1,69 @@
+"""Preview icons of library shapes for the shape picker, rendered once and cached.
+
+Each shape's picture is drawn by :func:`animcollage.thumbnail.render_thumbnail` into
+``<cache>/thumbnails/<name>-<digest>.png`` (the digest covers the geometry and colour, so an
+edited user shape gets a new picture) and loaded into a ``bpy.utils.previews`` collection.
+"""
+
+import hashlib
+
+import bpy.utils.previews
+import numpy as np
+
+from ._core import animcollage
+
+SIZE = 128
+_VERSION = b"1"  # bump when the pictures change
+_previews = None  # the preview collection, between register() and unregister()
+_digests = {}  # (name, id(vertices)) -> digest, for the read-only built-in shapes only
+
+
+def _digest(shape) -> str:
+    key = (shape.name, id(shape.vertices))
+    if key in _digests:
+        return _digests[key]
+    h = hashlib.sha1(_VERSION)
+    for array in (shape.vertices, shape.faces, shape.material.base_color):
+        h.update(np.ascontiguousarray(array, np.float64).tobytes())
+    digest = h.hexdigest()[:12]
+    if not shape.vertices.flags.writeable:  # shared constant: its id stays its own
+        _digests[key] = digest
+    return digest
+
+
+def path(shape, cache_dir):
+    """Where the picture of ``shape`` is cached under ``cache_dir``."""
+    return cache_dir / "thumbnails" / f"{shape.name}-{_digest(shape)}.png"
+
+
+def icon(shape, cache_dir) -> int:
+    """The icon id of ``shape``'s preview, drawing and caching its picture the first time.
+
+    Returns 0 (no icon) when the collection is not registered or the cache cannot be written.
+    """
+    if _previews is None:
+        return 0
+    key = f"{shape.name}-{_digest(shape)}"
+    if key not in _previews:
+        file = path(shape, cache_dir)
+        if not file.is_file():
+            try:
+                picture = animcollage.thumbnail.render_thumbnail(shape.vertices, shape.faces,
+                                                                 shape.material.base_color, SIZE)
+                animcollage.thumbnail.save_png(file, picture)
+            except OSError:
+                return 0
+        _previews.load(key, str(file), 'IMAGE')
+    return _previews[key].icon_id
+
+
+def register():
+    global _previews
+    _previews = bpy.utils.previews.new()
+
+
+def unregister():
+    global _previews
+    if _previews is not None:
+        bpy.utils.previews.remove(_previews)
+    _previews = None

@@ -1,0 +1,231 @@
+"""The Collage sidebar headless: every panel's draw on a recording layout, the shape picker's
+thumbnails and toggles, user shapes, and the preferences' fallback.
+
+The recording layout checks each call against Blender's own UILayout signature, and that every
+property, operator, operator property and icon it names exists, so a typo fails here.
+"""
+
+import dataclasses
+from types import SimpleNamespace
+
+import bpy
+import numpy as np
+import pytest
+
+import operators
+import panels
+from animcollage.library import builtin_shapes
+from animcollage.thumbnail import render_thumbnail
+from operators import preferences, shapes, stages, thumbnails
+
+UI = bpy.types.UILayout.bl_rna
+ICONS = set(UI.functions["label"].parameters["icon"].enum_items.keys())
+LAYOUTS = {"row", "column", "box", "split", "grid_flow", "column_flow"}
+
+
+class Operator:
+    """What ``layout.operator`` returns: only the operator's own properties may be set."""
+
+    def __init__(self, idname):
+        module, name = idname.split(".")
+        assert hasattr(bpy.types, f"{module.upper()}_OT_{name}"), f"no operator {idname}"
+        rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+        object.__setattr__(self, "_props", set(rna.properties.keys()) - {"rna_type"})
+        object.__setattr__(self, "values", {})
+
+    def __setattr__(self, key, value):
+        assert key in self._props, f"operator has no property {key!r}"
+        self.values[key] = value
+
+
+class Layout:
+    """Records every call as (function, args, kwargs) in ``calls`` (shared with sub-layouts)."""
+
+    def __init__(self, calls):
+        object.__setattr__(self, "calls", calls)
+
+    def __setattr__(self, key, value):
+        assert key in UI.properties, f"UILayout has no attribute {key!r}"
+
+    def __getattr__(self, name):
+        assert name in UI.functions, f"UILayout has no function {name!r}"
+        parameters = UI.functions[name].parameters
+
+        def call(*args, **kwargs):
+            assert len(args) <= len(parameters) and set(kwargs) <= set(parameters.keys()), (name, args, kwargs)
+            bound = dict(zip(parameters.keys(), args), **kwargs)
+            if "icon" in bound:
+                assert bound["icon"] in ICONS, f"no icon {bound['icon']!r}"
+            for data, prop in (("data", "property"), ("dataptr", "propname"), ("active_dataptr", "active_propname")):
+                if data in bound:
+                    assert bound[prop] in bound[data].bl_rna.properties, f"no property {bound[prop]!r}"
+            if name == "template_icon_view":
+                assert bound["data"].bl_rna.properties[bound["property"]].type == 'ENUM'
+            if name == "template_list":
+                assert getattr(bpy.types, bound["listtype_name"], None) is not None
+            self.calls.append((name, bound))
+            if name == "operator":
+                op = Operator(bound["operator"])
+                bound["op"] = op
+                return op
+            return Layout(self.calls) if name in LAYOUTS else None
+
+        return call
+
+
+def draw(panel, context):
+    calls = []
+    panel.draw(SimpleNamespace(layout=Layout(calls)), context)
+    return calls
+
+
+def texts(calls, function):
+    return [bound.get("text") for name, bound in calls if name == function]
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    operators.register()
+    panels.register()
+    yield
+    panels.unregister()
+    operators.unregister()
+
+
+@pytest.fixture
+def scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    return bpy.context.scene
+
+
+def _cube(scene, name, collection=None, open_top=False):
+    vertices = [(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)]
+    quads = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(vertices, [], quads[:-1] if open_top else quads)
+    obj = bpy.data.objects.new(name, mesh)
+    (collection or scene.collection).objects.link(obj)
+    return obj
+
+
+def test_every_panel_draws_before_anything_ran(scene):
+    context = SimpleNamespace(scene=scene, active_object=None)
+    main = draw(panels.ANIMCOLLAGE_PT_main, context)
+    assert texts(main, "operator")[1:5] == ["Segment", "Cells", "Match", "Bake"]
+    assert [b["icon"] for n, b in main if n == "operator"][1:5] == [stages.TODO] * 4
+    assert any(n == "operator" and b["operator"] == "animcollage.run_all" for n, b in main)
+    props = [b["property"] for n, b in main if n == "prop"]
+    assert {"source", "k", "auto_k", "samples", "offset_radius", "precision", "frames"} <= set(props)
+
+    picker = draw(panels.ANIMCOLLAGE_PT_shapes, context)
+    toggles = [b for n, b in picker if n == "operator" and b["operator"] == "animcollage.toggle_shape"]
+    assert [b["op"].values["name"] for b in toggles] == [s.name for s in builtin_shapes()]
+    assert all(b["depress"] for b in toggles)  # everything included by default
+    assert sum(n == "template_icon" for n, _ in picker) == len(builtin_shapes())
+    assert {b["op"].values["tag"] for n, b in picker if n == "operator" and "tag" in b["op"].values} >= {"fruit",
+                                                                                                        "industrial"}
+
+    draw(panels.ANIMCOLLAGE_PT_cells, context)
+    part = draw(panels.ANIMCOLLAGE_PT_part, context)
+    assert texts(part, "label") == ["Select a part of the collage in the viewport"]
+
+
+def test_panels_draw_a_picked_part_and_its_cell_row(scene):
+    s = scene.animcollage
+    for cell, shape in enumerate(("apple", "gear")):
+        entry = s.cells.add()
+        entry.cell, entry.shape, entry.iou = cell, shape, 0.5
+    s.cells[1].locked = True
+    part = _cube(scene, "01_gear")
+    part["animcollage_cell"] = 1
+    context = SimpleNamespace(scene=scene, active_object=part)
+    calls = draw(panels.ANIMCOLLAGE_PT_part, context)
+    assert texts(calls, "label")[0] == "Cell 1: gear"
+    assert any(n == "template_icon_view" for n, _ in calls)
+    swap = next(b for n, b in calls if n == "operator" and b["operator"] == "animcollage.swap_shape")
+    assert swap["op"].values == {"shape": s.picked_shape, "rebake": 'PART'} and s.picked_shape == "apple"
+    lock = next(b for n, b in calls if n == "operator" and b["operator"] == "animcollage.lock_cell")
+    assert lock["icon"] == 'LOCKED' and lock["depress"]
+    main = draw(panels.ANIMCOLLAGE_PT_main, context)
+    assert "Match (2/0)" in texts(main, "operator")  # entries without a segmentation: partial
+
+    row = []
+    panels.ANIMCOLLAGE_UL_cells.draw_item(None, context, Layout(row), s, s.cells[1], 0, s, "active_cell")
+    assert texts(row, "label")[0].split() == ["1", "gear"] and row[-1][1]["icon"] == 'LOCKED'
+
+
+def test_toggles_include_and_exclude_shapes_and_tags(scene):
+    s = scene.animcollage
+    assert bpy.ops.animcollage.toggle_shape(name="apple") == {'FINISHED'}
+    assert not shapes.is_included(s, "apple")
+    assert "apple" not in [item[0] for item in shapes.enum_items(s)]
+    bpy.ops.animcollage.toggle_tag(tag="fruit")  # not all fruit on: the tag switches them all on
+    fruit = [x.name for x in builtin_shapes() if "fruit" in x.tags]
+    assert all(shapes.is_included(s, n) for n in fruit)
+    bpy.ops.animcollage.toggle_tag(tag="fruit")
+    assert not any(shapes.is_included(s, n) for n in fruit)
+    assert len(shapes.included(s, builtin_shapes())) == len(builtin_shapes()) - len(fruit)
+    calls = draw(panels.ANIMCOLLAGE_PT_shapes, SimpleNamespace(scene=scene, active_object=None))
+    depressed = {b["op"].values["name"]: b["depress"] for n, b in calls if n == "operator" and "name" in b["op"].values}
+    assert [n for n, on in depressed.items() if not on] == fruit
+    with pytest.raises(RuntimeError, match="no shape has the tag"):
+        bpy.ops.animcollage.toggle_tag(tag="nonsense")
+
+
+def test_user_collection_shapes_join_the_library_and_bad_ones_are_listed(scene):
+    s = scene.animcollage
+    user = bpy.data.collections.new("My Shapes")
+    scene.collection.children.link(user)
+    _cube(scene, "brick", user)
+    _cube(scene, "open box", user, open_top=True)
+    _cube(scene, "apple", user)
+    s.user_collection = user
+    library, problems = shapes.library(s)
+    assert library[-1].name == "brick" and library[-1].tags == ("user",)
+    assert len(library) == len(builtin_shapes()) + 1
+    assert len(problems) == 2 and "apple" in problems[0] and "not a closed surface" in problems[1]
+    calls = draw(panels.ANIMCOLLAGE_PT_shapes, SimpleNamespace(scene=scene, active_object=None))
+    assert [b["text"] for n, b in calls if n == "label" and b.get("icon") == 'ERROR'] == problems
+    assert "brick" in [item[0] for item in shapes.enum_items(s)]
+
+
+def test_thumbnails_are_drawn_once_and_cached(tmp_path, monkeypatch):
+    apple = builtin_shapes()[0]
+    shape = dataclasses.replace(apple, name="thumbnail_test", vertices=apple.vertices.copy())  # never seen before
+    icon = thumbnails.icon(shape, tmp_path)
+    file = thumbnails.path(shape, tmp_path)
+    assert file.is_file() and isinstance(icon, int)
+    stamp = file.stat().st_mtime_ns
+    monkeypatch.setattr(thumbnails.animcollage.thumbnail, "render_thumbnail",
+                        lambda *a, **k: pytest.fail("drawn twice"))
+    assert thumbnails.icon(shape, tmp_path) == icon and file.stat().st_mtime_ns == stamp
+    key = file.stem
+    edited = dataclasses.replace(shape, vertices=shape.vertices * [1.0, 1.0, 0.5])
+    assert thumbnails.path(edited, tmp_path) != file  # an edited shape gets a picture of its own
+    assert thumbnails._previews[key].image_size[:] == (thumbnails.SIZE, thumbnails.SIZE)
+
+
+def test_thumbnail_of_a_cube_shows_it_lit_on_a_clear_background():
+    vertices = np.array([(x, y, z) for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    faces = np.array([(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+                      (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)])
+    picture = render_thumbnail(vertices, faces, (0.8, 0.1, 0.1), size=64, azimuth=0, elevation=0)
+    assert picture.shape == (64, 64, 4) and picture.dtype == np.uint8
+    alpha = picture[..., 3]
+    assert alpha[0, 0] == 0 and alpha[32, 32] == 255
+    assert abs((alpha > 127).mean() - 0.81) < 0.03  # seen face-on: a square of 90 % of the width
+    r, g, b = picture[32, 32, :3].astype(int)
+    assert r > 2 * g and g == b  # the base colour, shaded (sRGB)
+    side = render_thumbnail(vertices, faces, (0.8, 0.1, 0.1), size=64, azimuth=45, elevation=30)
+    assert len(np.unique(side[side[..., 3] == 255][:, 0])) >= 3  # three faces, three shades
+
+
+def test_preferences_fall_back_to_defaults_from_the_source_tree():
+    assert preferences.ADDON == "" and preferences.get() is preferences.DEFAULTS
+    assert preferences.cache_dir() == operators.shapes.animcollage.descriptor.default_cache_dir()
+    assert preferences.DEFAULTS.precision == operators.bake.DEFAULT_PRECISION
+    layout = []
+    declared = set(preferences.ANIMCOLLAGE_AP_preferences.__annotations__)
+    fake = SimpleNamespace(layout=Layout(layout), bl_rna=SimpleNamespace(properties=declared))
+    preferences.ANIMCOLLAGE_AP_preferences.draw(fake, None)
+    assert [b["property"] for n, b in layout if n == "prop"] == ["cache_folder", "precision"]

@@ -1,0 +1,366 @@
+"""The artist's stage operators in bpy, driven through ``bpy.ops`` on the demo creature.
+
+Covers: segment (face colours, neighbours distinct, source untouched), cells preview (closed),
+match (entries, locks, hand-picked shapes), bake, swap, rebind, save and reload, undo, cancel
+and failure (the scene as it was), and errors reported without a traceback.
+"""
+
+import bpy
+import numpy as np
+import pytest
+
+import operators
+import panels
+from animcollage.creature import make_creature
+from animcollage.mesh import face_adjacency
+from operators import bake, jobs, scene_io, stages
+from operators.state import IDENTITY, PREVIEW
+
+K, SAMPLES, FRAMES = 12, 400, 12
+
+
+@pytest.fixture(scope="module", autouse=True)
+def registered():
+    operators.register()
+    panels.register()
+    yield
+    panels.unregister()
+    operators.unregister()
+
+
+@pytest.fixture(scope="module")
+def creature():
+    return make_creature(n_frames=FRAMES).animation
+
+
+def fresh_scene(creature, source=True):
+    """An empty file with the creature playing on frames 1..12, set as the source when ``source``."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    obj = scene_io.animation_to_object(creature, scene.collection, "creature")
+    scene.frame_start, scene.frame_end = 1, FRAMES
+    s = scene.animcollage
+    s.k, s.samples = K, SAMPLES
+    if source:
+        s.source = obj
+    return scene
+
+
+@pytest.fixture(scope="module")
+def baked(creature, tmp_path_factory):
+    """A .blend after Run All (segment, cells, match, bake)."""
+    fresh_scene(creature)
+    assert bpy.ops.animcollage.run_all() == {'FINISHED'}
+    path = tmp_path_factory.mktemp("stages") / "baked.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    return path
+
+
+def open_baked(baked):
+    bpy.ops.wm.open_mainfile(filepath=str(baked))
+    return bpy.context.scene
+
+
+def snapshot(scene):
+    """Everything a stage may change: data-block names, settings, frames, stored labels, part bindings."""
+    settings = jobs._save(scene.animcollage)
+    settings = {k: [dict(i) for i in v] if isinstance(v, list) else v for k, v in settings.items()}
+    settings = {k: getattr(v, "name", v) if isinstance(v, bpy.types.ID) else v for k, v in settings.items()}
+    labels = stages.stored_labels(scene.animcollage) if scene.animcollage.segmentation else None
+    return dict(objects=sorted(o.name for o in bpy.data.objects), meshes=sorted(m.name for m in bpy.data.meshes),
+                collections=sorted(c.name for c in bpy.data.collections), settings=settings,
+                frames=(scene.frame_start, scene.frame_end, scene.frame_current),
+                labels=None if labels is None else labels.tolist(),
+                bound=sorted((o.name, o.modifiers["MeshDeform"].is_bound) for o in stages.part_objects()))
+
+
+def pick(scene, cell):
+    """Select the part of ``cell`` and make it active, as clicking it in the viewport does."""
+    obj = stages.part_objects({cell})[0]
+    for other in bpy.context.view_layer.objects:
+        other.select_set(False)
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+def test_every_stage_operator_declares_undo():
+    for name in ("segment", "cells_preview", "match", "bake", "run_all", "swap_shape", "rebind", "lock_cell",
+                 "toggle_shape", "toggle_tag"):
+        assert 'UNDO' in getattr(bpy.ops.animcollage, name).bl_options, name
+
+
+def test_problems_are_reported_and_change_nothing(creature):
+    scene = fresh_scene(creature, source=False)
+    before = snapshot(scene)
+    for name in ("segment", "cells_preview", "match", "bake", "run_all"):
+        with pytest.raises(RuntimeError, match="no source object"):
+            getattr(bpy.ops.animcollage, name)()
+    scene.animcollage.source = bpy.data.objects["creature"]
+    with pytest.raises(RuntimeError, match="run Segment first"):
+        bpy.ops.animcollage.match()
+    with pytest.raises(RuntimeError, match="no part picked"):
+        bpy.ops.animcollage.lock_cell()
+    scene.animcollage.source = None
+    assert snapshot(scene) == before
+
+
+def test_segment_colours_patches_on_a_preview_and_leaves_the_source_alone(creature):
+    scene = fresh_scene(creature)
+    source = scene.animcollage.source
+
+    def state_of(obj):
+        co = np.empty(3 * len(obj.data.vertices), np.float32)
+        obj.data.vertices.foreach_get("co", co)
+        return (sorted(obj.data.attributes.keys()), len(obj.data.shape_keys.key_blocks), co.tolist(),
+                [tuple(r) for r in obj.matrix_world], [c.name for c in obj.users_collection])
+
+    before = state_of(source)
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    s = scene.animcollage
+    preview = s.segmentation
+    assert preview.name in bpy.data.collections[PREVIEW].objects and preview is not source
+    assert state_of(source) == before
+
+    labels = stages.stored_labels(s, creature.n_faces)
+    assert s.patches == labels.max() + 1 >= K
+    colour = preview.data.attributes[stages.COLOURS]
+    assert colour.domain == 'FACE' and len(colour.data) == creature.n_faces
+    rgba = np.empty(4 * len(colour.data), np.float32)
+    colour.data.foreach_get("color_srgb", rgba)
+    rgba = rgba.reshape(-1, 4)
+    adjacent = face_adjacency(creature.faces).tocoo()
+    across = labels[adjacent.row] != labels[adjacent.col]
+    assert across.any()
+    assert (np.abs(rgba[adjacent.row[across]] - rgba[adjacent.col[across]]).max(axis=1) > 0.05).all()
+    same = ~across
+    assert np.abs(rgba[adjacent.row[same]] - rgba[adjacent.col[same]]).max() < 1e-6  # one colour per patch
+
+    # auto: the eigengap's choice is recorded; the same labels again keep the entries
+    s.auto_k = True
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    assert s.eigengap_k >= 2
+
+
+def test_unchanged_cells_are_those_with_exactly_the_same_triangles():
+    old = np.array([0, 0, 1, 1, 2, 2, 3])
+    new = np.array([0, 0, 1, 2, 2, 2, 3])  # patch 1 lost a triangle to 2; 0 and 3 untouched
+    assert stages.unchanged_cells(old, new) == {0, 3}
+    assert stages.unchanged_cells(old, old) == {0, 1, 2, 3}
+    assert stages.unchanged_cells(old, np.array([0, 0, 1, 1, 3, 3, 2])) == {0, 1}  # 2 and 3 swapped names
+
+
+def test_resegmenting_keeps_the_entries_of_cells_that_did_not_change(baked, capsys):
+    scene = open_baked(baked)
+    s = scene.animcollage
+    bpy.ops.animcollage.lock_cell(cell=1)
+    entries = [(e.cell, e.shape, e.locked, tuple(e.matrix)) for e in s.cells]
+    labels = stages.stored_labels(s)
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}  # same settings, same labels: everything kept
+    assert "Segment:   5% segmenting creature" in capsys.readouterr().out  # the background progress line
+    assert [(e.cell, e.shape, e.locked, tuple(e.matrix)) for e in s.cells] == entries
+    assert stages.stage_states(s)["match"][0] == stages.DONE and stages.stage_states(s)["bake"][0] == stages.DONE
+    # pretend the previous segmentation had patches 0 and 1 as one: re-segmenting changes just those two
+    merged = np.where(labels == 1, 0, labels)
+    s.segmentation.data.attributes[stages.LABELS].data.foreach_set("value", merged)
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    np.testing.assert_array_equal(stages.stored_labels(s), labels)
+    assert [(e.cell, e.shape, e.locked, tuple(e.matrix)) for e in s.cells] == entries[2:]
+    assert stages.stage_states(s)["match"] == (stages.STALE, f"Match ({len(entries) - 2}/{len(entries)})")
+    assert stages.stage_states(s)["cells"][0] == stages.TODO  # the cells preview showed other cells
+
+
+def test_cells_preview_is_closed_and_one_cell_per_patch(creature):
+    scene = fresh_scene(creature)
+    bpy.ops.animcollage.segment()
+    scene.frame_set(5)
+    assert bpy.ops.animcollage.cells_preview() == {'FINISHED'}
+    s = scene.animcollage
+    mesh = s.cells_preview.data
+    tris = np.empty(3 * len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("vertices", tris)
+    tris = tris.reshape(-1, 3)
+    directed = np.concatenate([tris[:, [0, 1]], tris[:, [1, 2]], tris[:, [2, 0]]])
+    forward = np.unique(directed, axis=0, return_counts=True)
+    backward = np.unique(directed[:, ::-1], axis=0, return_counts=True)
+    np.testing.assert_array_equal(forward[0], backward[0])  # closed: each edge as often both ways
+    np.testing.assert_array_equal(forward[1], backward[1])
+    cell = np.empty(len(mesh.polygons), np.int32)
+    mesh.attributes[stages.CELL].data.foreach_get("value", cell)
+    assert sorted(set(cell.tolist())) == list(range(s.patches))
+    assert s.cells_preview["animcollage_frame"] == 5 and stages.stage_states(s)["cells"][0] == stages.DONE
+
+
+def test_run_all_fills_the_entries_and_bakes_a_bound_collage(baked):
+    scene = open_baked(baked)
+    s = scene.animcollage
+    names = {shape.name for shape in operators.shapes.library(s)[0]}
+    assert [e.cell for e in s.cells] == list(range(s.patches))
+    for e in s.cells:
+        assert e.shape in names and not e.locked and not e.chosen and 0 <= e.reference_frame < FRAMES
+        assert not np.allclose(e.matrix, IDENTITY) and e.iou > 0
+    parts = stages.part_objects()
+    assert sorted(o["animcollage_cell"] for o in parts) == list(range(s.patches))
+    for obj in parts:
+        assert obj["animcollage_shape"] == s.cells[obj["animcollage_cell"]].shape
+        assert obj.modifiers["MeshDeform"].is_bound
+    assert {state for state, _ in stages.stage_states(s).values()} == {stages.DONE}
+
+
+def test_swap_changes_the_picked_part_only(baked):
+    scene = open_baked(baked)
+    s = scene.animcollage
+    obj = pick(scene, 0)
+    new = "apple" if obj["animcollage_shape"] != "apple" else "pear"
+    others = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects() if o is not obj}
+    assert bpy.ops.animcollage.swap_shape(shape=new) == {'FINISHED'}
+    part = stages.part_objects({0})
+    assert len(part) == 1 and part[0]["animcollage_shape"] == new and part[0].modifiers["MeshDeform"].is_bound
+    assert s.cells[0].shape == new and s.cells[0].chosen
+    assert bpy.context.view_layer.objects.active == part[0]
+    now = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects() if o is not part[0]}
+    assert now.keys() == others.keys() and all(np.array_equal(now[n], others[n]) for n in now)
+    assert len(bpy.data.collections[bake.CAGES].objects) == s.patches
+    assert stages.stage_states(s)["bake"][0] == stages.DONE
+    s.active_cell = 4  # picking a row of the cell list picks the part in the viewport
+    assert bpy.context.view_layer.objects.active["animcollage_cell"] == 4
+
+
+def test_locked_and_chosen_cells_survive_rematching(baked):
+    scene = open_baked(baked)
+    s = scene.animcollage
+    assert bpy.ops.animcollage.lock_cell(cell=1) == {'FINISHED'} and s.cells[1].locked
+    assert bpy.ops.animcollage.swap_shape(shape="dumbbell", cell=2, rebake='ALL') == {'FINISHED'}
+    assert stages.part_objects({2})[0]["animcollage_shape"] == "dumbbell"
+    assert stages.stage_states(s)["bake"][0] == stages.DONE and len(stages.part_objects()) == s.patches
+    locked = (s.cells[1].shape, tuple(s.cells[1].matrix), s.cells[1].reference_frame)
+    bpy.ops.animcollage.toggle_shape(name=locked[0])  # the matcher may not pick it for unlocked cells
+    assert not operators.shapes.is_included(s, locked[0])
+    assert bpy.ops.animcollage.match() == {'FINISHED'}
+    assert (s.cells[1].shape, tuple(s.cells[1].matrix), s.cells[1].reference_frame) == locked
+    assert s.cells[2].shape == "dumbbell" and s.cells[2].chosen
+    assert all(e.shape != locked[0] for e in s.cells if e.cell not in (1, 2))
+    assert stages.stage_states(s)["bake"][0] == stages.STALE  # the collage is from before
+    pick(scene, 1)
+    assert bpy.ops.animcollage.lock_cell() == {'FINISHED'} and not s.cells[1].locked
+
+
+def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_state(baked, tmp_path):
+    scene = open_baked(baked)
+    s = scene.animcollage
+    obj = pick(scene, 3)
+    obj.location = (0.05, -0.02, 0.03)
+    obj.rotation_euler = (0.0, 0.0, 0.3)
+    obj.scale = (1.1, 1.1, 1.1)
+    bpy.context.view_layer.update()
+    moved = np.array(obj.matrix_world)
+    assert bpy.ops.animcollage.rebind() == {'FINISHED'}
+    np.testing.assert_allclose(stages.matrix_of(s.cells[3].offset), moved, atol=1e-6)
+    scene.frame_set(s.cells[3].reference_frame + 1)  # at t_m the bound part sits exactly where it was put
+    v, _ = scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())
+    rest = np.array([p.co[:] for p in obj.data.vertices]) @ moved[:3, :3].T + moved[:3, 3]
+    assert np.abs(v - rest).max() < 1e-4
+
+    bpy.ops.animcollage.lock_cell(cell=4)
+    bpy.ops.animcollage.toggle_tag(tag="fruit")
+    assert bpy.ops.animcollage.bake() == {'FINISHED'}  # re-running the bake keeps the move
+    again = stages.part_objects({3})[0]
+    np.testing.assert_allclose(np.array(again.matrix_world), moved, atol=1e-6)
+    assert again.modifiers["MeshDeform"].is_bound
+
+    state = snapshot(scene)
+    path = tmp_path / "edited.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    assert len(bpy.context.scene.animcollage.cells) == 0
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    scene = bpy.context.scene
+    assert snapshot(scene) == state
+    s = scene.animcollage
+    assert s.source.name == "creature" and s.k == K and s.samples == SAMPLES and s.cells[4].locked
+    assert {n.name for n in s.excluded_shapes} >= {"apple", "banana", "cherry"}
+    np.testing.assert_allclose(stages.matrix_of(s.cells[3].offset), moved, atol=1e-6)
+
+
+def test_undo_takes_a_stage_back(creature):
+    scene = fresh_scene(creature)
+    bpy.ops.ed.undo_push(message="before segment")
+    assert bpy.ops.animcollage.segment('EXEC_DEFAULT', True) == {'FINISHED'}  # True: push undo as the UI does
+    assert bpy.context.scene.animcollage.segmentation is not None
+    assert bpy.ops.ed.undo() == {'FINISHED'}
+    s = bpy.context.scene.animcollage
+    assert s.segmentation is None and s.patches == 0 and PREVIEW not in bpy.data.collections
+    assert s.source is not None and s.k == K
+
+
+def _cancel_at(prefix):
+    def listener(idname, fraction, text):
+        if text.startswith(prefix):
+            jobs.request_cancel()
+    return listener
+
+
+def test_cancel_leaves_the_scene_as_it_was(baked):
+    scene = open_baked(baked)
+    s = scene.animcollage
+    s.k = K - 3  # a run that would change the segmentation, the entries and the collage
+    before = snapshot(scene)
+    for operator, prefix in ((bpy.ops.animcollage.segment, "showing"),
+                             (bpy.ops.animcollage.run_all, "binding")):
+        jobs.listeners.append(_cancel_at(prefix))
+        try:
+            assert operator() == {'CANCELLED'}
+        finally:
+            jobs.listeners.clear()
+        assert snapshot(scene) == before
+
+
+def test_a_failure_half_way_puts_the_scene_back(baked, monkeypatch):
+    scene = open_baked(baked)
+    before = snapshot(scene)
+    pick(scene, 5)
+
+    def broken(obj):
+        raise RuntimeError("binding exploded")
+
+    monkeypatch.setattr(bake, "bind", broken)
+    with pytest.raises(RuntimeError, match="internal error .*binding exploded"):
+        bpy.ops.animcollage.swap_shape(shape="gear")
+    assert snapshot(scene) == before
+
+
+def test_jobs_run_work_in_a_thread_and_cancel_while_it_runs():
+    """The modal path's machinery (Esc is request_cancel) without the event loop."""
+    import threading
+    import time
+
+    release = threading.Event()
+    log = []
+
+    class Fake(jobs.JobOperator):
+        bl_idname, bl_label = "test.fake", "Fake"
+
+        def report(self, level, message):
+            log.append((level, message))
+
+        def run(self, job):
+            yield 0.5, "waiting"
+            thread = yield jobs.Work(lambda: (release.wait(5), threading.current_thread().name)[1])
+            return f"ran in {thread}"
+
+    context = bpy.context
+    for cancel in (False, True):
+        op = Fake()
+        op._start(context, threaded=True)
+        assert op._step(context) is None and op._step(context) is None  # progress, then the Work submitted
+        assert op._future is not None and op._step(context) is None  # still running: the UI would go on
+        if cancel:
+            jobs.request_cancel()
+            assert op._step(context) == {'CANCELLED'} and log[-1][0] == {'WARNING'}
+            release.set()
+        else:
+            release.set()
+            while (result := op._step(context)) is None:
+                time.sleep(0.01)
+            assert result == {'FINISHED'} and log[-1] == ({'INFO'}, "Fake: ran in animcollage_0")
+        release.clear()
