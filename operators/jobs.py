@@ -151,7 +151,6 @@ class JobOperator:
     """
 
     bl_options = {'REGISTER', 'UNDO'}
-    modal_job = True  # False: invoke runs it synchronously too (quick jobs)
 
     def make_job(self, context, backup):
         return backup
@@ -165,7 +164,7 @@ class JobOperator:
                 return result
 
     def invoke(self, context, event):
-        if bpy.app.background or not self.modal_job or context.window is None:
+        if bpy.app.background or context.window is None:
             return self.execute(context)
         self._start(context, threaded=True)
         wm = context.window_manager
@@ -189,7 +188,7 @@ class JobOperator:
     # ----------------------------------------------------------------- machinery
     def _start(self, context, threaded):
         _cancel.clear()
-        self._threaded, self._timer, self._future, self._value = threaded, None, None, None
+        self._threaded, self._timer, self._future = threaded, None, None
         self._backup = Backup(context.scene)
         self._gen = self.run(self.make_job(context, self._backup))
         if not bpy.app.background:

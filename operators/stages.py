@@ -192,10 +192,12 @@ def segment(job):
         old = None
     if old is None or not np.array_equal(old, seg.face_labels):
         keep = unchanged_cells(old, seg.face_labels) if old is not None else set()
-        for i in reversed(range(len(s.cells))):
-            if s.cells[i].cell not in keep:
-                s.cells.remove(i)
+        dropped = [i for i, e in enumerate(s.cells) if e.cell not in keep]
+        for i in reversed(dropped):
+            s.cells.remove(i)
         s.segment_version += 1
+        if dropped:
+            s.match_version += 1  # the collage, if any, is now out of date
         if s.cells_preview is not None:
             job.backup.set_aside(s.cells_preview)
     if s.segmentation is not None:

@@ -168,6 +168,7 @@ def test_resegmenting_keeps_the_entries_of_cells_that_did_not_change(baked, caps
     assert [(e.cell, e.shape, e.locked, tuple(e.matrix)) for e in s.cells] == entries[2:]
     assert stages.stage_states(s)["match"] == (stages.STALE, f"Match ({len(entries) - 2}/{len(entries)})")
     assert stages.stage_states(s)["cells"][0] == stages.TODO  # the cells preview showed other cells
+    assert stages.stage_states(s)["bake"][0] == stages.STALE
 
 
 def test_cells_preview_is_closed_and_one_cell_per_patch(creature):
@@ -189,6 +190,11 @@ def test_cells_preview_is_closed_and_one_cell_per_patch(creature):
     mesh.attributes[stages.CELL].data.foreach_get("value", cell)
     assert sorted(set(cell.tolist())) == list(range(s.patches))
     assert s.cells_preview["animcollage_frame"] == 5 and stages.stage_states(s)["cells"][0] == stages.DONE
+    with pytest.raises(RuntimeError, match="run Match first"):
+        bpy.ops.animcollage.bake()
+    with pytest.raises(RuntimeError, match="cell 0 has no shape yet"):
+        bpy.ops.animcollage.swap_shape(shape="apple", cell=0)
+    assert PREVIEW in bpy.data.collections and bake.COLLECTION not in bpy.data.collections
 
 
 def test_run_all_fills_the_entries_and_bakes_a_bound_collage(baked):
