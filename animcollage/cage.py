@@ -24,7 +24,7 @@ _TRIES = 8  # cage remakes allowed (coarser pitch or higher level) before giving
 
 
 def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertices: int = 500,
-                pitch: float = None, smoothing: int = 10):
+                pitch: float = None, smoothing: int = 10, holds=None):
     """A closed cage around a closed mesh, offset outwards by ``radius``.
 
     Parameters
@@ -32,7 +32,8 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
     vertices : (V, 3) float
         The cell's vertices, scene units.
     faces : (T, 3) int
-        Its triangles; closed (small holes and self-intersections are tolerated).
+        Its triangles; closed and outward oriented (small holes and self-intersections are
+        tolerated).
     radius : float
         Offset from the cell, scene units (> 0). Larger is stiffer: the shape inside then
         follows a smoother average of the cell's motion.
@@ -47,6 +48,10 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
         ``max_vertices``. Features smaller than about a pitch are rounded over.
     smoothing : int
         Taubin smoothing iterations (0 for the raw marching-cubes surface).
+    holds : ((n, 3) float, (t, 3) int), optional
+        Another closed, outward-oriented mesh the cage must hold too (a shape bulging out of its
+        cell): the offset is taken from the union of both solids. Its vertices are checked at
+        voxel precision, the cell's exactly.
 
     Returns
     -------
@@ -65,6 +70,9 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
         raise ValueError(f"offset radius must be positive, got {radius}")
     if pitch is None and max_vertices < 20 or pitch is not None and not 0 < pitch <= 1:
         raise ValueError(f"need max_vertices >= 20 or 0 < pitch <= 1, got {max_vertices}, {pitch}")
+    cell = v
+    if holds is not None:
+        v, f = np.concatenate([v, holds[0]]), np.concatenate([f, np.asarray(holds[1], np.int64) + len(v)])
     lo, hi = v.min(axis=0), v.max(axis=0)
     size = max(float((hi - lo).max()), 1e-12)
     h = (size + 2 * radius) / resolution
@@ -96,7 +104,7 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
             raise RuntimeError(f"offset cage stays above {max_vertices} vertices (pitch {coarse})")
         cv = _project(_taubin(cv, cf, smoothing), distance, grid, level, coarse)
         # the cell's voxels with a margin, and its vertices exactly (sharp corners fall between voxel centres)
-        if voxelize(cv, cf, grid)[distance <= 0.5 * radius].all() and winding_numbers(cv, cf, v).min() > 0.5:
+        if voxelize(cv, cf, grid)[distance <= 0.5 * radius].all() and winding_numbers(cv, cf, cell).min() > 0.5:
             return cv, cf
     raise RuntimeError(f"no offset cage holding the cell after {_TRIES} tries (radius {radius}, pitch {coarse})")
 
@@ -154,7 +162,7 @@ def _distance_field(v, f, samples, h, reach):
     """
     pad = int(np.ceil(reach / h)) + 1
     grid = Grid.around((v.min(axis=0), v.max(axis=0)), h, pad)
-    occupied = voxelize(v, f, grid)
+    occupied = voxelize(v, f, grid, union=True)
     occupied[tuple(_voxel_of(grid, samples).T)] = True
     occupied = _bridge(occupied)
     return grid, occupied, ndimage.distance_transform_edt(~occupied) * h

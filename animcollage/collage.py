@@ -75,10 +75,10 @@ def default_offset(anim) -> float:
 def animate_part(cell, shape_vertices, faces, reference_frame, radius):
     """Make a fitted shape follow its cell through an offset cage.
 
-    The offset cage is built around the cell at ``reference_frame``; its vertices get mean
-    value coordinates with respect to the cell there, so the cage follows the cell at every
-    frame; the shape's vertices get coordinates with respect to the cage, so the shape follows
-    the cage. A rigid motion of the cell therefore moves the shape rigidly.
+    The offset cage is built around the cell and the shape at ``reference_frame``; its vertices
+    get mean value coordinates with respect to the cell there, so the cage follows the cell at
+    every frame; the shape's vertices get coordinates with respect to the cage, so the shape
+    follows the cage. A rigid motion of the cell therefore moves the shape rigidly.
 
     Parameters
     ----------
@@ -97,8 +97,9 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius):
     Part
     """
     rest = cell.positions[reference_frame].astype(float)
+    # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
     cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=CAGE_RESOLUTION,
-                                            max_vertices=CAGE_VERTICES)
+                                            max_vertices=CAGE_VERTICES, holds=(shape_vertices, faces))
     cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
     shape_positions = deform(mean_value_coordinates(cage_vertices, cage_faces, shape_vertices), cage_positions)
     return Part(cell.patch, "", reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),

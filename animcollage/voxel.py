@@ -1,8 +1,9 @@
 """Solid voxelisation of triangle meshes on regular grids.
 
 A voxel is *inside* when its centre is inside the surface. Inside-ness is decided by ray
-parity along each of the three axes, and the three answers are combined by majority vote,
-so a small hole or a stray non-manifold spot in a real scan spoils at most one direction.
+crossings (parity, or a winding number for unions) along each of the three axes, and the
+three answers are combined by majority vote, so a small hole or a stray non-manifold spot in
+a real scan spoils at most one direction.
 Everything is vectorised: triangles are expanded to the grid columns their projection
 covers, crossings are counted with ``bincount`` and turned into occupancy by a cumulative
 sum along the ray.
@@ -64,8 +65,9 @@ class Grid:
         return self.pitch ** 3
 
 
-def _parity(tri: np.ndarray, origin: np.ndarray, pitch: float, shape) -> np.ndarray:
-    """Occupancy by parity of crossings along the last axis.
+def _along_rays(tri: np.ndarray, origin: np.ndarray, pitch: float, shape, nonzero: bool) -> np.ndarray:
+    """Occupancy from the crossings of rays along the last axis: their parity, or (``nonzero``)
+    their count signed by the triangles' facing (a winding number along the ray).
 
     ``tri`` (T, 3, 3): triangle corners with the ray axis last; returns (X, Y, Z) bool.
     """
@@ -94,11 +96,13 @@ def _parity(tri: np.ndarray, origin: np.ndarray, pitch: float, shape) -> np.ndar
     w = np.stack([w0[hit], w1[hit], w2[hit]], axis=1) / area[hit, None]
     z = (np.einsum("ij,ij->i", w, tri[t, :, 2]) - origin[2]) / pitch
     k = np.clip(np.ceil(z), 0, nz).astype(np.int64)  # the crossing toggles voxels k, k+1, …
-    flips = np.bincount((ix * ny + iy) * (nz + 1) + k, minlength=nx * ny * (nz + 1))
-    return (np.cumsum(flips.reshape(nx, ny, nz + 1), axis=2)[:, :, :nz] % 2).astype(bool)
+    flips = np.bincount((ix * ny + iy) * (nz + 1) + k, weights=np.sign(area[hit]) if nonzero else None,
+                        minlength=nx * ny * (nz + 1))
+    crossed = np.cumsum(flips.reshape(nx, ny, nz + 1), axis=2)[:, :, :nz]
+    return np.rint(crossed).astype(np.int64) != 0 if nonzero else (crossed % 2).astype(bool)
 
 
-def voxelize(vertices: np.ndarray, faces: np.ndarray, grid: Grid) -> np.ndarray:
+def voxelize(vertices: np.ndarray, faces: np.ndarray, grid: Grid, union: bool = False) -> np.ndarray:
     """Solid occupancy of a triangle mesh on ``grid``.
 
     Parameters
@@ -106,16 +110,21 @@ def voxelize(vertices: np.ndarray, faces: np.ndarray, grid: Grid) -> np.ndarray:
     vertices : (V, 3) float
     faces : (T, 3) int
     grid : Grid
+    union : bool
+        False: inside where rays cross the surface an odd number of times (any orientation, robust
+        to stray flipped triangles). True: inside where the winding number is not zero, so that
+        ``faces`` may hold several overlapping, consistently oriented closed meshes whose union
+        is wanted.
 
     Returns
     -------
     (X, Y, Z) bool
-        True where the voxel centre is inside (majority of parity along x, y and z).
+        True where the voxel centre is inside (majority of the rays along x, y and z).
     """
     tri = np.asarray(vertices, float)[np.asarray(faces)]
     votes = np.zeros(grid.shape, np.int8)
     for axis in range(3):
         order = [(axis + 1) % 3, (axis + 2) % 3, axis]  # ray along `axis`
-        occ = _parity(tri[:, :, order], grid.origin[order], grid.pitch, tuple(grid.shape[i] for i in order))
+        occ = _along_rays(tri[:, :, order], grid.origin[order], grid.pitch, tuple(grid.shape[i] for i in order), union)
         votes += np.moveaxis(occ, [0, 1, 2], order)
     return votes >= 2

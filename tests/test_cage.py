@@ -119,3 +119,13 @@ def test_real_cells_of_the_horse(horse):
         v = cell.positions[0].astype(float)
         cv, cf = offset_cage(v, cell.faces, 0.05 * np.ptp(v, axis=0).max())
         check_cage(cv, cf, v)
+
+
+def test_cage_holds_a_shape_bulging_out_of_its_cell():
+    cell = trimesh.creation.icosphere(subdivisions=3)
+    shape = trimesh.creation.box(extents=[2.6, 0.5, 0.5])  # sticks out of the unit sphere on both sides
+    cv, cf = offset_cage(cell.vertices, cell.faces, 0.1, holds=(shape.vertices, shape.faces))
+    assert np.all(edge_face_counts(cf) == 2) and signed_volume(cf, cv) > 0
+    assert winding_numbers(cv, cf, np.concatenate([cell.vertices, shape.vertices])).min() > 0.5
+    alone, alone_faces = offset_cage(cell.vertices, cell.faces, 0.1)
+    assert winding_numbers(alone, alone_faces, shape.vertices).max() < 0.5  # without it, the box ends are outside

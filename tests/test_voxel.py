@@ -36,3 +36,15 @@ def test_orientation_does_not_matter():
     grid = Grid.fitting(box.bounds, 20)
     assert np.array_equal(voxelize(box.vertices, box.faces, grid),
                           voxelize(box.vertices, box.faces[:, ::-1], grid))
+
+
+def test_union_of_overlapping_meshes():
+    a = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    b = trimesh.creation.box(extents=[1.0, 1.0, 1.0]).apply_translation([0.5, 0.0, 0.0])
+    vertices = np.concatenate([a.vertices, b.vertices])
+    faces = np.concatenate([a.faces, b.faces + len(a.vertices)])
+    grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), 30)
+    union = voxelize(vertices, faces, grid, union=True)
+    parity = voxelize(vertices, faces, grid)
+    assert abs(union.sum() * grid.voxel_volume - 1.5) < 0.1  # the overlap counts once
+    assert abs(parity.sum() * grid.voxel_volume - 1.0) < 0.1  # parity cancels the overlap
