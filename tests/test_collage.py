@@ -95,3 +95,13 @@ def test_collage_command_errors(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_every_part_lies_inside_its_cage(demo):
+    from animcollage.mvc import winding_numbers
+
+    _, collage = demo
+    for part in collage.parts:  # MeshDeform in Blender only moves what its cage holds
+        t = part.reference_frame
+        inside = winding_numbers(part.cage_positions[t], part.cage_faces, part.positions[t]) > 0.5
+        assert inside.mean() > 0.995, (part.shape, inside.mean())
