@@ -61,18 +61,20 @@ def bind(obj):
         raise animcollage.InputError(f"{obj.name}: MeshDeform could not bind to its cage")
 
 
-def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None):
+def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None, frame_start: int = 1):
     """The objects of one part, named ``<cell>_<shape>``: returns its shape object (in ``root``), not yet bound.
 
     The shape object holds ``part.positions`` at its reference frame, the library material of
-    ``shape`` and custom properties ``animcollage_cell``, ``animcollage_shape`` and
-    ``animcollage_reference_frame``; its MeshDeform modifier targets the new cage object
-    ``<name>_cage`` (in ``cages``), which plays ``part.cage_positions`` on frames 1..N.
+    ``shape`` and custom properties ``animcollage_cell``, ``animcollage_shape``,
+    ``animcollage_reference_frame`` (0-based in the animation) and ``animcollage_frame_start``;
+    its MeshDeform modifier targets the new cage object ``<name>_cage`` (in ``cages``), which
+    plays ``part.cage_positions`` on scene frames ``frame_start`` … ``frame_start + N - 1``.
     ``matrix`` (4, 4), optional, is the world matrix of both.
     """
     name = f"{part.cell:02d}_{part.shape}"
     cage = scene_io.animation_to_object(
-        animcollage.MeshAnimation(part.cage_faces, part.cage_positions, name=f"{name}_cage"), cages, f"{name}_cage")
+        animcollage.MeshAnimation(part.cage_faces, part.cage_positions, name=f"{name}_cage"), cages, f"{name}_cage",
+        frame_start)
     cage.display_type = 'WIRE'
     obj = scene_io.mesh_object(part.positions[part.reference_frame], part.faces, root, name)
     if matrix is not None:
@@ -81,6 +83,7 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     obj["animcollage_cell"] = part.cell
     obj["animcollage_shape"] = part.shape
     obj["animcollage_reference_frame"] = part.reference_frame
+    obj["animcollage_frame_start"] = frame_start
     modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
     modifier.object = cage
     modifier.precision = precision
@@ -88,18 +91,20 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
 
 
 def bind_parts(scene, objects):
-    """Bind every part object at its reference frame (frame t_m + 1), one frame change per t_m.
+    """Bind every part object at its reference frame (scene frame start + t_m), one frame change per t_m.
 
     A generator: yields the fraction done after each part. The current frame is restored at
     the end, and also when the generator is closed early.
     """
     frame = scene.frame_current
     try:
-        ordered = sorted(objects, key=lambda o: o["animcollage_reference_frame"])
+        def bind_frame(obj):
+            return obj["animcollage_frame_start"] + obj["animcollage_reference_frame"]
+
+        ordered = sorted(objects, key=bind_frame)
         for done, obj in enumerate(ordered):
-            t = obj["animcollage_reference_frame"]
-            if scene.frame_current != t + 1:
-                scene.frame_set(t + 1)
+            if scene.frame_current != bind_frame(obj):
+                scene.frame_set(bind_frame(obj))
             bind(obj)
             yield (done + 1) / len(ordered)
     finally:
@@ -116,8 +121,9 @@ def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix
     cages = bpy.data.collections.new(CAGES)
     root.children.link(cages)
     cages.hide_render = True
-    scene.frame_start, scene.frame_end = 1, collage.parts[0].positions.shape[0]
-    objects = [add_part(part, shapes[part.shape], root, cages, precision, matrix) for part in collage.parts]
+    start = scene.frame_start  # the animation's first frame, as it was read from the scene
+    scene.frame_end = start + collage.parts[0].positions.shape[0] - 1
+    objects = [add_part(part, shapes[part.shape], root, cages, precision, matrix, start) for part in collage.parts]
     yield from bind_parts(scene, objects)
     for layer in scene.view_layers:
         layer.layer_collection.children[COLLECTION].children[CAGES].hide_viewport = True
@@ -139,7 +145,8 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
         World matrix of every new object (e.g. Y-up data turned Z-up); identity by default.
     progress : callable(fraction: float), optional
 
-    The scene's frame range becomes 1..N; its current frame is kept. Each part is made by
+    The collage plays from the scene's start frame (where the source animation was read from)
+    for N frames, and the scene's end frame is set to match; its current frame is kept. Each part is made by
     :func:`add_part` and bound by :func:`bind_parts`.
     """
     for fraction in iter_bake(scene, collage, shapes, precision, matrix):

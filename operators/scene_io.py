@@ -145,12 +145,13 @@ def mesh_object(vertices, faces, collection, name):
     return obj
 
 
-def animation_to_object(anim, collection, name):
+def animation_to_object(anim, collection, name, frame_start: int = 1):
     """A new mesh object that plays ``anim`` over frames 1..N with one shape key per frame.
 
     The mesh is frame 0; key ``frame_<i>`` (i = 1..N) holds frame i-1 and is keyed to 1 on
-    frame i and 0 on frames i-1 and i+1, linearly, so playback (and sub-frames) interpolate
-    positions linearly between neighbouring frames. The mesh is made by :func:`mesh_object`.
+    scene frame ``frame_start + i - 1`` and 0 on the frames before and after, linearly, so
+    playback (and sub-frames) interpolate positions linearly between neighbouring frames. The
+    mesh is made by :func:`mesh_object`.
 
     Parameters
     ----------
@@ -160,6 +161,8 @@ def animation_to_object(anim, collection, name):
         Where the object is linked.
     name : str
         Name of the new object and mesh (Blender may add a suffix).
+    frame_start : int
+        Scene frame that shows the animation's first frame.
 
     Returns
     -------
@@ -172,8 +175,8 @@ def animation_to_object(anim, collection, name):
     action = bpy.data.actions.new(f"{name}_frames")
     key.animation_data_create().action = action
     for i in range(anim.n_frames):
-        frame = i + 1
-        block = obj.shape_key_add(name=f"frame_{frame:04d}", from_mix=False)
+        frame = frame_start + i
+        block = obj.shape_key_add(name=f"frame_{i + 1:04d}", from_mix=False)
         block.points.foreach_set("co", anim.positions[i].astype(np.float32).ravel())
         curve = action.fcurve_ensure_for_datablock(key, f'key_blocks["{block.name}"].value')
         curve.keyframe_points.add(3)

@@ -423,7 +423,7 @@ def swap(job, cell_label, shape_name, rebake_all=False):
         job.backup.set_aside(old)
         if cage is not None:
             job.backup.set_aside(cage)
-    obj = baking.add_part(parts[0], library[shape_name], root, cages, _precision(s))
+    obj = baking.add_part(parts[0], library[shape_name], root, cages, _precision(s), frame_start=job.scene.frame_start)
     job.backup.track(obj)
     job.backup.track(obj.modifiers["MeshDeform"].object)
     yield from _bind(job, [obj], 0.8, 1.0)

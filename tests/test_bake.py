@@ -96,3 +96,25 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
     assert 0.05 < covered.mean() < 0.9  # the collage is in the picture, not all of it
     assert sorted(p.name for p in pov.glob("frame_*.pov")) == [f"frame_{f:04d}.pov" for f in range(1, 7)]
     assert "mesh2" in (pov / "frame_0003.pov").read_text() and (pov / "collage.ini").is_file()
+
+
+def test_collage_plays_on_the_frames_the_source_was_read_from():
+    from animcollage.collage import Collage, Part
+    from animcollage.library import builtin_shapes
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.frame_start = 10
+    shape = builtin_shapes()[0]
+    positions = np.stack([shape.vertices + [0, 0, 0.5 * f] for f in range(4)]).astype(np.float32)
+    cage = np.stack([shape.vertices * 1.3 + [0, 0, 0.5 * f] for f in range(4)]).astype(np.float32)
+    part = Part(0, shape.name, 2, shape.faces.astype(np.int32), positions, shape.faces.astype(np.int32), cage)
+    bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
+    assert (scene.frame_start, scene.frame_end) == (10, 13)
+    obj = bpy.data.collections[bake.COLLECTION].objects[0]
+    centres = []
+    for f in range(4):
+        scene.frame_set(10 + f)
+        centres.append(evaluated(obj)[0].mean(axis=0))
+    rise = np.array(centres)[:, 2] - centres[2][2]  # bound at frame 12 (reference frame 2)
+    np.testing.assert_allclose(rise, [-1.0, -0.5, 0.0, 0.5], atol=0.05)
