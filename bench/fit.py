@@ -13,19 +13,23 @@ fitted into a randomly rotated, scaled and moved copy of itself (fill=1).
 """
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from animcollage.cells import build_cells
-from animcollage.descriptor import cached_descriptor
-from animcollage.fit import FILL, fit_cells, fit_shape, kabsch, volume_iou
-from animcollage.io import load_animation
-from animcollage.library import builtin_shapes
-from animcollage.metrics import coverage_precision
-from animcollage.segment import segment
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from animcollage.cells import build_cells  # noqa: E402
+from animcollage.descriptor import cached_descriptor  # noqa: E402
+from animcollage.fit import FILL, fit_cells, fit_shape, kabsch, volume_iou  # noqa: E402
+from animcollage.io import load_animation  # noqa: E402
+from animcollage.library import builtin_shapes  # noqa: E402
+from animcollage.metrics import coverage_precision  # noqa: E402
+from animcollage.segment import segment  # noqa: E402
 
 HORSE = Path(__file__).resolve().parents[2] / "shared" / "data" / "horse-gallop"
 

@@ -7,13 +7,18 @@ against the whole library; a trial succeeds when the shape itself ranks first.
 """
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from animcollage.descriptor import cached_descriptor, descriptor_distances, shape_descriptor
-from animcollage.library import builtin_shapes
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from animcollage.descriptor import cached_descriptor, descriptor_distances, shape_descriptor  # noqa: E402
+from animcollage.library import builtin_shapes  # noqa: E402
 
 
 def main():
