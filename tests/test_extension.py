@@ -127,6 +127,17 @@ def test_installs_into_bpy_and_runs(this_zip, tmp_path):
             write_obj(frames / f"f{i}.obj", [[0, 0, i], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
         assert bpy.ops.animcollage.import_obj_sequence(directory=str(frames)) == {'FINISHED'}
         assert bpy.context.active_object.name == "frames"
+        # The whole pipeline runs inside the installed extension (its core, its scipy/sklearn/trimesh).
+        from animcollage.creature import make_creature
+        from operators import scene_io
+
+        scene = bpy.context.scene
+        creature = scene_io.animation_to_object(make_creature(n_frames=6).animation, scene.collection, "Critter")
+        scene.frame_start, scene.frame_end = 1, 6
+        scene.animcollage.source, scene.animcollage.k, scene.animcollage.samples = creature, 8, 300
+        assert bpy.ops.animcollage.run_all() == {'FINISHED'}
+        parts = bpy.data.collections["Collage"].objects
+        assert len(parts) >= 8 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
     finally:
         bpy.ops.preferences.addon_disable(module=module)
         prefs.extensions.repos.remove(repo)
