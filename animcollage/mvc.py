@@ -85,12 +85,14 @@ def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None)
     v, x = v - centre, x - centre  # keeps det(p0 - x, p1 - x, p2 - x) = N . (p0 - x) accurate
     scale = float(np.ptp(v, axis=0).max()) if m else 1.0
     edges, side = unique_edges(f)
-    opp = side[:, [1, 2, 0]]  # the arc opposite corner i is side (i + 1) % 3
+    # corner-major (3, f) index arrays keep the per-corner slices below contiguous
+    opp = side[:, [1, 2, 0]].T  # the arc opposite corner i is side (i + 1) % 3
+    corners = f.T
     normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # (f, 3), twice the area
     offset = np.einsum("fk,fk->f", normal, v[f[:, 0]])
     plane = _PLANE * np.linalg.norm(normal, axis=1)[:, None]
-    # scatter (f, 3) per-corner contributions onto the m vertices
-    gather = sp.csr_matrix((np.ones(f.size), (f.ravel(), np.arange(f.size))), shape=(m, f.size))
+    # scatter (3, f) per-corner contributions onto the m vertices
+    gather = sp.csr_matrix((np.ones(f.size), (corners.ravel(), np.arange(f.size))), shape=(m, f.size))
     out = np.empty((len(x), m))
     for s in _chunks(len(x), len(f), chunk):
         rel = v[:, :, None] - x[s].T[None]  # (m, 3, p): vertices relative to the points
@@ -105,16 +107,16 @@ def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None)
         # per face: with e_i = u_{i+1} x u_{i+2} (|e_i| = sin theta_i) and m = 1/2 sum_j theta_j e_j / |e_j|,
         # corner i's weight is e_i . m / (d_i det(u0, u1, u2)); e_i . e_j = cos_i cos_j - cos_l
         # (Binet-Cauchy), written with g = 1 - cos to keep small arcs accurate
-        g, r, ts = (2 * half ** 2)[opp], ratio[opp], (theta * sin_t)[opp]  # (f, 3, p)
-        dot = [g[:, l] - g[:, i] - g[:, j] + g[:, i] * g[:, j] for i, j, l in ((1, 2, 0), (2, 0, 1), (0, 1, 2))]
-        dc = dist[f]  # (f, 3, p)
+        g, r, ts = (2 * half ** 2)[opp], ratio[opp], (theta * sin_t)[opp]  # (3, f, p)
+        dot = [g[l] - g[i] - g[j] + g[i] * g[j] for i, j, l in ((1, 2, 0), (2, 0, 1), (0, 1, 2))]
+        dc = dist[corners]  # (3, f, p)
         det = offset[:, None] - normal @ x[s].T  # (f, p): det(p0 - x, p1 - x, p2 - x)
-        general = np.abs(det) > plane * dc.min(axis=1)  # det = height * |normal|
+        general = np.abs(det) > plane * dc.min(axis=0)  # det = height * |normal|
         inv = np.where(general, 1 / np.where(general, det, 1.0), 0.0)
         w = np.empty_like(g)  # dot[k] is e_i . e_j for the pair (i, j) without k
-        w[:, 0] = (ts[:, 0] + r[:, 1] * dot[2] + r[:, 2] * dot[1]) * dc[:, 1] * dc[:, 2] * inv
-        w[:, 1] = (ts[:, 1] + r[:, 0] * dot[2] + r[:, 2] * dot[0]) * dc[:, 2] * dc[:, 0] * inv
-        w[:, 2] = (ts[:, 2] + r[:, 0] * dot[1] + r[:, 1] * dot[0]) * dc[:, 0] * dc[:, 1] * inv
+        w[0] = (ts[0] + r[1] * dot[2] + r[2] * dot[1]) * dc[1] * dc[2] * inv
+        w[1] = (ts[1] + r[0] * dot[2] + r[2] * dot[0]) * dc[2] * dc[0] * inv
+        w[2] = (ts[2] + r[0] * dot[1] + r[1] * dot[0]) * dc[0] * dc[1] * inv
         total = gather @ w.reshape(f.size, -1)  # (m, p)
         with np.errstate(divide="ignore", invalid="ignore"):
             row = (total / total.sum(axis=0)).T  # (p, m)
