@@ -59,27 +59,17 @@ def cmd_info(args):
           f"{report['unused_vertices']} unused vertices")
 
 
-def _k_argument(text):
-    """``-k`` value: 'auto' or an integer (range checks are the segmentation's)."""
-    if text == "auto":
-        return text
-    try:
-        return int(text)
-    except ValueError:
-        raise InputError(f"-k must be an integer or 'auto', got {text!r}") from None
-
-
 def cmd_segment(args):
     import time
 
     import numpy as np
 
     from .io import atomic_output
-    from .segment import segment
+    from .segment import parse_k, segment
 
     anim = _load(args)
     start = time.perf_counter()
-    seg = segment(anim, k=_k_argument(args.k), n_samples=args.samples, seed=args.seed)
+    seg = segment(anim, k=parse_k(args.k), n_samples=args.samples, seed=args.seed)
     seconds = time.perf_counter() - start
     with atomic_output(args.output) as tmp, open(tmp, "wb") as f:
         np.savez(f, face_labels=seg.face_labels, k=np.int64(seg.k))
@@ -195,10 +185,11 @@ def _collage(args):
     """Run the pipeline for ``args``; returns (animation, collage, shapes by name)."""
     from .collage import make_collage
     from .library import library_shapes, select_shapes
+    from .segment import parse_k
 
     shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
     anim = _load(args)
-    collage = make_collage(anim, _k_argument(args.k), shapes, offset=args.offset, n_samples=args.samples,
+    collage = make_collage(anim, parse_k(args.k), shapes, offset=args.offset, n_samples=args.samples,
                            seed=args.seed, r=args.representatives, assignments=_assignments(args.assign))
     return anim, collage, {s.name: s for s in shapes}
 

@@ -575,6 +575,16 @@ def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: 
 
 # ----------------------------------------------------------------------------- the stage
 
+def parse_k(text: str):
+    """A ``-k`` command-line value: ``"auto"``, or an integer (its range is checked by :func:`segment`)."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise InputError(f"-k must be an integer or 'auto', got {text!r}") from None
+
+
 def _check_k(k):
     if isinstance(k, str) and k == "auto":
         return None

@@ -24,10 +24,6 @@ def _shapes(style):
     return library.select_shapes(library.library_shapes(style.get("shapes_dir")), style.get("shapes"))
 
 
-def _k(value):
-    return value if value == "auto" else int(value)
-
-
 def bake_job(source, style, output, render_png=None):
     """Run the pipeline for one input and one style and write the .blend ``output``.
 
@@ -70,7 +66,7 @@ def bake_job(source, style, output, render_png=None):
             raise animcollage.InputError(f"{blend}: no object named {source.get('object')!r}")
         scene = bpy.context.scene
         anim = scene_io.read_object_animation(scene, obj)
-        collage = animcollage.collage.make_collage(anim, _k(style["k"]), shapes, **options)
+        collage = animcollage.collage.make_collage(anim, style["k"], shapes, **options)
         start = time.perf_counter()
         bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=precision)
         render.ensure_camera_and_lights(scene, anim.bounds())
@@ -81,7 +77,7 @@ def bake_job(source, style, output, render_png=None):
                 render.render_still(scene, tmp, frame)
     else:
         anim = animcollage.io.load_animation(source["path"], base=source.get("base"))
-        collage = animcollage.collage.make_collage(anim, _k(style["k"]), shapes, **options)
+        collage = animcollage.collage.make_collage(anim, style["k"], shapes, **options)
         start = time.perf_counter()
         bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, output, precision=precision,
                            render_png=render_png, render_frame=frame)
@@ -162,8 +158,9 @@ def main(argv):
                                          "(opened by Blender or --blend FILE)")
         if Path(args.output).resolve() == Path(blend).resolve():
             raise animcollage.InputError(f"{args.output}: would overwrite the input .blend; choose another output")
-        style = {"k": args.k, "shapes": args.shapes, "shapes_dir": args.shapes_dir, "offset": args.offset,
-                 "samples": args.samples, "seed": args.seed, "precision": args.precision, "render_frame": args.frame}
+        style = {"k": animcollage.segment.parse_k(args.k), "shapes": args.shapes, "shapes_dir": args.shapes_dir,
+                 "offset": args.offset, "samples": args.samples, "seed": args.seed, "precision": args.precision,
+                 "render_frame": args.frame}
         result = bake_job({"blend": blend, "object": args.object}, style, Path(args.output), args.render)
         print(f"{result['parts']} parts; " + ", ".join(f"{k} {v:.2f} s" for k, v in result.items() if k != "parts")
               + f" -> {args.output}")
