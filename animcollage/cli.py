@@ -13,7 +13,7 @@ import sys
 from .errors import InputError
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
     """argparse that reports usage mistakes through the same one-line error contract."""
 
     def error(self, message):
@@ -248,8 +248,8 @@ def cmd_bake(args):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="animcollage", description="Animation collage: mesh animation to moving shape assembly.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = Parser(prog="animcollage", description="Animation collage: mesh animation to moving shape assembly.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     p = sub.add_parser("info", help="frames, vertices, triangles, bounds and manifold report of an animation")
     _add_input(p)
@@ -265,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=cmd_segment)
 
     p = sub.add_parser("library", help="list or export the shape library")
-    actions = p.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    actions = p.add_subparsers(dest="action", required=True, parser_class=Parser)
     ls = actions.add_parser("list", help="one line per shape: name, tags, triangle count")
     ex = actions.add_parser("export", help="write one OBJ per shape, named <shape name>.obj")
     ex.add_argument("dir", help="output folder (created if missing)")

@@ -14,5 +14,5 @@ except ImportError:                        # source tree: operators is top-level
     import animcollage
 
 # Core stage modules the operators use; after this, ``animcollage.<name>`` is loaded in both cases.
-for _name in ("cells", "collage", "descriptor", "fit", "io", "library", "pov", "segment", "thumbnail"):
+for _name in ("cells", "cli", "collage", "descriptor", "fit", "io", "library", "pov", "segment", "thumbnail"):
     importlib.import_module(f"{animcollage.__name__}.{_name}")

@@ -6,7 +6,6 @@ pipeline's options); each job writes ``<output>/<input>-<style>.blend`` (and a P
 asks to render). A failing job is reported with one ``error:`` line and the others still run.
 """
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -134,7 +133,7 @@ def main(argv):
     """Command line of ``animcollage_batch.py``; returns the exit code (0, or 2 on bad input / a failed job)."""
     import sys
 
-    parser = argparse.ArgumentParser(prog="animcollage_batch.py", description=__doc__.splitlines()[0])
+    parser = animcollage.cli.Parser(prog="animcollage_batch.py", description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", help="JSON job list (inputs × styles)")
     parser.add_argument("--blend", help="the .blend holding the object (default: the file Blender opened)")
     parser.add_argument("--object", help="name of the animated mesh object to bake")
@@ -148,8 +147,8 @@ def main(argv):
     parser.add_argument("-o", "--output", help="the .blend to write (never the input file)")
     parser.add_argument("--render", help="also render a still to this PNG")
     parser.add_argument("--frame", type=int, default=1, help="frame to render (default 1)")
-    args = parser.parse_args(argv)
     try:
+        args = parser.parse_args(argv)
         if args.jobs:
             return 2 if run_jobs(args.jobs) else 0
         blend = args.blend or bpy.data.filepath

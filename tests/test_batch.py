@@ -81,3 +81,9 @@ def test_bad_job_list_is_one_error(inputs, capsys):
     assert batch.main(["--jobs", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "bad.json" in err and err.count("\n") == 1
+
+
+def test_unknown_option_is_one_error(capsys):
+    assert batch.main(["--frobnicate"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "--frobnicate" in err and err.count("\n") == 1
