@@ -307,7 +307,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Run one command; returns the exit code (0 ok, 2 bad input)."""
+    """Run one command; returns the exit code: 0 ok, 2 bad input, 1 an internal failure, 130 interrupted.
+
+    Every failure is one ``error: …`` line on stderr; set ANIMCOLLAGE_DEBUG=1 to get the traceback
+    of an internal failure instead.
+    """
+    import os
+
     try:
         args = build_parser().parse_args(argv)
         args.run(args)
@@ -317,4 +323,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        if os.environ.get("ANIMCOLLAGE_DEBUG"):
+            raise
+        print(f"error: internal failure ({type(e).__name__}: {e}); rerun with ANIMCOLLAGE_DEBUG=1 for details",
+              file=sys.stderr)
+        return 1
     return 0

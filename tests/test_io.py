@@ -144,3 +144,16 @@ def test_cli_errors_are_one_line_with_exit_2(capsys, argv, message):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1
+
+
+def test_an_internal_failure_is_one_line_too(monkeypatch, capsys):
+    import animcollage.cli as cli
+
+    def broken(args):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(cli, "cmd_info", broken)
+    monkeypatch.delenv("ANIMCOLLAGE_DEBUG", raising=False)
+    assert main(["info", "demo"]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: internal failure (RuntimeError: boom)") and err.count("\n") == 1
