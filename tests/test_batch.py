@@ -4,7 +4,6 @@ import hashlib
 import json
 
 import bpy
-import numpy as np
 import pytest
 
 from animcollage.creature import make_creature

@@ -289,7 +289,7 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
 
 
 def test_undo_takes_a_stage_back(creature):
-    scene = fresh_scene(creature)
+    fresh_scene(creature)
     bpy.ops.ed.undo_push(message="before segment")
     assert bpy.ops.animcollage.segment('EXEC_DEFAULT', True) == {'FINISHED'}  # True: push undo as the UI does
     assert bpy.context.scene.animcollage.segmentation is not None
