@@ -56,6 +56,14 @@ def _check(vertices, faces, points):
     return v, f, x
 
 
+def _with_area(v, f):
+    """The triangles of ``f`` with a non-zero area (zero-area ones subtend no solid angle), and their normals."""
+    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # (f, 3), twice the area
+    scale = float(np.ptp(v, axis=0).max()) if len(v) else 1.0
+    keep = np.linalg.norm(normal, axis=1) > 1e-14 * scale ** 2
+    return f[keep], normal[keep]
+
+
 def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None) -> np.ndarray:
     """Mean value coordinates of ``points`` with respect to a closed triangle mesh.
 
@@ -84,11 +92,11 @@ def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None)
     centre = v.mean(axis=0) if m else np.zeros(3)
     v, x = v - centre, x - centre  # keeps det(p0 - x, p1 - x, p2 - x) = N . (p0 - x) accurate
     scale = float(np.ptp(v, axis=0).max()) if m else 1.0
+    f, normal = _with_area(v, f)
     edges, side = unique_edges(f)
     # corner-major (3, f) index arrays keep the per-corner slices below contiguous
     opp = side[:, [1, 2, 0]].T  # the arc opposite corner i is side (i + 1) % 3
     corners = f.T
-    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # (f, 3), twice the area
     offset = np.einsum("fk,fk->f", normal, v[f[:, 0]])
     plane = _PLANE * np.linalg.norm(normal, axis=1)[:, None]
     # scatter (3, f) per-corner contributions onto the m vertices
@@ -161,8 +169,8 @@ def winding_numbers(vertices, faces, points, chunk: int = None) -> np.ndarray:
     v, f, x = _check(vertices, faces, points)
     centre = v.mean(axis=0) if len(v) else np.zeros(3)
     v, x = v - centre, x - centre
+    f, normal = _with_area(v, f)
     edges, side = unique_edges(f)
-    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
     offset = np.einsum("fk,fk->f", normal, v[f[:, 0]])
     out = np.empty(len(x))
     for s in _chunks(len(x), len(f), chunk):

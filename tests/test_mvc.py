@@ -177,3 +177,14 @@ def test_winding_numbers():
     x = np.array([[0.0, 0.0, 0.0], [0.4, -0.3, 0.2], [2.0, 0.0, 0.0], [0.0, 0.6, 0.0]])
     assert np.allclose(winding_numbers(box.vertices, box.faces, x), [1, 1, 0, 0], atol=1e-12)
     assert np.allclose(winding_numbers(box.vertices, box.faces[:, ::-1], x), [-1, -1, 0, 0], atol=1e-12)
+
+
+def test_zero_area_triangles_are_ignored():
+    cube = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    v = cube.vertices
+    f = np.concatenate([cube.faces, [[0, 0, 1], [0, 1, 1]]])  # two triangles with a repeated corner
+    points = np.array([[0.1, 0.2, -0.1], [0.0, 0.0, 0.3], [2.0, 0.0, 0.0]])
+    w = mean_value_coordinates(v, f, points)
+    assert np.isfinite(w).all()
+    np.testing.assert_allclose(w, mean_value_coordinates(v, cube.faces, points), atol=1e-12)
+    np.testing.assert_allclose(winding_numbers(v, f, points), [1, 1, 0], atol=1e-9)
