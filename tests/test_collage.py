@@ -105,3 +105,20 @@ def test_every_part_lies_inside_its_cage(demo):
         t = part.reference_frame
         inside = winding_numbers(part.cage_positions[t], part.cage_faces, part.positions[t]) > 0.5
         assert inside.mean() > 0.995, (part.shape, inside.mean())
+
+
+def test_imperfect_real_world_mesh_still_gives_a_finite_collage():
+    from animcollage.animation import MeshAnimation
+
+    base = make_creature(n_frames=8).animation
+    f, v = base.faces, base.n_vertices
+    fin = base.positions[:, f[0, :2]].mean(axis=1, keepdims=True) + [0, 0.05, 0]
+    positions = np.concatenate([base.positions, fin, base.positions[:, :1] + 5], axis=1)  # + an unused vertex
+    faces = np.concatenate([f, [[f[0, 0], f[0, 0], f[0, 1]]], f[5:6], [[f[0, 0], f[0, 1], v]]])
+    anim = MeshAnimation(faces, positions, name="imperfect")  # degenerate, duplicate and fin triangles
+    report = anim.manifold_report()
+    assert report["degenerate_faces"] == 1 and report["nonmanifold_edges"] > 0 and report["unused_vertices"] == 1
+    collage = make_collage(anim, 8, builtin_shapes(), n_samples=400)
+    assert len(collage.parts) >= 8
+    for part in collage.parts:
+        assert np.isfinite(part.positions).all() and np.isfinite(part.cage_positions).all()
