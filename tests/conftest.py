@@ -90,3 +90,16 @@ def toy_collage():
                           move(shapes[name].vertices @ stand.T, center),
                           cage.faces.astype(np.int32), move(cage.vertices, center)))
     return Collage(parts, np.zeros(0, np.int64)), shapes
+
+
+@pytest.fixture(scope="module")
+def addon():
+    """The add-on's operators and panels registered from the source tree for one test module."""
+    import operators
+    import panels
+
+    operators.register()
+    panels.register()
+    yield
+    panels.unregister()
+    operators.unregister()

@@ -83,13 +83,7 @@ def texts(calls, function):
     return [bound.get("text") for name, bound in calls if name == function]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    operators.register()
-    panels.register()
-    yield
-    panels.unregister()
-    operators.unregister()
+pytestmark = pytest.mark.usefixtures("addon")
 
 
 @pytest.fixture

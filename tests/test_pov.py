@@ -12,13 +12,11 @@ import numpy as np
 import pytest
 import trimesh
 
-import operators
 from animcollage import pov
 from animcollage.errors import InputError
 from animcollage.library import PATTERNS, Material, builtin_shapes
-from operators import bake, render
 from operators.pov_export import export_pov
-from test_render import SIZE, check_colours, check_picture, part_masks, read_png
+from test_render import SIZE, baked, check_colours, check_picture, part_masks, read_png  # noqa: F401 (baked: fixture)
 
 
 @pytest.fixture(scope="session")
@@ -201,21 +199,7 @@ def test_pattern_follows_the_shape(povray, tmp_path):
 
 # ----------------------------------------------------------------------------- Blender export
 
-@pytest.fixture(scope="module")
-def baked(toy_collage):
-    """The toy collage baked Z-up, camera and lights added, render size 96×64, operators registered."""
-    collage, shapes = toy_collage
-    operators.register()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    scene.render.resolution_x, scene.render.resolution_y = SIZE
-    bake.bake_collage(scene, collage, shapes, matrix=bake.Y_UP)
-    points = np.concatenate([p.positions.reshape(-1, 3) for p in collage.parts]) @ bake.Y_UP[:3, :3].T
-    render.ensure_camera_and_lights(scene, np.stack([points.min(0), points.max(0)]), points=points)
-    yield scene
-    operators.unregister()
-
-
+@pytest.mark.usefixtures("addon")
 def test_export_renders_the_collage_in_povray(povray, baked, toy_collage, tmp_path):
     """Frame scenes show the parts exactly where Blender's camera sees them; the .ini renders the animation."""
     ini = export_pov(baked, tmp_path, frames=[1, 2])
@@ -233,6 +217,7 @@ def test_export_renders_the_collage_in_povray(povray, baked, toy_collage, tmp_pa
         check_picture(image, masks)
 
 
+@pytest.mark.usefixtures("addon")
 def test_export_operator(baked, tmp_path):
     done = bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "shot.ini"), frame_start=2, frame_end=3)
     assert done == {'FINISHED'}

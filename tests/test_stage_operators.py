@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 import operators
-import panels
 from animcollage.creature import make_creature
 from animcollage.mesh import face_adjacency
 from operators import bake, jobs, scene_io, stages
@@ -19,13 +18,7 @@ from operators.state import IDENTITY, PREVIEW
 K, SAMPLES, FRAMES = 12, 400, 12
 
 
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    operators.register()
-    panels.register()
-    yield
-    panels.unregister()
-    operators.unregister()
+pytestmark = pytest.mark.usefixtures("addon")
 
 
 @pytest.fixture(scope="module")
