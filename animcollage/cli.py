@@ -211,14 +211,12 @@ def cmd_collage(args):
 
 def _blender_module(name):
     """Import ``operators.<name>`` (Blender code) from the source tree; InputError when bpy is missing."""
-    import importlib
+    import importlib.util
     from pathlib import Path
 
-    try:
-        import bpy  # noqa: F401  (checked here so the message can say what to do)
-    except ImportError:
+    if importlib.util.find_spec("bpy") is None:  # the core itself never imports Blender
         raise InputError("this command needs Blender: run it with the bpy module installed, "
-                         "or as blender -b --python animcollage_cli.py -- ...") from None
+                         "or as blender -b --python animcollage_cli.py -- ...")
     root = str(Path(__file__).resolve().parents[1])
     if root not in sys.path:
         sys.path.insert(0, root)

@@ -118,3 +118,12 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
         centres.append(evaluated(obj)[0].mean(axis=0))
     rise = np.array(centres)[:, 2] - centres[2][2]  # bound at frame 12 (reference frame 2)
     np.testing.assert_allclose(rise, [-1.0, -0.5, 0.0, 0.5], atol=0.05)
+
+
+def test_bake_without_blender_says_what_to_do(monkeypatch, tmp_path, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bpy" else real(name, *a))
+    assert main(["bake", "demo", "-k", "8", "-o", str(tmp_path / "x.blend")]) == 2
+    assert "needs Blender" in capsys.readouterr().err and not (tmp_path / "x.blend").exists()
