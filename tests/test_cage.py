@@ -112,7 +112,8 @@ def test_bad_input():
 
 
 def test_real_cells_of_the_horse(horse):
-    cells = pytest.importorskip("animcollage.cells")
+    from animcollage import cells
+
     centroids = horse.positions[0][horse.faces].mean(axis=1)
     labels = np.floor(centroids[:, 0] / np.ptp(centroids[:, 0]) * 6).astype(int)  # six slabs along x
     for cell in cells.build_cells(horse, labels)[::2]:
