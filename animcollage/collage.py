@@ -72,7 +72,7 @@ def default_offset(anim) -> float:
     return 0.015 * anim.diagonal(0)
 
 
-def animate_part(cell, shape_vertices, faces, reference_frame, radius):
+def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: str = ""):
     """Make a fitted shape follow its cell through an offset cage.
 
     The offset cage is built around the cell and the shape at ``reference_frame``; its vertices
@@ -91,6 +91,8 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius):
     reference_frame : int
     radius : float
         Offset of the cage from the cell, scene units.
+    shape : str
+        Library name of the shape, recorded in the part.
 
     Returns
     -------
@@ -102,7 +104,7 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius):
                                             max_vertices=CAGE_VERTICES, holds=(shape_vertices, faces))
     cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
     shape_positions = deform(mean_value_coordinates(cage_vertices, cage_faces, shape_vertices), cage_positions)
-    return Part(cell.patch, "", reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
+    return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
                 np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32))
 
 
@@ -128,9 +130,7 @@ def animate_parts(cells, fits, shapes, radius: float) -> list:
     def animate(cell, fit):
         shape = by_name[fit.shape]
         placed = shape.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
-        part = animate_part(cell, placed, shape.faces, fit.reference_frame, radius)
-        part.shape = fit.shape
-        return part
+        return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, shape=fit.shape)
 
     # numpy releases the GIL in the large array operations of cages and weights
     with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
