@@ -14,16 +14,20 @@ A JSON job list of inputs × styles, with a progress line per job and a summary:
      "styles": [{"name": "fruit", "k": 35, "shapes": "fruit", "render": true},
                 {"name": "steel", "k": 17, "shapes": "industrial", "offset": 0.05}]}
 
-Exit code 0, or 2 on bad input or when any job failed (the others still run).
+Exit code 0, or 2 on bad input or when any job failed (the others still run). This folder is
+loaded as the extension package it is.
 """
 
+import importlib.util
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+_spec = importlib.util.spec_from_file_location("animcollage_extension", Path(__file__).with_name("__init__.py"),
+                                               submodule_search_locations=[str(Path(__file__).parent)])
+sys.modules[_spec.name] = _extension = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_extension)
 
-from operators.batch import main  # noqa: E402
-
-code = main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+code = importlib.import_module(f"{_spec.name}.operators.batch").main(
+    sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
 if code:
     sys.exit(code)

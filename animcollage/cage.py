@@ -16,6 +16,7 @@ from scipy import ndimage
 from scipy.sparse.csgraph import minimum_spanning_tree
 from skimage.measure import marching_cubes
 
+from .geometry import tetra_volumes
 from .mesh import face_components, vertex_adjacency
 from .mvc import winding_numbers
 from .voxel import Grid, voxelize
@@ -182,8 +183,7 @@ def _march(distance, grid, coarse, level):
     cv = cv.astype(float) + grid.origin - coarse
     cf = cf.astype(np.int64)
     piece = face_components(cf)
-    tri = cv[cf]
-    volume = np.bincount(piece, np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6)
+    volume = np.bincount(piece, tetra_volumes(cf, cv))
     keep = np.abs(volume).argmax()
     cf = cf[piece == keep]
     if volume[keep] < 0:

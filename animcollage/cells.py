@@ -17,8 +17,9 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError
-from .io import atomic_output
-from .mesh import face_edges, signed_volume, unique_edges
+from .io import atomic_output, read_arrays
+from .geometry import signed_volume, triangle_areas
+from .mesh import face_edges, unique_edges
 from .skeleton import medial_skeleton, outward_faces, vertex_normals
 
 
@@ -140,12 +141,6 @@ def _shell(patch_faces, loops, outer, depth):
     return faces, np.concatenate([outer, inner], axis=1)
 
 
-def _area(faces, points):
-    """Total area of triangles (T, 3) on points (V, 3)."""
-    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
-    return 0.5 * float(np.linalg.norm(np.cross(b - a, c - a), axis=1).sum())
-
-
 def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_volume_ratio: float = 1e-3,
                 shell_thickness: float = 0.05) -> list:
     """Close every patch into a cell with the same connectivity in every frame.
@@ -195,7 +190,7 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         cell_faces = _fan_cell(local, loops, len(vertices))
         positions = np.concatenate([outer, _fan_centres(skeleton, vertices, loops)], axis=1)
         source = np.concatenate([vertices, np.full(len(loops), -1)])
-        area = _area(local, outer[reference_frame])
+        area = float(triangle_areas(local, outer[reference_frame]).sum())
         volume = signed_volume(cell_faces, positions)
         if volume.min() <= min_volume_ratio * area ** 1.5:
             floor = shell_thickness * np.sqrt(area)
@@ -231,28 +226,20 @@ def load_cells(path) -> list:
 
     ``cell_{i}_source_vertex`` is optional (all -1 when missing).
     """
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if "count" not in data.files:
-                raise InputError(f"{path}: missing array 'count' (not a cells file)")
-            cells = []
-            for i in range(int(data["count"])):
-                names = [f"cell_{i}_faces", f"cell_{i}_positions", f"cell_{i}_patch"]
-                missing = [n for n in names if n not in data.files]
-                if missing:
-                    raise InputError(f"{path}: missing array(s) {', '.join(missing)}")
-                faces, positions = data[names[0]], data[names[1]]
-                if faces.ndim != 2 or faces.shape[1:] != (3,) or positions.ndim != 3 or positions.shape[2] != 3:
-                    raise InputError(f"{path}: cell {i} has faces {faces.shape} and positions {positions.shape}, "
-                                     f"expected (m, 3) and (N, n, 3)")
-                if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[1]):
-                    raise InputError(f"{path}: cell {i} has a face index outside 0..{positions.shape[1] - 1}")
-                key = f"cell_{i}_source_vertex"
-                source = data[key] if key in data.files else np.full(positions.shape[1], -1)
-                cells.append(Cell(int(data[names[2]]), faces.astype(np.int32), positions.astype(np.float32),
-                                  source.astype(np.int32)))
-            return cells
-    except InputError:
-        raise
-    except Exception as e:  # numpy raises several types for corrupt archives
-        raise InputError(f"{path}: not a readable cells .npz archive ({e})") from None
+    data = read_arrays(path, "cells", ("count",))
+    cells = []
+    for i in range(int(data["count"])):
+        names = [f"cell_{i}_faces", f"cell_{i}_positions", f"cell_{i}_patch"]
+        missing = [n for n in names if n not in data]
+        if missing:
+            raise InputError(f"{path}: missing array(s) {', '.join(missing)}")
+        faces, positions = data[names[0]], data[names[1]]
+        if faces.ndim != 2 or faces.shape[1:] != (3,) or positions.ndim != 3 or positions.shape[2] != 3:
+            raise InputError(f"{path}: cell {i} has faces {faces.shape} and positions {positions.shape}, "
+                             f"expected (m, 3) and (N, n, 3)")
+        if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[1]):
+            raise InputError(f"{path}: cell {i} has a face index outside 0..{positions.shape[1] - 1}")
+        source = data.get(f"cell_{i}_source_vertex", np.full(positions.shape[1], -1))
+        cells.append(Cell(int(data[names[2]]), faces.astype(np.int32), positions.astype(np.float32),
+                          source.astype(np.int32)))
+    return cells

@@ -1,16 +1,25 @@
 """Command line: ``python -m animcollage COMMAND …``.
 
-Each command is a function ``cmd_<name>(args)`` registered in :func:`build_parser`. Error
-contract: bad input raises :class:`InputError`; :func:`main` prints ``error: <message>`` on
-stderr and returns 2. Outputs are written atomically (``io.atomic_output``), so nothing is
-left half-written.
+Each command is a function ``cmd_<name>(args)`` registered in :func:`build_parser`; the
+options of the pipeline come from :mod:`.settings`. Error contract: bad input raises
+:class:`InputError`; :func:`main` prints ``error: <message>`` on stderr and returns 2.
+Outputs are written atomically (``io.atomic_output``), so nothing is left half-written.
+
+``bake`` needs Blender. Its implementation is Blender code (the extension's
+``operators.commands``), which passes it to :func:`main`; the core on its own runs ``bake``
+through the Blender-side entry script ``animcollage_cli.py`` beside this package.
 """
 
 import argparse
 import json
 import sys
+from pathlib import Path
 
+from . import settings as options
 from .errors import InputError
+
+ENTRY_SCRIPT = Path(__file__).resolve().parents[1] / "animcollage_cli.py"
+"""The Blender-side command line (source tree only): runs every command, ``bake`` included."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -65,11 +74,12 @@ def cmd_segment(args):
     import numpy as np
 
     from .io import atomic_output
-    from .segment import parse_k, segment
+    from .segment import segment
 
+    s = options.from_arguments(args)
     anim = _load(args)
     start = time.perf_counter()
-    seg = segment(anim, k=parse_k(args.k), n_samples=args.samples, seed=args.seed)
+    seg = segment(anim, k=s.k, n_samples=s.samples, seed=s.seed)
     seconds = time.perf_counter() - start
     with atomic_output(args.output) as tmp, open(tmp, "wb") as f:
         np.savez(f, face_labels=seg.face_labels, k=np.int64(seg.k))
@@ -101,14 +111,14 @@ def cmd_library(args):
 def cmd_match(args):
     import numpy as np
 
-    from .descriptor import cached_descriptor, descriptor_distances, shape_descriptor
+    from .descriptor import cached_descriptor, descriptor_distances, shape_descriptor, user_cache_dir
     from .io import read_obj
     from .library import library_shapes, select_shapes
 
     shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
     vertices, faces = read_obj(args.mesh)
     query = shape_descriptor(vertices, faces)
-    d = descriptor_distances(query, np.stack([cached_descriptor(s.vertices, s.faces) for s in shapes]))
+    d = descriptor_distances(query, np.stack([cached_descriptor(s.vertices, s.faces, user_cache_dir()) for s in shapes]))
     print(json.dumps([{"shape": shapes[i].name, "distance": round(float(d[i]), 6)} for i in np.argsort(d, kind="stable")],
                      indent=2))
 
@@ -117,16 +127,10 @@ def _segmentation_labels(path, anim):
     """(T,) int: ``face_labels`` of a segmentation ``.npz`` (with ``k``), checked against ``anim``."""
     import numpy as np
 
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = {"face_labels", "k"} - set(data.files)
-            if missing:
-                raise InputError(f"{path}: missing array(s) {', '.join(sorted(missing))} (not a segmentation file)")
-            labels, k = data["face_labels"], data["k"]
-    except InputError:
-        raise
-    except Exception as e:  # a missing file, or numpy's several errors for corrupt archives
-        raise InputError(f"{path}: not a readable segmentation .npz ({e})") from None
+    from .io import read_arrays
+
+    data = read_arrays(path, "segmentation", ("face_labels", "k"))
+    labels, k = data["face_labels"], data["k"]
     if labels.shape != (anim.n_faces,) or not np.issubdtype(labels.dtype, np.integer):
         raise InputError(f"{path}: face_labels has shape {labels.shape} ({labels.dtype}), "
                          f"but {anim.name} has {anim.n_faces} triangles (integer labels needed)")
@@ -156,15 +160,8 @@ def cmd_cells(args):
 def _add_pipeline(p):
     """Options shared by the commands that run the whole pipeline (collage, bake)."""
     _add_input(p)
-    p.add_argument("-k", required=True, help="patch count, or 'auto' to let the eigengap choose")
-    p.add_argument("--shapes", help="comma-separated shape names or tags to match from (default: all)")
-    p.add_argument("--shapes-dir", help="folder of user shapes (*.obj) added to the built-in library")
-    p.add_argument("--offset", type=float, help="cage offset radius in scene units; larger is stiffer "
-                                                "(default 1.5%% of the bounding-box diagonal)")
-    p.add_argument("--samples", type=int, default=1500, help="sample vertices whose motion is clustered (default 1500)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same result")
-    p.add_argument("-r", "--representatives", type=int, default=4,
-                   help="representative frames per cell that matching sums over (default 4)")
+    options.add_arguments(p, ("k", "shapes", "shapes_dir", "offset", "samples", "seed", "representatives"),
+                          required=("k",))
     p.add_argument("--assign", action="append", default=[], metavar="CELL=SHAPE",
                    help="choose the shape of a cell by hand, e.g. --assign 3=pear (repeatable)")
     p.add_argument("--timings", help="write the seconds of each stage as JSON here")
@@ -181,20 +178,21 @@ def _assignments(items):
     return out
 
 
-def _collage(args):
-    """Run the pipeline for ``args``; returns (animation, collage, shapes by name)."""
-    from .collage import make_collage
+def collage_from_arguments(args):
+    """Run the pipeline for parsed ``args`` (collage, bake); returns (animation, collage, shapes by name, settings)."""
+    from .descriptor import user_cache_dir
     from .library import library_shapes, select_shapes
-    from .segment import parse_k
+    from .pipeline import make_collage
 
-    shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
+    s = options.from_arguments(args)
+    shapes = select_shapes(library_shapes(s.shapes_dir), s.shapes)
     anim = _load(args)
-    collage = make_collage(anim, parse_k(args.k), shapes, offset=args.offset, n_samples=args.samples,
-                           seed=args.seed, r=args.representatives, assignments=_assignments(args.assign))
-    return anim, collage, {s.name: s for s in shapes}
+    collage = make_collage(anim, shapes, s, assignments=_assignments(args.assign), cache_dir=user_cache_dir())
+    return anim, collage, {shape.name: shape for shape in shapes}, s
 
 
-def _report(collage, output):
+def print_summary(collage, output):
+    """Print the one-line summary of a pipeline command: parts, seconds per stage, output."""
     t = collage.timings
     print(f"{len(collage.parts)} parts; " + ", ".join(f"{k} {v:.2f} s" for k, v in t.items()) + f" -> {output}")
 
@@ -202,47 +200,33 @@ def _report(collage, output):
 def cmd_collage(args):
     from .collage import save_collage
 
-    _, collage, _ = _collage(args)
+    _, collage, _, _ = collage_from_arguments(args)
     save_collage(args.output, collage)
     if args.timings:
         write_json(args.timings, collage.timings)
-    _report(collage, args.output)
+    print_summary(collage, args.output)
 
 
-def _blender_module(name):
-    """Import ``operators.<name>`` (Blender code) from the source tree; InputError when bpy is missing."""
-    import importlib.util
-    from pathlib import Path
-
-    if importlib.util.find_spec("bpy") is None:  # the core itself never imports Blender
-        raise InputError("this command needs Blender: run it with the bpy module installed, "
-                         "or as blender -b --python animcollage_cli.py -- ...")
-    root = str(Path(__file__).resolve().parents[1])
-    if root not in sys.path:
-        sys.path.insert(0, root)
-    return importlib.import_module(f"operators.{name}")
-
-
-def cmd_bake(args):
-    import time
-
+def check_bake_arguments(args):
+    """The checks of ``bake`` that need no Blender (output kind, --frame with --render)."""
     if not str(args.output).endswith(".blend"):
         raise InputError(f"{args.output}: the output of bake must be a .blend file")
     if args.frame is not None and args.render is None:
         raise InputError("--frame goes with --render PNG")
-    bake = _blender_module("bake")
-    anim, collage, shapes = _collage(args)
-    frame = 1 if args.frame is None else args.frame
-    if not 1 <= frame <= anim.n_frames:
-        raise InputError(f"--frame {frame} is outside the animation's frames 1..{anim.n_frames}")
-    start = time.perf_counter()
-    bake.bake_to_blend(anim, collage, shapes, args.output, precision=args.precision, y_up=not args.z_up,
-                       render_png=args.render, render_frame=frame, render_folder=args.render_animation,
-                       pov_folder=args.pov)
-    collage.timings["bake"] = time.perf_counter() - start
-    if args.timings:
-        write_json(args.timings, collage.timings)
-    _report(collage, args.output)
+
+
+def run_in_blender(args):
+    """``bake`` when the core runs on its own: the Blender-side entry script runs it with this Python."""
+    import importlib.util
+    import subprocess
+
+    check_bake_arguments(args)
+    if importlib.util.find_spec("bpy") is None:  # the core itself never imports Blender
+        raise InputError("this command needs Blender: run it with the bpy module installed, "
+                         "or as blender -b --python animcollage_cli.py -- ...")
+    if not ENTRY_SCRIPT.is_file():
+        raise InputError(f"{ENTRY_SCRIPT}: missing; run bake from the source tree or with Blender")
+    return subprocess.run([sys.executable, str(ENTRY_SCRIPT), "--", *args.argv]).returncode
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -255,9 +239,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("segment", help="split the animation into edge-connected, near-rigid patches (.npz)")
     _add_input(p)
-    p.add_argument("-k", required=True, help="patch count, or 'auto' to let the eigengap choose")
-    p.add_argument("--samples", type=int, default=1500, help="sample vertices whose motion is clustered (default 1500)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0); same seed, same result")
+    options.add_arguments(p, ("k", "samples", "seed"), required=("k",))
     p.add_argument("-o", "--output", required=True, help="segmentation .npz to write: face_labels (T,) int32 and k")
     p.add_argument("--timings", help="write {\"segment\": seconds} as JSON here")
     p.set_defaults(run=cmd_segment)
@@ -292,29 +274,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bake", help="the whole pipeline baked into a .blend (MeshDeform on offset cages); needs bpy")
     _add_pipeline(p)
-    p.add_argument("--precision", type=int, default=4, help="MeshDeform bind precision 2..10 (default 4; 5 is ~40x slower)")
+    options.add_arguments(p, ("precision",))
     p.add_argument("--z-up", action="store_true", help="the input is Z-up already (default: Y-up, as OBJ files)")
     p.add_argument("-o", "--output", required=True, help=".blend file to write")
     p.add_argument("--render", help="also render one frame with Cycles to this PNG")
     p.add_argument("--frame", type=int, help="frame to render, 1..N (default 1)")
     p.add_argument("--render-animation", metavar="DIR", help="render every frame with Cycles to DIR/frame_0001.png …")
     p.add_argument("--pov", metavar="DIR", help="export every frame as a POV-Ray scene, with DIR/collage.ini")
-    p.set_defaults(run=cmd_bake)
+    p.set_defaults(run=run_in_blender)
 
     return parser
 
 
-def main(argv=None) -> int:
+def main(argv=None, commands=None) -> int:
     """Run one command; returns the exit code: 0 ok, 2 bad input, 1 an internal failure, 130 interrupted.
 
-    Every failure is one ``error: …`` line on stderr; set ANIMCOLLAGE_DEBUG=1 to get the traceback
-    of an internal failure instead.
+    ``commands`` maps command names to the functions that run them in place of the core's own
+    (the Blender side passes ``{"bake": …}``). Every failure is one ``error: …`` line on
+    stderr; set ANIMCOLLAGE_DEBUG=1 to get the traceback of an internal failure instead.
     """
     import os
 
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
         args = build_parser().parse_args(argv)
-        args.run(args)
+        args.argv = argv
+        code = (commands or {}).get(args.command, args.run)(args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -327,4 +312,4 @@ def main(argv=None) -> int:
         print(f"error: internal failure ({type(e).__name__}: {e}); rerun with ANIMCOLLAGE_DEBUG=1 for details",
               file=sys.stderr)
         return 1
-    return 0
+    return code or 0

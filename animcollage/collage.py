@@ -1,24 +1,21 @@
-"""The whole pipeline (paper Sects. 4-7): segment, build cells, match and fit shapes, animate them.
+"""Animation of the fitted shapes (paper Sect. 7) and the collage it makes.
 
-:func:`make_collage` runs the four stages of the paper's Table 1 and times each; the result
-holds, per cell, the fitted library shape animated over every frame, plus the offset cage
-and its animation that the Blender bake binds a MeshDeform modifier to.
+Each fitted shape follows its cell through an offset cage (:func:`animate_part`). A
+:class:`Collage` holds, per cell, the shape animated over every frame, plus the offset cage and
+its animation that the Blender bake binds a MeshDeform modifier to; :mod:`.pipeline` makes it.
 """
 
 import os
-import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .cage import offset_cage
-from .cells import build_cells
 from .errors import InputError
-from .fit import fit_cells
-from .io import atomic_output
+from .io import atomic_output, read_arrays
 from .mvc import deform, mean_value_coordinates
-from .segment import segment
+from .settings import DEFAULTS, Settings
 
 
 @dataclass
@@ -54,25 +51,15 @@ class Part:
 
 @dataclass
 class Collage:
-    """The result of :func:`make_collage`: one part per cell, the labels it came from, timings in seconds."""
+    """A rebuilt animation: one part per cell, the face labels it came from, stage timings in seconds."""
 
     parts: list
     face_labels: np.ndarray
     timings: dict = field(default_factory=dict)
 
 
-CAGE_RESOLUTION = 48
-"""Fine voxels along a cell's longest side when its offset cage is built (offset accuracy ~1 voxel)."""
-CAGE_VERTICES = 300
-"""Vertex budget of an offset cage: weights and MeshDeform binding cost grow with it."""
-
-
-def default_offset(anim) -> float:
-    """Offset radius used when none is given: 1.5 % of the bounding-box diagonal of frame 0, scene units."""
-    return 0.015 * anim.diagonal(0)
-
-
-def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: str = ""):
+def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: str = "",
+                 settings: Settings = DEFAULTS):
     """Make a fitted shape follow its cell through an offset cage.
 
     The offset cage is built around the cell and the shape at ``reference_frame``; its vertices
@@ -93,6 +80,8 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
         Offset of the cage from the cell, scene units.
     shape : str
         Library name of the shape, recorded in the part.
+    settings : Settings
+        ``cage_resolution`` and ``cage_vertices`` shape the offset cage.
 
     Returns
     -------
@@ -100,15 +89,15 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     """
     rest = cell.positions[reference_frame].astype(float)
     # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
-    cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=CAGE_RESOLUTION,
-                                            max_vertices=CAGE_VERTICES, holds=(shape_vertices, faces))
+    cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=settings.cage_resolution,
+                                            max_vertices=settings.cage_vertices, holds=(shape_vertices, faces))
     cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
     shape_positions = deform(mean_value_coordinates(cage_vertices, cage_faces, shape_vertices), cage_positions)
     return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
                 np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32))
 
 
-def animate_parts(cells, fits, shapes, radius: float) -> list:
+def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAULTS) -> list:
     """Place each fit's shape in its cell and animate it (:func:`animate_part`), one thread per core.
 
     Parameters
@@ -120,6 +109,8 @@ def animate_parts(cells, fits, shapes, radius: float) -> list:
         Must hold every shape the fits name.
     radius : float
         Cage offset, scene units.
+    settings : Settings
+        Cage constants (see :func:`animate_part`).
 
     Returns
     -------
@@ -130,69 +121,11 @@ def animate_parts(cells, fits, shapes, radius: float) -> list:
     def animate(cell, fit):
         shape = by_name[fit.shape]
         placed = shape.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
-        return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, shape=fit.shape)
+        return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, fit.shape, settings)
 
     # numpy releases the GIL in the large array operations of cages and weights
     with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
         return list(pool.map(animate, cells, fits))
-
-
-def make_collage(anim, k, shapes, offset=None, n_samples: int = 1500, seed: int = 0, r: int = 4,
-                 assignments=None, progress=None) -> Collage:
-    """Rebuild ``anim`` as a collage of ``shapes``.
-
-    Parameters
-    ----------
-    anim : MeshAnimation
-    k : int or "auto"
-        Number of rigid patches asked of the segmentation.
-    shapes : list of library.Shape
-        The shapes to choose from.
-    offset : float, optional
-        Cage offset radius in scene units (stiffness: larger is stiffer); default :func:`default_offset`.
-    n_samples, seed : int
-        Segmentation samples and random seed (same seed, same collage).
-    r : int
-        Representative frames per cell for matching.
-    assignments : dict[int, str], optional
-        Shape name chosen by hand for some cells (by cell index); they skip matching.
-    progress : callable(stage: str, fraction: float), optional
-        Called as the stages advance.
-
-    Returns
-    -------
-    Collage
-        Timings under the keys of the paper's Table 1: ``segment``, ``cells``, ``fit``, ``animate``.
-    """
-    if not shapes:
-        raise InputError("no shapes to build the collage from (check --shapes / --shapes-dir)")
-    radius = default_offset(anim) if offset is None else float(offset)
-    if not radius > 0:
-        raise InputError(f"--offset must be positive, got {offset}")
-    report = progress or (lambda stage, fraction: None)
-    timings = {}
-
-    t0 = time.perf_counter()
-    report("segment", 0.0)
-    seg = segment(anim, k, n_samples=n_samples, seed=seed)
-    timings["segment"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    report("cells", 0.25)
-    cells = build_cells(anim, seg.face_labels)
-    timings["cells"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    report("fit", 0.5)
-    fits = fit_cells(cells, shapes, r=r, seed=seed, assignments=assignments)
-    timings["fit"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    report("animate", 0.75)
-    parts = animate_parts(cells, fits, shapes, radius)
-    timings["animate"] = time.perf_counter() - t0
-    report("done", 1.0)
-    return Collage(parts, seg.face_labels, timings)
 
 
 def save_collage(path, collage: Collage):
@@ -212,11 +145,11 @@ def save_collage(path, collage: Collage):
 
 def load_collage(path) -> Collage:
     """Read a ``COLLAGE.npz`` written by :func:`save_collage` (timings are not stored)."""
+    d = read_arrays(path, "collage", ("count", "face_labels"))
     try:
-        with np.load(path, allow_pickle=False) as d:
-            parts = [Part(int(d[f"part_{i}_cell"]), str(d[f"part_{i}_shape"]), int(d[f"part_{i}_reference_frame"]),
-                          d[f"part_{i}_faces"], d[f"part_{i}_positions"], d[f"part_{i}_cage_faces"],
-                          d[f"part_{i}_cage_positions"]) for i in range(int(d["count"]))]
-            return Collage(parts, d["face_labels"])
-    except (OSError, KeyError, ValueError) as e:
-        raise InputError(f"{path}: not a collage file ({e})") from None
+        parts = [Part(int(d[f"part_{i}_cell"]), str(d[f"part_{i}_shape"]), int(d[f"part_{i}_reference_frame"]),
+                      d[f"part_{i}_faces"], d[f"part_{i}_positions"], d[f"part_{i}_cage_faces"],
+                      d[f"part_{i}_cage_positions"]) for i in range(int(d["count"]))]
+    except KeyError as e:
+        raise InputError(f"{path}: missing array {e} (not a collage file)") from None
+    return Collage(parts, d["face_labels"])

@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from skimage.measure import marching_cubes
 
 from .animation import MeshAnimation
+from .geometry import smooth_min
 from .mesh import face_adjacency, face_components
 
 PART_NAMES = [
@@ -67,14 +68,6 @@ def _ellipsoid(p, c, r):
     k0 = np.linalg.norm(q, axis=1)
     k1 = np.linalg.norm(q / np.asarray(r, float), axis=1)
     return k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
-
-
-def _smin(a, b, k):
-    """Polynomial smooth minimum of two distance arrays with blend radius k (k = 0: plain minimum)."""
-    if k <= 0:
-        return np.minimum(a, b)
-    h = np.clip(0.5 + 0.5 * (b - a) / k, 0.0, 1.0)
-    return b + (a - b) * h - k * h * (1.0 - h)
 
 
 def _design(rng):
@@ -131,7 +124,7 @@ def _part_distances(points, parts):
         d = None
         for kind, *args in prims:
             di = _round_cone(points, *args) if kind == "cone" else _ellipsoid(points, *args)
-            d = di if d is None else _smin(d, di, 0.05)
+            d = di if d is None else smooth_min(d, di, 0.05)
         out[:, j] = d
     return out
 
@@ -144,7 +137,7 @@ def _body_field(dist):
     """
     f = dist[:, 0]
     for j in range(1, dist.shape[1]):
-        f = np.minimum(f, _smin(dist[:, j], dist[:, _PARENT[j]], _BLEND[j]))
+        f = np.minimum(f, smooth_min(dist[:, j], dist[:, _PARENT[j]], _BLEND[j]))
     return f
 
 

@@ -16,6 +16,7 @@ the precomputed associated-Legendre part of ``Y_l^m`` (:func:`scipy.special.sph_
 import functools
 import hashlib
 import os
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -124,21 +125,23 @@ def descriptor_distances(query, descriptors) -> np.ndarray:
     return 2 * np.arcsin(np.minimum(np.linalg.norm(u - v, axis=1) / 2, 1.0))
 
 
-def default_cache_dir() -> Path:
-    """$ANIMCOLLAGE_CACHE, or ~/.cache/animcollage."""
+def user_cache_dir() -> Path:
+    """The per-user cache folder the entry points pass on (CLI, Blender): $ANIMCOLLAGE_CACHE or ~/.cache/animcollage."""
     return Path(os.environ.get("ANIMCOLLAGE_CACHE") or Path.home() / ".cache" / "animcollage")
 
 
-_MEMORY: dict = {}  # in-process reuse: content key -> (q, h) descriptor (read-only)
+MEMORY_SIZE = 256
+"""Descriptors remembered in memory (least recently used dropped first): the built-in library is 31."""
+_MEMORY: OrderedDict = OrderedDict()  # (content key, cache file) -> (q, h) descriptor (read-only)
 
 
 def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERES, bandwidth: int = BANDWIDTH,
                       resolution: int = RESOLUTION) -> np.ndarray:
-    """:func:`shape_descriptor`, remembered in memory and on disk.
+    """:func:`shape_descriptor`, remembered in memory (the last :data:`MEMORY_SIZE`) and, with ``cache_dir``, on disk.
 
     The key is a hash of the mesh arrays and the parameters, so a changed shape or parameter
     never reads a stale file. Files are ``<cache_dir>/descriptors/<key>.npy`` (written
-    atomically); ``cache_dir`` defaults to :func:`default_cache_dir`.
+    atomically); without ``cache_dir`` nothing is written.
 
     Returns
     -------
@@ -151,11 +154,13 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
     h = hashlib.sha1(f"{_VERSION} {n_spheres} {bandwidth} {resolution} {_SMOOTH} {_REACH}".encode())
     h.update(vertices.tobytes())
     h.update(faces.tobytes())
-    path = Path(cache_dir or default_cache_dir()) / "descriptors" / f"{h.hexdigest()}.npy"
-    if path in _MEMORY:
-        return _MEMORY[path]
+    path = Path(cache_dir) / "descriptors" / f"{h.hexdigest()}.npy" if cache_dir is not None else None
+    key = (h.hexdigest(), path)
+    if key in _MEMORY:
+        _MEMORY.move_to_end(key)
+        return _MEMORY[key]
     desc = None
-    if path.is_file():
+    if path is not None and path.is_file():
         try:
             desc = np.load(path, allow_pickle=False)
             if desc.shape != (n_spheres, bandwidth):
@@ -164,11 +169,14 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
             desc = None  # a damaged cache file is recomputed and replaced
     if desc is None:
         desc = shape_descriptor(vertices, faces, n_spheres, bandwidth, resolution)
-        try:
-            with atomic_output(path) as tmp:
-                np.save(tmp, desc)
-        except OSError:
-            pass  # an unwritable cache only costs time
+        if path is not None:
+            try:
+                with atomic_output(path) as tmp:
+                    np.save(tmp, desc)
+            except OSError:
+                pass  # an unwritable cache only costs time
     desc.setflags(write=False)
-    _MEMORY[path] = desc
+    _MEMORY[key] = desc
+    if len(_MEMORY) > MEMORY_SIZE:
+        _MEMORY.popitem(last=False)
     return desc

@@ -11,7 +11,7 @@ Scaling: by default the shape is scaled along each of its principal axes (an aff
 similarity does poorly for a round shape in a long cell; on the horse (k=35, ``bench/fit.py``)
 per-axis scaling gives a higher IoU with the cell and a higher coverage of the horse at the
 same precision. The scale search weighs coverage against precision with ``fill``
-(:data:`FILL`, chosen on that benchmark so that coverage >= 0.85 and precision >= 0.75).
+(``Settings.fill``, chosen on that benchmark so that coverage >= 0.85 and precision >= 0.75).
 """
 
 from dataclasses import dataclass
@@ -25,42 +25,16 @@ from threadpoolctl import threadpool_limits
 
 from .descriptor import BANDWIDTH, N_SPHERES, RESOLUTION, cached_descriptor, descriptor_distances, shape_descriptor
 from .errors import InputError
+from .geometry import cross, kabsch, triangle_areas
+from .settings import DEFAULTS
 from .voxel import Grid, voxelize
 
 #: Principal axes whose variances differ by less than this factor may be swapped by the fit.
 AXIS_TIE = 1.3
-#: Default weight of coverage against precision in the fit's scale search (see :func:`fit_shape`).
-FILL = 1.8
-#: Default bound on how unevenly a shape may be scaled along its principal axes (largest / smallest).
-MAX_STRETCH = 2.0
 _CONVERGED = 1e-3  # ICP stops when an iteration lowers the squared gap by less than this fraction
 _PROBES = 2048  # random cell voxel centres that measure the overlap of shape and cell
 _UNIFORM_STEPS = np.linspace(0.8, 1.6, 9)  # factors tried on all scales at once
 _AXIS_STEPS = np.array([0.95, 1.0, 1.05])  # then on each principal axis
-
-
-def kabsch(p, q):
-    """Rigid motion taking points ``p`` onto ``q`` in the least-squares sense.
-
-    Parameters
-    ----------
-    p : (..., n, 3) float
-    q : (..., n, 3) float (broadcast against ``p``)
-
-    Returns
-    -------
-    rotation : (..., 3, 3) float, proper
-    translation : (..., 3) float
-        ``q ~ p @ rotation.T + translation``.
-    """
-    cp, cq = p.mean(axis=-2), q.mean(axis=-2)
-    h = np.swapaxes(p - cp[..., None, :], -1, -2) @ (q - cq[..., None, :])
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(np.swapaxes(vt, -1, -2) @ np.swapaxes(u, -1, -2)))
-    fix = np.ones(u.shape[:-1])
-    fix[..., 2] = d
-    rotation = np.swapaxes(vt, -1, -2) @ (fix[..., :, None] * np.swapaxes(u, -1, -2))
-    return rotation, cq - (rotation @ cp[..., None])[..., 0]
 
 
 def representative_frames(positions, r: int, seed: int = 0) -> np.ndarray:
@@ -100,7 +74,7 @@ def representative_frames(positions, r: int, seed: int = 0) -> np.ndarray:
     return np.sort(chosen)
 
 
-def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = 4, seed: int = 0,
+def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = DEFAULTS.representatives, seed: int = 0,
                n_spheres: int = N_SPHERES, bandwidth: int = BANDWIDTH, resolution: int = RESOLUTION):
     """Rank shapes for a cell by their summed descriptor distance over the representative frames.
 
@@ -152,7 +126,8 @@ def _exact_solid(vertices, faces):
     v = np.asarray(vertices, float)
     origin = v.mean(axis=0)
     tri = (v - origin)[np.asarray(faces)]  # (T, 3 corners, 3)
-    six_v = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2]))  # 6 x signed volume per tetrahedron
+    # 6 x the signed volume of each tetrahedron (tetra_volumes / 6 would round differently and move the fits)
+    six_v = np.einsum("ij,ij->i", tri[:, 0], cross(tri[:, 1], tri[:, 2]))
     volume = six_v.sum() / 6
     if abs(volume) < 1e-12 * np.ptp(v, axis=0).max() ** 3:
         raise InputError(f"shape of {len(faces)} triangles encloses no volume")
@@ -196,7 +171,7 @@ def _axis_maps(var_shape, var_cell):
 def _samples(vertices, faces, count, rng):
     """(count, 3) float: area-weighted random points on the surface."""
     tri = np.asarray(vertices, float)[np.asarray(faces)]
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    area = triangle_areas(np.asarray(faces), vertices)
     pick = rng.choice(len(tri), count, p=area / area.sum())
     u, v = rng.random((2, count, 1))
     flip = u + v > 1  # fold the far half of the parallelogram back into the triangle
@@ -211,9 +186,9 @@ def _limit(d, stretch):
     return np.clip(d, g / r, g * r)
 
 
-def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: str = "axes", fill: float = FILL,
-              iterations: int = 10, n_samples: int = 600, resolution: int = 40, seed: int = 0,
-              max_stretch: float = MAX_STRETCH) -> np.ndarray:
+def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: str = "axes",
+              fill: float = DEFAULTS.fill, iterations: int = 10, n_samples: int = 600, resolution: int = 40,
+              seed: int = 0, max_stretch: float = DEFAULTS.max_stretch) -> np.ndarray:
     """Affine placement of a shape into a cell: PCA alignment, ICP, then a volumetric scale search.
 
     1. Centres and principal axes of the two solids are aligned and the shape scaled so its
@@ -372,8 +347,9 @@ class Fit:
     iou: float
 
 
-def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_dir=None, scaling: str = "axes",
-              fill: float = FILL, max_stretch: float = MAX_STRETCH, iou_resolution: int = 32) -> list:
+def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFAULTS.seed, assignments=None,
+              cache_dir=None, scaling: str = "axes", fill: float = DEFAULTS.fill,
+              max_stretch: float = DEFAULTS.max_stretch, iou_resolution: int = 32) -> list:
     """Match and fit a shape into every cell.
 
     Parameters

@@ -159,21 +159,29 @@ def read_obj_sequence(folder, fps: float = 24.0) -> MeshAnimation:
 
 # ----------------------------------------------------------------------------- npz
 
-def read_npz(path) -> MeshAnimation:
-    """Read an animation saved by :func:`write_npz` (arrays ``positions``, ``faces``; optional ``name``, ``fps``)."""
-    path = Path(path)
+def read_arrays(path, kind: str, required=()) -> dict:
+    """Every array of an ``.npz`` archive by name; InputError naming the file if it is unreadable.
+
+    ``kind`` says what the file should be (e.g. "segmentation"), for the messages; arrays
+    named in ``required`` must be there.
+    """
     try:
         with np.load(path, allow_pickle=False) as data:
-            missing = {"positions", "faces"} - set(data.files)
-            if missing:
-                raise InputError(f"{path}: missing array(s) {', '.join(sorted(missing))}")
-            name = str(data["name"]) if "name" in data.files else path.stem
-            fps = float(data["fps"]) if "fps" in data.files else 24.0
-            return MeshAnimation(data["faces"], data["positions"], name=name, fps=fps)
-    except InputError:
-        raise
-    except Exception as e:  # numpy raises several types for corrupt archives
-        raise InputError(f"{path}: not a readable .npz archive ({e})") from None
+            arrays = {name: data[name] for name in data.files}
+    except Exception as e:  # a missing file, or numpy's several errors for corrupt archives
+        raise InputError(f"{path}: not a readable {kind} .npz ({e})") from None
+    missing = [name for name in required if name not in arrays]
+    if missing:
+        raise InputError(f"{path}: missing array(s) {', '.join(missing)} (not a {kind} file)")
+    return arrays
+
+
+def read_npz(path) -> MeshAnimation:
+    """Read an animation saved by :func:`write_npz` (arrays ``positions``, ``faces``; optional ``name``, ``fps``)."""
+    data = read_arrays(path, "animation", ("faces", "positions"))
+    name = str(data["name"]) if "name" in data else Path(path).stem
+    fps = float(data["fps"]) if "fps" in data else 24.0
+    return MeshAnimation(data["faces"], data["positions"], name=name, fps=fps)
 
 
 def write_npz(path, anim: MeshAnimation):

@@ -22,7 +22,8 @@ import numpy as np
 from scipy.special import logsumexp
 
 from .errors import InputError
-from .mesh import edge_face_counts, face_edges, signed_volume
+from .geometry import signed_volume, smooth_min
+from .mesh import edge_face_counts, face_edges
 
 PATTERNS = ("seeds", "speckles", "stripes", "staves", "rings")
 """Procedural pattern names, all defined in the shape's own coordinates (z is its axis).
@@ -229,12 +230,6 @@ def _lathe_sdf(sdf, z_lo, z_hi, r_max, n=2000):
     return np.vstack([[0.0, b[0]], np.column_stack([lo, z]), [0.0, b[1]]])
 
 
-def _smin(a, b, k):
-    """Smooth minimum of two distance fields with blend radius ``k`` (polynomial, exact away from the blend)."""
-    h = np.maximum(k - np.abs(a - b), 0.0) / k
-    return np.minimum(a, b) - h * h * k / 4.0
-
-
 def _sweep(c, t, n, r, u):
     """(R, U, 3) grid of a tube around centreline ``c`` (R, 3) with unit tangents ``t`` and normals ``n`` (R, 3).
 
@@ -291,7 +286,7 @@ def _apple():
 
 def _pear():
     def sdf(r, z):
-        return _smin(np.hypot(r, z - 0.42) - 0.42, np.hypot(r, z - 1.0) - 0.22, 0.35)
+        return smooth_min(np.hypot(r, z - 0.42) - 0.42, np.hypot(r, z - 1.0) - 0.22, 0.35)
     body = _lathe_sdf(sdf, -0.1, 1.4, 0.6)
     prof = _path(*_with_stem(body, 0.025, body[-1, 1] + 0.16), step=0.045)
     v, f = _sphere_grid(_revolve(prof[:, :1], prof[:, 1:], 40))
@@ -429,7 +424,7 @@ def _cucumber():
 
 def _eggplant():
     def sdf(r, z):
-        return _smin(np.hypot(r, z - 0.3) - 0.3, np.hypot(r, z - 0.78) - 0.15, 0.4)
+        return smooth_min(np.hypot(r, z - 0.3) - 0.3, np.hypot(r, z - 0.78) - 0.15, 0.4)
     body = _lathe_sdf(sdf, -0.1, 1.1, 0.5)
     prof = _path(*_with_stem(body, 0.04, body[-1, 1] + 0.14), step=0.04)
     v, f = _sphere_grid(_revolve(prof[:, :1], prof[:, 1:], 40))
@@ -571,7 +566,7 @@ def _pipe():
 def _light_bulb():
     """Pear-shaped glass bulb on an Edison screw base."""
     def sdf(r, z):
-        glass = _smin(np.hypot(r, z - 0.66) - 0.33, np.maximum(r - 0.12, np.abs(z - 0.4) - 0.12), 0.2)
+        glass = smooth_min(np.hypot(r, z - 0.66) - 0.33, np.maximum(r - 0.12, np.abs(z - 0.4) - 0.12), 0.2)
         base = np.maximum(r - 0.125, np.abs(z - 0.17) - 0.13)
         contact = np.maximum(r - 0.07, np.abs(z - 0.025) - 0.025)
         return np.minimum(np.minimum(glass, base), contact)

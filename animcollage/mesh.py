@@ -81,12 +81,3 @@ def edge_length_graph(faces: np.ndarray, points: np.ndarray) -> sp.csr_matrix:
     g = sp.csr_matrix((w, (edges[:, 0], edges[:, 1])), shape=(v, v))
     return (g + g.T).tocsr()
 
-
-def signed_volume(faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Signed volume enclosed by a triangle mesh (divergence theorem); positive when outward-oriented.
-
-    ``points`` is (V, 3) or (N, V, 3); returns a float or (N,) float, in cubic scene units.
-    """
-    p = np.asarray(points)
-    a, b, c = p[..., faces[:, 0], :], p[..., faces[:, 1], :], p[..., faces[:, 2], :]
-    return np.einsum("...ij,...ij->...", a, np.cross(b, c)) / 6.0

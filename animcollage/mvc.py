@@ -25,6 +25,7 @@ are still reproduced, but ``W @ vertices`` misses the points by about the holes'
 import numpy as np
 import scipy.sparse as sp
 
+from .geometry import triangle_normals
 from .mesh import unique_edges
 
 # x lies in a triangle's plane when its height over the plane is below this fraction of its
@@ -58,7 +59,7 @@ def _check(vertices, faces, points):
 
 def _with_area(v, f):
     """The triangles of ``f`` with a non-zero area (zero-area ones subtend no solid angle), and their normals."""
-    normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # (f, 3), twice the area
+    normal = triangle_normals(f, v)  # (f, 3), twice the area
     scale = float(np.ptp(v, axis=0).max()) if len(v) else 1.0
     keep = np.linalg.norm(normal, axis=1) > 1e-14 * scale ** 2
     return f[keep], normal[keep]

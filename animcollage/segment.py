@@ -24,6 +24,8 @@ from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
 from .errors import InputError
+from .geometry import best_rotation
+from .settings import DEFAULTS
 from .mesh import edge_length_graph, face_adjacency, face_components, unique_edges
 
 #: An animation whose sample distances vary (std over time) by at most this fraction of the
@@ -362,10 +364,7 @@ def _rigid_fits(terms, members: sp.csr_matrix):
     c = ((members @ moving) / count).reshape(-1, n_frames, 3)  # (k, F, 3)
     h = ((members @ outer) / count).reshape(-1, n_frames, 3, 3)
     h -= c0[:, None, :, None] * c[:, :, None, :]  # cross-covariance of the centred points
-    u, _, vt = np.linalg.svd(h)
-    v, ut = vt.transpose(0, 1, 3, 2), u.transpose(0, 1, 3, 2)
-    v[..., :, 2] *= np.sign(np.linalg.det(v @ ut))[..., None]  # a rotation, not a reflection
-    rotations = v @ ut
+    rotations = best_rotation(h)
     translations = c - np.einsum("kfij,kj->kfi", rotations, c0)
     return rotations, translations
 
@@ -595,7 +594,7 @@ def _check_k(k):
     return int(k)
 
 
-def segment(anim, k="auto", n_samples: int = 1500, seed: int = 0, reference_frame: int = 0,
+def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS.seed, reference_frame: int = 0,
             refine: bool = True, neighbours: int = 7, max_k: int = 40, min_patch: float = 0.5,
             smoothness: float = 0.25, min_share: float = 0.25, n_iter: int = 10) -> Segmentation:
     """Split an animated mesh into edge-connected patches that each move almost rigidly.

@@ -34,16 +34,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from .errors import InputError
-from .mesh import signed_volume, vertex_adjacency
-
-
-def _cross(u: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (np.cross is ~8x slower on large stacks)."""
-    out = np.empty_like(u)
-    out[..., 0] = u[..., 1] * w[..., 2] - u[..., 2] * w[..., 1]
-    out[..., 1] = u[..., 2] * w[..., 0] - u[..., 0] * w[..., 2]
-    out[..., 2] = u[..., 0] * w[..., 1] - u[..., 1] * w[..., 0]
-    return out
+from .geometry import cross, signed_volume
+from .mesh import vertex_adjacency
 
 
 def vertex_normals(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -61,7 +53,7 @@ def vertex_normals(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """
     x = np.ascontiguousarray(np.moveaxis(np.asarray(positions, float), -2, 0))  # (V, ..., 3)
     a = x[faces[:, 0]]
-    face_n = _cross(x[faces[:, 1]] - a, x[faces[:, 2]] - a)  # (T, ..., 3), twice the area
+    face_n = cross(x[faces[:, 1]] - a, x[faces[:, 2]] - a)  # (T, ..., 3), twice the area
     t = len(faces)
     incidence = sp.csr_matrix((np.ones(3 * t), (faces.ravel(), np.repeat(np.arange(t), 3))), shape=(x.shape[0], t))
     n = (incidence @ face_n.reshape(t, -1)).reshape(x.shape)

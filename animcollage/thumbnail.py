@@ -6,6 +6,7 @@ No GPU and no renderer: triangles are projected orthographically, rasterised at 
 
 import numpy as np
 
+from .geometry import triangle_normals
 from .io import atomic_output
 
 
@@ -53,7 +54,7 @@ def render_thumbnail(vertices, faces, color, size: int = 128, azimuth: float = -
     scale = 0.9 * n / max((hi - lo).max(), 1e-12)
     xy = (p[:, :2] - 0.5 * (lo + hi)) * scale + 0.5 * n
     xy[:, 1] = n - xy[:, 1]  # image rows grow downwards
-    normals = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    normals = triangle_normals(f, p)
     length = np.linalg.norm(normals, axis=1)
     front = (normals[:, 2] > 0) & (length > 0)
     f, normals = f[front], normals[front] / length[front, None]

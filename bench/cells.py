@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from animcollage.segment import segment  # noqa: E402
-from animcollage import mesh  # noqa: E402
+from animcollage import geometry, mesh  # noqa: E402
 from animcollage.cells import build_cells  # noqa: E402
 from animcollage.io import load_animation  # noqa: E402
 from animcollage.skeleton import medial_skeleton, vertex_normals  # noqa: E402
@@ -128,7 +128,7 @@ def main():
         directed = mesh.face_edges(c.faces)
         closed += bool((mesh.edge_face_counts(c.faces) == 2).all())
         oriented += len(np.unique(directed, axis=0)) == len(directed)
-        v = mesh.signed_volume(c.faces, c.positions.astype(float))
+        v = geometry.signed_volume(c.faces, c.positions.astype(float))
         positive += bool((v > 0).all())
         volumes += v
         fans.append(c.positions[:, c.source_vertex == -1])
@@ -137,7 +137,7 @@ def main():
           f"positive volume in all frames {positive}/{n}  [goal: all]")
     print(f"fan centres per cell: {np.bincount([(c.source_vertex == -1).sum() for c in cells]).tolist()} "
           f"(index = centres, value = cells)")
-    horse = mesh.signed_volume(anim.faces, anim.positions)
+    horse = geometry.signed_volume(anim.faces, anim.positions)
     ratio = volumes / horse
     print(f"sum of cell volumes / horse volume: min {ratio.min():.3f}, max {ratio.max():.3f} over frames")
 

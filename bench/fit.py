@@ -25,7 +25,9 @@ sys.path.insert(0, str(ROOT))
 
 from animcollage.cells import build_cells  # noqa: E402
 from animcollage.descriptor import cached_descriptor  # noqa: E402
-from animcollage.fit import FILL, fit_cells, fit_shape, kabsch, volume_iou  # noqa: E402
+from animcollage.fit import fit_cells, fit_shape, volume_iou
+from animcollage.settings import DEFAULTS
+from animcollage.geometry import kabsch  # noqa: E402
 from animcollage.io import load_animation  # noqa: E402
 from animcollage.library import builtin_shapes  # noqa: E402
 from animcollage.metrics import coverage_precision  # noqa: E402
@@ -51,7 +53,8 @@ def main():
     parser.add_argument("--k", type=int, default=35)
     parser.add_argument("--r", type=int, default=4, help="representative frames per cell")
     parser.add_argument("--frame-step", type=int, default=8, help="coverage/precision every this many frames")
-    parser.add_argument("--fill", type=float, default=FILL, help=f"coverage weight of the scale search (default {FILL})")
+    parser.add_argument("--fill", type=float, default=DEFAULTS.fill,
+                        help=f"coverage weight of the scale search (default {DEFAULTS.fill})")
     args = parser.parse_args()
 
     anim = load_animation(HORSE)

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from animcollage.segment import segment  # noqa: E402
-from animcollage import mesh  # noqa: E402
+from animcollage import geometry, mesh  # noqa: E402
 from animcollage.cage import offset_cage  # noqa: E402
 from animcollage.cells import build_cells  # noqa: E402
 from animcollage.io import load_animation  # noqa: E402
@@ -78,7 +78,7 @@ def main():
         (cv, cf), cpu, wall = timed(offset_cage, v, c.faces, radius, resolution=args.resolution,
                                     max_vertices=args.max_vertices)
         cage_cpu, cage_wall = cage_cpu + cpu, cage_wall + wall
-        assert np.all(mesh.edge_face_counts(cf) == 2) and mesh.signed_volume(cf, cv) > 0
+        assert np.all(mesh.edge_face_counts(cf) == 2) and geometry.signed_volume(cf, cv) > 0
         assert winding_numbers(cv, cf, v).min() > 0.5
         d = point_triangle_distance(cv, v[c.faces]) / radius
         ratios.append(d)

@@ -1,6 +1,6 @@
 """All Blender operators of the extension (ids ``animcollage.*``) and their menu entries.
 
-Modules reach the core only through :mod:`._core`. To add an operator: put its class in
+Modules reach the core by relative import (``from .. import animcollage``). To add an operator: put its class in
 ``classes`` (and a menu entry in ``register``/``unregister`` if it has one).
 """
 

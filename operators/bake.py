@@ -12,13 +12,12 @@ import numpy as np
 from mathutils import Matrix
 
 from . import materials, render, scene_io
-from ._core import animcollage
+from .. import animcollage
 
 COLLECTION = "Collage"
 CAGES = "Collage Cages"
-DEFAULT_PRECISION = 4
-"""MeshDeform precision: binding cost rises steeply with it (measured here for a 2k-vertex shape in a
-642-vertex cage: 4: 0.23 s, 5: 9.2 s, 6: 578 s), so 4 is the default."""
+DEFAULT_PRECISION = animcollage.settings.DEFAULTS.precision
+"""MeshDeform precision of new parts (the core's ``Settings.precision``)."""
 
 
 def remove_objects(objects):
@@ -193,7 +192,7 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     pov_folder : str or Path, optional
         Export every frame as a POV-Ray scene, with ``collage.ini`` to render them.
     """
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = max(1, round(anim.fps)), max(1, round(anim.fps)) / anim.fps
     matrix = Y_UP if y_up else np.eye(4)

@@ -13,14 +13,10 @@ from pathlib import Path
 import bpy
 
 from . import bake, render, scene_io
-from ._core import animcollage
+from .. import animcollage
 
-STYLE_KEYS = {"name", "k", "shapes", "shapes_dir", "offset", "samples", "seed", "precision", "render_frame"}
-
-
-def _shapes(style):
-    library = animcollage.library
-    return library.select_shapes(library.library_shapes(style.get("shapes_dir")), style.get("shapes"))
+STYLE_KEYS = animcollage.settings.NAMES | {"render_frame"}
+"""Keys of a job's style: every core setting (:class:`animcollage.Settings`), and the frame to render."""
 
 
 def bake_job(source, style, output, render_png=None):
@@ -33,8 +29,8 @@ def bake_job(source, style, output, render_png=None):
         armatures: whatever it plays), or ``{"path": INPUT, "base": MESH.obj}`` for an animation the
         core reads (OBJ folder, .npz, .pc2/.mdd with base; Y-up).
     style : dict
-        ``k`` (int or "auto"), optional ``shapes``, ``shapes_dir``, ``offset``, ``samples``, ``seed``,
-        ``precision``, ``render_frame``.
+        Settings by name (``k``, ``shapes``, ``shapes_dir``, ``offset``, ``samples``, ``seed``,
+        ``precision``, …; see :class:`animcollage.Settings`), and ``render_frame``.
     output : Path
         The .blend to write; with ``render_png`` also a still of ``render_frame`` (default 1).
 
@@ -46,15 +42,15 @@ def bake_job(source, style, output, render_png=None):
     A .blend input is opened, the collage is added beside the object (which is not changed) and
     the result is saved as ``output``; the input file is never written.
     """
-    unknown = set(style) - STYLE_KEYS
-    if unknown:
-        raise animcollage.InputError(f"style {style.get('name', '?')!r}: unknown option(s) {', '.join(sorted(unknown))}")
-    if "k" not in style:
-        raise animcollage.InputError(f"style {style.get('name', '?')!r}: needs k")
-    shapes = _shapes(style)
-    options = dict(offset=style.get("offset"), n_samples=int(style.get("samples", 1500)), seed=int(style.get("seed", 0)))
-    precision = int(style.get("precision", bake.DEFAULT_PRECISION))
-    frame = int(style.get("render_frame", 1))
+    style = dict(style)
+    frame = style.pop("render_frame", 1)
+    where = f"style {style.pop('name', '?')!r}"
+    settings = animcollage.Settings.from_mapping(style, where)
+    if isinstance(frame, bool) or not isinstance(frame, int):
+        raise animcollage.InputError(f"{where}: render_frame must be a whole number, got {frame!r}")
+    library = animcollage.library
+    shapes = library.select_shapes(library.library_shapes(settings.shapes_dir), settings.shapes)
+    cache = animcollage.descriptor.user_cache_dir()
     if "blend" in source:
         blend = Path(source["blend"])
         if not blend.is_file():
@@ -65,9 +61,9 @@ def bake_job(source, style, output, render_png=None):
             raise animcollage.InputError(f"{blend}: no object named {source.get('object')!r}")
         scene = bpy.context.scene
         anim = scene_io.read_object_animation(scene, obj)
-        collage = animcollage.collage.make_collage(anim, style["k"], shapes, **options)
+        collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache)
         start = time.perf_counter()
-        bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=precision)
+        bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=settings.precision)
         render.ensure_camera_and_lights(scene, anim.bounds())
         scene.frame_set(frame)
         bake.save_blend(output, copy=True)
@@ -76,9 +72,9 @@ def bake_job(source, style, output, render_png=None):
                 render.render_still(scene, tmp, frame)
     else:
         anim = animcollage.io.load_animation(source["path"], base=source.get("base"))
-        collage = animcollage.collage.make_collage(anim, style["k"], shapes, **options)
+        collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache)
         start = time.perf_counter()
-        bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, output, precision=precision,
+        bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, output, precision=settings.precision,
                            render_png=render_png, render_frame=frame)
     return dict(collage.timings, bake=time.perf_counter() - start, parts=len(collage.parts))
 
@@ -137,13 +133,8 @@ def main(argv):
     parser.add_argument("--jobs", help="JSON job list (inputs × styles)")
     parser.add_argument("--blend", help="the .blend holding the object (default: the file Blender opened)")
     parser.add_argument("--object", help="name of the animated mesh object to bake")
-    parser.add_argument("-k", default="auto", help="patch count or 'auto' (default auto)")
-    parser.add_argument("--shapes", help="comma-separated shape names or tags")
-    parser.add_argument("--shapes-dir", help="folder of user shapes (*.obj)")
-    parser.add_argument("--offset", type=float, help="cage offset radius, scene units")
-    parser.add_argument("--samples", type=int, default=1500)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--precision", type=int, default=bake.DEFAULT_PRECISION)
+    animcollage.settings.add_arguments(parser, ("k", "shapes", "shapes_dir", "offset", "samples", "seed",
+                                                "representatives", "precision"))
     parser.add_argument("-o", "--output", help="the .blend to write (never the input file)")
     parser.add_argument("--render", help="also render a still to this PNG")
     parser.add_argument("--frame", type=int, default=1, help="frame to render (default 1)")
@@ -157,9 +148,9 @@ def main(argv):
                                          "(opened by Blender or --blend FILE)")
         if Path(args.output).resolve() == Path(blend).resolve():
             raise animcollage.InputError(f"{args.output}: would overwrite the input .blend; choose another output")
-        style = {"k": animcollage.segment.parse_k(args.k), "shapes": args.shapes, "shapes_dir": args.shapes_dir,
-                 "offset": args.offset, "samples": args.samples, "seed": args.seed, "precision": args.precision,
-                 "render_frame": args.frame}
+        names = animcollage.settings.NAMES & set(vars(args))
+        style = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+        style["render_frame"] = args.frame
         result = bake_job({"blend": blend, "object": args.object}, style, Path(args.output), args.render)
         print(f"{result['parts']} parts; " + ", ".join(f"{k} {v:.2f} s" for k, v in result.items() if k != "parts")
               + f" -> {args.output}")

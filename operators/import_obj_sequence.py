@@ -6,7 +6,7 @@ import bpy
 from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from ._core import animcollage
+from .. import animcollage
 from .scene_io import animation_to_object
 
 

@@ -15,7 +15,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 import bpy
 
 from . import bake
-from ._core import animcollage
+from .. import animcollage
 
 SUFFIX = " (previous)"
 

@@ -15,7 +15,7 @@ import math
 import bpy
 import numpy as np
 
-from ._core import animcollage
+from .. import animcollage
 
 ATTRIBUTE = "shape_co"
 PROPERTY = "animcollage_material"

@@ -13,7 +13,7 @@ from bpy.props import IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from . import materials, scene_io
-from ._core import animcollage
+from .. import animcollage
 from .bake import COLLECTION
 
 SCENES = "frame_####.pov"

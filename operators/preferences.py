@@ -1,7 +1,7 @@
 """Add-on preferences: the cache folder and the default MeshDeform precision.
 
-Inside the installed extension they are Blender's add-on preferences of the extension's
-package; from the source tree (tests, CLI) there is no add-on and :func:`get` gives the defaults.
+They are Blender's add-on preferences of the extension's package; where the extension is
+loaded without being enabled (the command-line scripts) :func:`get` gives the defaults.
 """
 
 from pathlib import Path
@@ -11,12 +11,13 @@ import bpy
 from bpy.props import IntProperty, StringProperty
 
 from . import bake
-from ._core import animcollage
+from .. import animcollage
 
 ADDON = __package__.rpartition(".")[0]
-"""The extension's package (e.g. ``bl_ext.user_default.animcollage``); empty in the source tree."""
+"""The extension's package (e.g. ``bl_ext.user_default.animcollage``)."""
 
 DEFAULTS = SimpleNamespace(cache_folder="", precision=bake.DEFAULT_PRECISION)
+PRECISION = animcollage.settings.OPTIONS["precision"]
 
 
 class ANIMCOLLAGE_AP_preferences(bpy.types.AddonPreferences):
@@ -27,25 +28,25 @@ class ANIMCOLLAGE_AP_preferences(bpy.types.AddonPreferences):
         description="Where shape descriptors and library thumbnails are kept "
                     "(empty: $ANIMCOLLAGE_CACHE or ~/.cache/animcollage)")
     precision: IntProperty(
-        name="Default Precision", default=bake.DEFAULT_PRECISION, min=2, max=10,
-        description="MeshDeform precision of new parts when the scene asks for the default; "
-                    "binding time rises steeply with it (4: 0.2 s, 5: 9 s, 6: 10 min per part)")
+        name="Default Precision", default=bake.DEFAULT_PRECISION, min=PRECISION.metadata["low"],
+        max=PRECISION.metadata["high"],
+        description=f"Default of new parts when the scene asks for none: {PRECISION.metadata['help']}")
 
     def draw(self, context):
         self.layout.prop(self, "cache_folder")
         self.layout.prop(self, "precision")
 
 
-classes = (ANIMCOLLAGE_AP_preferences,) if ADDON else ()
+classes = (ANIMCOLLAGE_AP_preferences,)
 
 
 def get():
     """The add-on preferences (``cache_folder``, ``precision``), or :data:`DEFAULTS` without the add-on."""
-    addon = bpy.context.preferences.addons.get(ADDON) if ADDON else None
+    addon = bpy.context.preferences.addons.get(ADDON)
     return addon.preferences if addon is not None else DEFAULTS
 
 
 def cache_dir() -> Path:
-    """The cache folder of the preferences, or the core's default (:func:`animcollage.descriptor.default_cache_dir`)."""
+    """The cache folder of the preferences, or the user's (:func:`animcollage.descriptor.user_cache_dir`)."""
     folder = get().cache_folder
-    return Path(bpy.path.abspath(folder)) if folder else animcollage.descriptor.default_cache_dir()
+    return Path(bpy.path.abspath(folder)) if folder else animcollage.descriptor.user_cache_dir()

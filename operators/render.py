@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
-from ._core import animcollage
+from .. import animcollage
 
 VIEW = (0.6, -1.0, 0.5)
 """Direction from the framed centre to a new camera for bounds longest along X: from the front (-Y),

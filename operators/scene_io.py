@@ -9,7 +9,7 @@ transforms. Writing makes one shape key per frame. Bulk data moves with ``foreac
 import bpy
 import numpy as np
 
-from ._core import animcollage
+from .. import animcollage
 
 
 def _depsgraph(context_or_scene, obj):

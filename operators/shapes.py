@@ -11,7 +11,7 @@ import hashlib
 import numpy as np
 
 from . import preferences, thumbnails
-from ._core import animcollage
+from .. import animcollage
 
 _user_cache = {}  # content digest -> Shape, so redraws do not re-check unchanged meshes
 _enum_items = []  # Blender needs the items of a dynamic enum kept alive

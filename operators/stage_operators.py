@@ -9,7 +9,7 @@ import bpy
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
 from . import shapes, stages
-from ._core import animcollage
+from .. import animcollage
 from .jobs import JobOperator
 
 

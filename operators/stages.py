@@ -1,13 +1,15 @@
-"""The pipeline's stages in the scene, as job generators (see :mod:`.jobs`) over the core.
+"""The pipeline's stages in the scene, as job generators (see :mod:`.jobs`) over the core's pipeline.
 
-Each stage reads what it needs from ``scene.animcollage`` (see :mod:`.state`), runs the core's
-stage in a :class:`~.jobs.Work`, and only then changes the scene, recording every change in
-the job's :class:`~.jobs.Backup`:
+Each stage rebuilds a core :class:`animcollage.pipeline.Pipeline` from ``scene.animcollage``
+(see :mod:`.state`: settings, the stored labels, the per-cell entries as choices), runs one of
+its stages in a :class:`~.jobs.Work`, and only then changes the scene, recording every change
+in the job's :class:`~.jobs.Backup`. What survives a re-run (unchanged cells, locks,
+hand-picked shapes) is the pipeline's rule, not this module's:
 
 - :func:`segment`: the patches, shown on a copy of the source (the segmentation preview, which
   keeps the labels), with entries of cells that did not change kept;
 - :func:`cells_preview`: the closed cells at the current frame as one object;
-- :func:`match`: a shape and fit per cell, leaving locked cells alone and refitting hand-picked shapes;
+- :func:`match`: a shape and fit per cell;
 - :func:`bake`: the animated parts, bound with MeshDeform, the artist's moves re-applied;
 - :func:`swap` and :func:`rebind`: the per-part edits.
 """
@@ -20,7 +22,7 @@ from mathutils import Matrix
 
 from . import bake as baking
 from . import preferences, scene_io, shapes
-from ._core import animcollage
+from .. import animcollage
 from .jobs import Work
 from .state import IDENTITY, PREVIEW
 
@@ -36,7 +38,7 @@ PREVIEW_MATERIAL = "Collage Patches"
 
 
 class Job:
-    """What one operator run works on, and the results its stages share.
+    """What one operator run works on: the scene, and the core pipeline its stages share.
 
     Attributes
     ----------
@@ -50,7 +52,7 @@ class Job:
         self.scene, self.settings, self.backup = context.scene, context.scene.animcollage, backup
         self.view_layer = context.view_layer
         self.span = (0.0, 1.0)
-        self._anim = self._labels = self._cells = self._library = None
+        self._anim = self._library = self._pipeline = None
 
     def progress(self, fraction, text):
         lo, hi = self.span
@@ -65,27 +67,55 @@ class Job:
             self._anim = scene_io.read_object_animation(self.scene, source)
         return self._anim
 
-    def face_labels(self):
-        """The current segmentation's labels (T,) int32; InputError if there is none that fits the source."""
-        if self._labels is None:
-            self._labels = stored_labels(self.settings, self.animation().n_faces)
-        return self._labels
-
-    def use_labels(self, labels):
-        """Labels just made by :func:`segment`: later stages of the run use them (and rebuild the cells)."""
-        self._labels, self._cells = labels, None
-
-    def cells(self):
-        """A job step giving the cells of the current segmentation (built once): ``cells = yield from job.cells()``."""
-        if self._cells is None:
-            self._cells = yield Work(animcollage.cells.build_cells, self.animation(), self.face_labels())
-        return self._cells
-
     def library(self):
         """Every shape of the scene's library by name (included or not)."""
         if self._library is None:
             self._library = {s.name: s for s in shapes.library(self.settings)[0]}
         return self._library
+
+    def pipeline(self):
+        """The core pipeline of the scene (made once): its settings, the stored labels and the entries as choices.
+
+        Entries count only with labels that fit the source; hand-picked shapes no longer in the
+        library are matched afresh.
+        """
+        if self._pipeline is None:
+            s, library, anim = self.settings, self.library(), self.animation()
+            try:
+                labels = stored_labels(s, anim.n_faces)
+            except animcollage.InputError:
+                labels = None  # none, or for another mesh: Segment makes new ones, other stages ask for them
+            choices = {} if labels is None else {
+                e.cell: animcollage.pipeline.Choice(e.shape if e.chosen and e.shape in library else None, e.locked,
+                                                    _fit_of(e)) for e in s.cells}
+            self._pipeline = animcollage.pipeline.Pipeline(
+                anim, list(library.values()), core_settings(s),
+                candidates=[x.name for x in shapes.included(s, library.values())],
+                cache_dir=preferences.cache_dir(), face_labels=labels, choices=choices)
+        return self._pipeline
+
+    def face_labels(self):
+        """The current segmentation's labels (T,) int32; InputError if there is none that fits the source."""
+        p = self.pipeline()
+        if p.face_labels is None:
+            p.use_labels(stored_labels(self.settings, self.animation().n_faces))  # raises the reason
+        return p.face_labels
+
+    def cells(self):
+        """A job step giving the cells of the current segmentation (built once): ``cells = yield from job.cells()``."""
+        self.face_labels()
+        p = self.pipeline()
+        if p.cells is None:
+            yield Work(p.build_cells)
+        return p.cells
+
+
+def core_settings(settings):
+    """The core :class:`animcollage.Settings` of the scene's ``animcollage`` settings."""
+    return animcollage.Settings(k="auto" if settings.auto_k else settings.k, samples=settings.samples,
+                                seed=settings.seed, representatives=settings.frames,
+                                offset=settings.offset_radius or None,
+                                precision=settings.precision or preferences.get().precision)
 
 
 def stored_labels(settings, n_faces=None):
@@ -103,16 +133,6 @@ def stored_labels(settings, n_faces=None):
         raise animcollage.InputError(f"the segmentation has {len(labels)} triangles, the source {n_faces}: "
                                      f"run Segment again")
     return labels
-
-
-def unchanged_cells(old, new):
-    """Labels whose triangles are exactly the same in the label arrays ``old`` and ``new`` (T,)."""
-    pairs = np.unique(np.stack([old, new], axis=1), axis=0)
-    same = pairs[pairs[:, 0] == pairs[:, 1], 0]
-    once_old = np.unique(pairs[:, 0], return_counts=True)
-    once_new = np.unique(pairs[:, 1], return_counts=True)
-    single = set(once_old[0][once_old[1] == 1]) & set(once_new[0][once_new[1] == 1])
-    return {int(p) for p in same if p in single}
 
 
 def entries(settings):
@@ -181,18 +201,14 @@ def _preview_object(job, vertices, faces, face_groups, colours, name, kind, attr
 def segment(job):
     """Segment the source; show and keep the labels; keep the entries of cells that did not change."""
     s = job.settings
-    anim = job.animation()
-    k = "auto" if s.auto_k else s.k
+    anim, p = job.animation(), job.pipeline()
+    old = p.face_labels
     yield job.progress(0.05, f"segmenting {anim.name} ({anim.n_frames} frames, {anim.n_faces} triangles)")
-    seg = yield Work(animcollage.segment.segment, anim, k, n_samples=s.samples, seed=s.seed)
+    yield Work(p.segment)
+    seg = p.segmentation
     yield job.progress(0.9, "showing the patches")
-    try:
-        old = stored_labels(s, anim.n_faces)
-    except animcollage.InputError:
-        old = None
     if old is None or not np.array_equal(old, seg.face_labels):
-        keep = unchanged_cells(old, seg.face_labels) if old is not None else set()
-        dropped = [i for i, e in enumerate(s.cells) if e.cell not in keep]
+        dropped = [i for i, e in enumerate(s.cells) if e.cell not in p.choices]
         for i in reversed(dropped):
             s.cells.remove(i)
         s.segment_version += 1
@@ -208,7 +224,6 @@ def segment(job):
     s.patches = seg.k
     if seg.eigengap_k is not None:
         s.eigengap_k = seg.eigengap_k
-    job.use_labels(seg.face_labels)
     chosen = f" (the eigengap chose {seg.eigengap_k})" if seg.eigengap_k is not None else ""
     return f"{seg.k} patches{chosen}"
 
@@ -237,13 +252,10 @@ def cells_preview(job):
 
 # ----------------------------------------------------------------------------- match
 
-def _fit(job, cell, candidates, chosen=None):
-    """A job step fitting one cell: the best of ``candidates``, or the shape named ``chosen``."""
-    s = job.settings
-    assignments = {cell.patch: chosen} if chosen else None
-    fits = yield Work(animcollage.fit.fit_cells, [cell], candidates, r=s.frames, seed=s.seed,
-                      assignments=assignments, cache_dir=preferences.cache_dir())
-    return fits[0]
+def _fit_of(entry):
+    """The core Fit an entry holds."""
+    return animcollage.fit.Fit(entry.cell, entry.shape, entry.reference_frame, matrix_of(entry.matrix),
+                               entry.distance, entry.iou)
 
 
 def _write_fit(entry, fit):
@@ -252,24 +264,17 @@ def _write_fit(entry, fit):
 
 
 def match(job):
-    """Give every unlocked cell its best included shape (hand-picked shapes stay, refitted)."""
+    """Give every cell its shape by the pipeline's rules: locked cells kept, hand-picked shapes refitted."""
     s = job.settings
     yield job.progress(0.02, "building cells")
     cells = yield from job.cells()
-    library = job.library()
-    candidates = shapes.included(s, library.values())
-    if not candidates:
+    p = job.pipeline()
+    if not p.candidates:
         raise animcollage.InputError("no shapes included: switch some on in the Shapes panel")
-    known = entries(s)
-    todo = [c for c in cells if not (c.patch in known and known[c.patch].locked)]
     fits = []
-    for i, cell in enumerate(todo):
-        yield job.progress(0.1 + 0.9 * i / len(todo), f"matching cell {cell.patch} ({i + 1}/{len(todo)})")
-        entry = known.get(cell.patch)
-        if entry is not None and entry.chosen and entry.shape in library:
-            fits.append((yield from _fit(job, cell, [library[entry.shape]], entry.shape)))
-        else:
-            fits.append((yield from _fit(job, cell, candidates)))
+    for i, cell in enumerate(cells):
+        yield job.progress(0.1 + 0.9 * i / len(cells), f"matching cell {cell.patch} ({i + 1}/{len(cells)})")
+        fits.append((yield Work(p.fit_cell, cell)))
     existing = {c.patch for c in cells}
     for i in reversed(range(len(s.cells))):
         if s.cells[i].cell not in existing:
@@ -284,8 +289,8 @@ def match(job):
     _sort_entries(s.cells)
     s.match_version += 1
     s.match_input = s.segment_version
-    locked = len(cells) - len(todo)
-    return f"{len(fits)} cells matched" + (f", {locked} locked" if locked else "")
+    locked = sum(p.choices[c.patch].locked for c in cells)
+    return f"{len(fits) - locked} cells matched" + (f", {locked} locked" if locked else "")
 
 
 def _sort_entries(items):
@@ -298,35 +303,14 @@ def _sort_entries(items):
 
 # ----------------------------------------------------------------------------- bake
 
-def _precision(settings):
-    return settings.precision or preferences.get().precision
-
-
-def _fits(job, cells):
-    """The entries of ``cells`` as core Fits; InputError if a cell has none or its shape is gone."""
-    known = entries(job.settings)
-    missing = [c.patch for c in cells if c.patch not in known]
-    if missing:
-        raise animcollage.InputError(f"cells {', '.join(map(str, missing))} have no shape yet: run Match first")
-    unknown = sorted({known[c.patch].shape for c in cells} - set(job.library()))
-    if unknown:
-        raise animcollage.InputError(f"shapes {', '.join(unknown)} are not in the library any more: "
-                                     f"run Match or swap them")
-    return [animcollage.fit.Fit(c.patch, known[c.patch].shape, known[c.patch].reference_frame,
-                                matrix_of(known[c.patch].matrix), known[c.patch].distance, known[c.patch].iou)
-            for c in cells]
-
-
-def _animate(job, cells, fits, lo, hi):
-    """Job steps animating the fits' shapes in their cells, one cell per core at a time; gives the Parts."""
-    radius = job.settings.offset_radius or animcollage.collage.default_offset(job.animation())
+def _animate(job, cells, lo, hi):
+    """Job steps animating the cells' fitted shapes, one cell per core at a time; gives the Parts."""
     batch = os.cpu_count() or 1
     parts = []
     for i in range(0, len(cells), batch):
         last = min(i + batch, len(cells))
         yield job.progress(lo + (hi - lo) * i / len(cells), f"animating parts {i + 1}-{last} of {len(cells)}")
-        parts += yield Work(animcollage.collage.animate_parts, cells[i:last], fits[i:last],
-                            list(job.library().values()), radius)
+        parts += yield Work(job.pipeline().animate, cells[i:last])
     return parts
 
 
@@ -356,13 +340,12 @@ def bake(job):
     s = job.settings
     yield job.progress(0.02, "building cells")
     cells = yield from job.cells()
-    fits = _fits(job, cells)
-    parts = yield from _animate(job, cells, fits, 0.05, 0.75)
+    parts = yield from _animate(job, cells, 0.05, 0.75)
     old = bpy.data.collections.get(baking.COLLECTION)
     if old is not None:
         job.backup.set_aside(old)
     collage = animcollage.collage.Collage(parts, job.face_labels())
-    steps = baking.iter_bake(job.scene, collage, job.library(), _precision(s))
+    steps = baking.iter_bake(job.scene, collage, job.library(), job.pipeline().settings.precision)
     try:
         for fraction in steps:
             yield job.progress(0.75 + 0.2 * fraction, f"binding parts ({round(fraction * len(parts))}/{len(parts)})")
@@ -403,7 +386,7 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     if cell is None:
         raise animcollage.InputError(f"cell {cell_label} is not in the current segmentation")
     yield job.progress(0.2, f"fitting {shape_name} into cell {cell_label}")
-    fit = yield from _fit(job, cell, [library[shape_name]], shape_name)
+    fit = yield Work(job.pipeline().choose, cell, shape_name)
     was_current = s.bake_input == s.match_version
     _write_fit(entry, fit)
     entry.chosen, entry.offset = True, IDENTITY
@@ -417,13 +400,14 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     cages = root.children.get(baking.CAGES)
     if cages is None:
         raise animcollage.InputError("the collage has no cages collection: bake it again")
-    parts = yield from _animate(job, [cell], [fit], 0.3, 0.8)
+    parts = yield from _animate(job, [cell], 0.3, 0.8)
     for old in part_objects({cell_label}):
         cage = old.modifiers["MeshDeform"].object if "MeshDeform" in old.modifiers else None
         job.backup.set_aside(old)
         if cage is not None:
             job.backup.set_aside(cage)
-    obj = baking.add_part(parts[0], library[shape_name], root, cages, _precision(s), frame_start=job.scene.frame_start)
+    obj = baking.add_part(parts[0], library[shape_name], root, cages, job.pipeline().settings.precision,
+                          frame_start=job.scene.frame_start)
     job.backup.track(obj)
     job.backup.track(obj.modifiers["MeshDeform"].object)
     yield from _bind(job, [obj], 0.8, 1.0)

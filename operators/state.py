@@ -11,11 +11,22 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty, StringProperty)
 
+from .. import animcollage
 from . import bake, shapes
 
 PREVIEW = "Collage Preview"
 """Collection of the segmentation and cells preview objects."""
 IDENTITY = tuple(float(i == j) for i in range(4) for j in range(4))
+
+
+def _core(setting, **changes):
+    """Keyword arguments of the property for core setting ``setting``: its default, range and help, then ``changes``."""
+    option = animcollage.settings.OPTIONS[setting]
+    low, high = option.metadata["low"], option.metadata["high"]
+    keywords = dict(default=option.default, description=option.metadata["help"].capitalize())
+    keywords.update({k: v for k, v in (("min", low), ("max", high)) if v is not None})
+    keywords.update(changes)
+    return keywords
 
 
 def _is_source(self, obj):
@@ -63,22 +74,21 @@ class ANIMCOLLAGE_PG_cell(bpy.types.PropertyGroup):
 class ANIMCOLLAGE_PG_settings(bpy.types.PropertyGroup):
     source: PointerProperty(name="Source", type=bpy.types.Object, poll=_is_source,
                             description="Animated mesh to rebuild as a collage (never modified)")
-    k: IntProperty(name="Patches", default=17, min=1, soft_min=2, soft_max=60,
-                   description="Number of rigid patches to cut the animation into")
-    auto_k: BoolProperty(name="Auto",
+    k: IntProperty(**_core("k", name="Patches", default=17, soft_min=2, soft_max=60,
+                           description="Number of rigid patches to cut the animation into (the slider's "
+                                       "start: with Auto on, the eigengap chooses)"))
+    auto_k: BoolProperty(name="Auto", default=animcollage.settings.DEFAULTS.k == "auto",
                          description="Let the eigengap of the motion spectrum choose the number of patches")
     eigengap_k: IntProperty(name="Eigengap Choice", description="Patch count the eigengap chose at the last auto run")
     patches: IntProperty(name="Patches Made", description="Patch count of the current segmentation")
-    samples: IntProperty(name="Samples", default=1500, min=2, soft_max=5000,
-                         description="Vertices whose motion is clustered")
-    seed: IntProperty(name="Seed", min=0, description="Seed of every random choice: same seed, same collage")
-    offset_radius: FloatProperty(name="Stiffness", min=0.0, subtype='DISTANCE', precision=4, step=0.1,
-                                 description="Offset of the cages from the cells (larger is stiffer); "
-                                             "0: 1.5 % of the source's diagonal")
-    precision: IntProperty(name="Precision", min=0, max=10,
-                           description="MeshDeform precision; 0: the add-on preferences' default")
-    frames: IntProperty(name="Representative Frames", default=4, min=1, soft_max=12,
-                        description="Frames per cell compared with the library when matching")
+    samples: IntProperty(**_core("samples", name="Samples", soft_max=5000))
+    seed: IntProperty(**_core("seed", name="Seed"))
+    offset_radius: FloatProperty(**_core("offset", name="Stiffness", default=0.0, subtype='DISTANCE', precision=4,
+                                         step=0.1, description="Offset of the cages from the cells (larger is "
+                                         "stiffer); 0: a share of the source's diagonal (offset_share)"))
+    precision: IntProperty(**_core("precision", name="Precision", default=0, min=0,
+                                   description="MeshDeform precision; 0: the add-on preferences' default"))
+    frames: IntProperty(**_core("representatives", name="Representative Frames", soft_max=12))
     excluded_shapes: CollectionProperty(type=ANIMCOLLAGE_PG_name)
     user_collection: PointerProperty(name="User Shapes", type=bpy.types.Collection,
                                      description="Closed meshes in this collection join the library")

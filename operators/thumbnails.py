@@ -10,7 +10,7 @@ import hashlib
 import bpy.utils.previews
 import numpy as np
 
-from ._core import animcollage
+from .. import animcollage
 
 SIZE = 128
 _VERSION = b"1"  # bump when the pictures change

@@ -7,10 +7,7 @@ per-cell list) and Part (swap, lock and rebind the picked part).
 
 import bpy
 
-try:
-    from ..operators import preferences, shapes, stages, thumbnails  # inside the extension package
-except ImportError:  # source tree: panels and operators are top-level
-    from operators import preferences, shapes, stages, thumbnails
+from ..operators import preferences, shapes, stages, thumbnails
 
 
 class _Collage:

@@ -1,4 +1,6 @@
-"""Shared fixtures: the real data in ../shared/data and small synthetic animations."""
+"""Fixtures of every test: the real data in ../shared/data. Core tests (tests/core) need no bpy; Blender tests
+(tests/blender) run the extension linked into a throw-away extension repository (see tests/blender/conftest.py).
+"""
 
 import os
 import shutil
@@ -11,16 +13,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "data"
 
-# bpy reads these when first imported: Blender's user config, scripts and extensions of a test run
-# live in a throw-away folder, never in the user's own (~/.config/blender).
-BLENDER_HOME = tempfile.mkdtemp(prefix="animcollage-blender-")
-for _kind in ("RESOURCES", "CONFIG", "SCRIPTS", "EXTENSIONS", "DATAFILES"):
-    os.environ[f"BLENDER_USER_{_kind}"] = os.path.join(BLENDER_HOME, _kind.lower())
-os.environ["ANIMCOLLAGE_CACHE"] = os.path.join(BLENDER_HOME, "animcollage-cache")  # descriptor cache of the run
+os.environ["ANIMCOLLAGE_CACHE"] = CACHE = tempfile.mkdtemp(prefix="animcollage-cache-")  # the CLI's cache of a run
 
 
 def pytest_unconfigure(config):
-    shutil.rmtree(BLENDER_HOME, ignore_errors=True)
+    shutil.rmtree(CACHE, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
@@ -54,52 +51,3 @@ def cylinder(shared_data):
     cols, rows = int(lines[0]), int(lines[1])
     weights = np.array(lines[2:], float).reshape(cols, rows)  # column by column: bones × vertices
     return anim, weights.argmax(axis=0)
-
-
-@pytest.fixture(scope="session")
-def toy_collage():
-    """A hand-made collage for render tests: strawberry, watermelon and banana side by side along x.
-
-    Y-up like the horse: each library shape (unit extent) stands with its z axis along +y inside
-    an icosphere cage (radius 0.75, 162 vertices); over 4 frames every part rises 0.25 per frame
-    and turns 20° per frame about its vertical axis. Part i is centred at (1.3 i, 0, 0) at frame 0.
-    Returns (Collage, {name: Shape}).
-    """
-    import trimesh
-
-    from animcollage.collage import Collage, Part
-    from animcollage.library import builtin_shapes
-
-    names = ("strawberry", "watermelon", "banana")
-    shapes = {s.name: s for s in builtin_shapes() if s.name in names}
-    cage = trimesh.creation.icosphere(subdivisions=2, radius=0.75)
-    angles = np.radians(20.0) * np.arange(4)
-    c, s = np.cos(angles), np.sin(angles)
-    turn = np.zeros((4, 3, 3))  # about y
-    turn[:, 0, 0], turn[:, 0, 2], turn[:, 2, 0], turn[:, 2, 2], turn[:, 1, 1] = c, s, -s, c, 1
-    stand = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # library z onto y
-
-    def move(points, center):
-        lift = np.array([0.0, 0.25, 0.0]) * np.arange(4)[:, None]
-        return (np.einsum("fij,vj->fvi", turn, points) + center + lift[:, None]).astype(np.float32)
-
-    parts = []
-    for i, name in enumerate(names):
-        center = np.array([1.3 * i, 0.0, 0.0])
-        parts.append(Part(i, name, 0, shapes[name].faces.astype(np.int32),
-                          move(shapes[name].vertices @ stand.T, center),
-                          cage.faces.astype(np.int32), move(cage.vertices, center)))
-    return Collage(parts, np.zeros(0, np.int64)), shapes
-
-
-@pytest.fixture(scope="module")
-def addon():
-    """The add-on's operators and panels registered from the source tree for one test module."""
-    import operators
-    import panels
-
-    operators.register()
-    panels.register()
-    yield
-    panels.unregister()
-    operators.unregister()

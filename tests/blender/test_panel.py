@@ -12,11 +12,11 @@ import bpy
 import numpy as np
 import pytest
 
-import operators
-import panels
-from animcollage.library import builtin_shapes
-from animcollage.thumbnail import render_thumbnail
-from operators import preferences, shapes, stages, thumbnails
+from bl_ext.dev.animcollage import animcollage, operators
+from bl_ext.dev.animcollage import panels
+from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
+from bl_ext.dev.animcollage.animcollage.thumbnail import render_thumbnail
+from bl_ext.dev.animcollage.operators import preferences, shapes, stages, thumbnails
 
 UI = bpy.types.UILayout.bl_rna
 ICONS = set(UI.functions["label"].parameters["icon"].enum_items.keys())
@@ -88,7 +88,7 @@ pytestmark = pytest.mark.usefixtures("addon")
 
 @pytest.fixture
 def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     return bpy.context.scene
 
 
@@ -214,10 +214,16 @@ def test_thumbnail_of_a_cube_shows_it_lit_on_a_clear_background():
     assert len(np.unique(side[side[..., 3] == 255][:, 0])) >= 3  # three faces, three shades
 
 
-def test_preferences_fall_back_to_defaults_from_the_source_tree():
-    assert preferences.ADDON == "" and preferences.get() is preferences.DEFAULTS
-    assert preferences.cache_dir() == operators.shapes.animcollage.descriptor.default_cache_dir()
-    assert preferences.DEFAULTS.precision == operators.bake.DEFAULT_PRECISION
+def test_preferences_are_the_enabled_extensions_with_the_cores_defaults(tmp_path):
+    prefs = preferences.get()
+    assert preferences.ADDON == "bl_ext.dev.animcollage" and prefs is not preferences.DEFAULTS
+    assert prefs.precision == preferences.DEFAULTS.precision == animcollage.settings.DEFAULTS.precision
+    assert preferences.cache_dir() == animcollage.descriptor.user_cache_dir()
+    prefs.cache_folder = str(tmp_path)
+    try:
+        assert preferences.cache_dir() == tmp_path
+    finally:
+        prefs.cache_folder = ""
     layout = []
     declared = set(preferences.ANIMCOLLAGE_AP_preferences.__annotations__)
     fake = SimpleNamespace(layout=Layout(layout), bl_rna=SimpleNamespace(properties=declared))

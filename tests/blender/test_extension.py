@@ -6,6 +6,7 @@ conftest.py), so the install touches nothing of the user's own Blender set-up.
 """
 
 import email.parser
+import importlib
 import io
 import os
 import subprocess
@@ -19,9 +20,9 @@ import pytest
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name, parse_wheel_filename
 
-from animcollage.io import write_obj
+from bl_ext.dev.animcollage.animcollage.io import write_obj
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MANIFEST = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
 ADDON_FILES = {"__init__.py", "blender_manifest.toml", "animcollage", "operators", "panels", "wheels"}
 BLENDER_NUMPY = "1.26.4"  # the numpy Blender 5.0 ships (bpy 5.0.1 requires numpy<2); never bundled
@@ -120,21 +121,22 @@ def test_installs_into_bpy_and_runs(this_zip, tmp_path):
 
         assert "import_obj_sequence" in dir(bpy.ops.animcollage)
         assert bpy.types.ANIMCOLLAGE_OT_import_obj_sequence.__module__.startswith(module + ".operators")
-        # The installed operator reaches the installed core (the _core shim's extension branch).
-        assert sys.modules[module + ".operators._core"].animcollage.__name__ == module + ".animcollage"
+        # The installed operators reach the installed core.
+        assert sys.modules[module + ".operators.stages"].animcollage.__name__ == module + ".animcollage"
         frames = tmp_path / "frames"
         for i in range(2):
             write_obj(frames / f"f{i}.obj", [[0, 0, i], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
         assert bpy.ops.animcollage.import_obj_sequence(directory=str(frames)) == {'FINISHED'}
         assert bpy.context.active_object.name == "frames"
         # The whole pipeline runs inside the installed extension (its core, its scipy/sklearn/trimesh).
-        from animcollage.creature import make_creature
-        from operators import scene_io
+        make_creature = importlib.import_module(module + ".animcollage.creature").make_creature
+        scene_io = importlib.import_module(module + ".operators.scene_io")
 
         scene = bpy.context.scene
         creature = scene_io.animation_to_object(make_creature(n_frames=6).animation, scene.collection, "Critter")
         scene.frame_start, scene.frame_end = 1, 6
-        scene.animcollage.source, scene.animcollage.k, scene.animcollage.samples = creature, 8, 300
+        s = scene.animcollage
+        s.source, s.auto_k, s.k, s.samples = creature, False, 8, 300
         assert bpy.ops.animcollage.run_all() == {'FINISHED'}
         parts = bpy.data.collections["Collage"].objects
         assert len(parts) >= 8 and all(p.modifiers["MeshDeform"].is_bound for p in parts)

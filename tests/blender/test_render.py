@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from animcollage.creature import make_creature
-from animcollage.library import PATTERNS, builtin_shapes
-from operators import bake, materials, render
+from bl_ext.dev.animcollage.animcollage.creature import make_creature
+from bl_ext.dev.animcollage.animcollage.library import PATTERNS, builtin_shapes
+from bl_ext.dev.animcollage.operators import bake, materials, render
 
 SIZE = (96, 64)
 
@@ -83,7 +83,7 @@ def check_colours(colours):
 def baked(toy_collage):
     """The toy collage baked Z-up in an empty scene with a camera (96×64 aspect) and lights; returns the scene."""
     collage, shapes = toy_collage
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = SIZE
     bake.bake_collage(scene, collage, shapes, matrix=bake.Y_UP)
@@ -94,7 +94,7 @@ def baked(toy_collage):
 
 def test_camera_frames_the_demo_creature():
     """Every vertex of every frame of the Y-up creature, turned Z-up, is in the picture, which it fills well."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = 640, 400
     points = make_creature(n_frames=12).animation.positions.reshape(-1, 3)[::5] @ bake.Y_UP[:3, :3].T
@@ -154,7 +154,7 @@ def test_every_pattern_shows(tmp_path):
     by_pattern = {}
     for shape in builtin_shapes():
         by_pattern.setdefault(shape.material.pattern, shape)
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     size = scene.render.resolution_x, scene.render.resolution_y = 320, 80
     row = [(by_pattern[p], by_pattern[p].vertices + (1.1 * i, 0, 0)) for i, p in enumerate(PATTERNS)]

@@ -1,14 +1,19 @@
 """The bake command: a .blend that plays the collage through MeshDeform, beside the source animation."""
 
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import bpy
 import numpy as np
 import pytest
 
-from animcollage.cli import main
-from animcollage.metrics import coverage_precision
-from operators import bake, scene_io
+from bl_ext.dev.animcollage.operators.commands import main
+from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
+from bl_ext.dev.animcollage.operators import bake, scene_io
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def evaluated(obj):
@@ -17,11 +22,14 @@ def evaluated(obj):
 
 @pytest.fixture(scope="module")
 def baked(tmp_path_factory):
+    """``python -m animcollage bake`` as a user runs it (the core hands bake to the Blender-side script)."""
     folder = tmp_path_factory.mktemp("bake")
     out = folder / "demo.blend"
-    code = main(["bake", "demo", "-k", "10", "--samples", "400", "-o", str(out),
-                 "--timings", str(folder / "t.json")])
-    assert code == 0
+    run = subprocess.run([sys.executable, "-m", "animcollage", "bake", "demo", "-k", "10", "--samples", "400",
+                          "-o", str(out), "--timings", str(folder / "t.json")], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "parts; segment" in run.stdout.splitlines()[-1]
     assert sorted(p.name for p in folder.iterdir()) == ["demo.blend", "t.json"]  # no temporary or backup files
     return out, json.loads((folder / "t.json").read_text())
 
@@ -58,8 +66,8 @@ def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):
     out, _ = baked
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
-    from animcollage.collage import Part, Collage
-    from animcollage.library import builtin_shapes
+    from bl_ext.dev.animcollage.animcollage.collage import Part, Collage
+    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
 
     shape = builtin_shapes()[0]
     n = 3
@@ -83,8 +91,8 @@ def test_bake_errors(tmp_path, capsys):
 def test_bake_renders_a_still_and_exports_povray(tmp_path):
     from PIL import Image
 
-    from animcollage.creature import make_creature
-    from animcollage.io import write_npz
+    from bl_ext.dev.animcollage.animcollage.creature import make_creature
+    from bl_ext.dev.animcollage.animcollage.io import write_npz
 
     write_npz(tmp_path / "short.npz", make_creature(n_frames=6).animation)
     png, pov = tmp_path / "still.png", tmp_path / "pov"
@@ -99,10 +107,10 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
 
 
 def test_collage_plays_on_the_frames_the_source_was_read_from():
-    from animcollage.collage import Collage, Part
-    from animcollage.library import builtin_shapes
+    from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
+    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.frame_start = 10
     shape = builtin_shapes()[0]
@@ -118,12 +126,3 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
         centres.append(evaluated(obj)[0].mean(axis=0))
     rise = np.array(centres)[:, 2] - centres[2][2]  # bound at frame 12 (reference frame 2)
     np.testing.assert_allclose(rise, [-1.0, -0.5, 0.0, 0.5], atol=0.05)
-
-
-def test_bake_without_blender_says_what_to_do(monkeypatch, tmp_path, capsys):
-    import importlib.util
-
-    real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bpy" else real(name, *a))
-    assert main(["bake", "demo", "-k", "8", "-o", str(tmp_path / "x.blend")]) == 2
-    assert "needs Blender" in capsys.readouterr().err and not (tmp_path / "x.blend").exists()

@@ -11,7 +11,8 @@ from animcollage.cli import main
 from animcollage.errors import InputError
 from animcollage.io import write_obj
 from animcollage.library import Material, builtin_shapes, library_shapes, load_shapes_dir, select_shapes, user_shape
-from animcollage.mesh import edge_face_counts, face_components, face_edges, signed_volume
+from animcollage.geometry import signed_volume
+from animcollage.mesh import edge_face_counts, face_components, face_edges
 
 SHAPES = builtin_shapes()
 TETRA = np.array([[0, 0, 0], [2, 0, 0], [0, 1, 0], [0, 0, 1]], float)

@@ -6,10 +6,10 @@ import json
 import bpy
 import pytest
 
-from animcollage.creature import make_creature
-from animcollage.io import write_npz
-from animcollage.metrics import coverage_precision
-from operators import bake, batch, scene_io
+from bl_ext.dev.animcollage.animcollage.creature import make_creature
+from bl_ext.dev.animcollage.animcollage.io import write_npz
+from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
+from bl_ext.dev.animcollage.operators import bake, batch, scene_io
 
 
 @pytest.fixture(scope="module")
@@ -17,7 +17,7 @@ def inputs(tmp_path_factory):
     """A .blend with a shape-keyed creature 'Critter' (Z-up scene data) and the same animation as .npz."""
     folder = tmp_path_factory.mktemp("batch")
     anim = make_creature(n_frames=12).animation
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene_io.animation_to_object(anim, scene.collection, "Critter")
     scene.frame_start, scene.frame_end = 1, 12

@@ -1,29 +1,25 @@
 """Blender side of the I/O, in-process with bpy: reading evaluated animation, shape-keyed objects, the import operator."""
 
 import math
+import sys
 
 import bpy
 import numpy as np
 import pytest
 
-import operators
-from animcollage.animation import MeshAnimation
-from animcollage.errors import InputError
-from animcollage.io import write_obj, write_pc2
-from operators.scene_io import animation_to_object, read_object_animation
+from bl_ext.dev.animcollage import operators
+from bl_ext.dev.animcollage.animcollage.animation import MeshAnimation
+from bl_ext.dev.animcollage.animcollage.errors import InputError
+from bl_ext.dev.animcollage.animcollage.io import write_obj, write_pc2
+from bl_ext.dev.animcollage.operators.scene_io import animation_to_object, read_object_animation
 
 
-@pytest.fixture(scope="module", autouse=True)
-def registered():
-    """The source tree's operators, registered for this module only (test_extension installs its own)."""
-    operators.register()
-    yield
-    operators.unregister()
+pytestmark = pytest.mark.usefixtures("addon")
 
 
 @pytest.fixture
 def scene():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     return bpy.context.scene
 
 
@@ -205,11 +201,13 @@ def test_read_errors_restore_the_frame(scene):
         read_object_animation(bpy.context, obj, frame_start=3, frame_end=3)
 
 
-def test_source_tree_operators_use_the_top_level_core():
-    import animcollage
-    from operators import _core
+def test_the_blender_layer_uses_the_extensions_own_core():
+    """One import identity: every operator module reaches the core inside the extension package."""
+    from bl_ext.dev.animcollage import animcollage as core
 
-    assert _core.animcollage is animcollage and _core.animcollage.io is animcollage.io
+    assert InputError is core.InputError
+    loaded = [m for name, m in sys.modules.items() if name.startswith("bl_ext.dev.animcollage.operators.")]
+    assert len(loaded) > 10 and all(getattr(m, "animcollage", core) is core for m in loaded)
 
 
 def _write_frames(folder, frames, names):

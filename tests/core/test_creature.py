@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from animcollage.creature import PART_NAMES, make_creature
-from animcollage.mesh import face_adjacency, face_components, signed_volume
+from animcollage.geometry import signed_volume
+from animcollage.mesh import face_adjacency, face_components
 
 
 @pytest.fixture(scope="module")

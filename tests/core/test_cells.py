@@ -6,7 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
-from animcollage import cli, mesh
+from animcollage import cli, geometry, mesh
 from animcollage.animation import MeshAnimation
 from animcollage.cells import Cell, boundary_loops, build_cells, load_cells, save_cells
 from animcollage.errors import InputError
@@ -25,7 +25,7 @@ def assert_closed_cell(cell):
     assert (mesh.edge_face_counts(cell.faces) == 2).all()
     directed = mesh.face_edges(cell.faces)
     assert len(np.unique(directed, axis=0)) == len(directed), "an edge runs twice the same way: bad orientation"
-    assert (mesh.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
+    assert (geometry.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
     assert cell.faces.dtype == np.int32 and cell.positions.dtype == np.float32
     assert cell.positions.shape[1] == len(cell.source_vertex)
 
@@ -60,7 +60,7 @@ def test_cylinder_cells_are_closed_and_fill_the_cylinder(cylinder_cells):
         own = c.source_vertex >= 0
         np.testing.assert_array_equal(c.positions[:, own], anim.positions[:, c.source_vertex[own]].astype(np.float32))
     # fans at the open ends cap the tube; fans on both sides of a cut meet: volumes add up to the 20-gon prism
-    total = sum(mesh.signed_volume(c.faces, c.positions[0].astype(float)) for c in cells)
+    total = sum(geometry.signed_volume(c.faces, c.positions[0].astype(float)) for c in cells)
     prism = 4.0 * 0.5 * 20 * 0.25 * np.sin(2 * np.pi / 20)
     assert total == pytest.approx(prism, rel=0.03)
 
@@ -106,7 +106,7 @@ def test_non_manifold_fin_is_closed_as_a_chain():
     net = np.bincount(side.ravel(), weights=np.sign(directed[:, 1] - directed[:, 0]), minlength=len(edges))
     assert (net == 0).all() and (mesh.edge_face_counts(cell.faces) % 2 == 0).all()
     assert (cell.source_vertex == -1).sum() == 1
-    assert (mesh.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
+    assert (geometry.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
 
 
 def test_horse_cells_are_closed_including_its_holes(horse):

@@ -8,9 +8,11 @@ import trimesh
 
 from animcollage.cells import Cell
 from animcollage.cli import main
-from animcollage.collage import animate_part, load_collage, make_collage, save_collage
+from animcollage.collage import animate_part, load_collage, save_collage
+from animcollage.pipeline import make_collage
+from animcollage.settings import Settings
 from animcollage.creature import make_creature
-from animcollage.fit import kabsch
+from animcollage.geometry import kabsch
 from animcollage.library import builtin_shapes
 from animcollage.metrics import coverage_precision
 
@@ -24,7 +26,7 @@ def rotation(axis, angle):
 @pytest.fixture(scope="module")
 def demo():
     creature = make_creature(n_frames=24)
-    collage = make_collage(creature.animation, 12, builtin_shapes(), n_samples=600)
+    collage = make_collage(creature.animation, builtin_shapes(), Settings(k=12, samples=600))
     return creature, collage
 
 
@@ -118,7 +120,16 @@ def test_imperfect_real_world_mesh_still_gives_a_finite_collage():
     anim = MeshAnimation(faces, positions, name="imperfect")  # degenerate, duplicate and fin triangles
     report = anim.manifold_report()
     assert report["degenerate_faces"] == 1 and report["nonmanifold_edges"] > 0 and report["unused_vertices"] == 1
-    collage = make_collage(anim, 8, builtin_shapes(), n_samples=400)
+    collage = make_collage(anim, builtin_shapes(), Settings(k=8, samples=400))
     assert len(collage.parts) >= 8
     for part in collage.parts:
         assert np.isfinite(part.positions).all() and np.isfinite(part.cage_positions).all()
+
+
+def test_bake_without_blender_says_what_to_do(monkeypatch, tmp_path, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bpy" else real(name, *a))
+    assert main(["bake", "demo", "-k", "8", "-o", str(tmp_path / "x.blend")]) == 2
+    assert "needs Blender" in capsys.readouterr().err and not (tmp_path / "x.blend").exists()

@@ -8,8 +8,9 @@ from scipy.spatial.transform import Rotation
 from animcollage.cells import Cell
 from animcollage.descriptor import shape_descriptor
 from animcollage.errors import InputError
-from animcollage.fit import MAX_STRETCH, fit_cells, fit_shape, match_cell, representative_frames, volume_iou
+from animcollage.fit import fit_cells, fit_shape, match_cell, representative_frames, volume_iou
 from animcollage.library import builtin_shapes, select_shapes
+from animcollage.settings import DEFAULTS
 
 
 def _bend(vertices, angle):
@@ -87,7 +88,7 @@ def test_default_fit_keeps_the_shape_recognisable():
     target = s.vertices * [0.5, 1.0, 2.5]  # would need a stretch of 5
     m = fit_shape(s.vertices, s.faces, target, s.faces, fill=1.0)
     scales = np.linalg.svd(m[:3, :3], compute_uv=False)
-    assert scales.max() / scales.min() <= MAX_STRETCH + 1e-9
+    assert scales.max() / scales.min() <= DEFAULTS.max_stretch + 1e-9
     assert scales.max() / scales.min() > 1.5  # but it does stretch towards the cell
 
 

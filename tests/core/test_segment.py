@@ -147,7 +147,7 @@ def test_cli_writes_labels_and_timings(tmp_path, cylinder):
     z = np.load(out)
     assert z["face_labels"].dtype == np.int32 and z["face_labels"].shape == (cylinder[0].n_faces,)
     assert int(z["k"]) == z["face_labels"].max() + 1 == 4
-    assert json.loads(timings.read_text())["segment"] > 0
+    assert set(json.loads(timings.read_text())) == {"segment"}
 
 
 @pytest.mark.parametrize("k", ["0", "-1", "421", "x"])

@@ -7,7 +7,8 @@ import trimesh
 from scipy.sparse.csgraph import connected_components
 
 from animcollage.cage import offset_cage
-from animcollage.mesh import edge_face_counts, face_components, signed_volume
+from animcollage.geometry import signed_volume
+from animcollage.mesh import edge_face_counts, face_components
 from animcollage.mvc import winding_numbers
 
 

@@ -1,6 +1,6 @@
 """POV-Ray export: the core writer (known answers, rendered with the real POV-Ray) and the Blender export of a bake.
 
-POV-Ray 3.7 is Debian's ``povray``; the session fixture installs it with apt-get when missing.
+POV-Ray 3.7 is Debian's ``povray``, installed by the set-up (``make test``).
 POV-Ray reads and writes only below its working directory (and /tmp), so renders run in the scene's folder.
 """
 
@@ -12,24 +12,19 @@ import numpy as np
 import pytest
 import trimesh
 
-from animcollage import pov
-from animcollage.errors import InputError
-from animcollage.library import PATTERNS, Material, builtin_shapes
-from operators.pov_export import export_pov
+from bl_ext.dev.animcollage.animcollage import pov
+from bl_ext.dev.animcollage.animcollage.errors import InputError
+from bl_ext.dev.animcollage.animcollage.library import PATTERNS, Material, builtin_shapes
+from bl_ext.dev.animcollage.operators.pov_export import export_pov
 from test_render import SIZE, baked, check_colours, check_picture, part_masks, read_png  # noqa: F401 (baked: fixture)
 
 
 @pytest.fixture(scope="session")
 def povray():
-    """Path of the povray binary, installed from Debian's packages when missing (needs root and the mirror)."""
-    if shutil.which("povray") is None:
-        install = ["apt-get", "install", "-y", "-q", "povray"]
-        if subprocess.run(install, capture_output=True).returncode != 0:
-            subprocess.run(["apt-get", "update", "-q"], capture_output=True)
-            subprocess.run(install, capture_output=True)
+    """Path of the povray binary."""
     path = shutil.which("povray")
     if path is None:
-        pytest.fail("POV-Ray is missing and `apt-get install -y povray` did not install it")
+        pytest.fail("POV-Ray is missing: `make test` installs Debian's povray (or apt-get install povray)")
     return path
 
 

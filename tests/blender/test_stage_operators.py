@@ -9,11 +9,11 @@ import bpy
 import numpy as np
 import pytest
 
-import operators
-from animcollage.creature import make_creature
-from animcollage.mesh import face_adjacency
-from operators import bake, jobs, scene_io, stages
-from operators.state import IDENTITY, PREVIEW
+from bl_ext.dev.animcollage import operators
+from bl_ext.dev.animcollage.animcollage.creature import make_creature
+from bl_ext.dev.animcollage.animcollage.mesh import face_adjacency
+from bl_ext.dev.animcollage.operators import bake, jobs, scene_io, stages
+from bl_ext.dev.animcollage.operators.state import IDENTITY, PREVIEW
 
 K, SAMPLES, FRAMES = 12, 400, 12
 
@@ -28,12 +28,12 @@ def creature():
 
 def fresh_scene(creature, source=True):
     """An empty file with the creature playing on frames 1..12, set as the source when ``source``."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     obj = scene_io.animation_to_object(creature, scene.collection, "creature")
     scene.frame_start, scene.frame_end = 1, FRAMES
     s = scene.animcollage
-    s.k, s.samples = K, SAMPLES
+    s.auto_k, s.k, s.samples = False, K, SAMPLES
     if source:
         s.source = obj
     return scene
@@ -75,12 +75,6 @@ def pick(scene, cell):
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
     return obj
-
-
-def test_every_stage_operator_declares_undo():
-    for name in ("segment", "cells_preview", "match", "bake", "run_all", "swap_shape", "rebind", "lock_cell",
-                 "toggle_shape", "toggle_tag"):
-        assert 'UNDO' in getattr(bpy.ops.animcollage, name).bl_options, name
 
 
 def test_problems_are_reported_and_change_nothing(creature):
@@ -133,14 +127,6 @@ def test_segment_colours_patches_on_a_preview_and_leaves_the_source_alone(creatu
     s.auto_k = True
     assert bpy.ops.animcollage.segment() == {'FINISHED'}
     assert s.eigengap_k >= 2
-
-
-def test_unchanged_cells_are_those_with_exactly_the_same_triangles():
-    old = np.array([0, 0, 1, 1, 2, 2, 3])
-    new = np.array([0, 0, 1, 2, 2, 2, 3])  # patch 1 lost a triangle to 2; 0 and 3 untouched
-    assert stages.unchanged_cells(old, new) == {0, 3}
-    assert stages.unchanged_cells(old, old) == {0, 1, 2, 3}
-    assert stages.unchanged_cells(old, np.array([0, 0, 1, 1, 3, 3, 2])) == {0, 1}  # 2 and 3 swapped names
 
 
 def test_resegmenting_keeps_the_entries_of_cells_that_did_not_change(baked, capsys):
@@ -270,7 +256,7 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
     state = snapshot(scene)
     path = tmp_path / "edited.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
-    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     assert len(bpy.context.scene.animcollage.cells) == 0
     bpy.ops.wm.open_mainfile(filepath=str(path))
     scene = bpy.context.scene

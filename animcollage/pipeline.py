@@ -1,0 +1,259 @@
+"""The whole pipeline (paper Sects. 4-7) as one object: run it, re-run it from a stage, keep the artist's choices.
+
+:class:`Pipeline` holds an animation, the shape library and the :class:`~.settings.Settings`,
+and the results of each stage: the segmentation's face labels, the cells, a fit per cell and
+the animated parts. The command line runs it once (:func:`make_collage`); the Blender panel
+keeps its results in the .blend, rebuilds a Pipeline from them for every operator and runs
+one stage at a time. The rules for what survives a re-run live here, once:
+
+- re-segmenting keeps the choices of every cell whose triangles did not change
+  (:func:`kept_cells`) and drops the others;
+- re-matching leaves a locked cell's fit as it is, refits a hand-picked shape, and gives
+  every other cell the best of the candidate shapes.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cells import build_cells
+from .collage import Collage, animate_parts
+from .errors import InputError
+from .fit import Fit, fit_cells
+from .segment import segment
+from .settings import DEFAULTS, Settings
+
+STAGES = ("segment", "cells", "fit", "animate")
+"""The stages in order, under the keys of the paper's Table 1 (also the keys of ``timings``)."""
+
+
+@dataclass
+class Choice:
+    """What the artist decided for one cell.
+
+    Attributes
+    ----------
+    shape : str or None
+        Shape picked by hand: matching refits it instead of ranking the candidates.
+    locked : bool
+        Matching keeps ``fit`` as it is.
+    fit : fit.Fit or None
+        The cell's current fit (what a lock keeps).
+    """
+
+    shape: str = None
+    locked: bool = False
+    fit: Fit = None
+
+
+def kept_cells(old: np.ndarray, new: np.ndarray) -> set:
+    """Labels whose triangles are exactly the same in the label arrays ``old`` and ``new`` (T,) int."""
+    pairs = np.unique(np.stack([old, new], axis=1), axis=0)
+    same = pairs[pairs[:, 0] == pairs[:, 1], 0]
+    once_old = np.unique(pairs[:, 0], return_counts=True)
+    once_new = np.unique(pairs[:, 1], return_counts=True)
+    single = set(once_old[0][once_old[1] == 1]) & set(once_new[0][once_new[1] == 1])
+    return {int(p) for p in same if p in single}
+
+
+class Pipeline:
+    """Segment, build cells, fit and animate one animation; any stage can be run again.
+
+    Parameters
+    ----------
+    anim : MeshAnimation
+    shapes : list of library.Shape
+        Every shape a cell may get (hand-picked shapes must be among them).
+    settings : Settings
+        Validated on construction.
+    candidates : list of str, optional
+        Names of the shapes matching chooses from (default: all of ``shapes``).
+    cache_dir : path, optional
+        Descriptor cache folder (:func:`~animcollage.descriptor.cached_descriptor`); none by default.
+    face_labels : (T,) int, optional
+        A segmentation to start from (the stages after it can run at once).
+    choices : dict[int, Choice], optional
+        The artist's choices by cell label.
+
+    Attributes
+    ----------
+    segmentation : segment.Segmentation or None
+        Of the last :meth:`segment` run.
+    face_labels : (T,) int32 or None
+    cells : list of cells.Cell or None
+    fits : dict[int, fit.Fit]
+        The current fit of every cell that has one, by label (kept in its :class:`Choice`).
+    parts : list of collage.Part or None
+    timings : dict[str, float]
+        Seconds of the stages run, by :data:`STAGES` key.
+    """
+
+    def __init__(self, anim, shapes, settings: Settings = DEFAULTS, candidates=None, cache_dir=None,
+                 face_labels=None, choices=None):
+        if not shapes:
+            raise InputError("no shapes to build the collage from (check --shapes / --shapes-dir)")
+        self.anim, self.settings, self.cache_dir = anim, settings.check(), cache_dir
+        self.library = {s.name: s for s in shapes}
+        self.candidates = list(self.library) if candidates is None else list(candidates)
+        self.choices = dict(choices or {})
+        for cell, choice in self.choices.items():
+            if choice.shape is not None and choice.shape not in self.library:
+                raise InputError(f"assignment for cell {cell}: no shape named {choice.shape!r} "
+                                 f"(shapes: {', '.join(self.library)})")
+        self.segmentation = None
+        self.face_labels = None if face_labels is None else np.asarray(face_labels, np.int32)
+        self.cells, self.parts, self.timings = None, None, {}
+
+    @property
+    def fits(self) -> dict:
+        return {cell: choice.fit for cell, choice in self.choices.items() if choice.fit is not None}
+
+    def _timed(self, stage, fn, *args, **kwargs):
+        start = time.perf_counter()
+        result = fn(*args, **kwargs)
+        self.timings[stage] = time.perf_counter() - start
+        return result
+
+    # ------------------------------------------------------------------------- stages
+
+    def segment(self) -> set:
+        """Segment the animation (Sect. 4); returns the labels of cells whose triangles changed.
+
+        The choices and fits of those cells are dropped; the cells are rebuilt when next needed.
+        """
+        s = self.settings
+        self.segmentation = self._timed("segment", segment, self.anim, s.k, n_samples=s.samples, seed=s.seed)
+        return self.use_labels(self.segmentation.face_labels)
+
+    def use_labels(self, face_labels) -> set:
+        """Take ``face_labels`` (T,) int as the segmentation; returns the labels of cells that changed."""
+        new = np.asarray(face_labels, np.int32)
+        old, self.face_labels = self.face_labels, new
+        if old is None:  # the choices were made for these labels
+            changed = set()
+        else:
+            changed = set(self.choices) - (kept_cells(old, new) if len(old) == len(new) else set())
+        for label in changed:
+            del self.choices[label]
+        if old is None or not np.array_equal(old, new):
+            self.cells = self.parts = None
+        return changed
+
+    def build_cells(self) -> list:
+        """The cells of the current segmentation (Sect. 5), built once."""
+        if self.face_labels is None:
+            raise InputError("no segmentation yet: run Segment first")
+        if self.cells is None:
+            self.cells = self._timed("cells", build_cells, self.anim, self.face_labels)
+            labels = {c.patch for c in self.cells}
+            unknown = sorted(set(self.choices) - labels)
+            for label in unknown:
+                if self.choices[label].shape is not None:
+                    raise InputError(f"assignment for cell {label}: there is no such cell (cells: {sorted(labels)})")
+        return self.cells
+
+    def fit_cell(self, cell) -> Fit:
+        """Match and fit one cell (Sect. 6) by the rules above; the fit is kept in :attr:`fits`."""
+        s, choice = self.settings, self.choices.get(cell.patch, Choice())
+        if choice.locked and choice.fit is not None:
+            fit = choice.fit
+        else:
+            if choice.shape is not None:
+                shapes, assignments = [self.library[choice.shape]], {cell.patch: choice.shape}
+            else:
+                shapes, assignments = [self.library[n] for n in self.candidates], None
+            fit = fit_cells([cell], shapes, r=s.representatives, seed=s.seed, assignments=assignments,
+                            cache_dir=self.cache_dir, fill=s.fill, max_stretch=s.max_stretch)[0]
+        self.choices.setdefault(cell.patch, Choice()).fit = fit
+        return fit
+
+    def choose(self, cell, shape: str) -> Fit:
+        """Hand-pick ``shape`` for ``cell`` and fit it (a lock stays, and keeps this new fit)."""
+        if shape not in self.library:
+            raise InputError(f"no shape named {shape!r} in the library")
+        locked = self.choices.get(cell.patch, Choice()).locked
+        self.choices[cell.patch] = Choice(shape=shape)
+        fit = self.fit_cell(cell)
+        self.choices[cell.patch].locked = locked
+        return fit
+
+    def fit(self, progress=None) -> list:
+        """Fit every cell (:meth:`fit_cell`); returns the fits in cell order. ``progress(fraction)`` per cell."""
+        cells = self.build_cells()
+        if not self.candidates and any(self.choices.get(c.patch, Choice()).shape is None for c in cells):
+            raise InputError("no shapes to match against")
+        start, fits = time.perf_counter(), []
+        for i, cell in enumerate(cells):
+            fits.append(self.fit_cell(cell))
+            if progress:
+                progress((i + 1) / len(cells))
+        self.timings["fit"] = time.perf_counter() - start
+        return fits
+
+    def animate(self, cells=None) -> list:
+        """Parts for ``cells`` (default all) from their fits (Sect. 7); all cells' parts are kept in :attr:`parts`."""
+        every = cells is None
+        cells = self.build_cells() if every else cells
+        fits = self.fits
+        missing = [c.patch for c in cells if c.patch not in fits]
+        if missing:
+            raise InputError(f"cells {', '.join(map(str, missing))} have no shape yet: run Match first")
+        gone = sorted({fits[c.patch].shape for c in cells} - set(self.library))
+        if gone:
+            raise InputError(f"shapes {', '.join(gone)} are not in the library any more: run Match or swap them")
+        radius = self.settings.offset_radius(self.anim.diagonal(0))
+        parts = self._timed("animate", animate_parts, cells, [fits[c.patch] for c in cells],
+                            list(self.library.values()), radius, self.settings)
+        if every:
+            self.parts = parts
+        return parts
+
+    def run(self, start: str = "segment", progress=None) -> Collage:
+        """Run the stages from ``start`` (one of :data:`STAGES`) to the end; returns the collage.
+
+        Stages before ``start`` must have results (e.g. :meth:`use_labels` before starting at
+        ``cells``). ``progress(stage, fraction)`` is called as the stages advance.
+        """
+        if start not in STAGES:
+            raise ValueError(f"unknown stage {start!r}; stages: {', '.join(STAGES)}")
+        report = progress or (lambda stage, fraction: None)
+        first = STAGES.index(start)
+        for i, stage in enumerate(STAGES[first:], first):
+            report(stage, i / len(STAGES))
+            if stage == "segment":
+                self.segment()
+            elif stage == "cells":
+                self.cells = None
+                self.build_cells()
+            elif stage == "fit":
+                self.fit()
+            else:
+                self.animate()
+        report("done", 1.0)
+        return Collage(self.parts, self.face_labels, {k: self.timings[k] for k in STAGES if k in self.timings})
+
+
+def make_collage(anim, shapes, settings: Settings = DEFAULTS, assignments=None, cache_dir=None,
+                 progress=None) -> Collage:
+    """Rebuild ``anim`` as a collage of ``shapes``: the :class:`Pipeline` run once.
+
+    Parameters
+    ----------
+    anim : MeshAnimation
+    shapes : list of library.Shape
+        The shapes to choose from.
+    settings : Settings
+    assignments : dict[int, str], optional
+        Shape name chosen by hand for some cells (by cell label); they skip matching.
+    cache_dir : path, optional
+        Descriptor cache folder.
+    progress : callable(stage: str, fraction: float), optional
+
+    Returns
+    -------
+    Collage
+        Timings under the keys of the paper's Table 1: ``segment``, ``cells``, ``fit``, ``animate``.
+    """
+    choices = {cell: Choice(shape=name) for cell, name in (assignments or {}).items()}
+    return Pipeline(anim, shapes, settings, cache_dir=cache_dir, choices=choices).run(progress=progress)

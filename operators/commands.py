@@ -1,0 +1,33 @@
+"""The command line with Blender: every core command (:mod:`animcollage.cli`) plus ``bake``.
+
+Run by ``animcollage_cli.py`` (``blender -b --python animcollage_cli.py -- bake …``, or
+``python -m animcollage bake …`` with the bpy module, which hands ``bake`` to that script).
+"""
+
+import time
+
+from .. import animcollage
+from . import bake
+
+
+def cmd_bake(args):
+    """``bake``: the pipeline, baked into a .blend (optionally rendered and exported)."""
+    cli = animcollage.cli
+    cli.check_bake_arguments(args)
+    anim, collage, shapes, settings = cli.collage_from_arguments(args)
+    frame = 1 if args.frame is None else args.frame
+    if not 1 <= frame <= anim.n_frames:
+        raise animcollage.InputError(f"--frame {frame} is outside the animation's frames 1..{anim.n_frames}")
+    start = time.perf_counter()
+    bake.bake_to_blend(anim, collage, shapes, args.output, precision=settings.precision, y_up=not args.z_up,
+                       render_png=args.render, render_frame=frame, render_folder=args.render_animation,
+                       pov_folder=args.pov)
+    collage.timings["bake"] = time.perf_counter() - start
+    if args.timings:
+        cli.write_json(args.timings, collage.timings)
+    cli.print_summary(collage, args.output)
+
+
+def main(argv=None) -> int:
+    """:func:`animcollage.cli.main` with ``bake`` run here; returns the exit code."""
+    return animcollage.cli.main(argv, commands={"bake": cmd_bake})

@@ -1,0 +1,88 @@
+"""Blender tests: the extension linked into a throw-away extension repository, as Blender loads it.
+
+Blender's user folders (config, scripts, extensions) point into a temporary folder before bpy
+is first imported, so nothing of the user's own Blender set-up is read or touched. The add-on's
+files are linked into the repository ``dev``: the extension is the package
+``bl_ext.dev.animcollage`` and its core ``bl_ext.dev.animcollage.animcollage``, the one
+identity they have in Blender. The ``addon`` fixture enables it for a test module.
+"""
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+HOME = tempfile.mkdtemp(prefix="animcollage-blender-")
+for _kind in ("RESOURCES", "CONFIG", "SCRIPTS", "EXTENSIONS", "DATAFILES"):
+    os.environ[f"BLENDER_USER_{_kind}"] = os.path.join(HOME, _kind.lower())
+
+import bpy  # noqa: E402 (after the user folders are set)
+
+REPO = "dev"
+EXTENSION = f"bl_ext.{REPO}.animcollage"
+ADDON_FILES = ("__init__.py", "blender_manifest.toml", "animcollage", "operators", "panels")
+"""What the extension is made of (its zip holds these and the wheels, which the test venv already has)."""
+
+
+def _link_extension():
+    folder = Path(HOME, "repo", "animcollage")
+    folder.mkdir(parents=True)
+    for name in ADDON_FILES:
+        (folder / name).symlink_to(ROOT / name)
+    bpy.context.preferences.extensions.repos.new(name="Animation Collage source", module=REPO,
+                                                 custom_directory=str(folder.parent), source='USER')
+
+
+_link_extension()
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(HOME, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def addon():
+    """The extension enabled, as Preferences > Add-ons does, for one test module."""
+    assert bpy.ops.preferences.addon_enable(module=EXTENSION) == {'FINISHED'}
+    yield
+    bpy.ops.preferences.addon_disable(module=EXTENSION)
+
+
+@pytest.fixture(scope="session")
+def toy_collage():
+    """A hand-made collage for render tests: strawberry, watermelon and banana side by side along x.
+
+    Y-up like the horse: each library shape (unit extent) stands with its z axis along +y inside
+    an icosphere cage (radius 0.75, 162 vertices); over 4 frames every part rises 0.25 per frame
+    and turns 20° per frame about its vertical axis. Part i is centred at (1.3 i, 0, 0) at frame 0.
+    Returns (Collage, {name: Shape}).
+    """
+    import trimesh
+
+    from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
+    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
+
+    names = ("strawberry", "watermelon", "banana")
+    shapes = {s.name: s for s in builtin_shapes() if s.name in names}
+    cage = trimesh.creation.icosphere(subdivisions=2, radius=0.75)
+    angles = np.radians(20.0) * np.arange(4)
+    c, s = np.cos(angles), np.sin(angles)
+    turn = np.zeros((4, 3, 3))  # about y
+    turn[:, 0, 0], turn[:, 0, 2], turn[:, 2, 0], turn[:, 2, 2], turn[:, 1, 1] = c, s, -s, c, 1
+    stand = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # library z onto y
+
+    def move(points, center):
+        lift = np.array([0.0, 0.25, 0.0]) * np.arange(4)[:, None]
+        return (np.einsum("fij,vj->fvi", turn, points) + center + lift[:, None]).astype(np.float32)
+
+    parts = []
+    for i, name in enumerate(names):
+        center = np.array([1.3 * i, 0.0, 0.0])
+        parts.append(Part(i, name, 0, shapes[name].faces.astype(np.int32),
+                          move(shapes[name].vertices @ stand.T, center),
+                          cage.faces.astype(np.int32), move(cage.vertices, center)))
+    return Collage(parts, np.zeros(0, np.int64)), shapes

@@ -1,0 +1,53 @@
+"""The shared geometry helpers (animcollage.geometry), one known answer or invariant each."""
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from animcollage.geometry import (best_rotation, cross, kabsch, signed_volume, smooth_min, tetra_volumes,
+                                  triangle_areas, triangle_normals)
+
+CUBE_V = np.array([(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+CUBE_F = np.array([(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
+                   (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)])
+
+
+def test_cross_is_the_cross_product():
+    rng = np.random.default_rng(0)
+    u, w = rng.normal(size=(2, 50, 4, 3))
+    assert np.array_equal(cross(u, w), np.cross(u, w))
+
+
+def test_triangle_normals_and_areas_of_a_right_triangle():
+    points = np.array([[0, 0, 0], [2, 0, 0], [0, 3, 0.0]])
+    faces = np.array([[0, 1, 2], [0, 2, 1]])
+    np.testing.assert_allclose(triangle_normals(faces, points), [[0, 0, 6], [0, 0, -6]])
+    np.testing.assert_allclose(triangle_areas(faces, points), [3, 3])
+
+
+def test_volumes_of_the_unit_cube_inside_out_and_over_frames():
+    assert np.isclose(signed_volume(CUBE_F, CUBE_V), 1.0)
+    assert np.isclose(signed_volume(CUBE_F[:, ::-1], CUBE_V), -1.0)
+    frames = np.stack([CUBE_V, 2 * CUBE_V + 5])  # scaled by 2 and moved: 8 times the volume
+    np.testing.assert_allclose(signed_volume(CUBE_F, frames), [1.0, 8.0])
+    assert tetra_volumes(CUBE_F, frames).shape == (2, 12)
+
+
+def test_kabsch_recovers_a_rigid_motion_and_never_reflects():
+    rng = np.random.default_rng(1)
+    p = rng.normal(size=(40, 3))
+    rotation = Rotation.from_rotvec([0.3, -1.2, 0.7]).as_matrix()
+    r, t = kabsch(p, p @ rotation.T + [1.0, 2.0, -3.0])
+    np.testing.assert_allclose(r, rotation, atol=1e-12)
+    np.testing.assert_allclose(t, [1.0, 2.0, -3.0], atol=1e-12)
+    mirrored = p * [1, 1, -1]  # the best proper rotation, not the mirror that fits exactly
+    r, _ = kabsch(p, mirrored)
+    assert np.isclose(np.linalg.det(r), 1.0)
+    assert np.isclose(np.linalg.det(best_rotation(rng.normal(size=(5, 3, 3)))), 1.0).all()
+
+
+def test_smooth_min_is_the_minimum_away_from_the_blend_and_below_it_near():
+    a, b = np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.05, 0.0])
+    out = smooth_min(a, b, 0.2)
+    assert out[0] == 0.0  # |a - b| >= k: plain minimum
+    assert -0.05 <= out[2] < out[1] < 0.0  # within the blend: below both, by at most k / 4
+    assert np.array_equal(smooth_min(a, b, 0.0), np.minimum(a, b))

@@ -1,0 +1,39 @@
+"""Settings: every default defined once, checked ranges, and the command line built from them."""
+
+import pytest
+
+from animcollage import cli
+from animcollage.errors import InputError
+from animcollage.settings import DEFAULTS, OPTIONS, Settings
+
+
+def _actions(command):
+    sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
+    return {a.dest: a for a in sub.choices[command]._actions}
+
+
+@pytest.mark.parametrize("command", ["segment", "collage", "bake"])
+def test_command_line_options_take_the_settings_defaults_and_help(command):
+    actions = _actions(command)
+    named = [name for name in OPTIONS if name in actions]
+    assert {"k", "samples", "seed"} <= set(named)
+    for name in named:
+        action = actions[name]
+        assert OPTIONS[name].metadata["cli"] in action.option_strings
+        assert action.required if name == "k" else action.default == OPTIONS[name].default
+        assert OPTIONS[name].metadata["help"].replace("%", "%%") in action.help
+
+
+def test_values_are_checked_and_named():
+    assert Settings.from_mapping({"k": "12", "samples": 300.0}) == DEFAULTS.replace(k=12, samples=300)
+    for values, message in (({"samples": 1}, "samples must be >= 2, got 1"), ({"precision": 11}, "2..10"),
+                            ({"k": "many"}, "-k must be an integer or 'auto'"), ({"k": 0}, "k must be >= 1"),
+                            ({"offset": 0}, "offset must be positive"), ({"seed": 1.5}, "seed must be a whole"),
+                            ({"shapes": 3}, "shapes must be text"), ({"kk": 3}, "unknown option")):
+        with pytest.raises(InputError, match=message):
+            Settings.from_mapping(values, "style 'x'")
+
+
+def test_the_offset_is_relative_to_the_data_unless_given():
+    assert DEFAULTS.offset_radius(2.0) == 2.0 * DEFAULTS.offset_share
+    assert DEFAULTS.replace(offset=0.3).offset_radius(2.0) == 0.3
