@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test extension bench clean
+.PHONY: demo test test-core test-blender povray extension clean
 
 $(VENV)/.installed: requirements.txt
 	$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed for bpy 5.0.1, found " + sys.version' 
@@ -17,8 +17,21 @@ $(VENV)/.installed: requirements.txt
 demo: $(VENV)/.installed
 	$(PY) -m animcollage bake demo -k auto -o out/demo.blend --render out/demo.png --frame 12
 
-test: $(VENV)/.installed
+# `make test`: the whole suite; `make test-core`: the Blender-free core only (tests/core, quick);
+# `make test-blender`: the Blender layer (tests/blender, the extension linked into bpy).
+test: $(VENV)/.installed povray
 	$(PY) -m pytest -q tests
+
+test-core: $(VENV)/.installed
+	$(PY) -m pytest -q tests/core
+
+test-blender: $(VENV)/.installed povray
+	$(PY) -m pytest -q tests/blender
+
+# Debian's POV-Ray, which the POV-Ray export tests render with (installed as root when missing).
+povray:
+	@command -v povray >/dev/null || { apt-get update -q && apt-get install -y -q povray >/dev/null; } \
+	  || { echo "POV-Ray is needed for the tests: apt-get install povray (as root)"; exit 1; }
 
 # `make extension`: one dist/animcollage-<version>-<platform>.zip per platform of blender_manifest.toml
 # (DIST=folder to put them elsewhere), built and validated by Blender's own extension tool (bpy ships it).

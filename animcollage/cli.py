@@ -250,14 +250,12 @@ def build_parser() -> argparse.ArgumentParser:
     ex = actions.add_parser("export", help="write one OBJ per shape, named <shape name>.obj")
     ex.add_argument("dir", help="output folder (created if missing)")
     for q in (ls, ex):
-        q.add_argument("--shapes", help="comma-separated shape names or tags (default: all)")
-        q.add_argument("--shapes-dir", help="folder of user shapes (*.obj) added to the built-in library")
+        options.add_arguments(q, ("shapes", "shapes_dir"))
     p.set_defaults(run=cmd_library)
 
     p = sub.add_parser("match", help="rank library shapes by descriptor distance to a mesh (JSON, best first)")
     p.add_argument("mesh", help="closed mesh, OBJ")
-    p.add_argument("--shapes", help="comma-separated shape names or tags (default: all)")
-    p.add_argument("--shapes-dir", help="folder of user shapes (*.obj) added to the built-in library")
+    options.add_arguments(p, ("shapes", "shapes_dir"))
     p.set_defaults(run=cmd_match)
 
     p = sub.add_parser("cells", help="close every patch of a segmentation into a volume cell per frame (.npz)")

@@ -681,7 +681,7 @@ def _builtin():
 def builtin_shapes() -> list[Shape]:
     """The built-in library: a new list of the 31 shared, read-only :class:`Shape` constants, in a fixed order.
 
-    Built once per process (about 0.2 s) and cached.
+    Built once per process and cached.
     """
     return list(_builtin())
 
@@ -720,22 +720,50 @@ def user_shape(name, vertices, faces, where=None) -> Shape:
     return Shape(name, v, f, ("user",), DEFAULT_MATERIAL)
 
 
-def load_shapes_dir(folder) -> list[Shape]:
-    """User shapes from every ``*.obj`` file in ``folder`` (name = file stem), sorted by name.
+SHAPE_FILES = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
+"""Mesh formats a shapes folder may hold (read by trimesh)."""
 
-    Each file must hold one closed mesh (see :func:`user_shape`); raises :class:`InputError`
-    naming the folder or the bad file.
+
+def read_shape_file(path):
+    """The surface of a mesh file (any of :data:`SHAPE_FILES`) as ``(vertices (V, 3) float, faces (T, 3) int)``.
+
+    trimesh reads it (every mesh of a glTF scene, placed by its node transforms, joined);
+    vertices split only by texture or normal seams are merged back, so a closed textured
+    mesh stays closed. Raises :class:`InputError` naming the file.
     """
-    from .io import read_obj
+    import trimesh
 
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as e:  # trimesh's readers raise many types for broken files
+        raise InputError(f"{path}: not a readable mesh ({type(e).__name__}: {e})") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(f"{path}: holds no triangles")
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+
+
+def load_shapes_dir(folder, taken=()) -> list[Shape]:
+    """User shapes from every mesh file in ``folder`` (:data:`SHAPE_FILES`; name = file stem), sorted by name.
+
+    Each file must hold one closed mesh (see :func:`user_shape`), named unlike the shapes in
+    ``taken`` (lower-case names) and the other files; raises :class:`InputError` naming the
+    folder or the bad file.
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: shapes folder not found")
-    files = sorted((p for p in folder.iterdir() if p.suffix.lower() == ".obj" and p.is_file()),
+    files = sorted((p for p in folder.iterdir() if p.suffix.lower() in SHAPE_FILES and p.is_file()),
                    key=lambda p: p.name.lower())
     if not files:
-        raise InputError(f"{folder}: no .obj files in the shapes folder")
-    return [user_shape(p.stem, *read_obj(p), where=str(p)) for p in files]
+        raise InputError(f"{folder}: no mesh files ({', '.join(SHAPE_FILES)}) in the shapes folder")
+    shapes, names = [], set(taken)
+    for path in files:
+        if path.stem.lower() in names:
+            raise InputError(f"{path}: a shape named {path.stem!r} already exists; rename the file")
+        names.add(path.stem.lower())
+        shapes.append(user_shape(path.stem, *read_shape_file(path), where=str(path)))
+    return shapes
 
 
 def library_shapes(shapes_dir=None) -> list[Shape]:
@@ -745,12 +773,7 @@ def library_shapes(shapes_dir=None) -> list[Shape]:
     """
     shapes = builtin_shapes()
     if shapes_dir is not None:
-        names = {s.name.lower() for s in shapes}
-        for s in load_shapes_dir(shapes_dir):
-            if s.name.lower() in names:
-                raise InputError(f"{Path(shapes_dir) / s.name}.obj: a shape named {s.name!r} already exists; rename the file")
-            names.add(s.name.lower())
-            shapes.append(s)
+        shapes += load_shapes_dir(shapes_dir, {s.name.lower() for s in shapes})
     return shapes
 
 

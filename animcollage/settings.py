@@ -36,11 +36,11 @@ class Settings:
                                    "bounding-box diagonal)", "scene units", 0.0, None, "--offset")
     offset_share: float = _option(0.015, "cage offset when none is given, as a share of the bounding-box "
                                          "diagonal of frame 0", "of the diagonal", 0.0, 1.0)
-    precision: int = _option(4, "MeshDeform bind precision (binding time grows about 40x per step above 4)", "",
+    precision: int = _option(4, "MeshDeform bind precision (binding time grows steeply with it)", "",
                              2, 10, "--precision")
     shapes: object = _option(None, "comma-separated shape names or tags to match from (default: all)", "", None, None,
                              "--shapes")
-    shapes_dir: object = _option(None, "folder of user shapes (*.obj) added to the built-in library", "", None, None,
+    shapes_dir: object = _option(None, "folder of user shapes (OBJ, glTF, PLY, STL or OFF files) added to the built-in library", "", None, None,
                                  "--shapes-dir")
     fill: float = _option(1.8, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",

@@ -21,12 +21,9 @@ largest empty ball touching the surface at ``v`` from inside. Method:
    Unconstrained smoothing, plain or tangential (normal component removed), pushed 80-90
    points of the horse out of thin parts after 5 steps.
 
-Why not a Voronoi diagram per frame: one costs ~0.23 s on the 8,431-vertex horse (11 s for 48
-frames); this whole function takes 0.5-1.3 s for all 48 (2 busy cores). Measured with
-``bench/cells.py --compare`` at frame 0 (of 8,431 points): the inner Voronoi pole depth along
-the normal puts 42 skeleton points outside the surface, the raw shrinking ball 7, filtered and
-smoothed 4; over all 48 frames 2-6 per frame, all within millimetres of the surface where it
-has creases finer than its edges (around the eyes).
+Why not a Voronoi diagram per frame: it costs far more per frame than this whole function for
+every frame, and it places more skeleton points outside the surface (``bench/cells.py
+--compare`` prints both figures).
 """
 
 import numpy as np

@@ -10,6 +10,8 @@ change plus evaluation of every part, headless).
 """
 
 import argparse
+import importlib
+import importlib.util
 import sys
 import tempfile
 import time
@@ -20,10 +22,21 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from animcollage.collage import make_collage  # noqa: E402
 from animcollage.io import load_animation  # noqa: E402
 from animcollage.library import builtin_shapes  # noqa: E402
 from animcollage.metrics import coverage_precision  # noqa: E402
+from animcollage.pipeline import make_collage  # noqa: E402
+from animcollage.settings import Settings  # noqa: E402
+
+
+def blender_module(name):
+    """A module of the extension's Blender layer (e.g. "operators.bake"), the repo root loaded as the package."""
+    if "animcollage_extension" not in sys.modules:
+        spec = importlib.util.spec_from_file_location("animcollage_extension", ROOT / "__init__.py",
+                                                      submodule_search_locations=[str(ROOT)])
+        sys.modules[spec.name] = package = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(package)
+    return importlib.import_module(f"animcollage_extension.{name}")
 
 
 def main():
@@ -37,7 +50,7 @@ def main():
     anim = load_animation(args.input)
     shapes = builtin_shapes()
     start = time.perf_counter()
-    collage = make_collage(anim, args.k, shapes)
+    collage = make_collage(anim, shapes, Settings(k=args.k))
     total = time.perf_counter() - start
     print(f"{anim.name}: k={args.k}, {len(collage.parts)} parts, whole library ({len(shapes)} shapes)")
     print("seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in collage.timings.items()) + f", total {total:.2f}")
@@ -50,8 +63,8 @@ def main():
     else:
         import bpy
 
-        from operators import bake
-        from operators.scene_io import evaluated_mesh
+        bake = blender_module("operators.bake")
+        evaluated_mesh = blender_module("operators.scene_io").evaluated_mesh
 
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()

@@ -25,8 +25,7 @@ def _part(obj, depsgraph):
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
-        co = np.empty(3 * len(mesh.vertices), np.float32)
-        mesh.vertices.foreach_get("co", co)
+        world = scene_io.vertex_positions(mesh, evaluated.matrix_world)
         loops = np.empty(3 * len(mesh.loop_triangles), np.int32)
         mesh.loop_triangles.foreach_get("loops", loops)
         corner_vertex = np.empty(len(mesh.loops), np.int32)
@@ -39,12 +38,12 @@ def _part(obj, depsgraph):
             mesh.attributes[materials.ATTRIBUTE].data.foreach_get("vector", shape_co)
             shape_co = shape_co.reshape(-1, 3)
         material = materials.library_material_of(mesh.materials[0] if len(mesh.materials) else None)
+        matrix = np.array(evaluated.matrix_world, float)
     finally:
         evaluated.to_mesh_clear()
-    matrix = np.array(evaluated.matrix_world, float)
     index, normals, faces = animcollage.pov.split_corners(corner_vertex[loops].reshape(-1, 3),
                                                           corner_normals.reshape(-1, 3)[loops].reshape(-1, 3, 3))
-    vertices = co.reshape(-1, 3)[index] @ matrix[:3, :3].T + matrix[:3, 3]
+    vertices = world[index]
     normals = normals @ np.linalg.inv(matrix[:3, :3])  # normals transform by the inverse transpose
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     return animcollage.pov.PovMesh(obj.name, vertices, faces, normals, material,

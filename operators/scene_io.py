@@ -25,6 +25,24 @@ def _depsgraph(context_or_scene, obj):
     return context_or_scene.scene, context_or_scene.evaluated_depsgraph_get()
 
 
+def vertex_positions(mesh, matrix_world=None) -> np.ndarray:
+    """(V, 3) float: the vertices of a ``bpy.types.Mesh``, through ``matrix_world`` (4x4) when given."""
+    co = np.empty(3 * len(mesh.vertices), np.float32)
+    mesh.vertices.foreach_get("co", co)
+    if matrix_world is None:
+        return co.reshape(-1, 3)
+    matrix = np.array(matrix_world, dtype=np.float64)
+    return co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def loop_triangles(mesh) -> np.ndarray:
+    """(T, 3) int32: the loop triangles of a ``bpy.types.Mesh`` (computed if not yet)."""
+    mesh.calc_loop_triangles()
+    tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    return tris.reshape(-1, 3)
+
+
 def evaluated_mesh(obj, depsgraph):
     """The evaluated surface of a mesh object now, in world space.
 
@@ -38,15 +56,9 @@ def evaluated_mesh(obj, depsgraph):
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
-        co = np.empty(3 * len(mesh.vertices), np.float32)
-        mesh.vertices.foreach_get("co", co)
-        mesh.calc_loop_triangles()
-        tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
-        mesh.loop_triangles.foreach_get("vertices", tris)
-        matrix = np.array(evaluated.matrix_world, dtype=np.float64)
+        return vertex_positions(mesh, evaluated.matrix_world), loop_triangles(mesh)
     finally:
         evaluated.to_mesh_clear()
-    return co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3], tris.reshape(-1, 3)
 
 
 def read_object_animation(context_or_scene, obj, frame_start=None, frame_end=None):
@@ -92,20 +104,15 @@ def read_object_animation(context_or_scene, obj, frame_start=None, frame_end=Non
                 if positions is None:
                     counts = n
                     positions = np.empty((end - start + 1, n[0], 3))
-                    tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
-                    mesh.loop_triangles.foreach_get("vertices", tris)
-                    faces = tris.reshape(-1, 3)
+                    faces = loop_triangles(mesh)
                 elif n != counts:
                     raise animcollage.InputError(
                         f"{obj.name}: frame {f} has {n[0]} vertices and {n[1]} faces, "
                         f"frame {start} has {counts[0]} and {counts[1]}; topology must not change"
                     )
-                co = np.empty(3 * n[0], np.float32)
-                mesh.vertices.foreach_get("co", co)
-                matrix = np.array(evaluated.matrix_world, dtype=np.float64)
+                positions[i] = vertex_positions(mesh, evaluated.matrix_world)
             finally:
                 evaluated.to_mesh_clear()
-            positions[i] = co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3]
     finally:
         scene.frame_set(frame, subframe=subframe)
     fps = scene.render.fps / scene.render.fps_base

@@ -8,23 +8,11 @@ unless switched off; a tag counts as on while none of its shapes is off.
 
 import hashlib
 
-import numpy as np
-
-from . import preferences, thumbnails
 from .. import animcollage
+from . import preferences, scene_io, thumbnails
 
 _user_cache = {}  # content digest -> Shape, so redraws do not re-check unchanged meshes
 _enum_items = []  # Blender needs the items of a dynamic enum kept alive
-
-
-def _mesh_arrays(obj):
-    mesh = obj.data
-    co = np.empty(3 * len(mesh.vertices), np.float32)
-    mesh.vertices.foreach_get("co", co)
-    tris = np.empty(3 * len(mesh.loop_triangles), np.int32)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    matrix = np.array(obj.matrix_world, dtype=np.float64)
-    return co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3], tris.reshape(-1, 3)
 
 
 def user_shapes(collection, taken=()):
@@ -49,7 +37,7 @@ def user_shapes(collection, taken=()):
         if obj.name.lower() in taken:
             problems.append(f"{obj.name}: a library shape has this name; rename the object")
             continue
-        vertices, faces = _mesh_arrays(obj)
+        vertices, faces = scene_io.vertex_positions(obj.data, obj.matrix_world), scene_io.loop_triangles(obj.data)
         digest = hashlib.sha1(obj.name.encode() + vertices.tobytes() + faces.tobytes()).hexdigest()
         if digest not in _user_cache:
             if len(_user_cache) > 256:

@@ -130,10 +130,23 @@ def test_user_shape_rejects_open_or_misoriented_meshes(faces, message):
         user_shape("t", TETRA, faces, where="t.obj")
 
 
+def test_shapes_folder_reads_gltf_ply_and_textured_obj_as_closed_shapes(tmp_path):
+    tetra = trimesh.Trimesh(TETRA, TETRA_FACES, process=False)
+    tetra.export(tmp_path / "gem.glb")
+    tetra.export(tmp_path / "pebble.ply")
+    # A textured OBJ: every corner has its own texture coordinate, so the reader splits the vertices at seams.
+    lines = [f"v {x} {y} {z}" for x, y, z in TETRA] + [f"vt {i / 12} 0.5" for i in range(12)]
+    lines += [f"f {a + 1}/{3 * i + 1} {b + 1}/{3 * i + 2} {c + 1}/{3 * i + 3}" for i, (a, b, c) in enumerate(TETRA_FACES)]
+    (tmp_path / "Textured.obj").write_text("\n".join(lines) + "\n")
+    shapes = load_shapes_dir(tmp_path)
+    assert [s.name for s in shapes] == ["gem", "pebble", "Textured"]
+    assert all(len(s.vertices) == 4 and len(s.faces) == 4 and signed_volume(s.faces, s.vertices) > 0 for s in shapes)
+
+
 def test_load_shapes_dir_errors_name_the_folder_or_file(tmp_path):
     with pytest.raises(InputError, match="not found"):
         load_shapes_dir(tmp_path / "missing")
-    with pytest.raises(InputError, match="no .obj files"):
+    with pytest.raises(InputError, match="no mesh files"):
         load_shapes_dir(tmp_path)
     write_obj(tmp_path / "good.obj", TETRA, TETRA_FACES)
     (tmp_path / "broken.obj").write_text("v 0 0 0\nv 1 x 0\n")
