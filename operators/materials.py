@@ -15,6 +15,7 @@ import math
 import bpy
 import numpy as np
 
+from . import compat
 from ._core import animcollage
 
 ATTRIBUTE = "shape_co"
@@ -60,7 +61,8 @@ def library_material(name, material):
         return existing
     mat = bpy.data.materials.new(full)
     mat[PROPERTY] = json.dumps(dataclasses.asdict(material))
-    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    tree = compat.node_tree(mat)
+    nodes, links = tree.nodes, tree.links
     bsdf = nodes.get("Principled BSDF")
     bsdf.inputs["Roughness"].default_value = material.roughness
     bsdf.inputs["Metallic"].default_value = material.metallic

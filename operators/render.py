@@ -7,6 +7,7 @@ import bpy
 import numpy as np
 from mathutils import Vector
 
+from . import compat
 from ._core import animcollage
 
 VIEW = (0.6, -1.0, 0.5)
@@ -86,7 +87,7 @@ def ensure_camera_and_lights(scene, bounds, collection=None, points=None):
     if scene.world is None:
         scene.world = bpy.data.worlds.new("Collage World")
         scene.world.color = WORLD_COLOR
-        scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (*WORLD_COLOR, 1.0)
+        compat.node_tree(scene.world).nodes["Background"].inputs["Color"].default_value = (*WORLD_COLOR, 1.0)
 
 
 def _setup(scene, samples, resolution):

@@ -19,7 +19,7 @@ import numpy as np
 from mathutils import Matrix
 
 from . import bake as baking
-from . import preferences, scene_io, shapes
+from . import compat, preferences, scene_io, shapes
 from ._core import animcollage
 from .jobs import Work
 from .state import IDENTITY, PREVIEW
@@ -151,10 +151,10 @@ def _preview_material(job):
     if mat is None:
         mat = bpy.data.materials.new(PREVIEW_MATERIAL)
         job.backup.track(mat)
-        nodes = mat.node_tree.nodes
-        attribute = nodes.new("ShaderNodeAttribute")
+        tree = compat.node_tree(mat)
+        attribute = tree.nodes.new("ShaderNodeAttribute")
         attribute.attribute_name = COLOURS
-        mat.node_tree.links.new(attribute.outputs["Color"], nodes["Principled BSDF"].inputs["Base Color"])
+        tree.links.new(attribute.outputs["Color"], tree.nodes["Principled BSDF"].inputs["Base Color"])
     return mat
 
 
