@@ -14,3 +14,13 @@ def node_tree(idblock):
         idblock.use_nodes = True
     return idblock.node_tree
 
+
+def fcurve(action, datablock, data_path):
+    """The F-curve of ``action`` animating ``data_path`` of ``datablock`` (whose action it is), made if missing.
+
+    Blender 4.4+ actions are layered (slots, ``fcurve_ensure_for_datablock``; 5.0 dropped
+    ``Action.fcurves``); 4.2 has only the legacy ``Action.fcurves``.
+    """
+    if hasattr(action, "fcurve_ensure_for_datablock"):
+        return action.fcurve_ensure_for_datablock(datablock, data_path)
+    return action.fcurves.find(data_path) or action.fcurves.new(data_path)

@@ -9,6 +9,7 @@ transforms. Writing makes one shape key per frame. Bulk data moves with ``foreac
 import bpy
 import numpy as np
 
+from . import compat
 from ._core import animcollage
 
 
@@ -178,7 +179,7 @@ def animation_to_object(anim, collection, name, frame_start: int = 1):
         frame = frame_start + i
         block = obj.shape_key_add(name=f"frame_{i + 1:04d}", from_mix=False)
         block.points.foreach_set("co", anim.positions[i].astype(np.float32).ravel())
-        curve = action.fcurve_ensure_for_datablock(key, f'key_blocks["{block.name}"].value')
+        curve = compat.fcurve(action, key, f'key_blocks["{block.name}"].value')
         curve.keyframe_points.add(3)
         curve.keyframe_points.foreach_set("co", [frame - 1, 0.0, frame, 1.0, frame + 1, 0.0])
         for point in curve.keyframe_points:
