@@ -57,10 +57,20 @@ def _read_bytes(path: Path) -> bytes:
 
 
 def _numbers(body, dtype=float) -> np.ndarray:
-    """All numbers of the byte strings ``body``, parsed at C speed; a short result means a bad token."""
+    """All numbers of the byte strings ``body``, parsed at C speed; a short result means a bad token.
+
+    At a bad token numpy 1.x stops with a DeprecationWarning (returning the numbers before it) and
+    numpy 2.x raises ValueError; both come out short here (empty for numpy 2), so the caller's
+    line-by-line pass finds and names the bad line.
+    """
+    if not body:
+        return np.zeros(0, dtype)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # numpy warns where it stops at a bad token
-        return np.fromstring(b" ".join(body), sep=" ", dtype=dtype) if body else np.zeros(0, dtype)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            return np.fromstring(b" ".join(body), sep=" ", dtype=dtype)
+        except ValueError:
+            return np.zeros(0, dtype)
 
 
 def _obj_vertices(lines, path: Path) -> np.ndarray:
