@@ -23,18 +23,22 @@ test: $(VENV)/.installed
 # `make extension`: one dist/animcollage-<version>-<platform>.zip per platform of blender_manifest.toml
 # (DIST=folder to put them elsewhere), built and validated by Blender's own extension tool (bpy ships it).
 # The zips bundle the wheels the manifest lists (unmodified PyPI files; the manifest is the one list),
-# downloaded into wheels/ (numpy is left out: Blender has its own).
+# downloaded into wheels/ (numpy is left out: Blender has its own). Each zip holds the wheels for both
+# Pythons of WHEEL_PYTHONS side by side, so it installs in every Blender from 4.2 on: Blender's
+# installer unpacks only the wheels of its own Python and platform.
 BLENDER_EXT := $(VENV)/lib/python3.11/site-packages/bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py
 WHEEL_PLATFORMS := manylinux_2_28_x86_64 win_amd64 macosx_12_0_arm64
+# Blender's Pythons: 3.11 (Blender 4.2 to 5.0) and 3.13 (Blender 5.2).
+WHEEL_PYTHONS := 3.11 3.13
 DIST ?= dist
 # dist==version of every wheel the manifest lists (tests/test_extension.py checks them against requirements.txt).
 WHEEL_PINS = $(shell sed -n 's|^ *"\./wheels/\([^-]*\)-\([^-]*\)-.*|\1==\2|p' blender_manifest.toml | sort -u)
 
 wheels/.downloaded: blender_manifest.toml $(VENV)/.installed
-	for platform in $(WHEEL_PLATFORMS); do \
-	  $(PY) -m pip download --quiet --only-binary=:all: --no-deps --python-version 3.11 \
+	for python in $(WHEEL_PYTHONS); do for platform in $(WHEEL_PLATFORMS); do \
+	  $(PY) -m pip download --quiet --only-binary=:all: --no-deps --python-version $$python \
 	    --platform $$platform --dest wheels $(WHEEL_PINS) || exit 1; \
-	done
+	done; done
 	touch $@
 
 extension: $(VENV)/.installed wheels/.downloaded

@@ -1,5 +1,8 @@
 """`make extension` builds zips that Blender's tool validates; the zip for this machine installs and runs in bpy.
 
+Each zip holds the wheels of both Pythons Blender uses (3.11: Blender 4.2 to 5.0, 3.13: 5.2), so
+the same zip is installed by whichever bpy runs this test (see the README for the versions tried).
+
 The build runs once per session into a temporary folder (the wheel download into wheels/ happens
 only on the first run on a machine). Blender's user folders point into a temporary folder (see
 conftest.py), so the install touches nothing of the user's own Blender set-up.
@@ -24,7 +27,10 @@ from animcollage.io import write_obj
 ROOT = Path(__file__).resolve().parents[1]
 MANIFEST = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
 ADDON_FILES = {"__init__.py", "blender_manifest.toml", "animcollage", "operators", "panels", "wheels"}
-BLENDER_NUMPY = "1.26.4"  # the numpy Blender 5.0 ships (bpy 5.0.1 requires numpy<2); never bundled
+PYTHONS = {"cp311": "3.11", "cp313": "3.13"}
+"""The wheels' Python tags: Blender 4.2 to 5.0 run Python 3.11, Blender 5.2 Python 3.13."""
+BLENDER_NUMPY = {"3.11": "1.26.4", "3.13": "2.2.0"}
+"""numpy of Blender (never bundled): 1.26.4 up to 5.0 (bpy 5.0.1 requires numpy<2), at least 2.2 in 5.2 (bpy 5.2.3)."""
 
 
 @pytest.fixture(scope="session")
@@ -64,10 +70,12 @@ def test_one_validated_zip_per_platform_with_only_the_addon(built):
         assert not [n for n in names if "__pycache__" in n or n.endswith((".pyc", ".zip"))]
         platform = manifest["build"]["generated"]["platforms"]
         assert sorted(wheels) == sorted(w.removeprefix("./") for w in manifest["build"]["generated"]["wheels"])
-        # One wheel per distribution: the compiled ones for this platform only, plus the pure ones.
-        dists = [parse_wheel_filename(Path(w).name)[0] for w in wheels]
-        assert len(dists) == len(set(dists)) == 14, (platform, sorted(dists))
-        assert "numpy" not in dists
+        # Per Python, one wheel per distribution: the compiled ones for this platform only, plus the pure ones.
+        for tag in PYTHONS:
+            dists = [parse_wheel_filename(Path(w).name)[0] for w in wheels if w.split("-")[-3] in (tag, "py3")]
+            assert len(dists) == len(set(dists)) == 14, (platform, tag, sorted(dists))
+            assert "numpy" not in dists
+        assert {w.split("-")[-3] for w in wheels} == {*PYTHONS, "py3"}
 
 
 def test_bundled_wheels_are_the_pins_and_cover_their_dependencies(this_zip):
@@ -79,23 +87,27 @@ def test_bundled_wheels_are_the_pins_and_cover_their_dependencies(this_zip):
         dist, version, _, _ = parse_wheel_filename(Path(wheel).name)
         assert pins[dist] == str(version), f"{wheel}: requirements.txt pins {dist}=={pins[dist]}"
     wheels, _ = _bundled_wheels(this_zip)
-    bundled = {}
-    requires = []
-    for name, data in wheels.items():
-        dist, version, _, _ = parse_wheel_filename(Path(name).name)
-        bundled[dist] = str(version)
-        with zipfile.ZipFile(io.BytesIO(data)) as whl:
-            meta = next(n for n in whl.namelist() if n.endswith(".dist-info/METADATA"))
-            text = whl.read(meta).decode()
-        requires += [(dist, Requirement(r)) for r in email.parser.Parser().parsestr(text).get_all("Requires-Dist", [])]
-    available = {**bundled, "numpy": BLENDER_NUMPY}
-    env = {"python_version": "3.11", "python_full_version": "3.11.13", "extra": ""}
-    for dist, req in requires:
-        if req.marker is not None and not req.marker.evaluate(env):
-            continue  # an optional extra or another Python
-        name = canonicalize_name(req.name)
-        assert name in available, f"{dist} needs {req}, which is not bundled"
-        assert req.specifier.contains(available[name], prereleases=True), f"{dist} needs {req}, bundled {available[name]}"
+    for tag, python in PYTHONS.items():
+        bundled = {}
+        requires = []
+        for name, data in wheels.items():
+            if name.split("-")[-3] not in (tag, "py3"):
+                continue  # the other Python's
+            dist, version, _, _ = parse_wheel_filename(Path(name).name)
+            bundled[dist] = str(version)
+            with zipfile.ZipFile(io.BytesIO(data)) as whl:
+                meta = next(n for n in whl.namelist() if n.endswith(".dist-info/METADATA"))
+                text = whl.read(meta).decode()
+            requires += [(dist, Requirement(r)) for r in email.parser.Parser().parsestr(text).get_all("Requires-Dist", [])]
+        available = {**bundled, "numpy": BLENDER_NUMPY[python]}
+        env = {"python_version": python, "python_full_version": f"{python}.0", "extra": ""}
+        for dist, req in requires:
+            if req.marker is not None and not req.marker.evaluate(env):
+                continue  # an optional extra or another Python
+            name = canonicalize_name(req.name)
+            assert name in available, f"{dist} needs {req} on Python {python}, which is not bundled"
+            assert req.specifier.contains(available[name], prereleases=True), \
+                f"{dist} needs {req} on Python {python}, bundled {available[name]}"
 
 
 def test_installs_into_bpy_and_runs(this_zip, tmp_path):
@@ -114,9 +126,14 @@ def test_installs_into_bpy_and_runs(this_zip, tmp_path):
         assert module in prefs.addons, f"not enabled: {sorted(prefs.addons.keys())}"
         assert (tmp_path / "repo" / MANIFEST["id"] / "blender_manifest.toml").is_file()
         # The bundled wheels were unpacked into Blender's extension site-packages, which is on sys.path.
-        site = Path(extensions_home, ".local", "lib", "python3.11", "site-packages")
+        python = f"{sys.version_info.major}.{sys.version_info.minor}"
+        site = Path(extensions_home, ".local", "lib", f"python{python}", "site-packages")
         assert (site / "scipy").is_dir() and (site / "sklearn").is_dir() and (site / "trimesh").is_dir()
         assert str(site) in sys.path
+        # Only this Python's wheels of the two in the zip were installed.
+        (scipy_info,) = site.glob("scipy-*.dist-info")
+        tag = next(t for t, v in PYTHONS.items() if v == python)
+        assert f"Tag: {tag}-{tag}-" in (scipy_info / "WHEEL").read_text()
 
         assert "import_obj_sequence" in dir(bpy.ops.animcollage)
         assert bpy.types.ANIMCOLLAGE_OT_import_obj_sequence.__module__.startswith(module + ".operators")
