@@ -18,6 +18,7 @@ import zipfile
 from pathlib import Path
 
 import bpy
+import numpy as np
 import pytest
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name, parse_wheel_filename
@@ -110,6 +111,53 @@ def test_bundled_wheels_are_the_pins_and_cover_their_dependencies(this_zip):
                 f"{dist} needs {req} on Python {python}, bundled {available[name]}"
 
 
+def _rigged_tube(scene, n_frames):
+    """A closed tube (radius 0.2, 1.6 along z) skinned to a two-bone armature, both made in this Blender.
+
+    The upper bone swings about x by up to 60° over frames 1..n_frames (keyframed pose); the
+    vertices blend from the lower to the upper bone between heights 0.6 and 1.0.
+    """
+    from operators import scene_io
+
+    rings, segments = 17, 16
+    around = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    heights = np.linspace(0, 1.6, rings)
+    ring = np.stack([0.2 * np.cos(around), 0.2 * np.sin(around)], axis=1)
+    vertices = np.concatenate([np.column_stack([np.tile(ring, (rings, 1)), np.repeat(heights, segments)]),
+                               [[0, 0, 0], [0, 0, 1.6]]])
+    r, k = np.meshgrid(np.arange(rings - 1), np.arange(segments), indexing="ij")
+    a, b = r * segments + k, r * segments + (k + 1) % segments
+    sides = np.concatenate([np.stack([a, b, b + segments], -1), np.stack([a, b + segments, a + segments], -1)])
+    bottom, top = len(vertices) - 2, len(vertices) - 1
+    caps = [(bottom, (i + 1) % segments, i) for i in range(segments)]
+    caps += [(top, (rings - 1) * segments + i, (rings - 1) * segments + (i + 1) % segments) for i in range(segments)]
+    tube = scene_io.mesh_object(vertices, np.concatenate([sides.reshape(-1, 3), caps]), scene.collection, "Tube")
+
+    rig = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
+    scene.collection.objects.link(rig)
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.object.mode_set(mode='EDIT')
+    lower = rig.data.edit_bones.new("Lower")
+    lower.head, lower.tail = (0, 0, 0), (0, 0, 0.8)
+    upper = rig.data.edit_bones.new("Upper")
+    upper.head, upper.tail = (0, 0, 0.8), (0, 0, 1.6)
+    upper.parent, upper.use_connect = lower, True
+    bpy.ops.object.mode_set(mode='OBJECT')
+
+    up = np.clip((vertices[:, 2] - 0.6) / 0.4, 0, 1)
+    for name, weights in (("Lower", 1 - up), ("Upper", up)):
+        group = tube.vertex_groups.new(name=name)
+        for i in np.flatnonzero(weights):
+            group.add([int(i)], float(weights[i]), 'REPLACE')
+    tube.modifiers.new("Armature", 'ARMATURE').object = rig
+    bone = rig.pose.bones["Upper"]
+    bone.rotation_mode = 'XYZ'
+    for frame in range(1, n_frames + 1):
+        bone.rotation_euler = (np.radians(60) * (frame - 1) / (n_frames - 1), 0, 0)
+        bone.keyframe_insert("rotation_euler", frame=frame)
+    return tube
+
+
 def test_installs_into_bpy_and_runs(this_zip, tmp_path):
     extensions_home = bpy.utils.user_resource('EXTENSIONS')
     assert extensions_home == os.environ["BLENDER_USER_EXTENSIONS"], "Blender's user folders must be temporary"
@@ -144,14 +192,12 @@ def test_installs_into_bpy_and_runs(this_zip, tmp_path):
             write_obj(frames / f"f{i}.obj", [[0, 0, i], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
         assert bpy.ops.animcollage.import_obj_sequence(directory=str(frames)) == {'FINISHED'}
         assert bpy.context.active_object.name == "frames"
-        # The whole pipeline runs inside the installed extension (its core, its scipy/sklearn/trimesh).
-        from animcollage.creature import make_creature
-        from operators import scene_io
-
+        # The whole pipeline runs inside the installed extension (its core, its scipy/sklearn/trimesh),
+        # on an armature-skinned mesh made here.
         scene = bpy.context.scene
-        creature = scene_io.animation_to_object(make_creature(n_frames=6).animation, scene.collection, "Critter")
         scene.frame_start, scene.frame_end = 1, 6
-        scene.animcollage.source, scene.animcollage.k, scene.animcollage.samples = creature, 8, 300
+        tube = _rigged_tube(scene, 6)
+        scene.animcollage.source, scene.animcollage.k, scene.animcollage.samples = tube, 8, 300
         assert bpy.ops.animcollage.run_all() == {'FINISHED'}
         parts = bpy.data.collections["Collage"].objects
         assert len(parts) >= 8 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
