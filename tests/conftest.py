@@ -2,6 +2,7 @@
 
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -19,8 +20,25 @@ for _kind in ("RESOURCES", "CONFIG", "SCRIPTS", "EXTENSIONS", "DATAFILES"):
 os.environ["ANIMCOLLAGE_CACHE"] = os.path.join(BLENDER_HOME, "animcollage-cache")  # descriptor cache of the run
 
 
+_exit_status = 0
+
+
+def pytest_sessionfinish(session, exitstatus):
+    global _exit_status
+    _exit_status = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
     shutil.rmtree(BLENDER_HOME, ignore_errors=True)
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and bpy.app.version[:2] == (4, 2):
+        # bpy 4.2 (the module, not Blender) segfaults in its C exit handlers (~SpaceType frees a Python
+        # class after Python is gone) once a class with a property callback (poll, update, items) was
+        # registered, as the add-on's settings are: end the process here, with pytest's exit status.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_exit_status)
 
 
 @pytest.fixture(scope="session")
