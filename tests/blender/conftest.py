@@ -9,6 +9,7 @@ identity they have in Blender. The ``addon`` fixture enables it for a test modul
 
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
@@ -40,8 +41,24 @@ def _link_extension():
 _link_extension()
 
 
+_exit_status = 0
+
+
+def pytest_sessionfinish(session, exitstatus):
+    global _exit_status
+    _exit_status = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
 def pytest_unconfigure(config):
     shutil.rmtree(HOME, ignore_errors=True)
+    if bpy.app.version[:2] == (4, 2):
+        # bpy 4.2 (the module, not Blender) segfaults in its C exit handlers (~SpaceType frees a Python
+        # class after Python is gone) once a class with a property callback (poll, update, items) was
+        # registered, as the add-on's settings are: end the process here, with pytest's exit status.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_exit_status)
 
 
 @pytest.fixture(scope="module")
