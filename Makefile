@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test test-core test-blender povray extension clean
+.PHONY: demo test test-pinned test-core test-blender test-releases povray extension clean
 
 $(VENV)/.installed: requirements.txt
 	$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed for bpy 5.0.1, found " + sys.version' 
@@ -17,16 +17,50 @@ $(VENV)/.installed: requirements.txt
 demo: $(VENV)/.installed
 	$(PY) -m animcollage bake demo -k auto -o out/demo.blend --render out/demo.png --frame 12
 
-# `make test`: the whole suite; `make test-core`: the Blender-free core only (tests/core, quick);
-# `make test-blender`: the Blender layer (tests/blender, the extension linked into bpy).
-test: $(VENV)/.installed povray
-	$(PY) -m pytest -q tests
+# `make test`: the whole suite on the pinned Blender (bpy 5.0.1), and on every other supported
+# release (RELEASES) the core, the bad-input cases and the extension's install with Run All, two
+# at a time. `make test-core`: the Blender-free core only (tests/core, quick); `make test-blender`:
+# the Blender layer (tests/blender, the extension linked into bpy). The extension zips are built
+# once (`make extension`) and every Blender installs the same zip.
+test:
+	$(MAKE) --no-print-directory -j2 -Otarget test-pinned test-releases
+
+test-pinned: $(VENV)/.installed povray extension
+	ANIMCOLLAGE_DIST=$(DIST) $(PY) -m pytest -q -p no:cacheprovider tests
 
 test-core: $(VENV)/.installed
 	$(PY) -m pytest -q tests/core
 
 test-blender: $(VENV)/.installed povray
 	$(PY) -m pytest -q tests/blender
+
+# The other supported Blenders, each its bpy release from PyPI in a venv of its own, .venv-bpy-<release>
+# (made once, reused): the pinned requirements with that bpy, and the numpy the Blender ships.
+RELEASES := 4.2 4.5 5.2
+BPY_4.2 := bpy==4.2.23 numpy==1.26.4
+BPY_4.5 := bpy==4.5.17 numpy==1.26.4
+BPY_5.2 := bpy==5.2.3
+PYTHON_4.2 := $(PYTHON)
+PYTHON_4.5 := $(PYTHON)
+PYTHON_5.2 = $(shell pyenv prefix 3.13.0 2>/dev/null || echo /python-3.13-not-found)/bin/python3.13
+RELEASE_TESTS := tests/core tests/blender/test_extension.py tests/blender/test_bake.py::test_bake_errors \
+  tests/blender/test_batch.py::test_unknown_option_is_one_error
+
+.venv-bpy-%/.installed: requirements.txt
+	rm -rf .venv-bpy-$*
+	$(PYTHON_$*) -m venv .venv-bpy-$*
+	.venv-bpy-$*/bin/python -m pip install --quiet --upgrade pip
+	grep -v -i -E '^(bpy|numpy)==' requirements.txt > .venv-bpy-$*/requirements.txt
+	.venv-bpy-$*/bin/python -m pip install --quiet $(BPY_$*) -r .venv-bpy-$*/requirements.txt
+	touch $@
+
+test-releases: $(RELEASES:%=test-bpy-%)
+
+.PRECIOUS: .venv-bpy-%/.installed
+
+test-bpy-%: .venv-bpy-%/.installed extension
+	@echo "Blender $* (bpy from .venv-bpy-$*):"
+	ANIMCOLLAGE_DIST=$(DIST) .venv-bpy-$*/bin/python -m pytest -q -p no:cacheprovider $(RELEASE_TESTS)
 
 # Debian's POV-Ray, which the POV-Ray export tests render with (installed as root when missing).
 povray:

@@ -3,8 +3,9 @@
 Each zip holds the wheels of both Pythons Blender uses (3.11: Blender 4.2 to 5.0, 3.13: 5.2), so
 the same zip is installed by whichever bpy runs this test (see the README for the versions tried).
 
-The build runs once per session into a temporary folder (the wheel download into wheels/ happens
-only on the first run on a machine). Blender's user folders point into a temporary folder (see
+`make test` builds the zips once and passes their folder ($ANIMCOLLAGE_DIST); run alone, the
+test builds them into a temporary folder (the wheel download into wheels/ happens only on the
+first run on a machine). Blender's user folders point into a temporary folder (see
 conftest.py), so the install touches nothing of the user's own Blender set-up.
 """
 
@@ -37,7 +38,10 @@ BLENDER_NUMPY = {"3.11": "1.26.4", "3.13": "2.2.0"}
 
 @pytest.fixture(scope="session")
 def built(tmp_path_factory):
-    """Run `make extension` into a temporary DIST folder; returns that folder."""
+    """The folder of the zips `make extension` built: $ANIMCOLLAGE_DIST (`make test` builds them once for
+    every Blender it tests), or else a temporary folder it builds them into now."""
+    if os.environ.get("ANIMCOLLAGE_DIST"):
+        return Path(os.environ["ANIMCOLLAGE_DIST"]).resolve()
     dist = tmp_path_factory.mktemp("dist")
     run = subprocess.run(["make", "--no-print-directory", "extension", f"DIST={dist}"], cwd=ROOT,
                          capture_output=True, text=True, timeout=900)
