@@ -43,8 +43,9 @@ BPY_5.2 := bpy==5.2.3
 PYTHON_4.2 := $(PYTHON)
 PYTHON_4.5 := $(PYTHON)
 PYTHON_5.2 = $(shell pyenv prefix 3.13.0 2>/dev/null || echo /python-3.13-not-found)/bin/python3.13
+# The core, bad input, the install with Run All, and a baked .blend opened again by the Blender that wrote it.
 RELEASE_TESTS := tests/core tests/blender/test_extension.py tests/blender/test_bake.py::test_bake_errors \
-  tests/blender/test_batch.py::test_unknown_option_is_one_error
+  tests/blender/test_batch.py::test_unknown_option_is_one_error tests/blender/test_bake.py::test_bake_writes_a_playing_collage
 
 .venv-bpy-%/.installed: requirements.txt
 	rm -rf .venv-bpy-$*

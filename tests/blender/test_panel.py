@@ -102,6 +102,20 @@ def _cube(scene, name, collection=None, open_top=False):
     return obj
 
 
+def test_panel_properties_take_defaults_ranges_and_help_from_the_core_settings():
+    props = operators.state.ANIMCOLLAGE_PG_settings.bl_rna.properties
+    options = animcollage.settings.OPTIONS
+    for prop, setting in (("samples", "samples"), ("seed", "seed"), ("frames", "representatives")):
+        option = options[setting]
+        assert props[prop].default == option.default and props[prop].hard_min == option.metadata["low"], prop
+        assert props[prop].description.lower() == option.metadata["help"].lower()
+    assert props["auto_k"].default == (animcollage.settings.DEFAULTS.k == "auto")
+    assert props["k"].hard_min == options["k"].metadata["low"]
+    assert props["precision"].hard_max == options["precision"].metadata["high"]
+    prefs = operators.preferences.ANIMCOLLAGE_AP_preferences.bl_rna.properties
+    assert prefs["precision"].default == options["precision"].default
+
+
 def test_every_panel_draws_before_anything_ran(scene):
     context = SimpleNamespace(scene=scene, active_object=None)
     main = draw(panels.ANIMCOLLAGE_PT_main, context)
