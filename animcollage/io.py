@@ -218,16 +218,23 @@ def write_pc2(path, anim: MeshAnimation):
 
 
 def read_mdd(path, base, fps: float = 24.0) -> MeshAnimation:
-    """Read an ``.mdd`` point cache (big-endian: frames, points, times, positions) with faces from ``base``."""
+    """Read an ``.mdd`` point cache (big-endian: frames, points, times, positions) with faces from ``base``.
+
+    Blender's MDD exporter writes a rest frame (the undeformed mesh) after the times, one block of
+    positions more than the header's frame count; other tools write none. Both are read, and the
+    rest frame, which is not a frame of the animation, is dropped.
+    """
     path = Path(path)
     data = _read_bytes(path)
     if len(data) < 8:
         raise InputError(f"{path}: too short for an MDD header")
     n, v = (int(x) for x in np.frombuffer(data, ">i4", count=2))
     expected = 8 + 4 * n + 12 * n * v
-    if n <= 0 or v <= 0 or len(data) != expected:
-        raise InputError(f"{path}: header says {n} frames × {v} points ({expected} bytes), file has {len(data)} bytes")
-    positions = np.frombuffer(data, ">f4", offset=8 + 4 * n).reshape(n, v, 3).astype(np.float64)
+    rest = 12 * v if n > 0 and v > 0 and len(data) == expected + 12 * v else 0  # Blender's rest frame
+    if n <= 0 or v <= 0 or len(data) != expected + rest:
+        raise InputError(f"{path}: header says {n} frames × {v} points ({expected} bytes, or {expected + 12 * v} "
+                         f"with a rest frame), file has {len(data)} bytes")
+    positions = np.frombuffer(data, ">f4", offset=8 + 4 * n + rest).reshape(n, v, 3).astype(np.float64)
     return _with_base(path, base, positions, fps)
 
 

@@ -112,6 +112,23 @@ def test_mdd_reader(tmp_path):
         read_mdd(tmp_path / "short.mdd", tmp_path / "base.obj")
 
 
+def test_mdd_reader_with_rest_frame(tmp_path):
+    """Blender's exporter writes a rest frame before the frames (one block more than the header says)."""
+    anim = tetra_animation()
+    n, v = anim.n_frames, anim.n_vertices
+    rest = anim.positions[0] + 5.0  # not a frame of the animation
+    data = (np.array([n, v], ">i4").tobytes() + np.arange(n, dtype=">f4").tobytes()
+            + rest.astype(">f4").tobytes() + anim.positions.astype(">f4").tobytes())
+    (tmp_path / "b.mdd").write_bytes(data)
+    write_obj(tmp_path / "base.obj", anim.positions[0], anim.faces)
+    back = read_mdd(tmp_path / "b.mdd", tmp_path / "base.obj")
+    assert back.n_frames == n
+    np.testing.assert_allclose(back.positions, anim.positions, atol=1e-6)
+    (tmp_path / "long.mdd").write_bytes(data + b"\0" * 4)
+    with pytest.raises(InputError, match=r"long.mdd: header says 3 frames[^\n]*$"):
+        read_mdd(tmp_path / "long.mdd", tmp_path / "base.obj")
+
+
 def test_failed_write_leaves_no_file(tmp_path):
     anim = tetra_animation()
 
