@@ -31,3 +31,58 @@ def coverage_precision(vertices, faces, parts, resolution: int = 128):
         union |= voxelize(p, f, grid)
     both = (body & union).sum()
     return float(both / max(body.sum(), 1)), float(both / max(union.sum(), 1))
+
+
+def solid_occupancy(vertices, faces, grid) -> np.ndarray:
+    """Inside-ness of voxel centres for real meshes: open, in many pieces, not quite manifold.
+
+    Ray parity along x, y and z first; where the three disagree (a ray through a hole, a stray
+    piece) the generalised winding number decides (inside where its magnitude is at least 1/2,
+    so inward-oriented pieces count too).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+    faces : (T, 3) int
+    grid : voxel.Grid
+
+    Returns
+    -------
+    (X, Y, Z) bool
+    """
+    from .mvc import winding_numbers
+    from .voxel import _along_rays
+
+    tri = np.asarray(vertices, float)[np.asarray(faces)]
+    votes = np.zeros(grid.shape, np.int8)
+    for axis in range(3):
+        order = [(axis + 1) % 3, (axis + 2) % 3, axis]
+        occ = _along_rays(tri[:, :, order], grid.origin[order], grid.pitch, tuple(grid.shape[i] for i in order), False)
+        votes += np.moveaxis(occ, [0, 1, 2], order)
+    inside = votes >= 2
+    unsure = np.argwhere((votes == 1) | (votes == 2))
+    if len(unsure):
+        w = winding_numbers(vertices, faces, grid.origin + grid.pitch * unsure)
+        inside[tuple(unsure.T)] = np.abs(w) >= 0.5
+    return inside
+
+
+def non_rigidity(positions) -> float:
+    """How far a point set is from moving rigidly: RMS residual of the best rigid fit (Kabsch) from
+    frame 0 to every frame, over the bounding-box diagonal of frame 0.
+
+    Parameters
+    ----------
+    positions : (N, n, 3) float
+
+    Returns
+    -------
+    float
+    """
+    from .fit import kabsch
+
+    x = np.asarray(positions, float)
+    rotation, translation = kabsch(x[0], x)
+    fitted = x[0] @ np.swapaxes(rotation, -1, -2) + translation[:, None, :]
+    rms = np.sqrt(((fitted - x) ** 2).sum(axis=-1).mean())
+    return float(rms / max(np.linalg.norm(np.ptp(x[0], axis=0)), 1e-30))

@@ -1,0 +1,208 @@
+"""Collage quality on every sequence of ../shared/data and the demo creature (issue 12).
+
+    .venv/bin/python bench/quality.py [--frames 8] [--resolution 96] [--only NAME,...] [--no-stiffness]
+
+Runs :func:`animcollage.collage.make_collage` (whole library, default offset) on each sequence,
+and on the horse once more per style, then prints one table, a row per run:
+
+coverage, precision
+    Mean over the sampled frames of the body's volume inside the union of parts, and of the
+    parts' volume inside the body.
+protrude
+    Share of parts with less than 70 % of their own volume inside the body at some sampled frame.
+dominant
+    Largest share of parts using one shape.
+IoU mean, IoU min
+    Volumetric IoU of each part with its cell, over the sampled frames (mean over parts and
+    frames; the worst part-frame).
+shapes
+    Distinct shapes used.
+seconds
+    The pipeline's four stages, summed.
+
+Occupancy is measured on ``--frames`` frames spread over each sequence, on a voxel grid whose
+pitch is the frame-0 bounding-box diagonal / ``--resolution``; the body's inside-ness is ray
+parity, with the generalised winding number where the three axes disagree (open, many-piece
+meshes such as the chicken: :func:`animcollage.metrics.solid_occupancy`). A part's own share
+inside the body is taken at interior points of the part (its own 16-voxel grid), interpolated
+in the body's occupancy, so small parts count too. A value that misses its goal is marked ``!``.
+
+Last, the stiffness line: on the horse, the mean non-rigidity of the parts (RMS residual of the
+best rigid fit of each part's vertices from frame 0 to every frame, over the part's size;
+:func:`animcollage.metrics.non_rigidity`) with cage offsets of 0.5 %, 1.5 % and 5 % of the
+diagonal (same segmentation, cells and fits; only the cages change).
+
+k per sequence: horse 35 (the paper's Table 1), lion 25 (the same body plan, fewer triangles),
+pdance 20 (a human: head, torso, two segments per limb plus hands and feet), cylinder 4 (its
+four bones), chicken and the demo creature 'auto' (the chicken has 41 separate pieces, which
+the segmentation must keep apart anyway).
+"""
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from animcollage.animation import MeshAnimation  # noqa: E402
+from animcollage.cells import build_cells  # noqa: E402
+from animcollage.collage import animate_part, make_collage  # noqa: E402
+from animcollage.creature import make_creature  # noqa: E402
+from animcollage.fit import volume_iou  # noqa: E402
+from animcollage.io import load_animation, read_obj  # noqa: E402
+from animcollage.library import library_shapes, select_shapes  # noqa: E402
+from animcollage.metrics import non_rigidity, solid_occupancy  # noqa: E402
+from animcollage.voxel import Grid, voxelize  # noqa: E402
+
+DATA = ROOT.parent / "shared" / "data"
+GOALS = {"coverage": (">=", 0.85), "precision": (">=", 0.80), "protrude": ("<=", 0.10),
+         "dominant": ("<=", 0.30), "iou_mean": (">=", 0.70)}
+INSIDE = 0.70  # a part protrudes when less than this share of it is inside the body at some frame
+STYLES = ("fruit", "vegetable", "industrial", "fruit,vegetable")
+OFFSETS = (0.005, 0.015, 0.05)  # cage offsets for the stiffness line, fractions of the diagonal
+
+
+def _cylinder():
+    d = DATA / "cylinder"
+    frames = [read_obj(d / "rest.obj")] + [read_obj(d / f"pose-{i}.obj") for i in range(1, 5)]
+    return MeshAnimation(frames[0][1], np.stack([v for v, _ in frames]), name="cylinder")
+
+
+SEQUENCES = {  # name: (loader, k)
+    "horse": (lambda: load_animation(DATA / "horse-gallop"), 35),
+    "lion": (lambda: load_animation(DATA / "lion-poses"), 25),
+    "chicken": (lambda: load_animation(DATA / "chicken-crossing" / "chicken.pc2",
+                                       base=DATA / "chicken-crossing" / "base.obj"), "auto"),
+    "pdance": (lambda: load_animation(DATA / "pdance" / "pdance.mdd", base=DATA / "pdance" / "base.obj"), 20),
+    "cylinder": (_cylinder, 4),
+    "creature": (lambda: make_creature().animation, "auto"),
+}
+
+
+def _interior(vertices, faces, resolution=16, most=256, seed=0):
+    """Up to ``most`` interior points of a closed mesh (voxel centres of its own grid)."""
+    v = np.asarray(vertices, float)
+    grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution)
+    points = grid.origin + grid.pitch * np.argwhere(voxelize(v, faces, grid))
+    if len(points) > most:
+        points = points[np.random.default_rng(seed).choice(len(points), most, replace=False)]
+    return points
+
+
+def measure(anim, collage, cells, n_frames, resolution):
+    """Per-run figures on ``n_frames`` frames spread over the sequence (see the module doc)."""
+    frames = np.unique(np.linspace(0, anim.n_frames - 1, n_frames).round().astype(int))
+    pitch = anim.diagonal(0) / resolution
+    by_patch = {c.patch: c for c in cells}
+    cov, prec = [], []
+    inside = np.ones(len(collage.parts))  # least share inside the body per part
+    ious = np.zeros((len(collage.parts), len(frames)))
+    for j, f in enumerate(frames):
+        body_v = anim.positions[f]
+        pts = np.concatenate([body_v] + [p.positions[f] for p in collage.parts])
+        grid = Grid.around(np.stack([pts.min(0), pts.max(0)]), pitch)
+        body = solid_occupancy(body_v, anim.faces, grid)
+        union = np.zeros_like(body)
+        for i, p in enumerate(collage.parts):
+            union |= voxelize(p.positions[f], p.faces, grid)
+            probe = _interior(p.positions[f], p.faces, seed=i)
+            if len(probe):
+                share = ndimage.map_coordinates(body.astype(float), ((probe - grid.origin) / grid.pitch).T,
+                                                order=1, mode="constant").mean()
+                inside[i] = min(inside[i], share)
+            cell = by_patch[p.cell]
+            ious[i, j] = volume_iou(p.positions[f], p.faces, cell.positions[f], cell.faces, 32)
+        both = np.count_nonzero(body & union)
+        cov.append(both / max(np.count_nonzero(body), 1))
+        prec.append(both / max(np.count_nonzero(union), 1))
+    names = [p.shape for p in collage.parts]
+    _, counts = np.unique(names, return_counts=True)
+    return {"parts": len(names), "coverage": float(np.mean(cov)), "precision": float(np.mean(prec)),
+            "protrude": float(np.mean(inside < INSIDE)), "dominant": counts.max() / len(names),
+            "iou_mean": float(ious.mean()), "iou_min": float(ious.min()), "shapes": len(counts),
+            "seconds": sum(collage.timings.values())}
+
+
+def _mark(key, value):
+    goal = GOALS.get(key)
+    if goal is None:
+        return " "
+    op, limit = goal
+    return " " if (value >= limit if op == ">=" else value <= limit) else "!"
+
+
+def print_table(rows):
+    head = f"{'run':<26}{'k':>5}{'parts':>6}{'coverage':>10}{'precision':>10}{'protrude':>10}{'dominant':>10}" \
+           f"{'IoU mean':>10}{'IoU min':>9}{'shapes':>7}{'seconds':>8}"
+    print(head)
+    print("-" * len(head))
+    for name, k, m in rows:
+        cells = "".join(f"{m[key]:>9.3f}{_mark(key, m[key])}" for key in
+                        ("coverage", "precision", "protrude", "dominant", "iou_mean"))
+        print(f"{name:<26}{str(k):>5}{m['parts']:>6}{cells}{m['iou_min']:>9.3f}{m['shapes']:>7d}{m['seconds']:>8.1f}")
+    print("goals: " + ", ".join(f"{k} {op} {v:g}" for k, (op, v) in GOALS.items()) + "  (! = missed)")
+
+
+def stiffness(anim, collage, cells):
+    """Mean part non-rigidity of the horse's collage re-animated with each offset of :data:`OFFSETS`."""
+    by_patch = {c.patch: c for c in cells}
+    out = []
+    for fraction in OFFSETS:
+        radius = fraction * anim.diagonal(0)
+        values = []
+        for p in collage.parts:
+            placed = p.positions[p.reference_frame]  # the cage is at rest there: the placed shape, exactly
+            part = animate_part(by_patch[p.cell], placed, p.faces, p.reference_frame, radius, shape=p.shape)
+            values.append(non_rigidity(part.positions))
+        out.append(float(np.mean(values)))
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=8, help="frames measured per sequence")
+    ap.add_argument("--resolution", type=int, default=96, help="voxels along the frame-0 diagonal")
+    ap.add_argument("--only", help="comma-separated run names (horse, lion, ..., horse/fruit)")
+    ap.add_argument("--no-stiffness", action="store_true")
+    args = ap.parse_args()
+    warnings.simplefilter("ignore", UserWarning)  # cells closed as shells (the chicken's feathers)
+    only = None if args.only is None else set(args.only.split(","))
+    library = library_shapes()
+    runs = [(name, None) for name in SEQUENCES] + [("horse", s) for s in STYLES]
+    rows, horse = [], None
+    for name, style in runs:
+        label = name if style is None else f"{name}/{style}"
+        if only is not None and label not in only and not (style is None and name == "horse" and not
+                                                          args.no_stiffness and "horse" in only):
+            continue
+        loader, k = SEQUENCES[name]
+        anim = loader()
+        shapes = library if style is None else select_shapes(library, style)
+        start = time.perf_counter()
+        collage = make_collage(anim, k, shapes)
+        wall = time.perf_counter() - start
+        cells = build_cells(anim, collage.face_labels)
+        m = measure(anim, collage, cells, args.frames, args.resolution)
+        rows.append((label, k, m))
+        print(f"  {label}: {m['parts']} parts, pipeline {wall:.1f} s "
+              f"({', '.join(f'{s} {t:.1f}' for s, t in collage.timings.items())})", file=sys.stderr, flush=True)
+        if label == "horse":
+            horse = (anim, collage, cells)
+    print_table(rows)
+    if horse is not None and not args.no_stiffness:
+        values = stiffness(*horse)
+        steps = ", ".join(f"{100 * f:g} % {v:.4f}" for f, v in zip(OFFSETS, values))
+        falls = all(b < a for a, b in zip(values, values[1:]))
+        print(f"stiffness (horse, mean part non-rigidity by cage offset): {steps}; "
+              f"falls at each step: {'yes' if falls else 'no'}, overall {values[0] / values[-1]:.2f}x "
+              f"(goal: falls at each step, >= 2x)")
+
+
+if __name__ == "__main__":
+    main()
