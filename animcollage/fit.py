@@ -211,9 +211,30 @@ def _limit(d, stretch):
     return np.clip(d, g / r, g * r)
 
 
+def _shape_model(vertices, faces, resolution: int = 40) -> dict:
+    """What :func:`fit_shape` needs of a shape, whatever the cell: exact moments, principal axes, occupancy.
+
+    ``grid`` and ``occupancy`` ((X, Y, Z) float, 1 inside) are in the shape's own coordinates.
+    """
+    v = np.asarray(vertices, float)
+    centre, cov, volume = _exact_solid(v, faces)
+    variances, axes = _principal(cov)
+    grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution)
+    return {"centre": centre, "volume": volume, "variances": variances, "axes": axes, "grid": grid,
+            "occupancy": voxelize(v, faces, grid).astype(float)}
+
+
+def _cell_model(vertices, faces, resolution: int = 40) -> dict:
+    """What :func:`fit_shape` needs of a cell at one frame, whatever the shape: its voxel solid and moments."""
+    points, voxel_volume = _solid(vertices, faces, resolution)
+    variances, axes = _principal(np.cov(points.T, bias=True))
+    return {"points": points, "volume": len(points) * voxel_volume, "centre": points.mean(axis=0),
+            "variances": variances, "axes": axes}
+
+
 def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: str = "axes", fill: float = FILL,
               iterations: int = 10, n_samples: int = 600, resolution: int = 40, seed: int = 0,
-              max_stretch: float = MAX_STRETCH) -> np.ndarray:
+              max_stretch: float = MAX_STRETCH, shape_model=None, cell_model=None) -> np.ndarray:
     """Affine placement of a shape into a cell: PCA alignment, ICP, then a volumetric scale search.
 
     1. Centres and principal axes of the two solids are aligned and the shape scaled so its
@@ -249,6 +270,9 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     max_stretch : float
         With ``"axes"``: the largest per-axis scale is at most this times the smallest, so a
         shape stays recognisable (an apple is not squashed into a disc).
+    shape_model, cell_model : dict, optional
+        :func:`_shape_model` of the shape and :func:`_cell_model` of the cell at ``resolution``,
+        when the caller fits several shapes into one cell (or one shape into several cells).
 
     Returns
     -------
@@ -259,14 +283,11 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         raise InputError(f"scaling must be 'axes' or 'uniform', got {scaling!r}")
     rng = np.random.default_rng(seed)
     shape_vertices = np.asarray(shape_vertices, float)
-    c_s, cov_s, vol_s = _exact_solid(shape_vertices, shape_faces)
-    cell_points, voxel_volume = _solid(cell_vertices, cell_faces, resolution)
-    vol_c = len(cell_points) * voxel_volume
-    var_s, axes_s = _principal(cov_s)
-    c_c = cell_points.mean(axis=0)
-    var_c, axes_c = _principal(np.cov(cell_points.T, bias=True))
-    grid_s = Grid.fitting(np.array([shape_vertices.min(0), shape_vertices.max(0)]), resolution)
-    occupancy_s = voxelize(shape_vertices, shape_faces, grid_s).astype(float)
+    sm = shape_model or _shape_model(shape_vertices, shape_faces, resolution)
+    cm = cell_model or _cell_model(cell_vertices, cell_faces, resolution)
+    c_s, vol_s, var_s, axes_s, grid_s, occupancy_s = (sm[k] for k in ("centre", "volume", "variances", "axes",
+                                                                      "grid", "occupancy"))
+    cell_points, vol_c, c_c, var_c, axes_c = (cm[k] for k in ("points", "volume", "centre", "variances", "axes"))
     weight = 1.0 + fill ** 2
 
     # The fit is x = rot @ (d * p) + t for p in the shape's principal frame around c_s.
@@ -372,9 +393,163 @@ class Fit:
     iou: float
 
 
+#: Descriptor candidates per cell that are fitted and ranked by how well they fit (:func:`fit_quality`).
+CANDIDATES = 4
+#: Weight of a candidate's protrusion out of the body (share of its volume) against its IoU with the cell.
+PROTRUSION_WEIGHT = 0.5
+#: Weight of a candidate's stretch (log of largest / smallest axis scale, over log :data:`MAX_STRETCH`).
+STRETCH_WEIGHT = 0.05
+#: Repetition cost: a cell pays this times the share of the other cells already using its shape.
+REPETITION = 0.25
+_QUALITY_RESOLUTION = 16  # voxels along a cell's longest side when candidates are scored
+_QUALITY_MARGIN = 0.25  # the scoring grid reaches this fraction of the cell's size beyond it
+_BODY_RESOLUTION = 96  # voxels along the body's longest side when candidates' protrusion is measured
+
+
+def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: int = _QUALITY_RESOLUTION,
+                   body_cache=None) -> list:
+    """Per frame of ``frames``: (frame, grid, voxel centres (P, 3), cell occupancy (P,), body occupancy (P,) or None).
+
+    The grid covers the cell grown by :data:`_QUALITY_MARGIN` of its size each side, ``resolution``
+    voxels along the cell's longest side; shared by all candidates of a cell (:func:`fit_quality`).
+    """
+    out = []
+    for t in frames:
+        cur = np.asarray(cell_positions[t], float)
+        lo, hi = cur.min(0), cur.max(0)
+        grow = _QUALITY_MARGIN * (hi - lo).max()
+        grid = Grid.fitting(np.array([lo - grow, hi + grow]), int(round(resolution * (1 + 2 * _QUALITY_MARGIN))))
+        in_body = None
+        if body is not None:
+            if t not in body_cache:  # one voxelisation of the whole body per frame, shared by all cells
+                b = np.asarray(body[1][t], float)
+                whole = Grid.fitting(np.array([b.min(0), b.max(0)]), _BODY_RESOLUTION)
+                body_cache[t] = (whole, voxelize(b, body[0], whole).astype(np.float32))
+            whole, occupancy = body_cache[t]
+            at = (grid.centers().reshape(-1, 3) - whole.origin) / whole.pitch
+            in_body = ndimage.map_coordinates(occupancy, at.T, order=1, cval=0.0) > 0.5
+        out.append((t, grid, grid.centers().reshape(-1, 3), voxelize(cur, cell_faces, grid).ravel(), in_body))
+    return out
+
+
+def fit_quality(shape_model, matrix, cell_faces, cell_positions, reference_frame, frames, body=None,
+                resolution: int = _QUALITY_RESOLUTION, grids=None):
+    """How well a placed shape fits its cell over some frames, carried by the cell's best rigid motion.
+
+    At every frame of ``frames`` the shape, placed by ``matrix`` at ``reference_frame``, is moved by
+    the rigid motion (Kabsch) that takes the cell there; on a voxel grid around the cell (its size
+    grown by a quarter each side, ``resolution`` voxels along its longest side) it is compared with
+    the cell and, if given, the body.
+
+    Parameters
+    ----------
+    shape_model : dict
+        :func:`_shape_model` of the shape.
+    matrix : (4, 4) float
+        The placement (:func:`fit_shape`).
+    cell_faces : (m, 3) int
+    cell_positions : (N, n, 3) float
+    reference_frame : int
+    frames : sequence of int
+    body : ((T, 3) int, (N, V, 3) float), optional
+        The whole animated surface; without it protrusion is 0.
+    resolution : int
+    grids : list, optional
+        :func:`_quality_grids` of the cell for ``frames`` (shared by the candidates of a cell).
+
+    Returns
+    -------
+    iou, protrusion, stretch : float
+        Mean over ``frames`` of the volumetric IoU of shape and cell and of the share of the shape
+        outside the body; largest over smallest axis scale of ``matrix``.
+    """
+    if grids is None:
+        grids = _quality_grids(cell_faces, cell_positions, frames, body, resolution)
+    linear = matrix[:3, :3]
+    inverse = np.linalg.inv(linear)
+    grid_s, occupancy_s = shape_model["grid"], shape_model["occupancy"]
+    expected = shape_model["volume"] * abs(np.linalg.det(linear))
+    ref = np.asarray(cell_positions[reference_frame], float)
+    ious, outside = [], []
+    for t, grid, centres, cell, in_body in grids:
+        rot, shift = kabsch(ref, np.asarray(cell_positions[t], float))
+        local = ((centres - shift) @ rot - matrix[:3, 3]) @ inverse.T  # back to the shape's own coordinates
+        inside = ndimage.map_coordinates(occupancy_s, ((local - grid_s.origin) / grid_s.pitch).T, order=1, cval=0.0)
+        voxel = grid.voxel_volume
+        held = inside.sum() * voxel
+        both = inside[cell].sum() * voxel
+        missing = max(expected - held, 0.0)  # beyond the grid: outside the cell, and counted as outside the body
+        ious.append(both / max(held + missing + cell.sum() * voxel - both, 1e-30))
+        if in_body is not None:
+            outside.append((inside[~in_body].sum() * voxel + missing) / max(held + missing, 1e-30))
+    scales = np.linalg.svd(linear, compute_uv=False)
+    return float(np.mean(ious)), float(np.mean(outside)) if outside else 0.0, float(scales.max() / scales.min())
+
+
+def _quality_score(iou, protrusion, stretch):
+    """One number per candidate, larger is better (see :data:`PROTRUSION_WEIGHT`, :data:`STRETCH_WEIGHT`)."""
+    return iou - PROTRUSION_WEIGHT * protrusion - STRETCH_WEIGHT * np.log(stretch) / np.log(MAX_STRETCH)
+
+
+def assign_with_variety(scores, shape_of, locked=(), repetition: float = REPETITION, passes: int = 20):
+    """Choose one candidate per cell: best fit, less a cost for shapes that many other cells use.
+
+    Minimises ``sum over cells (best score - chosen score) + repetition * sum over cells of the share
+    of the other cells using the same shape`` by coordinate descent (cells in order, until no cell
+    changes), starting from every cell's best. A shape that fits nearly as well as the one most
+    cells use thus takes some of its cells; a much worse one never does.
+
+    Parameters
+    ----------
+    scores : list of (c_i,) float
+        Per cell, the scores of its candidates (larger is better).
+    shape_of : list of (c_i,) int
+        Per cell, the shape of each candidate.
+    locked : set of int
+        Cells (indices into ``scores``) whose choice is fixed to their candidate 0.
+    repetition : float
+    passes : int
+        Most sweeps over the cells.
+
+    Returns
+    -------
+    (cells,) int
+        The chosen candidate of each cell.
+    """
+    n = len(scores)
+    choice = np.array([0 if i in locked else int(np.argmax(s)) for i, s in enumerate(scores)])
+    if n < 2 or repetition <= 0:
+        return choice
+    counts = {}
+    for i in range(n):
+        counts[shape_of[i][choice[i]]] = counts.get(shape_of[i][choice[i]], 0) + 1
+    for _ in range(passes):
+        changed = False
+        for i in range(n):
+            if i in locked or len(scores[i]) < 2:
+                continue
+            counts[shape_of[i][choice[i]]] -= 1
+            cost = [max(scores[i]) - s + repetition * counts.get(shape, 0) / (n - 1)
+                    for s, shape in zip(scores[i], shape_of[i])]
+            best = int(np.argmin(cost))
+            changed |= best != choice[i]
+            choice[i] = best
+            counts[shape_of[i][best]] = counts.get(shape_of[i][best], 0) + 1
+        if not changed:
+            break
+    return choice
+
+
 def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_dir=None, scaling: str = "axes",
-              fill: float = FILL, max_stretch: float = MAX_STRETCH, iou_resolution: int = 32) -> list:
+              fill: float = FILL, max_stretch: float = MAX_STRETCH, iou_resolution: int = 32, body=None,
+              candidates: int = CANDIDATES, repetition: float = REPETITION) -> list:
     """Match and fit a shape into every cell.
+
+    The ``candidates`` best shapes of the descriptor ranking (:func:`match_cell`) are each fitted
+    (:func:`fit_shape`) and scored by how well they actually fit over the cell's representative
+    frames (:func:`fit_quality`: IoU with the cell, protrusion out of ``body``, stretch); the
+    choice over all cells then weighs those scores against repetition
+    (:func:`assign_with_variety`). Cells with a hand-picked shape keep it.
 
     Parameters
     ----------
@@ -394,6 +569,12 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
         See :func:`fit_shape`.
     iou_resolution : int
         Voxels along the longest side for :attr:`Fit.iou`.
+    body : ((T, 3) int, (N, V, 3) float), optional
+        The animated surface the cells come from: candidates that stick out of it score lower.
+    candidates : int
+        Descriptor candidates fitted per cell (1: the descriptor's choice, as in the paper).
+    repetition : float
+        Cost of reusing a shape (:func:`assign_with_variety`); 0 for none.
 
     Returns
     -------
@@ -410,19 +591,51 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
             raise InputError(f"assignment for cell {patch}: there is no such cell (cells: {sorted(patches)})")
         if name not in names:
             raise InputError(f"assignment for cell {patch}: no shape named {name!r} (shapes: {', '.join(names)})")
-    fits = []
+    models = {}
+
+    def model(index):
+        if index not in models:
+            models[index] = _shape_model(shapes[index].vertices, shapes[index].faces)
+        return models[index]
+
+    options, scores, shape_of, locked, body_cache = [], [], [], set(), {}
     with threadpool_limits(1, user_api="blas"):  # the matrices are tiny: BLAS threads only cost time
         descriptors = np.stack([cached_descriptor(s.vertices, s.faces, cache_dir) for s in shapes])
-        for cell in cells:
+        for ci, cell in enumerate(cells):
             chosen = names.index(assignments[cell.patch]) if cell.patch in assignments else None
             pool = descriptors if chosen is None else descriptors[chosen:chosen + 1]
             try:
-                best, d_glob, t_m = match_cell(cell.faces, cell.positions, pool, r=r, seed=seed)[0]
-                shape = shapes[best if chosen is None else chosen]
-                matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
-                                   fill=fill, seed=seed, max_stretch=max_stretch)
+                ranking = match_cell(cell.faces, cell.positions, pool, r=r, seed=seed)
+                if chosen is not None:
+                    ranking = [(chosen, ranking[0][1], ranking[0][2])]
+                    locked.add(ci)
+                ranking = ranking[:max(int(candidates), 1)]
+                frames = representative_frames(cell.positions, r, seed) if len(ranking) > 1 else ()
+                grids = _quality_grids(cell.faces, cell.positions, frames, body, body_cache=body_cache)
+                cell_models, cell_options, cell_scores = {}, [], []
+                for best, d_glob, t_m in ranking:
+                    if t_m not in cell_models:
+                        cell_models[t_m] = _cell_model(cell.positions[t_m], cell.faces)
+                    shape = shapes[best]
+                    matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
+                                       fill=fill, seed=seed, max_stretch=max_stretch, shape_model=model(best),
+                                       cell_model=cell_models[t_m])
+                    cell_options.append((best, d_glob, t_m, matrix))
+                    if len(ranking) > 1:
+                        cell_scores.append(_quality_score(*fit_quality(model(best), matrix, cell.faces, cell.positions,
+                                                                       t_m, frames, body, grids=grids)))
+                    else:
+                        cell_scores.append(0.0)
             except InputError as e:
                 raise InputError(f"cell {cell.patch}: {e}") from None
+            options.append(cell_options)
+            scores.append(np.array(cell_scores))
+            shape_of.append([o[0] for o in cell_options])
+        picks = assign_with_variety(scores, shape_of, locked, repetition)
+        fits = []
+        for cell, cell_options, pick in zip(cells, options, picks):
+            best, d_glob, t_m, matrix = cell_options[pick]
+            shape = shapes[best]
             placed = shape.vertices @ matrix[:3, :3].T + matrix[:3, 3]
             iou = volume_iou(placed, shape.faces, cell.positions[t_m], cell.faces, iou_resolution)
             fits.append(Fit(cell.patch, shape.name, t_m, matrix, d_glob, iou))

@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation
 from animcollage.cells import Cell
 from animcollage.descriptor import shape_descriptor
 from animcollage.errors import InputError
-from animcollage.fit import MAX_STRETCH, fit_cells, fit_shape, match_cell, representative_frames, volume_iou
+from animcollage.fit import (MAX_STRETCH, assign_with_variety, fit_cells, fit_shape, match_cell, representative_frames,
+                             volume_iou)
 from animcollage.library import builtin_shapes, select_shapes
 
 
@@ -151,3 +152,57 @@ def test_a_cell_without_volume_is_reported_by_number(two_cells, tmp_path):
     flat = Cell(5, np.array([[0, 1, 2], [0, 2, 3]], np.int32), np.stack([square, square + 1]), np.arange(4, dtype=np.int32))
     with pytest.raises(InputError, match="cell 5: .*encloses"):
         fit_cells([cells[0], flat], shapes, cache_dir=tmp_path)
+
+
+def _rigid_cell(patch, mesh_vertices, faces, n_frames=4, seed=0):
+    """A cell that is ``mesh_vertices`` moved rigidly at random over the frames."""
+    rng = np.random.default_rng(seed)
+    frames = [mesh_vertices @ Rotation.random(random_state=rng).as_matrix().T * 1.7 + rng.normal(size=3)
+              for _ in range(n_frames)]
+    return Cell(patch, np.asarray(faces, np.int32), np.stack(frames).astype(np.float32),
+                np.arange(len(mesh_vertices), dtype=np.int32))
+
+
+def test_a_cell_that_is_a_library_shape_gets_it_back(tmp_path):
+    library = {s.name: s for s in builtin_shapes()}
+    shapes = [library[n] for n in ("apple", "banana", "bolt", "can", "gear", "carrot")]
+    cells = [_rigid_cell(i, library[n].vertices, library[n].faces, seed=i) for i, n in enumerate(("banana", "gear"))]
+    fits = fit_cells(cells, shapes, r=3, cache_dir=tmp_path, fill=1.0)  # fill 1: the scale search aims at the overlap
+    assert [f.shape for f in fits] == ["banana", "gear"]
+    assert all(f.iou > 0.9 for f in fits), [f.iou for f in fits]  # voxels (32 across) blur a thin banana a little
+    assert [f.shape for f in fit_cells(cells, shapes, r=3, cache_dir=tmp_path)] == ["banana", "gear"]
+
+
+def test_variety_when_several_shapes_fit_equally(tmp_path):
+    import dataclasses
+
+    apple = next(s for s in builtin_shapes() if s.name == "apple")
+    twins = [dataclasses.replace(apple, name=f"apple{i}") for i in range(3)]  # the same shape three times
+    cells = [_rigid_cell(i, apple.vertices, apple.faces, n_frames=3, seed=i) for i in range(6)]
+    names = [f.shape for f in fit_cells(cells, twins, r=2, cache_dir=tmp_path, candidates=3)]
+    assert max(names.count(n) for n in set(names)) <= 2, names
+    alone = [f.shape for f in fit_cells(cells, twins, r=2, cache_dir=tmp_path, candidates=3, repetition=0)]
+    assert len(set(alone)) == 1  # without the repetition cost every cell takes the same (first) twin
+
+
+def test_variety_never_trades_a_good_fit_for_a_bad_one():
+    scores = [np.array([0.8, 0.3])] * 5
+    shape_of = [[0, 1]] * 5
+    assert list(assign_with_variety(scores, shape_of)) == [0] * 5
+    even = [np.array([0.8, 0.79])] * 6
+    picks = assign_with_variety(even, [[0, 1]] * 6)
+    assert sorted(np.bincount(picks, minlength=2)) == [3, 3]
+
+
+def test_locked_cells_are_never_changed(tmp_path):
+    import dataclasses
+
+    apple = next(s for s in builtin_shapes() if s.name == "apple")
+    twins = [dataclasses.replace(apple, name=f"apple{i}") for i in range(2)]
+    cells = [_rigid_cell(i, apple.vertices, apple.faces, n_frames=3, seed=i) for i in range(5)]
+    locks = {0: "apple1", 1: "apple1", 2: "apple1", 3: "apple1"}  # apple1 overused by hand
+    fits = fit_cells(cells, twins, r=2, cache_dir=tmp_path, assignments=locks, candidates=2)
+    assert [f.shape for f in fits][:4] == ["apple1"] * 4
+    assert fits[4].shape == "apple0"  # the free cell moves away from the overused shape, the locks stay
+    picks = assign_with_variety([np.array([0.1, 0.9])] * 3, [[0, 1]] * 3, locked={0, 1})
+    assert list(picks[:2]) == [0, 0]
