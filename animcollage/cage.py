@@ -5,8 +5,10 @@ through, so thin parts survive; disconnected pieces are joined by straight bridg
 distance to it is taken by a Euclidean distance transform, and the level set at ``radius``
 is meshed by marching cubes on a coarser grid whose pitch sets the cage's size. The
 largest piece is kept, Taubin-smoothed, put back on the level set, and checked to hold the
-cell (its voxels with a margin, its vertices exactly); if it does not, the level is raised
-by 1, 3, 7, ... fine voxels and the cage remade. The result is one closed, outward-oriented
+cell (its voxels with a margin, its vertices exactly); where it does not, only the cage
+vertices around the offending spots are lifted (by 1, 2, 4, ... fine voxels), so the rest of
+the cage stays at ``radius`` and a larger radius gives a cage further out (a stiffer part);
+only if that fails is the level raised by 1, 3, 7, ... fine voxels and the cage remade. The result is one closed, outward-oriented
 2-manifold, small enough for Blender's MeshDeform to bind quickly.
 """
 
@@ -14,6 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import ndimage
 from scipy.sparse.csgraph import minimum_spanning_tree
+from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
 from .mesh import face_components, vertex_adjacency
@@ -21,6 +24,7 @@ from .mvc import winding_numbers
 from .voxel import Grid, voxelize
 
 _TRIES = 8  # cage remakes allowed (coarser pitch or higher level) before giving up
+_PUSHES = 4  # local lifts of a cage that cuts into its cell, before it is remade further out
 
 
 def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertices: int = 500,
@@ -102,10 +106,19 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
             coarse *= np.sqrt(len(cv) / (0.8 * max_vertices))
         else:
             raise RuntimeError(f"offset cage stays above {max_vertices} vertices (pitch {coarse})")
-        cv = _project(_taubin(cv, cf, smoothing), distance, grid, level, coarse)
-        # the cell's voxels with a margin, and its vertices exactly (sharp corners fall between voxel centres)
-        if voxelize(cv, cf, grid)[distance <= 0.5 * radius].all() and winding_numbers(cv, cf, cell).min() > 0.5:
-            return cv, cf
+        smooth = _taubin(cv, cf, smoothing)
+        lift = np.zeros(len(smooth))  # extra level per vertex, where the coarse cage cuts into the cell
+        for push in range(_PUSHES):
+            cv = _project(smooth, distance, grid, level + lift, coarse)
+            # the cell's voxels with a margin, and its vertices exactly (sharp corners fall between voxel centres)
+            outside = (distance <= 0.5 * radius) & ~voxelize(cv, cf, grid)
+            loose = winding_numbers(cv, cf, cell) <= 0.5
+            if not outside.any() and not loose.any():
+                return cv, cf
+            bad = np.concatenate([grid.origin + grid.pitch * np.argwhere(outside), cell[loose]])
+            # lift only the cage around the offending spots, by 1, 2, 4, ... fine voxels: the rest stays at the radius
+            hit = np.unique(np.concatenate(cKDTree(cv).query_ball_point(bad, 1.5 * coarse)).astype(np.int64))
+            lift[hit] += h * 2 ** push
     raise RuntimeError(f"no offset cage holding the cell after {_TRIES} tries (radius {radius}, pitch {coarse})")
 
 
