@@ -11,6 +11,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .cage import offset_cage
 from .cells import build_cells
@@ -19,6 +20,7 @@ from .fit import fit_cells
 from .io import atomic_output
 from .mvc import deform, mean_value_coordinates
 from .segment import segment
+from .voxel import Grid, voxelize
 
 
 @dataclass
@@ -41,6 +43,8 @@ class Part:
         Triangles of the offset cage.
     cage_positions : (N, k, 3) float32
         The offset cage at every frame (it follows the cell by mean value coordinates).
+    iou : (N,) float32 or None
+        Volumetric IoU of the shape and its cell at every frame (:func:`part_iou`); None when unknown.
     """
 
     cell: int
@@ -50,6 +54,7 @@ class Part:
     positions: np.ndarray
     cage_faces: np.ndarray
     cage_positions: np.ndarray
+    iou: np.ndarray = None
 
 
 @dataclass
@@ -99,13 +104,80 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     Part
     """
     rest = cell.positions[reference_frame].astype(float)
+    shape_vertices = np.asarray(shape_vertices, float)
     # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
     cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=CAGE_RESOLUTION,
                                             max_vertices=CAGE_VERTICES, holds=(shape_vertices, faces))
     cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
-    shape_positions = deform(mean_value_coordinates(cage_vertices, cage_faces, shape_vertices), cage_positions)
+    probes = _interior_points(shape_vertices, faces)  # ride with the shape: they measure its overlap with the cell
+    moved = deform(mean_value_coordinates(cage_vertices, cage_faces, np.concatenate([shape_vertices, probes])),
+                   cage_positions)
+    shape_positions, probe_positions = moved[:, :len(shape_vertices)], moved[:, len(shape_vertices):]
+    iou = part_iou(faces, shape_positions, probe_positions, cell.faces, cell.positions)
     return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
-                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32))
+                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), iou.astype(np.float32))
+
+
+IOU_PROBES = 256
+_SAMPLE_WEIGHTS = np.array([[1, 1, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4]]) / np.array([[3.0], [6.0], [6.0], [6.0]])
+"""Interior points of a shape that follow it through the frames to measure its IoU with the cell."""
+
+
+def _interior_points(vertices, faces, resolution: int = 16, most: int = IOU_PROBES):
+    """Up to ``most`` voxel centres inside a closed mesh (its own grid, ``resolution`` voxels along the longest side)."""
+    grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), resolution)
+    points = grid.origin + grid.pitch * np.argwhere(voxelize(vertices, faces, grid))
+    if len(points) > most:  # evenly through the list, deterministic
+        points = points[np.linspace(0, len(points) - 1, most).round().astype(int)]
+    return points
+
+
+def _volumes(faces, positions):
+    """(N,) enclosed volume of a closed mesh at every frame (divergence theorem)."""
+    tri = np.asarray(positions, float)[:, np.asarray(faces)]
+    tri = tri - tri.reshape(len(tri), -1, 3).mean(axis=1)[:, None, None]
+    return np.abs(np.einsum("nfk,nfk->n", tri[:, :, 0], np.cross(tri[:, :, 1], tri[:, :, 2])) / 6)
+
+
+def part_iou(shape_faces, shape_positions, probe_positions, cell_faces, cell_positions):
+    """Volumetric IoU of a moving shape and its moving cell at every frame, cheaply.
+
+    ``probe_positions`` are points inside the shape carried by the shape's own deformation, so
+    they stay inside it; the share of them inside the cell at a frame (nearest cell vertex and
+    its normal) times the shape's volume there is the intersection; volumes come from the
+    divergence theorem.
+
+    Parameters
+    ----------
+    shape_faces : (q, 3) int
+    shape_positions : (N, p, 3) float
+    probe_positions : (N, s, 3) float
+    cell_faces : (m, 3) int
+    cell_positions : (N, n, 3) float
+
+    Returns
+    -------
+    (N,) float
+    """
+    n_frames = len(cell_positions)
+    if probe_positions.shape[1] == 0:
+        return np.zeros(n_frames)
+    cells = np.asarray(cell_positions, float)
+    tri = cells[:, np.asarray(cell_faces)]  # (N, m, 3 corners, 3)
+    normal = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])  # (N, m, 3)
+    # surface samples of every triangle (its centre and three points towards its corners) with its normal:
+    # the nearest one tells on which side of the surface a probe lies
+    samples = np.einsum("sk,nmkd->nmsd", _SAMPLE_WEIGHTS, tri).reshape(n_frames, -1, 3)
+    sample_normal = np.repeat(normal, len(_SAMPLE_WEIGHTS), axis=1)
+    shape_volume = _volumes(shape_faces, shape_positions)
+    cell_volume = _volumes(cell_faces, cells)
+    out = np.zeros(n_frames)
+    for t in range(n_frames):
+        _, near = cKDTree(samples[t]).query(probe_positions[t])
+        inside = np.einsum("ij,ij->i", probe_positions[t] - samples[t, near], sample_normal[t, near]) <= 0
+        both = inside.mean() * shape_volume[t]
+        out[t] = both / max(shape_volume[t] + cell_volume[t] - both, 1e-30)
+    return out
 
 
 def animate_parts(cells, fits, shapes, radius: float) -> list:
@@ -184,7 +256,7 @@ def make_collage(anim, k, shapes, offset=None, n_samples: int = 1500, seed: int 
 
     t0 = time.perf_counter()
     report("fit", 0.5)
-    fits = fit_cells(cells, shapes, r=r, seed=seed, assignments=assignments)
+    fits = fit_cells(cells, shapes, r=r, seed=seed, assignments=assignments, body=(anim.faces, anim.positions))
     timings["fit"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -198,7 +270,8 @@ def make_collage(anim, k, shapes, offset=None, n_samples: int = 1500, seed: int 
 def save_collage(path, collage: Collage):
     """Write ``COLLAGE.npz`` atomically: ``count``; per part i ``part_{i}_faces``, ``part_{i}_positions``
     (N,n,3) float32, ``part_{i}_shape`` (str), ``part_{i}_reference_frame`` (int), plus the cage
-    (``part_{i}_cage_faces``, ``part_{i}_cage_positions``), ``part_{i}_cell`` and ``face_labels``."""
+    (``part_{i}_cage_faces``, ``part_{i}_cage_positions``), ``part_{i}_cell``, ``part_{i}_iou`` (N,) float32
+    (the part's IoU with its cell at every frame, when known) and ``face_labels``."""
     arrays = {"count": len(collage.parts), "face_labels": collage.face_labels.astype(np.int32)}
     for i, p in enumerate(collage.parts):
         arrays.update({
@@ -206,6 +279,8 @@ def save_collage(path, collage: Collage):
             f"part_{i}_reference_frame": p.reference_frame, f"part_{i}_cell": p.cell,
             f"part_{i}_cage_faces": p.cage_faces, f"part_{i}_cage_positions": p.cage_positions,
         })
+        if p.iou is not None:
+            arrays[f"part_{i}_iou"] = np.asarray(p.iou, np.float32)
     with atomic_output(path) as tmp:
         np.savez_compressed(tmp, **arrays)
 
@@ -216,7 +291,8 @@ def load_collage(path) -> Collage:
         with np.load(path, allow_pickle=False) as d:
             parts = [Part(int(d[f"part_{i}_cell"]), str(d[f"part_{i}_shape"]), int(d[f"part_{i}_reference_frame"]),
                           d[f"part_{i}_faces"], d[f"part_{i}_positions"], d[f"part_{i}_cage_faces"],
-                          d[f"part_{i}_cage_positions"]) for i in range(int(d["count"]))]
+                          d[f"part_{i}_cage_positions"], d[f"part_{i}_iou"] if f"part_{i}_iou" in d else None)
+                     for i in range(int(d["count"]))]
             return Collage(parts, d["face_labels"])
     except (OSError, KeyError, ValueError) as e:
         raise InputError(f"{path}: not a collage file ({e})") from None

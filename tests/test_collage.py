@@ -122,3 +122,45 @@ def test_imperfect_real_world_mesh_still_gives_a_finite_collage():
     assert len(collage.parts) >= 8
     for part in collage.parts:
         assert np.isfinite(part.positions).all() and np.isfinite(part.cage_positions).all()
+
+
+def _bending_bar(n_frames=5, angle=1.0, ripple=0.0):
+    """A bar along x (length 2) bending about z more and more over the frames, as a cell; its skin
+    ripples by ``ripple`` (a wave running along it), the small non-rigid motion a stiff part ignores."""
+    bar = trimesh.creation.box(extents=[2.0, 0.3, 0.3]).subdivide_to_size(0.1)
+    frames = []
+    for t in range(n_frames):
+        bend = angle * t / (n_frames - 1)
+        x, y, z = bar.vertices.T
+        a = bend * (x + 1) / 2  # 0 at the left end, ``bend`` at the right
+        r = 2 / max(bend, 1e-9)
+        y = y + ripple * np.sin(6 * np.pi * x + 2.0 * t) * np.sign(y)
+        frames.append(np.stack([(r - y) * np.sin(a) - 1, r - (r - y) * np.cos(a), z], axis=1) if bend > 0
+                      else np.stack([x, y, z], axis=1))
+    cell = Cell(0, bar.faces.astype(np.int32), np.stack(frames).astype(np.float32),
+                np.arange(len(bar.vertices), dtype=np.int32))
+    shape = trimesh.creation.box(extents=[1.6, 0.2, 0.2]).subdivide_to_size(0.1)
+    return cell, shape
+
+
+def test_a_larger_cage_offset_makes_a_stiffer_part():
+    from animcollage.metrics import non_rigidity
+
+    cell, shape = _bending_bar(ripple=0.03)
+    diagonal = np.linalg.norm(np.ptp(cell.positions[0], axis=0))
+    values = [non_rigidity(animate_part(cell, shape.vertices, shape.faces, 0, fraction * diagonal).positions)
+              for fraction in (0.005, 0.015, 0.05, 0.15)]
+    assert all(b < a for a, b in zip(values, values[1:])), values  # larger offset, stiffer part
+
+
+def test_part_iou_follows_the_part_over_every_frame(tmp_path):
+    cell, shape = _bending_bar()
+    part = animate_part(cell, shape.vertices, shape.faces, 0, 0.05)
+    assert part.iou.shape == (len(cell.positions),)
+    truth = (1.6 * 0.2 * 0.2) / (2.0 * 0.3 * 0.3)  # the shape lies inside the bar
+    assert abs(part.iou[0] - truth) < 0.05
+    assert np.all((part.iou > 0.2) & (part.iou <= 1.0))
+    from animcollage.collage import Collage
+
+    save_collage(tmp_path / "c.npz", Collage([part], np.zeros(3, np.int32)))
+    np.testing.assert_allclose(load_collage(tmp_path / "c.npz").parts[0].iou, part.iou, rtol=1e-6)
