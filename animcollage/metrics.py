@@ -54,6 +54,9 @@ def solid_occupancy(vertices, faces, grid) -> np.ndarray:
     from .voxel import _along_rays
 
     tri = np.asarray(vertices, float)[np.asarray(faces)]
+    # a triangle can cross a ray of the grid only if its box meets the grid's box along two axes
+    lo, hi = grid.origin - grid.pitch, grid.origin + grid.pitch * np.array(grid.shape)
+    tri = tri[((tri.max(axis=1) >= lo) & (tri.min(axis=1) <= hi)).sum(axis=1) >= 2]
     votes = np.zeros(grid.shape, np.int8)
     for axis in range(3):
         order = [(axis + 1) % 3, (axis + 2) % 3, axis]

@@ -24,8 +24,8 @@ Occupancy is measured on ``--frames`` frames spread over each sequence, on a vox
 pitch is the frame-0 bounding-box diagonal / ``--resolution``; the body's inside-ness is ray
 parity, with the generalised winding number where the three axes disagree (open, many-piece
 meshes such as the chicken: :func:`animcollage.metrics.solid_occupancy`). A part's own share
-inside the body is taken at interior points of the part (its own 16-voxel grid), interpolated
-in the body's occupancy, so small parts count too. A value that misses its goal is marked ``!``.
+inside the body is taken on a grid of the part's own size (16 voxels across), so thin and small
+parts are measured as finely as large ones. A value that misses its goal is marked ``!``.
 
 Last, the stiffness line: on the horse, the mean non-rigidity of the parts (RMS residual of the
 best rigid fit of each part's vertices from frame 0 to every frame, over the part's size;
@@ -45,7 +45,6 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -85,14 +84,14 @@ SEQUENCES = {  # name: (loader, k)
 }
 
 
-def _interior(vertices, faces, resolution=16, most=256, seed=0):
-    """Up to ``most`` interior points of a closed mesh (voxel centres of its own grid)."""
-    v = np.asarray(vertices, float)
+def _inside_share(body_v, body_f, part_v, part_f, resolution=16):
+    """Share of a part's volume inside the body, on a grid of the part's own size (``resolution`` voxels across)."""
+    v = np.asarray(part_v, float)
     grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution)
-    points = grid.origin + grid.pitch * np.argwhere(voxelize(v, faces, grid))
-    if len(points) > most:
-        points = points[np.random.default_rng(seed).choice(len(points), most, replace=False)]
-    return points
+    part = voxelize(v, part_f, grid)
+    if not part.any():
+        return 1.0
+    return np.count_nonzero(part & solid_occupancy(body_v, body_f, grid)) / np.count_nonzero(part)
 
 
 def measure(anim, collage, cells, n_frames, resolution):
@@ -111,11 +110,7 @@ def measure(anim, collage, cells, n_frames, resolution):
         union = np.zeros_like(body)
         for i, p in enumerate(collage.parts):
             union |= voxelize(p.positions[f], p.faces, grid)
-            probe = _interior(p.positions[f], p.faces, seed=i)
-            if len(probe):
-                share = ndimage.map_coordinates(body.astype(float), ((probe - grid.origin) / grid.pitch).T,
-                                                order=1, mode="constant").mean()
-                inside[i] = min(inside[i], share)
+            inside[i] = min(inside[i], _inside_share(body_v, anim.faces, p.positions[f], p.faces))
             cell = by_patch[p.cell]
             ious[i, j] = volume_iou(p.positions[f], p.faces, cell.positions[f], cell.faces, 32)
         both = np.count_nonzero(body & union)
