@@ -113,7 +113,10 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     moved = deform(mean_value_coordinates(cage_vertices, cage_faces, np.concatenate([shape_vertices, probes])),
                    cage_positions)
     shape_positions, probe_positions = moved[:, :len(shape_vertices)], moved[:, len(shape_vertices):]
-    iou = part_iou(faces, shape_positions, probe_positions, cell.faces, cell.positions)
+    # the shape's volume follows its cage's (exact at the reference frame, where the cage is at rest)
+    shape_volume = _volumes(faces, shape_vertices[None])[0] * (_volumes(cage_faces, cage_positions)
+                                                               / _volumes(cage_faces, cage_vertices[None])[0])
+    iou = part_iou(shape_volume, probe_positions, cell.faces, cell.positions, reference_frame)
     return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
                 np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), iou.astype(np.float32))
 
@@ -139,21 +142,25 @@ def _volumes(faces, positions):
     return np.abs(np.einsum("nfk,nfk->n", tri[:, :, 0], np.cross(tri[:, :, 1], tri[:, :, 2])) / 6)
 
 
-def part_iou(shape_faces, shape_positions, probe_positions, cell_faces, cell_positions):
+def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, reference_frame: int = 0, near: int = 8):
     """Volumetric IoU of a moving shape and its moving cell at every frame, cheaply.
 
     ``probe_positions`` are points inside the shape carried by the shape's own deformation, so
-    they stay inside it; the share of them inside the cell at a frame (nearest cell vertex and
-    its normal) times the shape's volume there is the intersection; volumes come from the
-    divergence theorem.
+    they stay inside it; the share of them inside the cell at a frame times the shape's volume
+    there is the intersection. A probe is inside where it lies behind the nearest of the cell's
+    surface samples (four per triangle) that were nearest to it at ``reference_frame``; the
+    cell's volume comes from the divergence theorem.
 
     Parameters
     ----------
-    shape_faces : (q, 3) int
-    shape_positions : (N, p, 3) float
+    shape_volume : (N,) float
+        The shape's volume at every frame.
     probe_positions : (N, s, 3) float
     cell_faces : (m, 3) int
     cell_positions : (N, n, 3) float
+    reference_frame : int
+    near : int
+        Surface samples considered per probe.
 
     Returns
     -------
@@ -165,19 +172,17 @@ def part_iou(shape_faces, shape_positions, probe_positions, cell_faces, cell_pos
     cells = np.asarray(cell_positions, float)
     tri = cells[:, np.asarray(cell_faces)]  # (N, m, 3 corners, 3)
     normal = np.cross(tri[:, :, 1] - tri[:, :, 0], tri[:, :, 2] - tri[:, :, 0])  # (N, m, 3)
-    # surface samples of every triangle (its centre and three points towards its corners) with its normal:
-    # the nearest one tells on which side of the surface a probe lies
     samples = np.einsum("sk,nmkd->nmsd", _SAMPLE_WEIGHTS, tri).reshape(n_frames, -1, 3)
-    sample_normal = np.repeat(normal, len(_SAMPLE_WEIGHTS), axis=1)
-    shape_volume = _volumes(shape_faces, shape_positions)
-    cell_volume = _volumes(cell_faces, cells)
-    out = np.zeros(n_frames)
-    for t in range(n_frames):
-        _, near = cKDTree(samples[t]).query(probe_positions[t])
-        inside = np.einsum("ij,ij->i", probe_positions[t] - samples[t, near], sample_normal[t, near]) <= 0
-        both = inside.mean() * shape_volume[t]
-        out[t] = both / max(shape_volume[t] + cell_volume[t] - both, 1e-30)
-    return out
+    k = min(near, samples.shape[1])
+    _, idx = cKDTree(samples[reference_frame]).query(probe_positions[reference_frame], k=k)
+    idx = idx.reshape(len(idx), k)
+    gap = probe_positions[:, :, None, :] - samples[:, idx]  # (N, s, k, 3)
+    nearest = np.argmin(np.einsum("nskd,nskd->nsk", gap, gap), axis=2)  # (N, s)
+    pick = np.take_along_axis(idx[None], nearest[..., None], axis=2)[..., 0]  # sample index per frame and probe
+    side = np.einsum("nsd,nsd->ns", np.take_along_axis(gap, nearest[..., None, None], axis=2)[:, :, 0],
+                     normal[np.arange(n_frames)[:, None], pick // len(_SAMPLE_WEIGHTS)])
+    both = (side <= 0).mean(axis=1) * shape_volume
+    return both / np.maximum(shape_volume + _volumes(cell_faces, cells) - both, 1e-30)
 
 
 def animate_parts(cells, fits, shapes, radius: float) -> list:
