@@ -35,6 +35,7 @@ FILL = 1.8
 MAX_STRETCH = 2.0
 _CONVERGED = 1e-3  # ICP stops when an iteration lowers the squared gap by less than this fraction
 _PROBES = 2048  # random cell voxel centres that measure the overlap of shape and cell
+_INTERIOR = 256  # points inside a shape that measure its protrusion out of the body
 _UNIFORM_STEPS = np.linspace(0.8, 1.6, 9)  # factors tried on all scales at once
 _AXIS_STEPS = np.array([0.95, 1.0, 1.05])  # then on each principal axis
 
@@ -220,8 +221,11 @@ def _shape_model(vertices, faces, resolution: int = 40) -> dict:
     centre, cov, volume = _exact_solid(v, faces)
     variances, axes = _principal(cov)
     grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution)
+    occupancy = voxelize(v, faces, grid)
+    interior = grid.origin + grid.pitch * np.argwhere(occupancy)
+    interior = interior[np.linspace(0, len(interior) - 1, min(len(interior), _INTERIOR)).round().astype(int)]
     return {"centre": centre, "volume": volume, "variances": variances, "axes": axes, "grid": grid,
-            "occupancy": voxelize(v, faces, grid).astype(float)}
+            "occupancy": occupancy.astype(float), "interior": interior}
 
 
 def _cell_model(vertices, faces, resolution: int = 40) -> dict:
@@ -234,7 +238,7 @@ def _cell_model(vertices, faces, resolution: int = 40) -> dict:
 
 def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: str = "axes", fill: float = FILL,
               iterations: int = 10, n_samples: int = 600, resolution: int = 40, seed: int = 0,
-              max_stretch: float = MAX_STRETCH, shape_model=None, cell_model=None) -> np.ndarray:
+              max_stretch: float = MAX_STRETCH, shape_model=None, cell_model=None, inside_body=None) -> np.ndarray:
     """Affine placement of a shape into a cell: PCA alignment, ICP, then a volumetric scale search.
 
     1. Centres and principal axes of the two solids are aligned and the shape scaled so its
@@ -273,6 +277,11 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     shape_model, cell_model : dict, optional
         :func:`_shape_model` of the shape and :func:`_cell_model` of the cell at ``resolution``,
         when the caller fits several shapes into one cell (or one shape into several cells).
+    inside_body : callable, optional
+        ``inside_body(points (P, 3)) -> (P,)`` occupancy (0..1) of the whole body the cell belongs
+        to. Given, the score of steps 1 and 3 loses :data:`PROTRUSION_WEIGHT` times the share of
+        the shape outside the body beyond :data:`PROTRUSION_TOLERANCE`: a shape may spill into the
+        neighbouring cells, hardly out of the body.
 
     Returns
     -------
@@ -288,6 +297,7 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     c_s, vol_s, var_s, axes_s, grid_s, occupancy_s = (sm[k] for k in ("centre", "volume", "variances", "axes",
                                                                       "grid", "occupancy"))
     cell_points, vol_c, c_c, var_c, axes_c = (cm[k] for k in ("points", "volume", "centre", "variances", "axes"))
+    interior = (sm["interior"] - c_s) @ axes_s  # shape interior points in its principal frame
     weight = 1.0 + fill ** 2
 
     # The fit is x = rot @ (d * p) + t for p in the shape's principal frame around c_s.
@@ -297,7 +307,11 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         local = c_s + (((probes - t) @ rot) / d) @ axes_s.T  # cell voxel centres in shape coordinates
         coverage = ndimage.map_coordinates(occupancy_s, ((local - grid_s.origin) / grid_s.pitch).T, order=1).mean()
         precision = coverage * vol_c / (vol_s * np.prod(d))
-        return weight * coverage * precision / max(fill ** 2 * precision + coverage, 1e-30)
+        f = weight * coverage * precision / max(fill ** 2 * precision + coverage, 1e-30)
+        if inside_body is not None:
+            outside = 1.0 - inside_body((interior * d) @ rot.T + t).mean()
+            f -= PROTRUSION_WEIGHT * max(outside - PROTRUSION_TOLERANCE, 0.0)
+        return f
 
     candidates = []
     for m in _axis_maps(var_s, var_c):
@@ -397,21 +411,23 @@ class Fit:
 CANDIDATES = 4
 #: Weight of a candidate's protrusion out of the body (share of its volume) against its IoU with the cell.
 PROTRUSION_WEIGHT = 0.5
+#: Share of a shape that may lie outside the body before the fit's scale search counts it against the shape.
+PROTRUSION_TOLERANCE = 0.15
 #: Weight of a candidate's stretch (log of largest / smallest axis scale, over log :data:`MAX_STRETCH`).
 STRETCH_WEIGHT = 0.05
 #: Repetition cost: a cell pays this times the share of the other cells already using its shape.
 REPETITION = 0.25
-_QUALITY_RESOLUTION = 16  # voxels along a cell's longest side when candidates are scored
+_QUALITY_RESOLUTION = 24  # voxels along a cell's longest side when candidates are scored
 _QUALITY_MARGIN = 0.25  # the scoring grid reaches this fraction of the cell's size beyond it
-_BODY_RESOLUTION = 96  # voxels along the body's longest side when candidates' protrusion is measured
 
 
-def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: int = _QUALITY_RESOLUTION,
-                   body_cache=None) -> list:
+def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: int = _QUALITY_RESOLUTION) -> list:
     """Per frame of ``frames``: (frame, grid, voxel centres (P, 3), cell occupancy (P,), body occupancy (P,) or None).
 
     The grid covers the cell grown by :data:`_QUALITY_MARGIN` of its size each side, ``resolution``
     voxels along the cell's longest side; shared by all candidates of a cell (:func:`fit_quality`).
+    The body is voxelised on that grid itself (only its triangles that can cross the grid's rays),
+    so thin limbs are resolved as finely as the cell.
     """
     out = []
     for t in frames:
@@ -421,15 +437,24 @@ def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: in
         grid = Grid.fitting(np.array([lo - grow, hi + grow]), int(round(resolution * (1 + 2 * _QUALITY_MARGIN))))
         in_body = None
         if body is not None:
-            if t not in body_cache:  # one voxelisation of the whole body per frame, shared by all cells
-                b = np.asarray(body[1][t], float)
-                whole = Grid.fitting(np.array([b.min(0), b.max(0)]), _BODY_RESOLUTION)
-                body_cache[t] = (whole, voxelize(b, body[0], whole).astype(np.float32))
-            whole, occupancy = body_cache[t]
-            at = (grid.centers().reshape(-1, 3) - whole.origin) / whole.pitch
-            in_body = ndimage.map_coordinates(occupancy, at.T, order=1, cval=0.0) > 0.5
+            b = np.asarray(body[1][t], float)
+            faces = np.asarray(body[0])
+            tri = b[faces]
+            g_lo, g_hi = grid.origin - grid.pitch, grid.origin + grid.pitch * np.array(grid.shape)
+            near = ((tri.max(axis=1) >= g_lo) & (tri.min(axis=1) <= g_hi)).sum(axis=1) >= 2
+            in_body = voxelize(b, faces[near], grid).ravel()
         out.append((t, grid, grid.centers().reshape(-1, 3), voxelize(cur, cell_faces, grid).ravel(), in_body))
     return out
+
+
+def _body_lookup(grids, frame):
+    """``inside(points) -> (P,) float``: the body's occupancy at ``frame`` from :func:`_quality_grids`, or None."""
+    for t, grid, _, _, in_body in grids:
+        if t == frame and in_body is not None:
+            occupancy = in_body.reshape(grid.shape).astype(float)
+            return lambda x: ndimage.map_coordinates(occupancy, ((x - grid.origin) / grid.pitch).T, order=1,
+                                                     cval=0.0)
+    return None
 
 
 def fit_quality(shape_model, matrix, cell_faces, cell_positions, reference_frame, frames, body=None,
@@ -598,7 +623,7 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
             models[index] = _shape_model(shapes[index].vertices, shapes[index].faces)
         return models[index]
 
-    options, scores, shape_of, locked, body_cache = [], [], [], set(), {}
+    options, scores, shape_of, locked = [], [], [], set()
     with threadpool_limits(1, user_api="blas"):  # the matrices are tiny: BLAS threads only cost time
         descriptors = np.stack([cached_descriptor(s.vertices, s.faces, cache_dir) for s in shapes])
         for ci, cell in enumerate(cells):
@@ -610,8 +635,8 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
                     ranking = [(chosen, ranking[0][1], ranking[0][2])]
                     locked.add(ci)
                 ranking = ranking[:max(int(candidates), 1)]
-                frames = representative_frames(cell.positions, r, seed) if len(ranking) > 1 else ()
-                grids = _quality_grids(cell.faces, cell.positions, frames, body, body_cache=body_cache)
+                frames = representative_frames(cell.positions, r, seed) if len(ranking) > 1 or body is not None else ()
+                grids = _quality_grids(cell.faces, cell.positions, frames, body)
                 cell_models, cell_options, cell_scores = {}, [], []
                 for best, d_glob, t_m in ranking:
                     if t_m not in cell_models:
@@ -619,7 +644,7 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
                     shape = shapes[best]
                     matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
                                        fill=fill, seed=seed, max_stretch=max_stretch, shape_model=model(best),
-                                       cell_model=cell_models[t_m])
+                                       cell_model=cell_models[t_m], inside_body=_body_lookup(grids, t_m))
                     cell_options.append((best, d_glob, t_m, matrix))
                     if len(ranking) > 1:
                         cell_scores.append(_quality_score(*fit_quality(model(best), matrix, cell.faces, cell.positions,
