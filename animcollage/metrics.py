@@ -36,9 +36,10 @@ def coverage_precision(vertices, faces, parts, resolution: int = 128):
 def solid_occupancy(vertices, faces, grid) -> np.ndarray:
     """Inside-ness of voxel centres for real meshes: open, in many pieces, not quite manifold.
 
-    Ray parity along x, y and z first; where the three disagree (a ray through a hole, a stray
-    piece) the generalised winding number decides (inside where its magnitude is at least 1/2,
-    so inward-oriented pieces count too).
+    Every edge-connected piece counts on its own (pieces that overlap, such as a leg pushed into
+    a body, stay solid where they overlap) and the union is returned. Per piece: ray parity along
+    x, y and z; where the three disagree (a ray through a hole) the generalised winding number
+    decides (inside where its magnitude is at least 1/2, so inward-oriented pieces count too).
 
     Parameters
     ----------
@@ -50,6 +51,18 @@ def solid_occupancy(vertices, faces, grid) -> np.ndarray:
     -------
     (X, Y, Z) bool
     """
+    from .mesh import face_components
+
+    faces = np.asarray(faces)
+    pieces = face_components(faces)
+    inside = np.zeros(grid.shape, bool)
+    for piece in range(int(pieces.max()) + 1 if len(faces) else 0):
+        inside |= _piece_occupancy(vertices, faces[pieces == piece], grid)
+    return inside
+
+
+def _piece_occupancy(vertices, faces, grid) -> np.ndarray:
+    """:func:`solid_occupancy` of one piece."""
     from .mvc import winding_numbers
     from .voxel import _along_rays
 
@@ -58,6 +71,8 @@ def solid_occupancy(vertices, faces, grid) -> np.ndarray:
     lo, hi = grid.origin - grid.pitch, grid.origin + grid.pitch * np.array(grid.shape)
     tri = tri[((tri.max(axis=1) >= lo) & (tri.min(axis=1) <= hi)).sum(axis=1) >= 2]
     votes = np.zeros(grid.shape, np.int8)
+    if len(tri) == 0:
+        return votes > 0
     for axis in range(3):
         order = [(axis + 1) % 3, (axis + 2) % 3, axis]
         occ = _along_rays(tri[:, :, order], grid.origin[order], grid.pitch, tuple(grid.shape[i] for i in order), False)
