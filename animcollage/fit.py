@@ -417,17 +417,19 @@ PROTRUSION_TOLERANCE = 0.15
 STRETCH_WEIGHT = 0.05
 #: Repetition cost: a cell pays this times the share of the other cells already using its shape.
 REPETITION = 0.25
-_QUALITY_RESOLUTION = 24  # voxels along a cell's longest side when candidates are scored
+_QUALITY_RESOLUTION = 16  # voxels along a cell's longest side when candidates are scored
 _QUALITY_MARGIN = 0.25  # the scoring grid reaches this fraction of the cell's size beyond it
 
 
-def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: int = _QUALITY_RESOLUTION) -> list:
+def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: int = _QUALITY_RESOLUTION,
+                   body_frames=None) -> list:
     """Per frame of ``frames``: (frame, grid, voxel centres (P, 3), cell occupancy (P,), body occupancy (P,) or None).
 
     The grid covers the cell grown by :data:`_QUALITY_MARGIN` of its size each side, ``resolution``
     voxels along the cell's longest side; shared by all candidates of a cell (:func:`fit_quality`).
     The body is voxelised on that grid itself (only its triangles that can cross the grid's rays),
-    so thin limbs are resolved as finely as the cell.
+    so thin limbs are resolved as finely as the cell; only at ``body_frames`` if given (it is the
+    costly part), elsewhere the body occupancy is None.
     """
     out = []
     for t in frames:
@@ -436,7 +438,7 @@ def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: in
         grow = _QUALITY_MARGIN * (hi - lo).max()
         grid = Grid.fitting(np.array([lo - grow, hi + grow]), int(round(resolution * (1 + 2 * _QUALITY_MARGIN))))
         in_body = None
-        if body is not None:
+        if body is not None and (body_frames is None or t in body_frames):
             b = np.asarray(body[1][t], float)
             faces = np.asarray(body[0])
             tri = b[faces]
@@ -636,7 +638,8 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
                     locked.add(ci)
                 ranking = ranking[:max(int(candidates), 1)]
                 frames = representative_frames(cell.positions, r, seed) if len(ranking) > 1 or body is not None else ()
-                grids = _quality_grids(cell.faces, cell.positions, frames, body)
+                # the body where the candidates are fitted (their reference frames), the cell at every frame
+                grids = _quality_grids(cell.faces, cell.positions, frames, body, body_frames={t for _, _, t in ranking})
                 cell_models, cell_options, cell_scores = {}, [], []
                 for best, d_glob, t_m in ranking:
                     if t_m not in cell_models:
