@@ -14,6 +14,8 @@ same precision. The scale search weighs coverage against precision with ``fill``
 (:data:`FILL`, chosen on that benchmark so that coverage >= 0.85 and precision >= 0.75).
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import permutations, product
 
@@ -408,7 +410,7 @@ class Fit:
 
 
 #: Descriptor candidates per cell that are fitted and ranked by how well they fit (:func:`fit_quality`).
-CANDIDATES = 4
+CANDIDATES = 3
 #: Weight of a candidate's protrusion out of the body (share of its volume) against its IoU with the cell.
 PROTRUSION_WEIGHT = 0.5
 #: Share of a shape that may lie outside the body before the fit's scale search counts it against the shape.
@@ -625,40 +627,45 @@ def fit_cells(cells, shapes, r: int = 4, seed: int = 0, assignments=None, cache_
             models[index] = _shape_model(shapes[index].vertices, shapes[index].faces)
         return models[index]
 
-    options, scores, shape_of, locked = [], [], [], set()
+    def candidates_of(cell):
+        """The fitted candidates of one cell and their scores; whether the cell is locked."""
+        chosen = names.index(assignments[cell.patch]) if cell.patch in assignments else None
+        pool = descriptors if chosen is None else descriptors[chosen:chosen + 1]
+        try:
+            ranking = match_cell(cell.faces, cell.positions, pool, r=r, seed=seed)
+            if chosen is not None:
+                ranking = [(chosen, ranking[0][1], ranking[0][2])]
+            ranking = ranking[:max(int(candidates), 1)]
+            frames = representative_frames(cell.positions, r, seed) if len(ranking) > 1 or body is not None else ()
+            # the body where the candidates are fitted (their reference frames), the cell at every frame
+            grids = _quality_grids(cell.faces, cell.positions, frames, body, body_frames={t for _, _, t in ranking})
+            cell_models, cell_options, cell_scores = {}, [], []
+            for best, d_glob, t_m in ranking:
+                if t_m not in cell_models:
+                    cell_models[t_m] = _cell_model(cell.positions[t_m], cell.faces)
+                shape = shapes[best]
+                matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
+                                   fill=fill, seed=seed, max_stretch=max_stretch, shape_model=model(best),
+                                   cell_model=cell_models[t_m], inside_body=_body_lookup(grids, t_m))
+                cell_options.append((best, d_glob, t_m, matrix))
+                if len(ranking) > 1:
+                    cell_scores.append(_quality_score(*fit_quality(model(best), matrix, cell.faces, cell.positions,
+                                                                   t_m, frames, body, grids=grids)))
+                else:
+                    cell_scores.append(0.0)
+        except InputError as e:
+            raise InputError(f"cell {cell.patch}: {e}") from None
+        return cell_options, np.array(cell_scores), chosen is not None
+
     with threadpool_limits(1, user_api="blas"):  # the matrices are tiny: BLAS threads only cost time
         descriptors = np.stack([cached_descriptor(s.vertices, s.faces, cache_dir) for s in shapes])
-        for ci, cell in enumerate(cells):
-            chosen = names.index(assignments[cell.patch]) if cell.patch in assignments else None
-            pool = descriptors if chosen is None else descriptors[chosen:chosen + 1]
-            try:
-                ranking = match_cell(cell.faces, cell.positions, pool, r=r, seed=seed)
-                if chosen is not None:
-                    ranking = [(chosen, ranking[0][1], ranking[0][2])]
-                    locked.add(ci)
-                ranking = ranking[:max(int(candidates), 1)]
-                frames = representative_frames(cell.positions, r, seed) if len(ranking) > 1 or body is not None else ()
-                # the body where the candidates are fitted (their reference frames), the cell at every frame
-                grids = _quality_grids(cell.faces, cell.positions, frames, body, body_frames={t for _, _, t in ranking})
-                cell_models, cell_options, cell_scores = {}, [], []
-                for best, d_glob, t_m in ranking:
-                    if t_m not in cell_models:
-                        cell_models[t_m] = _cell_model(cell.positions[t_m], cell.faces)
-                    shape = shapes[best]
-                    matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
-                                       fill=fill, seed=seed, max_stretch=max_stretch, shape_model=model(best),
-                                       cell_model=cell_models[t_m], inside_body=_body_lookup(grids, t_m))
-                    cell_options.append((best, d_glob, t_m, matrix))
-                    if len(ranking) > 1:
-                        cell_scores.append(_quality_score(*fit_quality(model(best), matrix, cell.faces, cell.positions,
-                                                                       t_m, frames, body, grids=grids)))
-                    else:
-                        cell_scores.append(0.0)
-            except InputError as e:
-                raise InputError(f"cell {cell.patch}: {e}") from None
-            options.append(cell_options)
-            scores.append(np.array(cell_scores))
-            shape_of.append([o[0] for o in cell_options])
+        # numpy and the k-d trees release the GIL in their larger operations: one thread per core
+        with ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, len(cells)))) as workers:
+            results = list(workers.map(candidates_of, cells))
+        options = [o for o, _, _ in results]
+        scores = [sc for _, sc, _ in results]
+        shape_of = [[o[0] for o in opts] for opts in options]
+        locked = {i for i, (_, _, lock) in enumerate(results) if lock}
         picks = assign_with_variety(scores, shape_of, locked, repetition)
         fits = []
         for cell, cell_options, pick in zip(cells, options, picks):
