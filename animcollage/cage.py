@@ -63,8 +63,9 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
         Scene units.
     cage_faces : (c, 3) int64
         Outward-oriented triangles of one closed 2-manifold surface holding the cell. Where
-        the pitch exceeds about the radius (small radius, tight budget), the cage stands
-        further off than ``radius``, up to a few pitches in the worst case.
+        the pitch exceeds about the radius (small radius, tight budget), the coarse cage would
+        cut into the cell at sharp features: there only, it is lifted further off; elsewhere it
+        stays at ``radius`` (from the cell, or from ``holds`` where that bulges out).
     """
     v = np.asarray(vertices, float)
     f = np.asarray(faces, np.int64)

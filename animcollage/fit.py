@@ -6,6 +6,13 @@ is chosen (:func:`match_cell`), and the representative frame it resembles most b
 reference frame ``t_m``. :func:`fit_shape` places the shape into the cell at ``t_m``: PCA
 alignment, ICP, then a volumetric scale search.
 
+Beyond the paper, :func:`fit_cells` does not take the descriptor's first choice blindly: the
+best :data:`CANDIDATES` of its ranking are all fitted and re-ranked by how well they actually
+fit over the representative frames (:func:`fit_quality`: IoU with the cell, share out of the
+body, stretch), and the choice over all cells pays a repetition cost
+(:func:`assign_with_variety`), so one shape does not take most cells when others fit nearly as
+well. Given the body, the fit itself also keeps the shape from bulging out of it.
+
 Scaling: by default the shape is scaled along each of its principal axes (an affine map,
 ``scaling="axes"``), not uniformly. The collage wants its parts to fill their cells, which a
 similarity does poorly for a round shape in a long cell; on the horse (k=35, ``bench/fit.py``)
