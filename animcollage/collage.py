@@ -181,8 +181,9 @@ def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, referenc
     pick = np.take_along_axis(idx[None], nearest[..., None], axis=2)[..., 0]  # sample index per frame and probe
     side = np.einsum("nsd,nsd->ns", np.take_along_axis(gap, nearest[..., None, None], axis=2)[:, :, 0],
                      normal[np.arange(n_frames)[:, None], pick // len(_SAMPLE_WEIGHTS)])
-    both = (side <= 0).mean(axis=1) * shape_volume
-    return both / np.maximum(shape_volume + _volumes(cell_faces, cells) - both, 1e-30)
+    cell_volume = _volumes(cell_faces, cells)
+    both = np.minimum((side <= 0).mean(axis=1) * shape_volume, cell_volume)  # the overlap is in both
+    return both / np.maximum(shape_volume + cell_volume - both, 1e-30)
 
 
 def animate_parts(cells, fits, shapes, radius: float) -> list:

@@ -78,6 +78,7 @@ def test_collage_command_writes_the_documented_file(tmp_path, capsys):
             assert data[f"part_{i}_faces"].shape[1] == 3
             assert "fruit" in next(s.tags for s in builtin_shapes() if s.name == str(data[f"part_{i}_shape"]))
             assert 0 <= int(data[f"part_{i}_reference_frame"]) < 48
+            assert data[f"part_{i}_iou"].shape == (48,) and np.all((data[f"part_{i}_iou"] >= 0) & (data[f"part_{i}_iou"] <= 1))
     assert set(json.loads(timings.read_text())) == {"segment", "cells", "fit", "animate"}
     assert "parts" in capsys.readouterr().out
 
