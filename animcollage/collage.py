@@ -18,7 +18,7 @@ from .cells import build_cells
 from .errors import InputError
 from .fit import fit_cells
 from .io import atomic_output
-from .mvc import deform, mean_value_coordinates
+from .mvc import mean_value_coordinates
 from .segment import segment
 from .voxel import Grid, voxelize
 
@@ -108,10 +108,10 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
     cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=CAGE_RESOLUTION,
                                             max_vertices=CAGE_VERTICES, holds=(shape_vertices, faces))
-    cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
+    cage_positions = _deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
     probes = _interior_points(shape_vertices, faces)  # ride with the shape: they measure its overlap with the cell
-    moved = deform(mean_value_coordinates(cage_vertices, cage_faces, np.concatenate([shape_vertices, probes])),
-                   cage_positions)
+    moved = _deform(mean_value_coordinates(cage_vertices, cage_faces, np.concatenate([shape_vertices, probes])),
+                    cage_positions)
     shape_positions, probe_positions = moved[:, :len(shape_vertices)], moved[:, len(shape_vertices):]
     # the shape's volume follows its cage's (exact at the reference frame, where the cage is at rest)
     shape_volume = _volumes(faces, shape_vertices[None])[0] * (_volumes(cage_faces, cage_positions)
@@ -119,6 +119,14 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     iou = part_iou(shape_volume, probe_positions, cell.faces, cell.positions, reference_frame)
     return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
                 np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), iou.astype(np.float32))
+
+
+def _deform(weights, cage_positions):
+    """:func:`~animcollage.mvc.deform` at every frame as one matrix product ((p, m) by (m, 3 N)), not N thin ones."""
+    c = np.asarray(cage_positions, float)
+    n, m = c.shape[0], c.shape[1]
+    out = np.asarray(weights, float) @ np.moveaxis(c, 0, 1).reshape(m, 3 * n)
+    return np.moveaxis(out.reshape(len(out), n, 3), 1, 0)
 
 
 IOU_PROBES = 256
