@@ -10,12 +10,15 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .cage import offset_cage
 from .errors import InputError
+from .geometry import signed_volume, triangle_normals
 from .io import atomic_output, read_arrays
 from .mvc import deform, mean_value_coordinates
 from .settings import DEFAULTS, Settings
+from .voxel import Grid, voxelize
 
 
 @dataclass
@@ -38,6 +41,8 @@ class Part:
         Triangles of the offset cage.
     cage_positions : (N, k, 3) float32
         The offset cage at every frame (it follows the cell by mean value coordinates).
+    iou : (N,) float32 or None
+        Volumetric IoU of the shape and its cell at every frame (:func:`part_iou`); None when unknown.
     """
 
     cell: int
@@ -47,6 +52,7 @@ class Part:
     positions: np.ndarray
     cage_faces: np.ndarray
     cage_positions: np.ndarray
+    iou: np.ndarray = None
 
 
 @dataclass
@@ -88,13 +94,80 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     Part
     """
     rest = cell.positions[reference_frame].astype(float)
+    shape_vertices = np.asarray(shape_vertices, float)
     # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
     cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=settings.cage_resolution,
                                             max_vertices=settings.cage_vertices, holds=(shape_vertices, faces))
     cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
-    shape_positions = deform(mean_value_coordinates(cage_vertices, cage_faces, shape_vertices), cage_positions)
+    probes = _interior_points(shape_vertices, faces)  # ride with the shape: they measure its overlap with the cell
+    moved = deform(mean_value_coordinates(cage_vertices, cage_faces, np.concatenate([shape_vertices, probes])),
+                    cage_positions)
+    shape_positions, probe_positions = moved[:, :len(shape_vertices)], moved[:, len(shape_vertices):]
+    # the shape's volume follows its cage's (exact at the reference frame, where the cage is at rest)
+    shape_volume = abs(signed_volume(faces, shape_vertices)) * (np.abs(signed_volume(cage_faces, cage_positions))
+                                                                / abs(signed_volume(cage_faces, cage_vertices)))
+    iou = part_iou(shape_volume, probe_positions, cell.faces, cell.positions, reference_frame)
     return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
-                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32))
+                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), iou.astype(np.float32))
+
+
+IOU_PROBES = 256
+"""Interior points of a shape that follow it through the frames to measure its IoU with the cell."""
+_SAMPLE_WEIGHTS = np.array([[1, 1, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4]]) / np.array([[3.0], [6.0], [6.0], [6.0]])
+# barycentric weights of the four surface samples per cell triangle that tell a probe's side
+
+
+def _interior_points(vertices, faces, resolution: int = 16, most: int = IOU_PROBES):
+    """Up to ``most`` voxel centres inside a closed mesh (its own grid, ``resolution`` voxels along the longest side)."""
+    grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), resolution)
+    points = grid.origin + grid.pitch * np.argwhere(voxelize(vertices, faces, grid))
+    if len(points) > most:  # evenly through the list, deterministic
+        points = points[np.linspace(0, len(points) - 1, most).round().astype(int)]
+    return points
+
+
+def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, reference_frame: int = 0, near: int = 8):
+    """Volumetric IoU of a moving shape and its moving cell at every frame, cheaply.
+
+    ``probe_positions`` are points inside the shape carried by the shape's own deformation, so
+    they stay inside it; the share of them inside the cell at a frame times the shape's volume
+    there is the intersection. A probe is inside where it lies behind the nearest of the cell's
+    surface samples (four per triangle) that were nearest to it at ``reference_frame``; the
+    cell's volume comes from the divergence theorem.
+
+    Parameters
+    ----------
+    shape_volume : (N,) float
+        The shape's volume at every frame.
+    probe_positions : (N, s, 3) float
+    cell_faces : (m, 3) int
+    cell_positions : (N, n, 3) float
+    reference_frame : int
+    near : int
+        Surface samples considered per probe.
+
+    Returns
+    -------
+    (N,) float
+    """
+    n_frames = len(cell_positions)
+    if probe_positions.shape[1] == 0:
+        return np.zeros(n_frames)
+    cells = np.asarray(cell_positions, float)
+    tri = cells[:, np.asarray(cell_faces)]  # (N, m, 3 corners, 3)
+    normal = triangle_normals(np.asarray(cell_faces), cells)  # (N, m, 3)
+    samples = np.einsum("sk,nmkd->nmsd", _SAMPLE_WEIGHTS, tri).reshape(n_frames, -1, 3)
+    k = min(near, samples.shape[1])
+    _, idx = cKDTree(samples[reference_frame]).query(probe_positions[reference_frame], k=k)
+    idx = idx.reshape(len(idx), k)
+    gap = probe_positions[:, :, None, :] - samples[:, idx]  # (N, s, k, 3)
+    nearest = np.argmin(np.einsum("nskd,nskd->nsk", gap, gap), axis=2)  # (N, s)
+    pick = np.take_along_axis(idx[None], nearest[..., None], axis=2)[..., 0]  # sample index per frame and probe
+    side = np.einsum("nsd,nsd->ns", np.take_along_axis(gap, nearest[..., None, None], axis=2)[:, :, 0],
+                     normal[np.arange(n_frames)[:, None], pick // len(_SAMPLE_WEIGHTS)])
+    cell_volume = np.abs(signed_volume(cell_faces, cells))
+    both = np.minimum((side <= 0).mean(axis=1) * shape_volume, cell_volume)  # the overlap is in both
+    return both / np.maximum(shape_volume + cell_volume - both, 1e-30)
 
 
 def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAULTS) -> list:
@@ -131,7 +204,8 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
 def save_collage(path, collage: Collage):
     """Write ``COLLAGE.npz`` atomically: ``count``; per part i ``part_{i}_faces``, ``part_{i}_positions``
     (N,n,3) float32, ``part_{i}_shape`` (str), ``part_{i}_reference_frame`` (int), plus the cage
-    (``part_{i}_cage_faces``, ``part_{i}_cage_positions``), ``part_{i}_cell`` and ``face_labels``."""
+    (``part_{i}_cage_faces``, ``part_{i}_cage_positions``), ``part_{i}_cell``, ``part_{i}_iou`` (N,) float32
+    (the part's IoU with its cell at every frame, when known) and ``face_labels``."""
     arrays = {"count": len(collage.parts), "face_labels": collage.face_labels.astype(np.int32)}
     for i, p in enumerate(collage.parts):
         arrays.update({
@@ -139,6 +213,8 @@ def save_collage(path, collage: Collage):
             f"part_{i}_reference_frame": p.reference_frame, f"part_{i}_cell": p.cell,
             f"part_{i}_cage_faces": p.cage_faces, f"part_{i}_cage_positions": p.cage_positions,
         })
+        if p.iou is not None:
+            arrays[f"part_{i}_iou"] = np.asarray(p.iou, np.float32)
     with atomic_output(path) as tmp:
         np.savez_compressed(tmp, **arrays)
 
@@ -149,7 +225,7 @@ def load_collage(path) -> Collage:
     try:
         parts = [Part(int(d[f"part_{i}_cell"]), str(d[f"part_{i}_shape"]), int(d[f"part_{i}_reference_frame"]),
                       d[f"part_{i}_faces"], d[f"part_{i}_positions"], d[f"part_{i}_cage_faces"],
-                      d[f"part_{i}_cage_positions"]) for i in range(int(d["count"]))]
+                      d[f"part_{i}_cage_positions"], d.get(f"part_{i}_iou")) for i in range(int(d["count"]))]
     except KeyError as e:
         raise InputError(f"{path}: missing array {e} (not a collage file)") from None
     return Collage(parts, d["face_labels"])

@@ -6,6 +6,13 @@ is chosen (:func:`match_cell`), and the representative frame it resembles most b
 reference frame ``t_m``. :func:`fit_shape` places the shape into the cell at ``t_m``: PCA
 alignment, ICP, then a volumetric scale search.
 
+Beyond the paper, :func:`fit_cells` does not take the descriptor's first choice blindly: the
+best ``Settings.candidates`` of its ranking are all fitted and re-ranked by how well they actually
+fit over the representative frames (:func:`fit_quality`: IoU with the cell, share out of the
+body, stretch), and the choice over all cells pays a repetition cost
+(:func:`assign_with_variety`), so one shape does not take most cells when others fit nearly as
+well. Given the body, the fit itself also keeps the shape from bulging out of it.
+
 Scaling: by default the shape is scaled along each of its principal axes (an affine map,
 ``scaling="axes"``), not uniformly. The collage wants its parts to fill their cells, which a
 similarity does poorly for a round shape in a long cell; on the horse (k=35, ``bench/fit.py``)
@@ -14,6 +21,8 @@ same precision. The scale search weighs coverage against precision with ``fill``
 (``Settings.fill``, chosen on that benchmark so that coverage >= 0.85 and precision >= 0.75).
 """
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import permutations, product
 
@@ -33,6 +42,7 @@ from .voxel import Grid, voxelize
 AXIS_TIE = 1.3
 _CONVERGED = 1e-3  # ICP stops when an iteration lowers the squared gap by less than this fraction
 _PROBES = 2048  # random cell voxel centres that measure the overlap of shape and cell
+_INTERIOR = 256  # points inside a shape that measure its protrusion out of the body
 _UNIFORM_STEPS = np.linspace(0.8, 1.6, 9)  # factors tried on all scales at once
 _AXIS_STEPS = np.array([0.95, 1.0, 1.05])  # then on each principal axis
 
@@ -186,9 +196,35 @@ def _limit(d, stretch):
     return np.clip(d, g / r, g * r)
 
 
+def _shape_model(vertices, faces, resolution: int = 40) -> dict:
+    """What :func:`fit_shape` needs of a shape, whatever the cell: exact moments, principal axes, occupancy.
+
+    ``grid`` and ``occupancy`` ((X, Y, Z) float, 1 inside) are in the shape's own coordinates.
+    """
+    v = np.asarray(vertices, float)
+    centre, cov, volume = _exact_solid(v, faces)
+    variances, axes = _principal(cov)
+    grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution)
+    occupancy = voxelize(v, faces, grid)
+    interior = grid.origin + grid.pitch * np.argwhere(occupancy)
+    interior = interior[np.linspace(0, len(interior) - 1, min(len(interior), _INTERIOR)).round().astype(int)]
+    return {"centre": centre, "volume": volume, "variances": variances, "axes": axes, "grid": grid,
+            "occupancy": occupancy.astype(float), "interior": interior}
+
+
+def _cell_model(vertices, faces, resolution: int = 40) -> dict:
+    """What :func:`fit_shape` needs of a cell at one frame, whatever the shape: its voxel solid and moments."""
+    points, voxel_volume = _solid(vertices, faces, resolution)
+    variances, axes = _principal(np.cov(points.T, bias=True))
+    return {"points": points, "volume": len(points) * voxel_volume, "centre": points.mean(axis=0),
+            "variances": variances, "axes": axes}
+
+
 def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: str = "axes",
-              fill: float = DEFAULTS.fill, iterations: int = 10, n_samples: int = 600, resolution: int = 40,
-              seed: int = 0, max_stretch: float = DEFAULTS.max_stretch) -> np.ndarray:
+              fill: float = DEFAULTS.fill,
+              iterations: int = 10, n_samples: int = 600, resolution: int = 40, seed: int = 0,
+              max_stretch: float = DEFAULTS.max_stretch, shape_model=None, cell_model=None,
+              inside_body=None) -> np.ndarray:
     """Affine placement of a shape into a cell: PCA alignment, ICP, then a volumetric scale search.
 
     1. Centres and principal axes of the two solids are aligned and the shape scaled so its
@@ -224,6 +260,14 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     max_stretch : float
         With ``"axes"``: the largest per-axis scale is at most this times the smallest, so a
         shape stays recognisable (an apple is not squashed into a disc).
+    shape_model, cell_model : dict, optional
+        :func:`_shape_model` of the shape and :func:`_cell_model` of the cell at ``resolution``,
+        when the caller fits several shapes into one cell (or one shape into several cells).
+    inside_body : callable, optional
+        ``inside_body(points (P, 3)) -> (P,)`` occupancy (0..1) of the whole body the cell belongs
+        to. Given, the score of steps 1 and 3 loses :data:`PROTRUSION_WEIGHT` times the share of
+        the shape outside the body beyond :data:`PROTRUSION_TOLERANCE`: a shape may spill into the
+        neighbouring cells, hardly out of the body.
 
     Returns
     -------
@@ -234,14 +278,12 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         raise InputError(f"scaling must be 'axes' or 'uniform', got {scaling!r}")
     rng = np.random.default_rng(seed)
     shape_vertices = np.asarray(shape_vertices, float)
-    c_s, cov_s, vol_s = _exact_solid(shape_vertices, shape_faces)
-    cell_points, voxel_volume = _solid(cell_vertices, cell_faces, resolution)
-    vol_c = len(cell_points) * voxel_volume
-    var_s, axes_s = _principal(cov_s)
-    c_c = cell_points.mean(axis=0)
-    var_c, axes_c = _principal(np.cov(cell_points.T, bias=True))
-    grid_s = Grid.fitting(np.array([shape_vertices.min(0), shape_vertices.max(0)]), resolution)
-    occupancy_s = voxelize(shape_vertices, shape_faces, grid_s).astype(float)
+    sm = shape_model or _shape_model(shape_vertices, shape_faces, resolution)
+    cm = cell_model or _cell_model(cell_vertices, cell_faces, resolution)
+    c_s, vol_s, var_s, axes_s, grid_s, occupancy_s = (sm[k] for k in ("centre", "volume", "variances", "axes",
+                                                                      "grid", "occupancy"))
+    cell_points, vol_c, c_c, var_c, axes_c = (cm[k] for k in ("points", "volume", "centre", "variances", "axes"))
+    interior = (sm["interior"] - c_s) @ axes_s  # shape interior points in its principal frame
     weight = 1.0 + fill ** 2
 
     # The fit is x = rot @ (d * p) + t for p in the shape's principal frame around c_s.
@@ -251,7 +293,11 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         local = c_s + (((probes - t) @ rot) / d) @ axes_s.T  # cell voxel centres in shape coordinates
         coverage = ndimage.map_coordinates(occupancy_s, ((local - grid_s.origin) / grid_s.pitch).T, order=1).mean()
         precision = coverage * vol_c / (vol_s * np.prod(d))
-        return weight * coverage * precision / max(fill ** 2 * precision + coverage, 1e-30)
+        f = weight * coverage * precision / max(fill ** 2 * precision + coverage, 1e-30)
+        if inside_body is not None:
+            outside = 1.0 - inside_body((interior * d) @ rot.T + t).mean()
+            f -= PROTRUSION_WEIGHT * max(outside - PROTRUSION_TOLERANCE, 0.0)
+        return f
 
     candidates = []
     for m in _axis_maps(var_s, var_c):
@@ -347,10 +393,173 @@ class Fit:
     iou: float
 
 
+#: Weight of a candidate's protrusion out of the body (share of its volume) against its IoU with the cell.
+PROTRUSION_WEIGHT = 0.5
+#: Share of a shape that may lie outside the body before the fit's scale search counts it against the shape.
+PROTRUSION_TOLERANCE = 0.15
+#: Weight of a candidate's stretch (log of largest / smallest axis scale, over log ``Settings.max_stretch``).
+STRETCH_WEIGHT = 0.05
+_QUALITY_RESOLUTION = 16  # voxels along a cell's longest side when candidates are scored
+_QUALITY_MARGIN = 0.25  # the scoring grid reaches this fraction of the cell's size beyond it
+
+
+def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: int = _QUALITY_RESOLUTION,
+                   body_frames=None) -> list:
+    """Per frame of ``frames``: (frame, grid, voxel centres (P, 3), cell occupancy (P,), body occupancy (P,) or None).
+
+    The grid covers the cell grown by :data:`_QUALITY_MARGIN` of its size each side, ``resolution``
+    voxels along the cell's longest side; shared by all candidates of a cell (:func:`fit_quality`).
+    The body is voxelised on that grid itself (only its triangles that can cross the grid's rays),
+    so thin limbs are resolved as finely as the cell; only at ``body_frames`` if given (it is the
+    costly part), elsewhere the body occupancy is None.
+    """
+    out = []
+    for t in frames:
+        cur = np.asarray(cell_positions[t], float)
+        lo, hi = cur.min(0), cur.max(0)
+        grow = _QUALITY_MARGIN * (hi - lo).max()
+        grid = Grid.fitting(np.array([lo - grow, hi + grow]), int(round(resolution * (1 + 2 * _QUALITY_MARGIN))))
+        in_body = None
+        if body is not None and (body_frames is None or t in body_frames):
+            b = np.asarray(body[1][t], float)
+            faces = np.asarray(body[0])
+            tri = b[faces]
+            g_lo, g_hi = grid.origin - grid.pitch, grid.origin + grid.pitch * np.array(grid.shape)
+            near = ((tri.max(axis=1) >= g_lo) & (tri.min(axis=1) <= g_hi)).sum(axis=1) >= 2
+            in_body = voxelize(b, faces[near], grid).ravel()
+        out.append((t, grid, grid.centers().reshape(-1, 3), voxelize(cur, cell_faces, grid).ravel(), in_body))
+    return out
+
+
+def _body_lookup(grids, frame):
+    """``inside(points) -> (P,) float``: the body's occupancy at ``frame`` from :func:`_quality_grids`, or None."""
+    for t, grid, _, _, in_body in grids:
+        if t == frame and in_body is not None:
+            occupancy = in_body.reshape(grid.shape).astype(float)
+            return lambda x: ndimage.map_coordinates(occupancy, ((x - grid.origin) / grid.pitch).T, order=1,
+                                                     cval=0.0)
+    return None
+
+
+def fit_quality(shape_model, matrix, cell_faces, cell_positions, reference_frame, frames, body=None,
+                resolution: int = _QUALITY_RESOLUTION, grids=None):
+    """How well a placed shape fits its cell over some frames, carried by the cell's best rigid motion.
+
+    At every frame of ``frames`` the shape, placed by ``matrix`` at ``reference_frame``, is moved by
+    the rigid motion (Kabsch) that takes the cell there; on a voxel grid around the cell (its size
+    grown by a quarter each side, ``resolution`` voxels along its longest side) it is compared with
+    the cell and, if given, the body.
+
+    Parameters
+    ----------
+    shape_model : dict
+        :func:`_shape_model` of the shape.
+    matrix : (4, 4) float
+        The placement (:func:`fit_shape`).
+    cell_faces : (m, 3) int
+    cell_positions : (N, n, 3) float
+    reference_frame : int
+    frames : sequence of int
+    body : ((T, 3) int, (N, V, 3) float), optional
+        The whole animated surface; without it protrusion is 0.
+    resolution : int
+    grids : list, optional
+        :func:`_quality_grids` of the cell for ``frames`` (shared by the candidates of a cell).
+
+    Returns
+    -------
+    iou, protrusion, stretch : float
+        Mean over ``frames`` of the volumetric IoU of shape and cell and of the share of the shape
+        outside the body; largest over smallest axis scale of ``matrix``.
+    """
+    if grids is None:
+        grids = _quality_grids(cell_faces, cell_positions, frames, body, resolution)
+    linear = matrix[:3, :3]
+    inverse = np.linalg.inv(linear)
+    grid_s, occupancy_s = shape_model["grid"], shape_model["occupancy"]
+    expected = shape_model["volume"] * abs(np.linalg.det(linear))
+    ref = np.asarray(cell_positions[reference_frame], float)
+    ious, outside = [], []
+    for t, grid, centres, cell, in_body in grids:
+        rot, shift = kabsch(ref, np.asarray(cell_positions[t], float))
+        local = ((centres - shift) @ rot - matrix[:3, 3]) @ inverse.T  # back to the shape's own coordinates
+        inside = ndimage.map_coordinates(occupancy_s, ((local - grid_s.origin) / grid_s.pitch).T, order=1, cval=0.0)
+        voxel = grid.voxel_volume
+        held = inside.sum() * voxel
+        both = inside[cell].sum() * voxel
+        missing = max(expected - held, 0.0)  # beyond the grid: outside the cell, and counted as outside the body
+        ious.append(both / max(held + missing + cell.sum() * voxel - both, 1e-30))
+        if in_body is not None:
+            outside.append((inside[~in_body].sum() * voxel + missing) / max(held + missing, 1e-30))
+    scales = np.linalg.svd(linear, compute_uv=False)
+    return float(np.mean(ious)), float(np.mean(outside)) if outside else 0.0, float(scales.max() / scales.min())
+
+
+def _quality_score(iou, protrusion, stretch):
+    """One number per candidate, larger is better (see :data:`PROTRUSION_WEIGHT`, :data:`STRETCH_WEIGHT`)."""
+    return iou - PROTRUSION_WEIGHT * protrusion - STRETCH_WEIGHT * np.log(stretch) / np.log(DEFAULTS.max_stretch)
+
+
+def assign_with_variety(scores, shape_of, locked=(), repetition: float = DEFAULTS.repetition, passes: int = 20):
+    """Choose one candidate per cell: best fit, less a cost for shapes that many other cells use.
+
+    Minimises ``sum over cells (best score - chosen score) + repetition * sum over cells of the share
+    of the other cells using the same shape`` by coordinate descent (cells in order, until no cell
+    changes), starting from every cell's best. A shape that fits nearly as well as the one most
+    cells use thus takes some of its cells; a much worse one never does.
+
+    Parameters
+    ----------
+    scores : list of (c_i,) float
+        Per cell, the scores of its candidates (larger is better).
+    shape_of : list of (c_i,) int
+        Per cell, the shape of each candidate.
+    locked : set of int
+        Cells (indices into ``scores``) whose choice is fixed to their candidate 0.
+    repetition : float
+    passes : int
+        Most sweeps over the cells.
+
+    Returns
+    -------
+    (cells,) int
+        The chosen candidate of each cell.
+    """
+    n = len(scores)
+    choice = np.array([0 if i in locked else int(np.argmax(s)) for i, s in enumerate(scores)])
+    if n < 2 or repetition <= 0:
+        return choice
+    counts = {}
+    for i in range(n):
+        counts[shape_of[i][choice[i]]] = counts.get(shape_of[i][choice[i]], 0) + 1
+    for _ in range(passes):
+        changed = False
+        for i in range(n):
+            if i in locked or len(scores[i]) < 2:
+                continue
+            counts[shape_of[i][choice[i]]] -= 1
+            cost = [max(scores[i]) - s + repetition * counts.get(shape, 0) / (n - 1)
+                    for s, shape in zip(scores[i], shape_of[i])]
+            best = int(np.argmin(cost))
+            changed |= best != choice[i]
+            choice[i] = best
+            counts[shape_of[i][best]] = counts.get(shape_of[i][best], 0) + 1
+        if not changed:
+            break
+    return choice
+
+
 def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFAULTS.seed, assignments=None,
               cache_dir=None, scaling: str = "axes", fill: float = DEFAULTS.fill,
-              max_stretch: float = DEFAULTS.max_stretch, iou_resolution: int = 32) -> list:
+              max_stretch: float = DEFAULTS.max_stretch, iou_resolution: int = 32, body=None,
+              candidates: int = DEFAULTS.candidates, repetition: float = DEFAULTS.repetition) -> list:
     """Match and fit a shape into every cell.
+
+    The ``candidates`` best shapes of the descriptor ranking (:func:`match_cell`) are each fitted
+    (:func:`fit_shape`) and scored by how well they actually fit over the cell's representative
+    frames (:func:`fit_quality`: IoU with the cell, protrusion out of ``body``, stretch); the
+    choice over all cells then weighs those scores against repetition
+    (:func:`assign_with_variety`). Cells with a hand-picked shape keep it.
 
     Parameters
     ----------
@@ -370,6 +579,12 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         See :func:`fit_shape`.
     iou_resolution : int
         Voxels along the longest side for :attr:`Fit.iou`.
+    body : ((T, 3) int, (N, V, 3) float), optional
+        The animated surface the cells come from: candidates that stick out of it score lower.
+    candidates : int
+        Descriptor candidates fitted per cell (1: the descriptor's choice, as in the paper).
+    repetition : float
+        Cost of reusing a shape (:func:`assign_with_variety`); 0 for none.
 
     Returns
     -------
@@ -386,19 +601,57 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
             raise InputError(f"assignment for cell {patch}: there is no such cell (cells: {sorted(patches)})")
         if name not in names:
             raise InputError(f"assignment for cell {patch}: no shape named {name!r} (shapes: {', '.join(names)})")
-    fits = []
+    models = {}
+
+    def model(index):
+        if index not in models:
+            models[index] = _shape_model(shapes[index].vertices, shapes[index].faces)
+        return models[index]
+
+    def candidates_of(cell):
+        """The fitted candidates of one cell and their scores; whether the cell is locked."""
+        chosen = names.index(assignments[cell.patch]) if cell.patch in assignments else None
+        pool = descriptors if chosen is None else descriptors[chosen:chosen + 1]
+        try:
+            ranking = match_cell(cell.faces, cell.positions, pool, r=r, seed=seed)
+            if chosen is not None:
+                ranking = [(chosen, ranking[0][1], ranking[0][2])]
+            ranking = ranking[:max(int(candidates), 1)]
+            frames = representative_frames(cell.positions, r, seed) if len(ranking) > 1 or body is not None else ()
+            # the body where the candidates are fitted (their reference frames), the cell at every frame
+            grids = _quality_grids(cell.faces, cell.positions, frames, body, body_frames={t for _, _, t in ranking})
+            cell_models, cell_options, cell_scores = {}, [], []
+            for best, d_glob, t_m in ranking:
+                if t_m not in cell_models:
+                    cell_models[t_m] = _cell_model(cell.positions[t_m], cell.faces)
+                shape = shapes[best]
+                matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
+                                   fill=fill, seed=seed, max_stretch=max_stretch, shape_model=model(best),
+                                   cell_model=cell_models[t_m], inside_body=_body_lookup(grids, t_m))
+                cell_options.append((best, d_glob, t_m, matrix))
+                if len(ranking) > 1:
+                    cell_scores.append(_quality_score(*fit_quality(model(best), matrix, cell.faces, cell.positions,
+                                                                   t_m, frames, body, grids=grids)))
+                else:
+                    cell_scores.append(0.0)
+        except InputError as e:
+            raise InputError(f"cell {cell.patch}: {e}") from None
+        return cell_options, np.array(cell_scores), chosen is not None
+
     with threadpool_limits(1, user_api="blas"):  # the matrices are tiny: BLAS threads only cost time
         descriptors = np.stack([cached_descriptor(s.vertices, s.faces, cache_dir) for s in shapes])
-        for cell in cells:
-            chosen = names.index(assignments[cell.patch]) if cell.patch in assignments else None
-            pool = descriptors if chosen is None else descriptors[chosen:chosen + 1]
-            try:
-                best, d_glob, t_m = match_cell(cell.faces, cell.positions, pool, r=r, seed=seed)[0]
-                shape = shapes[best if chosen is None else chosen]
-                matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
-                                   fill=fill, seed=seed, max_stretch=max_stretch)
-            except InputError as e:
-                raise InputError(f"cell {cell.patch}: {e}") from None
+        # numpy and the k-d trees release the GIL in their larger operations: one thread per core
+        with ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, len(cells)))) as workers:
+            results = list(workers.map(candidates_of, cells))
+        options = [o for o, _, _ in results]
+        scores = [sc for _, sc, _ in results]
+        shape_of = [[o[0] for o in opts] for opts in options]
+        locked = {i for i, (_, _, lock) in enumerate(results) if lock}
+        picks = assign_with_variety(scores, shape_of, locked, repetition)
+        fits = []
+        for cell, cell_options, pick in zip(cells, options, picks):
+            best, d_glob, t_m, matrix = cell_options[pick]
+            shape = shapes[best]
             placed = shape.vertices @ matrix[:3, :3].T + matrix[:3, 3]
             iou = volume_iou(placed, shape.faces, cell.positions[t_m], cell.faces, iou_resolution)
             fits.append(Fit(cell.patch, shape.name, t_m, matrix, d_glob, iou))

@@ -20,15 +20,15 @@ def triangle_normals(faces: np.ndarray, points: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     faces : (T, 3) int
-    points : (V, 3) float
+    points : (V, 3) or (N, V, 3) float
 
     Returns
     -------
-    (T, 3) float
+    (T, 3) or (N, T, 3) float
     """
     p = np.asarray(points, float)
-    a = p[faces[:, 0]]
-    return cross(p[faces[:, 1]] - a, p[faces[:, 2]] - a)
+    a = p[..., faces[:, 0], :]
+    return cross(p[..., faces[:, 1], :] - a, p[..., faces[:, 2], :] - a)
 
 
 def triangle_areas(faces: np.ndarray, points: np.ndarray) -> np.ndarray:

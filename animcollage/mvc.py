@@ -198,10 +198,15 @@ def deform(weights, cage_positions) -> np.ndarray:
     Returns
     -------
     (p, 3) or (N, p, 3) float
-        ``weights @ cage_positions`` per frame.
+        ``weights @ cage_positions`` per frame, computed for all frames as one (p, m) by (m, 3N)
+        product (several times faster than N thin ones).
     """
     w = np.asarray(weights, float)
     c = np.asarray(cage_positions, float)
     if w.ndim != 2 or c.ndim not in (2, 3) or c.shape[-2:] != (w.shape[1], 3):
         raise ValueError(f"need weights (p,m) and cage positions (m,3) or (N,m,3); got {w.shape}, {c.shape}")
-    return w @ c
+    if c.ndim == 2:
+        return w @ c
+    n, m = c.shape[:2]
+    out = w @ np.moveaxis(c, 0, 1).reshape(m, 3 * n)
+    return np.moveaxis(out.reshape(len(w), n, 3), 1, 0)

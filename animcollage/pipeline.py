@@ -153,20 +153,37 @@ class Pipeline:
                     raise InputError(f"assignment for cell {label}: there is no such cell (cells: {sorted(labels)})")
         return self.cells
 
-    def fit_cell(self, cell) -> Fit:
-        """Match and fit one cell (Sect. 6) by the rules above; the fit is kept in :attr:`fits`."""
-        s, choice = self.settings, self.choices.get(cell.patch, Choice())
-        if choice.locked and choice.fit is not None:
-            fit = choice.fit
-        else:
-            if choice.shape is not None:
-                shapes, assignments = [self.library[choice.shape]], {cell.patch: choice.shape}
+    def _fit(self, cells) -> list:
+        """Fits for ``cells`` by the rules above; kept in the choices, returned in cell order.
+
+        The cells without a lock or a hand-picked shape are matched together, so that the
+        choice among them pays for repeating a shape (``Settings.repetition``).
+        """
+        s = self.settings
+        common = dict(r=s.representatives, seed=s.seed, cache_dir=self.cache_dir, fill=s.fill,
+                      max_stretch=s.max_stretch, body=(self.anim.faces, self.anim.positions),
+                      candidates=s.candidates, repetition=s.repetition)
+        fits, free = {}, []
+        for cell in cells:
+            choice = self.choices.get(cell.patch, Choice())
+            if choice.locked and choice.fit is not None:
+                fits[cell.patch] = choice.fit
+            elif choice.shape is not None:
+                fits[cell.patch] = fit_cells([cell], [self.library[choice.shape]],
+                                             assignments={cell.patch: choice.shape}, **common)[0]
             else:
-                shapes, assignments = [self.library[n] for n in self.candidates], None
-            fit = fit_cells([cell], shapes, r=s.representatives, seed=s.seed, assignments=assignments,
-                            cache_dir=self.cache_dir, fill=s.fill, max_stretch=s.max_stretch)[0]
-        self.choices.setdefault(cell.patch, Choice()).fit = fit
-        return fit
+                free.append(cell)
+        if free:
+            if not self.candidates:
+                raise InputError("no shapes to match against")
+            fits.update((f.cell, f) for f in fit_cells(free, [self.library[n] for n in self.candidates], **common))
+        for label, fit in fits.items():
+            self.choices.setdefault(label, Choice()).fit = fit
+        return [fits[c.patch] for c in cells]
+
+    def fit_cell(self, cell) -> Fit:
+        """Match and fit one cell (Sect. 6) by the rules above; the fit is kept in its choice."""
+        return self._fit([cell])[0]
 
     def choose(self, cell, shape: str) -> Fit:
         """Hand-pick ``shape`` for ``cell`` and fit it (a lock stays, and keeps this new fit)."""
@@ -178,18 +195,10 @@ class Pipeline:
         self.choices[cell.patch].locked = locked
         return fit
 
-    def fit(self, progress=None) -> list:
-        """Fit every cell (:meth:`fit_cell`); returns the fits in cell order. ``progress(fraction)`` per cell."""
+    def fit(self) -> list:
+        """Match and fit every cell (Sect. 6, beyond the paper: fit-aware and varied); returns the fits in cell order."""
         cells = self.build_cells()
-        if not self.candidates and any(self.choices.get(c.patch, Choice()).shape is None for c in cells):
-            raise InputError("no shapes to match against")
-        start, fits = time.perf_counter(), []
-        for i, cell in enumerate(cells):
-            fits.append(self.fit_cell(cell))
-            if progress:
-                progress((i + 1) / len(cells))
-        self.timings["fit"] = time.perf_counter() - start
-        return fits
+        return self._timed("fit", self._fit, cells)
 
     def animate(self, cells=None) -> list:
         """Parts for ``cells`` (default all) from their fits (Sect. 7); all cells' parts are kept in :attr:`parts`."""

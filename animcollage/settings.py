@@ -45,6 +45,10 @@ class Settings:
     fill: float = _option(1.8, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",
                                  "", 1.0, None)
+    candidates: int = _option(3, "best descriptor matches per cell that are fitted and ranked by how well they fit",
+                              "shapes", 1, None)
+    repetition: float = _option(0.25, "cost of reusing a shape, times the share of cells already using it "
+                                      "(variety; 0: none)", "", 0.0, None)
     cage_resolution: int = _option(48, "voxels along a cell's longest side when its offset cage is built",
                                    "voxels", 8, 512)
     cage_vertices: int = _option(300, "vertex budget of an offset cage (weights and binding cost grow with it)",

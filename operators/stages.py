@@ -271,10 +271,8 @@ def match(job):
     p = job.pipeline()
     if not p.candidates:
         raise animcollage.InputError("no shapes included: switch some on in the Shapes panel")
-    fits = []
-    for i, cell in enumerate(cells):
-        yield job.progress(0.1 + 0.9 * i / len(cells), f"matching cell {cell.patch} ({i + 1}/{len(cells)})")
-        fits.append((yield Work(p.fit_cell, cell)))
+    yield job.progress(0.1, f"matching {len(cells)} cells")
+    fits = yield Work(p.fit)
     existing = {c.patch for c in cells}
     for i in reversed(range(len(s.cells))):
         if s.cells[i].cell not in existing:
