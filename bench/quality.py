@@ -1,6 +1,7 @@
 """Collage quality on every sequence of ../shared/data and the demo creature (issue 12).
 
     .venv/bin/python bench/quality.py [--frames 8] [--resolution 96] [--only NAME,...] [--no-stiffness]
+                                      [--set SETTING=VALUE ...]
 
 Runs :func:`animcollage.pipeline.make_collage` (whole library, default settings but k) on each sequence,
 and on the horse once more per style, then prints one table, a row per run:
@@ -167,7 +168,14 @@ def main():
     ap.add_argument("--resolution", type=int, default=96, help="voxels along the frame-0 diagonal")
     ap.add_argument("--only", help="comma-separated run names (horse, lion, ..., horse/fruit)")
     ap.add_argument("--no-stiffness", action="store_true")
+    ap.add_argument("--set", action="append", default=[], metavar="SETTING=VALUE",
+                    help="a pipeline setting other than its default, e.g. --set fill=1.5 (repeatable)")
     args = ap.parse_args()
+    changes = {}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        changes[name] = float(value) if "." in value else int(value)
+    base = Settings().replace(**changes)
     warnings.simplefilter("ignore", UserWarning)  # cells closed as shells (the chicken's feathers)
     only = None if args.only is None else set(args.only.split(","))
     library = library_shapes()
@@ -182,7 +190,7 @@ def main():
         anim = loader()
         shapes = library if style is None else select_shapes(library, style)
         start = time.perf_counter()
-        collage = make_collage(anim, shapes, Settings(k=k))
+        collage = make_collage(anim, shapes, base.replace(k=k))
         wall = time.perf_counter() - start
         cells = build_cells(anim, collage.face_labels)
         m = measure(anim, collage, cells, args.frames, args.resolution)

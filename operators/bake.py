@@ -83,6 +83,8 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     obj["animcollage_shape"] = part.shape
     obj["animcollage_reference_frame"] = part.reference_frame
     obj["animcollage_frame_start"] = frame_start
+    if part.iou is not None:
+        obj["animcollage_iou"] = [float(v) for v in part.iou]  # IoU with its cell at every frame
     modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
     modifier.object = cage
     modifier.precision = precision

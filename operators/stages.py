@@ -291,6 +291,14 @@ def match(job):
     return f"{len(fits) - locked} cells matched" + (f", {locked} locked" if locked else "")
 
 
+def _write_ious(settings, parts):
+    """Each part's IoU with its cell over all frames, as the mean and least value on its entry."""
+    known = entries(settings)
+    for part in parts:
+        if part.iou is not None and part.cell in known:
+            known[part.cell].iou_mean, known[part.cell].iou_min = float(part.iou.mean()), float(part.iou.min())
+
+
 def _sort_entries(items):
     """Order a collection of entries by their ``cell``."""
     for target in range(len(items)):
@@ -353,6 +361,7 @@ def bake(job):
         if root is not None:
             job.backup.track(root)
     moved = yield from _apply_offsets(job, root)
+    _write_ious(s, parts)
     layer = job.view_layer.layer_collection.children.get(PREVIEW)
     if layer is not None:
         layer.hide_viewport = True  # the collage in sight
@@ -387,7 +396,7 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     fit = yield Work(job.pipeline().choose, cell, shape_name)
     was_current = s.bake_input == s.match_version
     _write_fit(entry, fit)
-    entry.chosen, entry.offset = True, IDENTITY
+    entry.chosen, entry.offset, entry.iou_mean, entry.iou_min = True, IDENTITY, 0.0, 0.0
     s.match_version += 1
     root = bpy.data.collections.get(baking.COLLECTION)
     if root is None:
@@ -409,6 +418,7 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     job.backup.track(obj)
     job.backup.track(obj.modifiers["MeshDeform"].object)
     yield from _bind(job, [obj], 0.8, 1.0)
+    _write_ious(s, parts)
     if was_current:
         s.bake_input = s.match_version
     if obj.name in job.view_layer.objects:

@@ -68,7 +68,11 @@ class ANIMCOLLAGE_PG_cell(bpy.types.PropertyGroup):
                                 description="The artist's move of the part (its world matrix at the last rebind), "
                                             "4x4 row by row")
     distance: FloatProperty(name="Descriptor Distance", description="Matching distance of the shape, radians")
-    iou: FloatProperty(name="IoU", description="Volume overlap of the placed shape and the cell")
+    iou: FloatProperty(name="IoU", description="Volume overlap of the placed shape and the cell at the reference frame")
+    iou_mean: FloatProperty(name="Mean IoU", description="Volume overlap of the part and its cell, mean over all "
+                                                         "frames of the last bake (0: not baked)")
+    iou_min: FloatProperty(name="Least IoU", description="Volume overlap of the part and its cell at its worst frame "
+                                                         "of the last bake")
 
 
 class ANIMCOLLAGE_PG_settings(bpy.types.PropertyGroup):

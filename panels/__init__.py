@@ -86,7 +86,7 @@ class ANIMCOLLAGE_UL_cells(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
         row = layout.row(align=True)
         row.label(text=f"{item.cell:2d}  {item.shape}" + ("  (chosen)" if item.chosen else ""))
-        row.label(text=f"IoU {item.iou:.2f}")
+        row.label(text=f"IoU {item.iou_mean:.2f} (least {item.iou_min:.2f})" if item.iou_mean else f"IoU {item.iou:.2f}")
         row.prop(item, "locked", text="", emboss=False, icon='LOCKED' if item.locked else 'UNLOCKED')
 
 
@@ -116,6 +116,8 @@ class ANIMCOLLAGE_PT_part(_Collage, bpy.types.Panel):
         col = layout.column(align=True)
         col.label(text=f"Cell {entry.cell}: {entry.shape}" + (" (chosen by hand)" if entry.chosen else ""))
         col.label(text=f"Fitted at frame {entry.reference_frame + context.scene.frame_start}, IoU {entry.iou:.2f}")
+        if entry.iou_mean:
+            col.label(text=f"IoU over all frames: mean {entry.iou_mean:.2f}, least {entry.iou_min:.2f}")
         layout.template_icon_view(s, "picked_shape", show_labels=True, scale=5.0, scale_popup=4.0)
         row = layout.row(align=True)
         row.prop(s, "rebake", expand=True)

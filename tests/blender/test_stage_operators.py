@@ -187,8 +187,12 @@ def test_run_all_fills_the_entries_and_bakes_a_bound_collage(baked):
     parts = stages.part_objects()
     assert sorted(o["animcollage_cell"] for o in parts) == list(range(s.patches))
     for obj in parts:
-        assert obj["animcollage_shape"] == s.cells[obj["animcollage_cell"]].shape
+        entry = s.cells[obj["animcollage_cell"]]
+        assert obj["animcollage_shape"] == entry.shape
         assert obj.modifiers["MeshDeform"].is_bound
+        iou = np.array(obj["animcollage_iou"])  # the part's IoU with its cell at every frame, on its entry too
+        assert len(iou) == FRAMES and 0 < iou.min() <= iou.max() <= 1
+        assert np.isclose(entry.iou_mean, iou.mean()) and np.isclose(entry.iou_min, iou.min())
     assert {state for state, _ in stages.stage_states(s).values()} == {stages.DONE}
 
 
