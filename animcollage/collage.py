@@ -118,7 +118,7 @@ _SAMPLE_WEIGHTS = np.array([[1, 1, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4]]) / np.ar
 
 
 def _interior_points(vertices, faces, resolution: int = 16, most: int = IOU_PROBES):
-    """Up to ``most`` voxel centres inside a closed mesh (its own grid, ``resolution`` voxels along the longest side)."""
+    """Up to ``most`` voxel centres inside a closed mesh, on its own grid (``resolution`` voxels across)."""
     grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), resolution)
     points = grid.origin + grid.pitch * np.argwhere(voxelize(vertices, faces, grid))
     if len(points) > most:  # evenly through the list, deterministic

@@ -196,7 +196,7 @@ class Pipeline:
         return fit
 
     def fit(self) -> list:
-        """Match and fit every cell (Sect. 6, beyond the paper: fit-aware and varied); returns the fits in cell order."""
+        """Match and fit every cell (Sect. 6; beyond the paper, fit-aware and varied); the fits in cell order."""
         cells = self.build_cells()
         return self._timed("fit", self._fit, cells)
 

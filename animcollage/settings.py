@@ -40,14 +40,15 @@ class Settings:
                              2, 10, "--precision")
     shapes: object = _option(None, "comma-separated shape names or tags to match from (default: all)", "", None, None,
                              "--shapes")
-    shapes_dir: object = _option(None, "folder of user shapes (OBJ, glTF, PLY, STL or OFF files) added to the built-in library", "", None, None,
+    shapes_dir: object = _option(None, "folder of user shapes (OBJ, glTF, PLY, STL or OFF files) added to the "
+                                       "built-in library", "", None, None,
                                  "--shapes-dir")
     fill: float = _option(1.8, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",
                                  "", 1.0, None)
     candidates: int = _option(3, "best descriptor matches per cell that are fitted and ranked by how well they fit",
                               "shapes", 1, None)
-    repetition: float = _option(0.25, "cost of reusing a shape, times the share of cells already using it "
+    repetition: float = _option(0.5, "cost of reusing a shape, times the share of cells already using it "
                                       "(variety; 0: none)", "", 0.0, None)
     cage_resolution: int = _option(48, "voxels along a cell's longest side when its offset cage is built",
                                    "voxels", 8, 512)

@@ -86,7 +86,8 @@ class ANIMCOLLAGE_UL_cells(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
         row = layout.row(align=True)
         row.label(text=f"{item.cell:2d}  {item.shape}" + ("  (chosen)" if item.chosen else ""))
-        row.label(text=f"IoU {item.iou_mean:.2f} (least {item.iou_min:.2f})" if item.iou_mean else f"IoU {item.iou:.2f}")
+        baked = f"IoU {item.iou_mean:.2f} (least {item.iou_min:.2f})"
+        row.label(text=baked if item.iou_mean else f"IoU {item.iou:.2f}")
         row.prop(item, "locked", text="", emboss=False, icon='LOCKED' if item.locked else 'UNLOCKED')
 
 

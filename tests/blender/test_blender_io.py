@@ -7,7 +7,6 @@ import bpy
 import numpy as np
 import pytest
 
-from bl_ext.dev.animcollage import operators
 from bl_ext.dev.animcollage.animcollage.animation import MeshAnimation
 from bl_ext.dev.animcollage.animcollage.errors import InputError
 from bl_ext.dev.animcollage.animcollage.io import write_obj, write_pc2

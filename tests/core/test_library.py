@@ -136,7 +136,8 @@ def test_shapes_folder_reads_gltf_ply_and_textured_obj_as_closed_shapes(tmp_path
     tetra.export(tmp_path / "pebble.ply")
     # A textured OBJ: every corner has its own texture coordinate, so the reader splits the vertices at seams.
     lines = [f"v {x} {y} {z}" for x, y, z in TETRA] + [f"vt {i / 12} 0.5" for i in range(12)]
-    lines += [f"f {a + 1}/{3 * i + 1} {b + 1}/{3 * i + 2} {c + 1}/{3 * i + 3}" for i, (a, b, c) in enumerate(TETRA_FACES)]
+    lines += [f"f {a + 1}/{3 * i + 1} {b + 1}/{3 * i + 2} {c + 1}/{3 * i + 3}"
+              for i, (a, b, c) in enumerate(TETRA_FACES)]
     (tmp_path / "Textured.obj").write_text("\n".join(lines) + "\n")
     shapes = load_shapes_dir(tmp_path)
     assert [s.name for s in shapes] == ["gem", "pebble", "Textured"]
