@@ -117,7 +117,7 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
             loose = winding_numbers(cv, cf, cell) <= 0.5
             if not outside.any() and not loose.any():
                 return cv, cf
-            bad = np.concatenate([grid.origin + grid.pitch * np.argwhere(outside), cell[loose]])
+            bad = np.concatenate([grid.points(outside), cell[loose]])
             # lift only the cage around the offending spots, by 1, 2, 4, ... fine voxels: the rest stays at the radius
             hit = np.unique(np.concatenate(cKDTree(cv).query_ball_point(bad, 1.5 * coarse)).astype(np.int64))
             lift[hit] += h * 2 ** push

@@ -120,10 +120,7 @@ _SAMPLE_WEIGHTS = np.array([[1, 1, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4]]) / np.ar
 def _interior_points(vertices, faces, resolution: int = 16, most: int = IOU_PROBES):
     """Up to ``most`` voxel centres inside a closed mesh, on its own grid (``resolution`` voxels across)."""
     grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), resolution)
-    points = grid.origin + grid.pitch * np.argwhere(voxelize(vertices, faces, grid))
-    if len(points) > most:  # evenly through the list, deterministic
-        points = points[np.linspace(0, len(points) - 1, most).round().astype(int)]
-    return points
+    return grid.points(voxelize(vertices, faces, grid), most)
 
 
 def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, reference_frame: int = 0, near: int = 8):

@@ -121,7 +121,7 @@ def _solid(vertices, faces, resolution):
     """
     vertices = np.asarray(vertices, float)
     grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), resolution)
-    points = grid.origin + grid.pitch * np.argwhere(voxelize(vertices, faces, grid))
+    points = grid.points(voxelize(vertices, faces, grid))
     if len(points) < 4:
         raise InputError(f"mesh of {len(faces)} triangles encloses no volume at resolution {resolution}; is it closed?")
     return points, grid.voxel_volume
@@ -206,8 +206,7 @@ def _shape_model(vertices, faces, resolution: int = 40) -> dict:
     variances, axes = _principal(cov)
     grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution)
     occupancy = voxelize(v, faces, grid)
-    interior = grid.origin + grid.pitch * np.argwhere(occupancy)
-    interior = interior[np.linspace(0, len(interior) - 1, min(len(interior), _INTERIOR)).round().astype(int)]
+    interior = grid.points(occupancy, _INTERIOR)
     return {"centre": centre, "volume": volume, "variances": variances, "axes": axes, "grid": grid,
             "occupancy": occupancy.astype(float), "interior": interior}
 

@@ -1,8 +1,11 @@
-"""How well a collage rebuilds its input: volumetric coverage and precision per frame."""
+"""How well a collage rebuilds its input: coverage and precision, solid occupancy of real meshes, non-rigidity."""
 
 import numpy as np
 
-from .voxel import Grid, voxelize
+from .geometry import kabsch
+from .mesh import face_components
+from .mvc import winding_numbers
+from .voxel import Grid, _along_rays, voxelize
 
 
 def coverage_precision(vertices, faces, parts, resolution: int = 128):
@@ -51,8 +54,6 @@ def solid_occupancy(vertices, faces, grid) -> np.ndarray:
     -------
     (X, Y, Z) bool
     """
-    from .mesh import face_components
-
     faces = np.asarray(faces)
     pieces = face_components(faces)
     inside = np.zeros(grid.shape, bool)
@@ -63,9 +64,6 @@ def solid_occupancy(vertices, faces, grid) -> np.ndarray:
 
 def _piece_occupancy(vertices, faces, grid) -> np.ndarray:
     """:func:`solid_occupancy` of one piece."""
-    from .mvc import winding_numbers
-    from .voxel import _along_rays
-
     tri = np.asarray(vertices, float)[np.asarray(faces)]
     # a triangle can cross a ray of the grid only if its box meets the grid's box along two axes
     lo, hi = grid.origin - grid.pitch, grid.origin + grid.pitch * np.array(grid.shape)
@@ -97,8 +95,6 @@ def non_rigidity(positions) -> float:
     -------
     float
     """
-    from .fit import kabsch
-
     x = np.asarray(positions, float)
     rotation, translation = kabsch(x[0], x)
     fitted = x[0] @ np.swapaxes(rotation, -1, -2) + translation[:, None, :]

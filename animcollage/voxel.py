@@ -59,6 +59,14 @@ class Grid:
         axes = [self.origin[i] + self.pitch * np.arange(self.shape[i]) for i in range(3)]
         return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
 
+    def points(self, mask: np.ndarray, most: int = None) -> np.ndarray:
+        """(P, 3) float: centres of the voxels set in ``mask`` (X, Y, Z), in index order; with ``most``,
+        at most that many, taken evenly through that order (deterministic)."""
+        points = self.origin + self.pitch * np.argwhere(mask)
+        if most is not None and len(points) > most:
+            points = points[np.linspace(0, len(points) - 1, most).round().astype(int)]
+        return points
+
     @property
     def voxel_volume(self) -> float:
         """Volume of one voxel, cubic scene units."""

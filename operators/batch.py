@@ -15,9 +15,6 @@ import bpy
 from . import bake, render, scene_io
 from .. import animcollage
 
-STYLE_KEYS = animcollage.settings.NAMES | {"render_frame"}
-"""Keys of a job's style: every core setting (:class:`animcollage.Settings`), and the frame to render."""
-
 
 def bake_job(source, style, output, render_png=None):
     """Run the pipeline for one input and one style and write the .blend ``output``.

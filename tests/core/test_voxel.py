@@ -48,3 +48,14 @@ def test_union_of_overlapping_meshes():
     parity = voxelize(vertices, faces, grid)
     assert abs(union.sum() * grid.voxel_volume - 1.5) < 0.1  # the overlap counts once
     assert abs(parity.sum() * grid.voxel_volume - 1.0) < 0.1  # parity cancels the overlap
+
+
+def test_grid_points_are_the_set_voxel_centres_thinned_evenly():
+    grid = Grid(np.array([0.5, 0.5, 0.5]), 1.0, (4, 4, 4))
+    mask = np.zeros(grid.shape, bool)
+    mask[1:3, 1:3, 1:3] = True
+    points = grid.points(mask)
+    np.testing.assert_allclose(points, 0.5 + np.argwhere(mask))
+    thinned = grid.points(mask, most=3)
+    assert len(thinned) == 3 and np.array_equal(thinned[[0, -1]], points[[0, -1]])
+    assert len(grid.points(mask, most=100)) == 8
