@@ -160,8 +160,8 @@ def cmd_cells(args):
 def _add_pipeline(p):
     """Options shared by the commands that run the whole pipeline (collage, bake)."""
     _add_input(p)
-    options.add_arguments(p, ("k", "shapes", "shapes_dir", "offset", "samples", "seed", "representatives"),
-                          required=("k",))
+    options.add_arguments(p, ("k", "shapes", "shapes_dir", "offset", "conform", "samples", "seed",
+                              "representatives"), required=("k",))
     p.add_argument("--assign", action="append", default=[], metavar="CELL=SHAPE",
                    help="choose the shape of a cell by hand, e.g. --assign 3=pear (repeatable)")
     p.add_argument("--timings", help="write the seconds of each stage as JSON here")

@@ -14,9 +14,10 @@ from scipy.spatial import cKDTree
 
 from .cage import offset_cage
 from .errors import InputError
-from .geometry import signed_volume, triangle_normals
+from .fit import place
+from .geometry import kabsch, signed_volume, triangle_normals
 from .io import atomic_output, read_arrays
-from .mvc import deform, mean_value_coordinates
+from .mvc import deform, mean_value_coordinates, surface_following
 from .settings import DEFAULTS, Settings
 from .voxel import Grid, voxelize
 
@@ -69,9 +70,17 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     """Make a fitted shape follow its cell through an offset cage.
 
     The offset cage is built around the cell and the shape at ``reference_frame``; its vertices
-    get mean value coordinates with respect to the cell there, so the cage follows the cell at
-    every frame; the shape's vertices get coordinates with respect to the cage, so the shape
-    follows the cage. A rigid motion of the cell therefore moves the shape rigidly.
+    get coordinates with respect to the cell there (:func:`~.mvc.surface_following`), so the cage
+    follows the cell at every frame; the shape's vertices get mean value coordinates with
+    respect to the cage, so the shape follows the cage. A rigid motion of the cell therefore
+    moves the shape rigidly.
+
+    Stiffness (paper Sect. 7, Fig. 6): a larger ``radius`` should make the part move more
+    rigidly, but coordinates reproduce every affine motion exactly, so a far cage still
+    stretches and shears with its cell (on the horse a tenfold radius lowered the parts'
+    non-rigidity only 1.5x). The cage therefore moves by the cell's best rigid motion plus the
+    :func:`bend_share` of the rest of the cell's motion: a cage as thick as its cell keeps half
+    of the cell's bending.
 
     Parameters
     ----------
@@ -98,7 +107,10 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
     cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=settings.cage_resolution,
                                             max_vertices=settings.cage_vertices, holds=(shape_vertices, faces))
-    cage_positions = deform(mean_value_coordinates(rest, cell.faces, cage_vertices), cell.positions)
+    following = deform(surface_following(cage_vertices, cage_faces, rest, cell.faces), cell.positions)
+    rot, shift = kabsch(rest, cell.positions.astype(float))  # the cell's best rigid motion to every frame
+    rigid = cage_vertices @ np.swapaxes(rot, -1, -2) + shift[:, None]
+    cage_positions = rigid + bend_share(rest, radius) * (following - rigid)
     probes = _interior_points(shape_vertices, faces)  # ride with the shape: they measure its overlap with the cell
     moved = deform(mean_value_coordinates(cage_vertices, cage_faces, np.concatenate([shape_vertices, probes])),
                     cage_positions)
@@ -109,6 +121,18 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     iou = part_iou(shape_volume, probe_positions, cell.faces, cell.positions, reference_frame)
     return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
                 np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), iou.astype(np.float32))
+
+
+def bend_share(cell_vertices, radius: float) -> float:
+    """Share of its cell's non-rigid motion that an offset cage of ``radius`` keeps, in (0, 1].
+
+    ``size / (size + radius)``, with ``size`` the cell's thickness: twice the RMS spread of its
+    vertices (n, 3) along their least principal axis (scene units, like ``radius``). A cage as
+    thick as its cell keeps half of the cell's bending; a thin one nearly all of it.
+    """
+    v = np.asarray(cell_vertices, float)
+    size = 2 * np.sqrt(max(np.linalg.eigvalsh(np.cov(v.T, bias=True))[0], 0.0))
+    return size / (size + radius) if size > 0 else 1.0
 
 
 IOU_PROBES = 256
@@ -174,13 +198,14 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
     ----------
     cells : list of cells.Cell
     fits : list of fit.Fit
-        One per cell, same order: shape name, reference frame, (4, 4) placement matrix.
+        One per cell, same order: shape name, reference frame, (4, 4) placement matrix, and the
+        placed vertices if known (else :func:`~.fit.place` makes them).
     shapes : list of library.Shape
         Must hold every shape the fits name.
     radius : float
         Cage offset, scene units.
     settings : Settings
-        Cage constants (see :func:`animate_part`).
+        Cage constants (see :func:`animate_part`); ``conform`` and ``seed`` place fits without vertices.
 
     Returns
     -------
@@ -190,7 +215,7 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
 
     def animate(cell, fit):
         shape = by_name[fit.shape]
-        placed = shape.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
+        placed = fit.vertices if fit.vertices is not None else place(shape, fit, cell, settings.conform, settings.seed)
         return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, fit.shape, settings)
 
     # numpy releases the GIL in the large array operations of cages and weights

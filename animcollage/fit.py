@@ -13,6 +13,10 @@ body, stretch), and the choice over all cells pays a repetition cost
 (:func:`assign_with_variety`), so one shape does not take most cells when others fit nearly as
 well. Given the body, the fit itself also keeps the shape from bulging out of it.
 
+Last, beyond the paper too, the chosen shape is bent part of the way toward its cell's surface
+(:func:`conform_shape`, ``Settings.conform``): its outline fills the cell better, its own detail
+stays. The candidates are ranked before this, as the library made them.
+
 Scaling: by default the shape is scaled along each of its principal axes (an affine map,
 ``scaling="axes"``), not uniformly. The collage wants its parts to fill their cells, which a
 similarity does poorly for a round shape in a long cell; on the horse (k=35, ``bench/fit.py``)
@@ -27,6 +31,7 @@ from dataclasses import dataclass
 from itertools import permutations, product
 
 import numpy as np
+import scipy.sparse as sp
 from scipy import ndimage
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist, squareform
@@ -35,6 +40,7 @@ from threadpoolctl import threadpool_limits
 from .descriptor import BANDWIDTH, N_SPHERES, RESOLUTION, cached_descriptor, descriptor_distances, shape_descriptor
 from .errors import InputError
 from .geometry import cross, kabsch, triangle_areas
+from .mesh import vertex_adjacency
 from .settings import DEFAULTS
 from .voxel import Grid, voxelize
 
@@ -45,6 +51,10 @@ _PROBES = 2048  # random cell voxel centres that measure the overlap of shape an
 _INTERIOR = 256  # points inside a shape that measure its protrusion out of the body
 _UNIFORM_STEPS = np.linspace(0.8, 1.6, 9)  # factors tried on all scales at once
 _AXIS_STEPS = np.array([0.95, 1.0, 1.05])  # then on each principal axis
+_CONFORM_STEPS = 3  # steps of conform_shape; each closes the same share of the remaining gap
+_CONFORM_SAMPLES = 1500  # surface samples of the shape and of the cell per step
+_CONFORM_NEIGHBOURS = 32  # samples whose pulls a vertex averages: the bend is smooth at that scale
+_CONFORM_SMOOTHING = 10  # then this many times, each vertex's move is averaged with its neighbours' (halves)
 
 
 def representative_frames(positions, r: int, seed: int = 0) -> np.ndarray:
@@ -351,6 +361,74 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     return matrix
 
 
+def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = DEFAULTS.conform,
+                  seed: int = DEFAULTS.seed) -> np.ndarray:
+    """Bend a placed shape toward its cell's surface, keeping the shape's own detail.
+
+    Beyond the paper, whose shapes keep their form up to an affine map: a library shape rarely
+    fills a limb or a torso (a round fruit fills about two thirds of a cylinder), so the
+    collage loses volume and sticks out. In each of :data:`_CONFORM_STEPS` steps, surface samples
+    of shape and cell are paired both ways (each shape sample with its nearest cell sample, each
+    cell sample with its nearest shape sample, as in ICP), and every shape vertex moves by a
+    share of the mean pull of its :data:`_CONFORM_NEIGHBOURS` nearest pairs. The motion is
+    smooth at the scale of those neighbours, so bumps, grooves and threads ride along: the
+    shape's outline moves toward the cell, its detail stays. The moves are then smoothed over the
+    shape's edges (:data:`_CONFORM_SMOOTHING` times half its own, half its neighbours' mean),
+    which takes out the ripples of the random pairing.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float
+        The shape placed in the cell (scene units).
+    faces : (F, 3) int
+        The shape's triangles.
+    cell_vertices : (n, 3) float
+    cell_faces : (m, 3) int
+        The cell at the same frame.
+    strength : float
+        Share of the gap to the cell closed over all steps, 0..1 (``Settings.conform``): 0 leaves
+        the shape as it is, 1 wraps it onto the cell.
+    seed : int
+        Seeds the surface samples.
+
+    Returns
+    -------
+    (V, 3) float
+        The bent shape's vertices.
+    """
+    moved = np.asarray(vertices, float).copy()
+    if strength <= 0:
+        return moved
+    step = 1.0 - (1.0 - min(strength, 1.0)) ** (1.0 / _CONFORM_STEPS)
+    rng = np.random.default_rng(seed)
+    target = _samples(cell_vertices, cell_faces, _CONFORM_SAMPLES, rng)
+    target_tree = cKDTree(target)
+    neighbours = vertex_adjacency(np.asarray(faces), len(moved)).astype(float)
+    mean_of_neighbours = sp.diags(1.0 / np.maximum(np.asarray(neighbours.sum(axis=1)).ravel(), 1.0)) @ neighbours
+    for _ in range(_CONFORM_STEPS):
+        source = _samples(moved, faces, _CONFORM_SAMPLES, rng)
+        _, to_cell = target_tree.query(source)
+        _, to_shape = cKDTree(source).query(target)
+        where = np.concatenate([source, source[to_shape]])
+        pull = np.concatenate([target[to_cell] - source, target - source[to_shape]])
+        _, near = cKDTree(where).query(moved, min(_CONFORM_NEIGHBOURS, len(where)))
+        move = pull[near].mean(axis=1)
+        for _ in range(_CONFORM_SMOOTHING):
+            move = 0.5 * (move + mean_of_neighbours @ move)
+        moved += step * move
+    return moved
+
+
+def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFAULTS.seed) -> np.ndarray:
+    """(V, 3) float: ``shape``'s vertices as ``fit`` places them in ``cell``: the affine fit, then :func:`conform_shape`.
+
+    ``shape`` has ``vertices`` (V, 3) and ``faces``; ``cell`` has ``faces`` and ``positions``
+    (N, n, 3); the cell is taken at ``fit.reference_frame``.
+    """
+    placed = np.asarray(shape.vertices, float) @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
+    return conform_shape(placed, shape.faces, cell.positions[fit.reference_frame], cell.faces, strength, seed)
+
+
 def volume_iou(vertices_a, faces_a, vertices_b, faces_b, resolution: int = 64) -> float:
     """Volumetric intersection over union of two closed meshes, voxelised on one common grid.
 
@@ -381,7 +459,10 @@ class Fit:
     distance : float
         d_glob, summed descriptor distance over the representative frames, radians.
     iou : float
-        Volumetric IoU of the placed shape and the cell at ``reference_frame``.
+        Volumetric IoU of the placed shape (:func:`place`) and the cell at ``reference_frame``.
+    vertices : (V, 3) float or None
+        The placed shape, as :func:`fit_cells` made it; None for a fit read back from a file or a
+        scene (:func:`place` remakes it).
     """
 
     cell: int
@@ -390,6 +471,7 @@ class Fit:
     matrix: np.ndarray
     distance: float
     iou: float
+    vertices: np.ndarray = None
 
 
 #: Weight of a candidate's protrusion out of the body (share of its volume) against its IoU with the cell.
@@ -551,7 +633,8 @@ def assign_with_variety(scores, shape_of, locked=(), repetition: float = DEFAULT
 def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFAULTS.seed, assignments=None,
               cache_dir=None, scaling: str = "axes", fill: float = DEFAULTS.fill,
               max_stretch: float = DEFAULTS.max_stretch, iou_resolution: int = 32, body=None,
-              candidates: int = DEFAULTS.candidates, repetition: float = DEFAULTS.repetition) -> list:
+              candidates: int = DEFAULTS.candidates, repetition: float = DEFAULTS.repetition,
+              conform: float = DEFAULTS.conform) -> list:
     """Match and fit a shape into every cell.
 
     The ``candidates`` best shapes of the descriptor ranking (:func:`match_cell`) are each fitted
@@ -584,6 +667,9 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         Descriptor candidates fitted per cell (1: the descriptor's choice, as in the paper).
     repetition : float
         Cost of reusing a shape (:func:`assign_with_variety`); 0 for none.
+    conform : float
+        How far the chosen shape is bent toward its cell (:func:`conform_shape`); the candidates
+        are ranked as the library made them.
 
     Returns
     -------
@@ -651,7 +737,8 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         for cell, cell_options, pick in zip(cells, options, picks):
             best, d_glob, t_m, matrix = cell_options[pick]
             shape = shapes[best]
-            placed = shape.vertices @ matrix[:3, :3].T + matrix[:3, 3]
-            iou = volume_iou(placed, shape.faces, cell.positions[t_m], cell.faces, iou_resolution)
-            fits.append(Fit(cell.patch, shape.name, t_m, matrix, d_glob, iou))
+            fit = Fit(cell.patch, shape.name, t_m, matrix, d_glob, 0.0)
+            fit.vertices = place(shape, fit, cell, conform, seed)
+            fit.iou = volume_iou(fit.vertices, shape.faces, cell.positions[t_m], cell.faces, iou_resolution)
+            fits.append(fit)
     return fits

@@ -24,9 +24,10 @@ are still reproduced, but ``W @ vertices`` misses the points by about the holes'
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import splu
 
 from .geometry import triangle_normals
-from .mesh import unique_edges
+from .mesh import unique_edges, vertex_adjacency
 
 # x lies in a triangle's plane when its height over the plane is below this fraction of its
 # distance to the nearest corner: near the triangle the general formula's relative error is
@@ -183,6 +184,53 @@ def winding_numbers(vertices, faces, points, chunk: int = None) -> np.ndarray:
         den = (d[:, 0] * d[:, 1] * d[:, 2] + dots[:, 0] * d[:, 2] + dots[:, 1] * d[:, 0] + dots[:, 2] * d[:, 1])
         out[s] = np.arctan2(det, den).sum(axis=0) / (2 * np.pi)
     return out
+
+
+#: A row of coordinates whose absolute weights sum above this is ill-conditioned (see :func:`surface_following`).
+ILL_CONDITIONED = 5.0
+
+
+def surface_following(vertices, faces, surface_vertices, surface_faces) -> np.ndarray:
+    """Coordinates that make a closed mesh (a cage) follow another closed mesh (its cell) from outside.
+
+    Mean value coordinates of the mesh's vertices with respect to the surface, except where they
+    are ill-conditioned: outside a non-convex surface (a cell's concave fans, a bent limb) the
+    signed weights of a point can nearly cancel, so their normalised sum of absolute values
+    exceeds :data:`ILL_CONDITIONED` and the point is flung far off when the surface moves. Those
+    rows are replaced by the harmonic interpolation of the other rows over the mesh's edges,
+    then corrected by the least change that restores linear precision (rows sum to 1 and
+    reproduce their point), so rigid and affine motions are still followed exactly.
+
+    Parameters
+    ----------
+    vertices : (k, 3) float
+    faces : (c, 3) int
+        The following mesh (its edges carry the interpolation).
+    surface_vertices : (n, 3) float
+    surface_faces : (m, 3) int
+        The closed surface it follows, in the same pose.
+
+    Returns
+    -------
+    (k, n) float
+        Weights for :func:`deform` with the surface's positions.
+    """
+    x = np.asarray(vertices, float)
+    p = np.asarray(surface_vertices, float)
+    w = mean_value_coordinates(p, surface_faces, x)
+    bad = np.abs(w).sum(axis=1) > ILL_CONDITIONED
+    if not bad.any() or bad.all():
+        return w
+    graph = vertex_adjacency(np.asarray(faces), len(x)).astype(float)
+    laplacian = (sp.diags(np.asarray(graph.sum(axis=1)).ravel()) - graph).tocsc()
+    good = ~bad
+    inner = laplacian[bad][:, bad] + sp.identity(int(bad.sum())) * 1e-9  # a cut-off bad patch stays solvable
+    w[bad] = splu(inner.tocsc()).solve(-(laplacian[bad][:, good] @ w[good]))
+    # least-norm change of each row so that [p, 1]^T w = [x, 1]
+    a = np.column_stack([p - p.mean(axis=0), np.ones(len(p))]).T  # (4, n), centred for conditioning
+    target = np.column_stack([x[bad] - p.mean(axis=0), np.ones(int(bad.sum()))])  # (b, 4)
+    w[bad] += (target - w[bad] @ a.T) @ np.linalg.solve(a @ a.T, a)
+    return w
 
 
 def deform(weights, cage_positions) -> np.ndarray:

@@ -162,7 +162,7 @@ class Pipeline:
         s = self.settings
         common = dict(r=s.representatives, seed=s.seed, cache_dir=self.cache_dir, fill=s.fill,
                       max_stretch=s.max_stretch, body=(self.anim.faces, self.anim.positions),
-                      candidates=s.candidates, repetition=s.repetition)
+                      candidates=s.candidates, repetition=s.repetition, conform=s.conform)
         fits, free = {}, []
         for cell in cells:
             choice = self.choices.get(cell.patch, Choice())

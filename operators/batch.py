@@ -130,7 +130,7 @@ def main(argv):
     parser.add_argument("--jobs", help="JSON job list (inputs × styles)")
     parser.add_argument("--blend", help="the .blend holding the object (default: the file Blender opened)")
     parser.add_argument("--object", help="name of the animated mesh object to bake")
-    animcollage.settings.add_arguments(parser, ("k", "shapes", "shapes_dir", "offset", "samples", "seed",
+    animcollage.settings.add_arguments(parser, ("k", "shapes", "shapes_dir", "offset", "conform", "samples", "seed",
                                                 "representatives", "precision"))
     parser.add_argument("-o", "--output", help="the .blend to write (never the input file)")
     parser.add_argument("--render", help="also render a still to this PNG")

@@ -114,7 +114,7 @@ def core_settings(settings):
     """The core :class:`animcollage.Settings` of the scene's ``animcollage`` settings."""
     return animcollage.Settings(k="auto" if settings.auto_k else settings.k, samples=settings.samples,
                                 seed=settings.seed, representatives=settings.frames,
-                                offset=settings.offset_radius or None,
+                                offset=settings.offset_radius or None, conform=settings.conform,
                                 precision=settings.precision or preferences.get().precision)
 
 

@@ -90,6 +90,7 @@ class ANIMCOLLAGE_PG_settings(bpy.types.PropertyGroup):
     offset_radius: FloatProperty(**_core("offset", name="Stiffness", default=0.0, subtype='DISTANCE', precision=4,
                                          step=0.1, description="Offset of the cages from the cells (larger is "
                                          "stiffer); 0: a share of the source's diagonal (offset_share)"))
+    conform: FloatProperty(**_core("conform", name="Conform", subtype='FACTOR'))
     precision: IntProperty(**_core("precision", name="Precision", default=0, min=0,
                                    description="MeshDeform precision; 0: the add-on preferences' default"))
     frames: IntProperty(**_core("representatives", name="Representative Frames", soft_max=12))

@@ -40,6 +40,7 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         col.prop(s, "frames")
         col = layout.column(align=True)
         col.prop(s, "offset_radius")
+        col.prop(s, "conform", slider=True)
         col.prop(s, "precision")
         if not s.precision:
             col.label(text=f"Precision: default {preferences.get().precision}")

@@ -123,7 +123,8 @@ def test_every_panel_draws_before_anything_ran(scene):
     assert [b["icon"] for n, b in main if n == "operator"][1:5] == [stages.TODO] * 4
     assert any(n == "operator" and b["operator"] == "animcollage.run_all" for n, b in main)
     props = [b["property"] for n, b in main if n == "prop"]
-    assert {"source", "k", "auto_k", "samples", "offset_radius", "precision", "frames"} <= set(props)
+    assert {"source", "k", "auto_k", "samples", "offset_radius", "conform", "precision",
+            "frames"} <= set(props)
 
     picker = draw(panels.ANIMCOLLAGE_PT_shapes, context)
     toggles = [b for n, b in picker if n == "operator" and b["operator"] == "animcollage.toggle_shape"]

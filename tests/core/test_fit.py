@@ -8,7 +8,8 @@ from scipy.spatial.transform import Rotation
 from animcollage.cells import Cell
 from animcollage.descriptor import shape_descriptor
 from animcollage.errors import InputError
-from animcollage.fit import assign_with_variety, fit_cells, fit_shape, match_cell, representative_frames, volume_iou
+from animcollage.fit import (Fit, assign_with_variety, fit_cells, fit_shape, match_cell, place, representative_frames,
+                             volume_iou)
 from animcollage.library import builtin_shapes, select_shapes
 from animcollage.settings import DEFAULTS
 
@@ -131,9 +132,29 @@ def test_fit_cells_matches_and_fits(two_cells, tmp_path):
     for f, cell in zip(fits, cells):
         assert f.matrix.shape == (4, 4) and 0 <= f.reference_frame < 6 and f.distance >= 0
         shape = next(s for s in shapes if s.name == f.shape)
-        placed = shape.vertices @ f.matrix[:3, :3].T + f.matrix[:3, 3]
-        assert f.iou == pytest.approx(volume_iou(placed, shape.faces, cell.positions[f.reference_frame], cell.faces, 32))
+        np.testing.assert_allclose(f.vertices, place(shape, f, cell))  # what a fit read back from a file remakes
+        assert f.iou == pytest.approx(volume_iou(f.vertices, shape.faces, cell.positions[f.reference_frame],
+                                                 cell.faces, 32))
         assert f.iou > 0.6
+
+
+def test_conform_bends_a_shape_into_its_cell_and_keeps_its_detail():
+    """An apple placed in a long box fills more of it the higher the strength; its bumps ride along."""
+    apple = select_shapes(builtin_shapes(), "apple")[0]
+    box = trimesh.creation.box((3.0, 1.0, 1.0))
+    cell = Cell(0, box.faces.astype(np.int32), box.vertices[None].astype(np.float32), np.arange(8, dtype=np.int32))
+    fit = Fit(0, "apple", 0, fit_shape(apple.vertices, apple.faces, box.vertices, box.faces), 0.0, 0.0)
+    affine = place(apple, fit, cell, strength=0.0)
+    np.testing.assert_allclose(affine, apple.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3])
+    ious = [volume_iou(place(apple, fit, cell, strength), apple.faces, box.vertices, box.faces, 32)
+            for strength in (0.0, 0.5, 1.0)]
+    assert ious[0] < ious[1] < ious[2] and ious[2] > 0.85
+    # the deformation is smooth: neighbouring vertices keep their offsets (edge vectors barely turn or stretch)
+    bent = place(apple, fit, cell, 0.5)
+    edges = apple.faces[:, :2]
+    before, after = affine[edges[:, 1]] - affine[edges[:, 0]], bent[edges[:, 1]] - bent[edges[:, 0]]
+    change = np.linalg.norm(after - before, axis=1) / np.linalg.norm(before, axis=1)
+    assert np.median(change) < 0.15
 
 
 def test_assignments_override_matching(two_cells, tmp_path):

@@ -5,7 +5,7 @@ import pytest
 import trimesh
 
 from animcollage.cage import offset_cage
-from animcollage.mvc import deform, mean_value_coordinates, winding_numbers
+from animcollage.mvc import ILL_CONDITIONED, deform, mean_value_coordinates, surface_following, winding_numbers
 
 
 def ju_reference(v, f, x):
@@ -188,3 +188,21 @@ def test_zero_area_triangles_are_ignored():
     assert np.isfinite(w).all()
     np.testing.assert_allclose(w, mean_value_coordinates(v, cube.faces, points), atol=1e-12)
     np.testing.assert_allclose(winding_numbers(v, f, points), [1, 1, 0], atol=1e-9)
+
+
+def test_surface_following_tames_ill_conditioned_rows():
+    """Points on the axis of a thick pipe (outside it, in its hole) get mean value coordinates whose
+    signed weights nearly cancel: a small wobble of the pipe flings them. surface_following keeps
+    linear precision and follows the wobble no more than it moves."""
+    pipe = trimesh.creation.annulus(r_min=0.9, r_max=1.0, height=3.0, sections=32)
+    around = trimesh.creation.icosphere(2)
+    around.vertices *= [1.2, 1.2, 1.8]  # its poles lie on the pipe's axis, the rest outside the pipe
+    plain = mean_value_coordinates(pipe.vertices, pipe.faces, around.vertices)
+    assert (np.abs(plain).sum(axis=1) > ILL_CONDITIONED).sum() > 10
+    w = surface_following(around.vertices, around.faces, pipe.vertices, pipe.faces)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(w @ pipe.vertices, around.vertices, atol=1e-9)
+    wobble = np.random.default_rng(0).normal(0.0, 0.01, pipe.vertices.shape)
+    largest = np.linalg.norm(wobble, axis=1).max()
+    assert np.linalg.norm(plain @ wobble, axis=1).max() > 2 * largest
+    assert np.linalg.norm(w @ wobble, axis=1).max() < 1.5 * largest
