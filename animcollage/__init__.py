@@ -14,8 +14,8 @@ from .settings import Settings
 __all__ = ["MeshAnimation", "InputError", "Settings"]
 __version__ = "0.1.0"
 
-_SUBMODULES = {"animation", "cage", "cells", "cli", "collage", "creature", "descriptor", "errors", "fit", "geometry",
-               "io", "library", "mesh", "metrics", "mvc", "pipeline", "pov", "segment", "settings", "skeleton",
+_SUBMODULES = {"animation", "cage", "cells", "cli", "collage", "creature", "descriptor", "errors", "fit", "framing",
+               "geometry", "io", "library", "mesh", "metrics", "mvc", "pipeline", "pov", "segment", "settings", "skeleton",
                "thumbnail", "voxel"}
 
 
