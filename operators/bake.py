@@ -156,6 +156,27 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     return bpy.data.collections[COLLECTION]
 
 
+def collage_points(scene):
+    """(N, M, 3) float: every cage vertex of the baked collage at each of its N frames, world space, scene units.
+
+    Each shape rides inside its cage, so these bound what the collage shows (for framing it).
+    Raises InputError when ``scene`` has no baked collage.
+    """
+    root = next((c for c in scene.collection.children_recursive if c.name == CAGES), None)
+    cages = [o for o in root.objects if o.type == 'MESH' and o.data.shape_keys] if root is not None else []
+    if not cages:
+        raise animcollage.InputError(f"scene {scene.name!r} has no baked collage: bake it first")
+    frames = []
+    for cage in cages:
+        blocks = cage.data.shape_keys.key_blocks[1:]  # frame_0001 …, after the basis
+        co = np.empty((len(blocks), len(cage.data.vertices) * 3), np.float32)
+        for block, row in zip(blocks, co):
+            block.points.foreach_get("co", row)
+        matrix = np.array(cage.matrix_world, float)
+        frames.append(co.reshape(len(blocks), -1, 3) @ matrix[:3, :3].T + matrix[:3, 3])
+    return np.concatenate(frames, axis=1)
+
+
 def save_blend(path, copy: bool = False):
     """Save the open file as ``path`` atomically (``copy``: keep the open file's own path)."""
     with animcollage.io.atomic_output(path) as tmp:
@@ -175,7 +196,8 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     "Source Animation", hidden in renders and the viewport) in its original size and place,
     beside the baked "Collage". The frame range is 1..N at the input's fps. With ``y_up`` every
     object is turned so that the data's +Y is Blender's +Z. A camera and lights frame the
-    animation. Every file is written atomically.
+    collage on every frame (:func:`render.frame_subject`), and the scene is saved ready to
+    render (:func:`render.ready_to_render`). Every file is written atomically.
 
     Parameters
     ----------
@@ -206,8 +228,8 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     bake_collage(scene, collage, shapes, precision=precision, matrix=matrix)
     for layer in scene.view_layers:  # shown with its eye icon, to compare with the collage
         layer.layer_collection.children[source.name].hide_viewport = True
-    points = anim.positions[:, ::7].reshape(-1, 3) @ matrix[:3, :3].T  # a sample of every frame, for framing
-    render.ensure_camera_and_lights(scene, np.stack([points.min(axis=0), points.max(axis=0)]), points=points)
+    render.frame_subject(scene, collage_points(scene))
+    render.ready_to_render(scene, path)
     scene.frame_set(render_frame)
     save_blend(path)
     if render_png is not None:

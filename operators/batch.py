@@ -61,7 +61,7 @@ def bake_job(source, style, output, render_png=None):
         collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache)
         start = time.perf_counter()
         bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=settings.precision)
-        render.ensure_camera_and_lights(scene, anim.bounds())
+        render.frame_subject(scene, bake.collage_points(scene))
         scene.frame_set(frame)
         bake.save_blend(output, copy=True)
         if render_png is not None:

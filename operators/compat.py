@@ -15,12 +15,27 @@ def node_tree(idblock):
     return idblock.node_tree
 
 
-def fcurve(action, datablock, data_path):
-    """The F-curve of ``action`` animating ``data_path`` of ``datablock`` (whose action it is), made if missing.
+def fcurve(action, datablock, data_path, index: int = 0):
+    """The F-curve of ``action`` animating item ``index`` of ``data_path`` of ``datablock`` (whose action it is),
+    made if missing.
 
     Blender 4.4+ actions are layered (slots, ``fcurve_ensure_for_datablock``; 5.0 dropped
     ``Action.fcurves``); 4.2 has only the legacy ``Action.fcurves``.
     """
     if hasattr(action, "fcurve_ensure_for_datablock"):
-        return action.fcurve_ensure_for_datablock(datablock, data_path)
-    return action.fcurves.find(data_path) or action.fcurves.new(data_path)
+        return action.fcurve_ensure_for_datablock(datablock, data_path, index=index)
+    return action.fcurves.find(data_path, index=index) or action.fcurves.new(data_path, index=index)
+
+
+def fcurves(datablock):
+    """The F-curves animating ``datablock`` (a list; empty when it has no action)."""
+    data = datablock.animation_data
+    action = data.action if data is not None else None
+    if action is None:
+        return []
+    if hasattr(data, "action_slot"):  # layered actions (4.4+): the channels of the datablock's slot
+        from bpy_extras import anim_utils
+
+        bag = anim_utils.action_get_channelbag_for_slot(action, data.action_slot)
+        return list(bag.fcurves) if bag is not None else []
+    return list(action.fcurves)

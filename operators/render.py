@@ -1,93 +1,180 @@
-"""Cycles renders: a camera and three-point light framing the animation when the scene has none."""
+"""Cycles renders: a camera and lights framing the collage on every frame, render settings, stills and animations."""
 
-import math
+import hashlib
 from pathlib import Path
 
 import bpy
 import numpy as np
-from mathutils import Vector
+from mathutils import Matrix, Vector
 
 from .. import animcollage
 from . import compat
 
-VIEW = (0.6, -1.0, 0.5)
-"""Direction from the framed centre to a new camera for bounds longest along X: from the front (-Y),
-30° to the right, a little above. For bounds longest along Y it turns to look at their long side (+X)."""
-MARGIN = 0.9
-"""Share of the picture's half-width and half-height that the framed bounds may fill."""
+CAMERA = "Collage Camera"
+FRAMING = "animcollage_framing"
+"""Custom property of the camera the extension made: a digest of its lens, orientation and path as made.
+A camera whose digest no longer matches was changed by the artist, and re-baking keeps it."""
+LIGHTS = (("Key", (1.0, 1.0, 1.2), 3.0), ("Fill", (-1.2, 0.8, 0.5), 1.0), ("Rim", (0.0, -1.4, 1.0), 2.0))
+"""Sun lights: name, place (to the camera's right, towards it, up) in sizes of the subject, strength W/m²."""
 WORLD_COLOR = (0.05, 0.05, 0.06)
 """Linear RGB of a new world: the background and a faint ambient light."""
+SAMPLES = 128
+"""Cycles samples per pixel of a saved scene (denoised with OpenImageDenoise)."""
 
 
-def _look_at(obj, target):
-    direction = Vector(target) - obj.location
-    obj.rotation_euler = direction.to_track_quat('-Z', 'Y').to_euler()
+def _aspect(scene):
+    render = scene.render
+    return (render.resolution_x * render.pixel_aspect_x) / (render.resolution_y * render.pixel_aspect_y)
 
 
-def _frame_distance(points, forward, right, up, tan_x, tan_y):
-    """Distance along ``-forward`` from the centre at which all ``points`` (relative to the centre) are in view."""
-    x, y, z = points @ right, points @ up, points @ forward
-    return float(np.max(np.maximum(np.abs(x) / tan_x, np.abs(y) / tan_y) - z))
+def _state(camera) -> str:
+    """A digest of what the artist may change on a camera: lens, sensor, shift, clipping, orientation, path."""
+    data, curves = camera.data, compat.fcurves(camera)
+    values = [data.type, data.lens, data.sensor_width, data.sensor_fit, data.shift_x, data.shift_y, data.clip_start,
+              data.clip_end, camera.rotation_mode, *camera.rotation_euler, *camera.rotation_quaternion, *camera.scale,
+              camera.parent.name if camera.parent else None]
+    if not any(c.data_path == "location" for c in curves):
+        values += list(camera.location)
+    for curve in curves:
+        keys = np.empty(2 * len(curve.keyframe_points), np.float32)
+        curve.keyframe_points.foreach_get("co", keys)
+        values += [curve.data_path, curve.array_index, keys.tobytes().hex()]
+    return hashlib.sha1(repr(values).encode()).hexdigest()
 
 
-def ensure_camera_and_lights(scene, bounds, collection=None, points=None):
-    """Add a camera framing ``bounds`` and a key, fill and rim light, unless the scene has them.
+def _our_camera(scene):
+    """The camera the extension made in ``scene`` (the active one if it is ours), or None."""
+    if scene.camera is not None and FRAMING in scene.camera:
+        return scene.camera
+    return next((o for o in scene.objects if o.type == 'CAMERA' and FRAMING in o), None)
 
-    The camera (50 mm lens) looks along :data:`VIEW` (or its turn) at the box's centre and stands just far
-    enough for the box's corners, or ``points`` when given (tighter: a body seldom fills its
-    box), to fill at most :data:`MARGIN` of the picture at the scene's current aspect ratio;
-    narrower landscape renders show more around them. The lights are suns; a new world
-    gets :data:`WORLD_COLOR`. Existing cameras, lights and worlds are left as they are.
+
+def frame_subject(scene, points, remake: bool = False, track=None):
+    """Make the scene's camera frame ``points`` on every frame (see :func:`animcollage.framing.frame_subject`).
+
+    The camera "Collage Camera" (made if missing, in the scene's master collection) gets the
+    shot's lens and orientation and, when it follows the subject, one location key per frame
+    from ``scene.frame_start``; it becomes the scene's camera. A scene without lights gets a
+    key, fill and rim sun parented to the camera (they travel with it and light what it sees);
+    a scene without a world gets one of :data:`WORLD_COLOR`. Unless ``remake``, a scene camera
+    the artist made or changed by hand (see :data:`FRAMING`) is kept and nothing changes.
 
     Parameters
     ----------
     scene : bpy.types.Scene
-    bounds : (2, 3) float
-        Minimum and maximum corner of everything to be seen, scene units (Z up).
-    collection : bpy.types.Collection, optional
-        Where new objects go (default: the scene's master collection).
-    points : (M, 3) float, optional
-        A sample of everything to be seen over the animation (e.g. every few vertices of every
-        few frames), scene units.
+    points : (N, M, 3) float
+        What must be seen at each scene frame ``frame_start + i``, scene units (e.g. :func:`bake.collage_points`).
+    remake : bool
+        Frame the subject with the extension's camera whatever the scene's camera is.
+    track : callable(ID), optional
+        Told of every data-block made (an operator's backup).
+
+    Returns
+    -------
+    bpy.types.Object or None
+        The camera framing the subject, None when the artist's camera was kept.
     """
-    collection = collection or scene.collection
-    lo, hi = np.asarray(bounds, float)
-    center, size = (lo + hi) / 2, max(float(np.linalg.norm(hi - lo)), 1e-6)
-    if scene.camera is None:
-        cam = bpy.data.objects.new("Collage Camera", bpy.data.cameras.new("Collage Camera"))
-        collection.objects.link(cam)
-        cam.data.lens = 50
-        render = scene.render
-        aspect = (render.resolution_x * render.pixel_aspect_x) / (render.resolution_y * render.pixel_aspect_y)
-        tan = math.tan(cam.data.angle / 2) * MARGIN  # the lens angle spans the longer side (sensor fit AUTO)
-        tan_x, tan_y = (tan, tan / aspect) if aspect >= 1 else (tan * aspect, tan)
-        view = np.asarray(VIEW) if hi[0] - lo[0] >= hi[1] - lo[1] else np.asarray(VIEW)[[1, 0, 2]] * (-1, -1, 1)
-        forward = -view / np.linalg.norm(view)
-        right = np.cross(forward, (0, 0, 1))
-        right /= np.linalg.norm(right)
-        if points is None:
-            points = np.stack(np.meshgrid(*zip(lo, hi), indexing="ij"), -1).reshape(-1, 3)
-        points = np.asarray(points, float).reshape(-1, 3) - center
-        distance = _frame_distance(points, forward, right, np.cross(right, forward), tan_x, tan_y)
-        cam.location = Vector(center - forward * distance)
-        _look_at(cam, center)
-        cam.data.clip_start = max(distance - size, distance * 1e-3) * 0.5
-        cam.data.clip_end = (distance + size) * 2
-        scene.camera = cam
+    if not remake and scene.camera is not None and scene.camera.get(FRAMING) != _state(scene.camera):
+        return None
+    points = np.asarray(points, float)
+    shot = animcollage.framing.frame_subject(points, _aspect(scene), scene.render.fps / scene.render.fps_base)
+    track = track or (lambda idblock: None)
+    camera = _our_camera(scene)
+    if camera is None:
+        camera = bpy.data.objects.new(CAMERA, bpy.data.cameras.new(CAMERA))
+        scene.collection.objects.link(camera)
+        track(camera)
+    old = camera.animation_data.action if camera.animation_data else None
+    camera.animation_data_clear()
+    if old is not None and old.users == 0:
+        bpy.data.actions.remove(old)
+    data = camera.data
+    data.type, data.sensor_fit, data.lens, data.sensor_width = 'PERSP', 'AUTO', shot.lens, shot.sensor
+    data.shift_x = data.shift_y = 0.0
+    data.clip_start, data.clip_end = shot.clip
+    start = np.eye(4)
+    start[:3, :3], start[:3, 3] = shot.rotation, shot.locations[0]
+    camera.matrix_world = Matrix(start.tolist())
+    if shot.follows:
+        action = bpy.data.actions.new(f"{CAMERA} Path")
+        camera.animation_data_create().action = action
+        frames = scene.frame_start + np.arange(len(shot.locations))
+        for axis in range(3):
+            curve = compat.fcurve(action, camera, "location", axis)
+            curve.keyframe_points.add(len(frames))
+            curve.keyframe_points.foreach_set("co", np.column_stack([frames, shot.locations[:, axis]])
+                                              .astype(np.float32).ravel())
+            for point in curve.keyframe_points:
+                point.interpolation = 'LINEAR'
+            curve.update()
+    scene.camera = camera
     if not any(o.type == 'LIGHT' for o in scene.objects):
-        for name, offset, energy in (("Key", (1.0, -1.0, 1.2), 3.0), ("Fill", (-1.2, -0.8, 0.5), 1.0),
-                                     ("Rim", (0.0, 1.4, 1.0), 2.0)):
-            light = bpy.data.lights.new(f"Collage {name}", 'SUN')
-            light.energy = energy
-            light.angle = math.radians(10)
-            obj = bpy.data.objects.new(f"Collage {name}", light)
-            collection.objects.link(obj)
-            obj.location = Vector(center) + Vector(offset) * size
-            _look_at(obj, center)
+        size = float(np.linalg.norm(points.max(axis=1) - points.min(axis=1), axis=1).max())
+        _add_lights(scene, camera, start, shot.distance, size, track)
     if scene.world is None:
         scene.world = bpy.data.worlds.new("Collage World")
+        track(scene.world)
         scene.world.color = WORLD_COLOR
         compat.node_tree(scene.world).nodes["Background"].inputs["Color"].default_value = (*WORLD_COLOR, 1.0)
+    camera[FRAMING] = _state(camera)
+    return camera
+
+
+def _add_lights(scene, camera, start, distance, size, track):
+    """The :data:`LIGHTS` around the framed target of the camera's first frame (matrix ``start``), parented to it."""
+    right, back = start[:3, 0], start[:3, 2]
+    target = start[:3, 3] - distance * back
+    for name, (x, y, z), energy in LIGHTS:
+        light = bpy.data.lights.new(f"Collage {name}", 'SUN')
+        light.energy, light.angle = energy, np.radians(10)
+        obj = bpy.data.objects.new(f"Collage {name}", light)
+        scene.collection.objects.link(obj)
+        track(obj)
+        place = np.eye(4)
+        place[:3, 3] = target + (x * right + y * back + z * np.array([0.0, 0.0, 1.0])) * size
+        place[:3, :3] = np.array(Vector(target - place[:3, 3]).to_track_quat('-Z', 'Y').to_matrix())
+        obj.parent = camera
+        obj.matrix_basis = Matrix((np.linalg.inv(start) @ place).tolist())
+
+
+def picture_coordinates(scene, points, frames=None):
+    """Where ``points`` (N, M, 3) at scene ``frames`` (N,) land in the picture of the scene's camera.
+
+    Blender's own camera projection at the scene's resolution, the camera evaluated at each
+    frame; returns (N, M, 2): -1..1 from edge to edge across and up (see
+    :func:`animcollage.framing.fill_and_margin`). ``frames`` defaults to ``frame_start + i``.
+    The current frame is kept.
+    """
+    points = np.asarray(points, float)
+    frames = scene.frame_start + np.arange(len(points)) if frames is None else frames
+    current, out = scene.frame_current, []
+    render = scene.render
+    try:
+        for frame, frame_points in zip(frames, points):
+            scene.frame_set(int(frame))
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            camera = scene.camera.evaluated_get(depsgraph)
+            projection = np.array(camera.calc_matrix_camera(depsgraph, x=render.resolution_x, y=render.resolution_y,
+                                                            scale_x=render.pixel_aspect_x,
+                                                            scale_y=render.pixel_aspect_y))
+            h = np.column_stack([frame_points, np.ones(len(frame_points))]) @ (
+                projection @ np.linalg.inv(np.array(camera.matrix_world))).T
+            out.append(h[:, :2] / h[:, 3:])
+    finally:
+        scene.frame_set(current)
+    return np.stack(out)
+
+
+def ready_to_render(scene, blend_path):
+    """Set ``scene`` to render as saved: Cycles on the CPU, :data:`SAMPLES` samples denoised, PNG frames
+    ``<blend stem>_0001.png`` … beside the .blend ``blend_path`` (a relative ``//`` output path)."""
+    scene.render.engine = 'CYCLES'
+    scene.cycles.device = 'CPU'
+    scene.cycles.samples = SAMPLES
+    scene.cycles.use_denoising = True
+    scene.cycles.denoiser = 'OPENIMAGEDENOISE'
+    scene.render.image_settings.file_format = 'PNG'
+    scene.render.filepath = f"//{Path(blend_path).stem}_"
 
 
 def _setup(scene, samples, resolution):
@@ -114,7 +201,7 @@ def render_still(scene, path, frame, samples: int = 16, resolution=(640, 400)):
     Parameters
     ----------
     scene : bpy.types.Scene
-        Needs a camera (see :func:`ensure_camera_and_lights`).
+        Needs a camera (see :func:`frame_subject`).
     path : str or Path
         The PNG to write (as is: wrap in ``animcollage.io.atomic_output`` for an all-or-nothing file).
     frame : int

@@ -10,7 +10,8 @@ hand-picked shapes) is the pipeline's rule, not this module's:
   keeps the labels), with entries of cells that did not change kept;
 - :func:`cells_preview`: the closed cells at the current frame as one object;
 - :func:`match`: a shape and fit per cell;
-- :func:`bake`: the animated parts, bound with MeshDeform, the artist's moves re-applied;
+- :func:`bake`: the animated parts, bound with MeshDeform, the artist's moves re-applied, and
+  the extension's camera framing them (a camera the artist made or changed is kept);
 - :func:`swap` and :func:`rebind`: the per-part edits.
 """
 
@@ -22,7 +23,7 @@ from mathutils import Matrix
 
 from . import bake as baking
 from .. import animcollage
-from . import compat, preferences, scene_io, shapes
+from . import compat, preferences, render, scene_io, shapes
 from .jobs import Work
 from .state import IDENTITY, PREVIEW
 
@@ -342,7 +343,7 @@ def _apply_offsets(job, root):
 
 
 def bake(job):
-    """Animate every cell's shape and bake the collage (replacing the previous one), moves re-applied."""
+    """Animate every cell's shape and bake the collage (replacing the previous one), moves re-applied, framed."""
     s = job.settings
     yield job.progress(0.02, "building cells")
     cells = yield from job.cells()
@@ -361,12 +362,14 @@ def bake(job):
         if root is not None:
             job.backup.track(root)
     moved = yield from _apply_offsets(job, root)
+    framed = render.frame_subject(job.scene, baking.collage_points(job.scene), track=job.backup.track)
     _write_ious(s, parts)
     layer = job.view_layer.layer_collection.children.get(PREVIEW)
     if layer is not None:
         layer.hide_viewport = True  # the collage in sight
     s.bake_input = s.match_version
-    return f"{len(parts)} parts baked" + (f", {moved} moved by hand" if moved else "")
+    return (f"{len(parts)} parts baked" + (f", {moved} moved by hand" if moved else "")
+            + ("" if framed else ", your camera kept"))
 
 
 # ----------------------------------------------------------------------------- per part

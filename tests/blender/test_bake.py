@@ -1,6 +1,7 @@
 """The bake command: a .blend that plays the collage through MeshDeform, beside the source animation."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -60,6 +61,64 @@ def test_bake_writes_a_playing_collage(baked):
         assert coverage > 0.7 and precision > 0.6, (frame, coverage, precision)
         centres.append(np.concatenate([m[0] for m in meshes]).mean(axis=0))
     assert np.linalg.norm(centres[1] - centres[0]) > 1e-3
+
+
+def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
+    """Cycles, denoised, the source's frames, output beside the .blend; the collage framed on every frame
+    (its parts projected) and on the first, middle and last frame rendered (film transparent, 64×48)."""
+    from PIL import Image
+
+    from bl_ext.dev.animcollage.animcollage import framing
+    from bl_ext.dev.animcollage.operators import render
+
+    out, _ = baked
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    scene = bpy.context.scene
+    assert (scene.render.engine, scene.cycles.samples, scene.cycles.use_denoising) == ('CYCLES', render.SAMPLES, True)
+    assert scene.render.filepath == "//demo_" and (scene.frame_start, scene.frame_end) == (1, 48)
+    assert scene.camera.name == render.CAMERA and scene.camera.data.lens == framing.LENS
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48
+    assert render.frame_subject(scene, bake.collage_points(scene)) == scene.camera  # framed for 64×48
+    frames = (1, 24, 48)
+    parts = list(bpy.data.collections[bake.COLLECTION].objects)
+    shown = []
+    for frame in frames:
+        scene.frame_set(frame)
+        shown.append(np.concatenate([evaluated(o)[0] for o in parts]))
+    every = render.picture_coordinates(scene, bake.collage_points(scene))
+    fill, margin = framing.fill_and_margin(render.picture_coordinates(scene, np.stack(shown), frames))
+    assert min(fill) >= framing.FILL and min(margin) > 0, (fill, margin)
+    assert framing.fill_and_margin(every)[1].min() >= 1 - framing.MARGIN - 1e-3  # cages: inside on all 48 frames
+    scene.render.film_transparent = True
+    for frame, f in zip(frames, fill):
+        render.render_still(scene, tmp_path / f"{frame}.png", frame, samples=1, resolution=(64, 48))
+        rendered = framing.silhouette_fill(np.asarray(Image.open(tmp_path / f"{frame}.png"))[..., 3] > 0)
+        assert rendered[0] >= framing.FILL and rendered[1] > 0, (frame, rendered)
+        assert abs(rendered[0] - f) < 0.06, (frame, rendered, f)
+
+
+def test_the_saved_scene_renders_without_the_addon(baked, tmp_path):
+    """``blender -b OUT.blend -a`` semantics in a fresh bpy with empty user folders (no extension): two frames
+    beside the .blend."""
+    out = tmp_path / "demo.blend"
+    out.write_bytes(baked[0].read_bytes())
+    script = ("import bpy, sys\n"
+              "bpy.ops.wm.open_mainfile(filepath=sys.argv[1])\n"
+              "scene = bpy.context.scene\n"
+              "assert not any('animcollage' in a.module for a in bpy.context.preferences.addons)\n"
+              "scene.frame_end = 2; scene.render.resolution_percentage = 2; scene.cycles.samples = 2\n"
+              "bpy.ops.render.render(animation=True)\n")
+    run = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, **{f"BLENDER_USER_{kind}": str(tmp_path / "home" / kind.lower())
+                                                 for kind in ("RESOURCES", "CONFIG", "SCRIPTS", "EXTENSIONS",
+                                                              "DATAFILES")}))
+    assert run.returncode == 0, run.stderr[-2000:]
+    from PIL import Image
+
+    frames = sorted(p.name for p in tmp_path.glob("demo_*.png"))
+    assert frames == ["demo_0001.png", "demo_0002.png"]
+    pixels = np.asarray(Image.open(tmp_path / frames[0]).convert("RGB"), float)
+    assert np.ptp(pixels.reshape(-1, 3), axis=0).max() > 30  # not blank: the collage shows on the background
 
 
 def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):

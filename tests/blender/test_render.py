@@ -1,4 +1,4 @@
-"""Cycles renders of a baked collage: camera and lights, library materials and patterns, stills and animations.
+"""Cycles renders of a baked collage: library materials and patterns, stills and animations (the camera: test_framing.py).
 
 Pictures are tiny (96×64, a few samples, CPU) and checked against where the parts project.
 """
@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bl_ext.dev.animcollage.animcollage.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.library import PATTERNS, builtin_shapes
 from bl_ext.dev.animcollage.operators import bake, materials, render
 
@@ -87,26 +86,9 @@ def baked(toy_collage):
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = SIZE
     bake.bake_collage(scene, collage, shapes, matrix=bake.Y_UP)
-    points = np.concatenate([p.positions.reshape(-1, 3) for p in collage.parts]) @ bake.Y_UP[:3, :3].T
-    render.ensure_camera_and_lights(scene, np.stack([points.min(0), points.max(0)]), points=points)
+    render.frame_subject(scene, bake.collage_points(scene))
+    assert scene.camera.animation_data is None  # rising a little in place: a still camera
     return scene
-
-
-def test_camera_frames_the_demo_creature():
-    """Every vertex of every frame of the Y-up creature, turned Z-up, is in the picture, which it fills well."""
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    scene = bpy.context.scene
-    scene.render.resolution_x, scene.render.resolution_y = 640, 400
-    points = make_creature(n_frames=12).animation.positions.reshape(-1, 3)[::5] @ bake.Y_UP[:3, :3].T
-    render.ensure_camera_and_lights(scene, np.stack([points.min(0), points.max(0)]), points=points)
-    pixels = project(scene, points) / (640, 400)
-    assert (pixels > 0.03).all() and (pixels < 0.97).all()
-    assert (pixels.max(0) - pixels.min(0)).max() > 0.75
-    assert sum(o.type == 'LIGHT' for o in scene.objects) == 3
-    # a scene that has a camera and lights keeps them
-    camera = scene.camera
-    render.ensure_camera_and_lights(scene, np.stack([points.min(0) - 5, points.max(0) + 5]))
-    assert scene.camera == camera and len(scene.objects) == 4
 
 
 def test_still_shows_the_collage(baked, toy_collage, tmp_path):
@@ -162,8 +144,7 @@ def test_every_pattern_shows(tmp_path):
     for shape, vertices in row:
         objects.append(bake.scene_io.mesh_object(vertices, shape.faces, scene.collection, shape.name))
         materials.assign(objects[-1], shape.name, shape.material, shape.vertices)
-    points = np.concatenate([v for _, v in row])
-    render.ensure_camera_and_lights(scene, np.stack([points.min(0), points.max(0)]), points=points)
+    render.frame_subject(scene, np.concatenate([v for _, v in row])[None])
     render.render_still(scene, tmp_path / "patterned.png", 1, samples=8, resolution=size)
     for obj, (shape, _) in zip(objects, row):
         m = shape.material
