@@ -8,7 +8,7 @@ object in the viewport (parts carry ``animcollage_cell`` and ``animcollage_shape
 import bpy
 from bpy.props import EnumProperty, IntProperty, StringProperty
 
-from . import shapes, stages
+from . import bake, render, shapes, stages
 from .. import animcollage
 from .jobs import JobOperator
 
@@ -160,6 +160,25 @@ class ANIMCOLLAGE_OT_lock_cell(bpy.types.Operator):
         return {'FINISHED'}
 
 
+class ANIMCOLLAGE_OT_frame_subject(bpy.types.Operator):
+    """Make the collage's camera frame the baked collage on every frame (and the scene's camera), following it
+    if it travels; your own cameras stay in the scene"""
+
+    bl_idname = "animcollage.frame_subject"
+    bl_label = "Frame Subject"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    def execute(self, context):
+        try:
+            camera = render.frame_subject(context.scene, bake.collage_points(context.scene), remake=True)
+        except animcollage.InputError as e:
+            self.report({'ERROR'}, f"{self.bl_label}: {e}")
+            return {'CANCELLED'}
+        how = "follows the collage" if camera.animation_data else "frames the collage"
+        self.report({'INFO'}, f"{self.bl_label}: {camera.name} {how}")
+        return {'FINISHED'}
+
+
 class ANIMCOLLAGE_OT_toggle_shape(bpy.types.Operator):
     """Include this shape in matching, or leave it out"""
 
@@ -197,4 +216,4 @@ class ANIMCOLLAGE_OT_toggle_tag(bpy.types.Operator):
 
 classes = (ANIMCOLLAGE_OT_segment, ANIMCOLLAGE_OT_cells_preview, ANIMCOLLAGE_OT_match, ANIMCOLLAGE_OT_bake,
            ANIMCOLLAGE_OT_run_all, ANIMCOLLAGE_OT_swap_shape, ANIMCOLLAGE_OT_rebind, ANIMCOLLAGE_OT_lock_cell,
-           ANIMCOLLAGE_OT_toggle_shape, ANIMCOLLAGE_OT_toggle_tag)
+           ANIMCOLLAGE_OT_frame_subject, ANIMCOLLAGE_OT_toggle_shape, ANIMCOLLAGE_OT_toggle_tag)

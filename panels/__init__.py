@@ -52,6 +52,7 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         row = layout.row()
         row.scale_y = 1.4
         row.operator("animcollage.run_all", icon='PLAY')
+        layout.operator("animcollage.frame_subject", icon='VIEW_CAMERA')
 
 
 class ANIMCOLLAGE_PT_shapes(_Collage, bpy.types.Panel):

@@ -12,7 +12,7 @@ import pytest
 from bl_ext.dev.animcollage import operators
 from bl_ext.dev.animcollage.animcollage.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.mesh import face_adjacency
-from bl_ext.dev.animcollage.operators import bake, jobs, scene_io, stages
+from bl_ext.dev.animcollage.operators import bake, jobs, render, scene_io, stages
 from bl_ext.dev.animcollage.operators.state import IDENTITY, PREVIEW
 
 K, SAMPLES, FRAMES = 12, 400, 12
@@ -269,6 +269,26 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
     assert s.source.name == "creature" and s.k == K and s.samples == SAMPLES and s.cells[4].locked
     assert {n.name for n in s.excluded_shapes} >= {"apple", "banana", "cherry"}
     np.testing.assert_allclose(stages.matrix_of(s.cells[3].offset), moved, atol=1e-6)
+
+
+def test_rebake_keeps_a_camera_the_artist_moved_and_frame_subject_remakes_it(baked, capsys):
+    scene = open_baked(baked)
+    camera = scene.camera
+    assert camera.name == render.CAMERA and camera.animation_data is None  # the creature stays in place
+    framed = np.array(camera.matrix_world)
+    assert bpy.ops.animcollage.bake() == {'FINISHED'}  # untouched: framed again, the same way
+    np.testing.assert_allclose(np.array(camera.matrix_world), framed, atol=1e-2)
+    moved = camera.location.x + 1.0
+    camera.location.x = moved
+    assert bpy.ops.animcollage.bake() == {'FINISHED'}
+    assert "your camera kept" in capsys.readouterr().out
+    assert scene.camera == camera and np.isclose(camera.location.x, moved)
+    assert bpy.ops.animcollage.frame_subject() == {'FINISHED'}
+    np.testing.assert_allclose(np.array(camera.matrix_world), framed, atol=1e-2)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    with pytest.raises(RuntimeError, match="no baked collage"):  # one error, nothing made
+        bpy.ops.animcollage.frame_subject()
+    assert bpy.context.scene.camera is None
 
 
 def test_undo_takes_a_stage_back(creature):
