@@ -94,6 +94,14 @@ class Shape:
     tags : tuple of str
         Category and form tags, see the module docstring.
     material : Material
+        With a ``texture``, ``base_color`` is the texture's mean colour.
+    uv : (T, 3, 2) float or None
+        Texture coordinates of each corner of each triangle (0, 0 at the image's lower left).
+    texture : (H, W, 4) uint8 or None
+        Base-colour image, sRGB and alpha, row 0 at the top, mapped by ``uv``.
+    face_colors : (T, 3) float or None
+        Linear RGB of each triangle where the shape has several plain surfaces (a Blender
+        object's material slots), for pictures of it.
     """
 
     name: str
@@ -101,6 +109,9 @@ class Shape:
     faces: np.ndarray
     tags: tuple[str, ...]
     material: Material
+    uv: np.ndarray | None = None
+    texture: np.ndarray | None = None
+    face_colors: np.ndarray | None = None
 
 
 DEFAULT_MATERIAL = Material(base_color=(0.5, 0.5, 0.5), roughness=0.5)
@@ -259,11 +270,22 @@ def _thread(z, th, pitch):
     return 1.0 - 2.0 * np.abs((z / pitch - th / _TAU) % 1.0 - 0.5)
 
 
+def srgb_to_linear(c):
+    """Linear values (any shape) of sRGB-encoded ones in 0..1."""
+    c = np.asarray(c, float)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(c):
+    """sRGB-encoded values (any shape) of linear ones, clipped to 0..1."""
+    c = np.clip(c, 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
 def _lin(hex_rgb):
     """Linear RGB (3,) floats from an sRGB hex string such as ``"ff8800"``."""
     s = np.array([int(hex_rgb[i:i + 2], 16) / 255.0 for i in (0, 2, 4)])
-    lin = np.where(s <= 0.04045, s / 12.92, ((s + 0.055) / 1.055) ** 2.4)
-    return tuple(float(round(x, 4)) for x in lin)
+    return tuple(float(round(x, 4)) for x in srgb_to_linear(s))
 
 
 def _mat(color, roughness, metallic=0.0, pattern=None, pattern_color=None, scale=1.0):
@@ -657,21 +679,23 @@ _CATALOGUE = [
 ]
 
 
-def _normalised(vertices, faces):
-    """Outward orientation, bounding-box centre at the origin, longest extent 1; arrays (V, 3) float, (T, 3) int."""
+def _normalised(vertices, faces, uv=None):
+    """Outward orientation, bounding-box centre at the origin, longest extent 1: vertices (V, 3) float,
+    faces (T, 3) int and, when given, the corner texture coordinates ``uv`` (T, 3, 2) turned with their faces."""
     vertices = np.asarray(vertices, np.float64)
     faces = np.asarray(faces, np.int64)
     if signed_volume(faces, vertices) < 0:
         faces = faces[:, ::-1]
+        uv = None if uv is None else uv[:, ::-1]
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    return (vertices - 0.5 * (lo + hi)) / (hi - lo).max(), np.ascontiguousarray(faces)
+    return (vertices - 0.5 * (lo + hi)) / (hi - lo).max(), np.ascontiguousarray(faces), uv
 
 
 @lru_cache(maxsize=1)
 def _builtin():
     shapes = []
     for name, build, tags, material in _CATALOGUE:
-        v, f = _normalised(*build())
+        v, f, _ = _normalised(*build())
         v.setflags(write=False)
         f.setflags(write=False)
         shapes.append(Shape(name, v, f, tags, material))
@@ -688,7 +712,8 @@ def builtin_shapes() -> list[Shape]:
 
 # ----------------------------------------------------------------------------- user shapes and selection
 
-def user_shape(name, vertices, faces, where=None) -> Shape:
+def user_shape(name, vertices, faces, where=None, material=DEFAULT_MATERIAL, uv=None, texture=None,
+               face_colors=None) -> Shape:
     """Check and normalise an artist's closed mesh into a :class:`Shape` with tag ``user``.
 
     Parameters
@@ -698,9 +723,13 @@ def user_shape(name, vertices, faces, where=None) -> Shape:
     faces : (T, 3) int, 0-based
     where : str, optional
         Where the mesh came from (a file, a Blender object), for error messages; default ``name``.
+    material, uv, texture, face_colors
+        Its looks, as the :class:`Shape` fields: ``uv`` (T, 3, 2), ``texture`` (H, W, 4) uint8,
+        ``face_colors`` (T, 3).
 
-    Unused vertices are dropped and an inside-out mesh is flipped. Raises :class:`InputError`
-    when the surface is not closed and 2-manifold, is inconsistently oriented, or has no volume.
+    Unused vertices are dropped and an inside-out mesh is flipped (its corner ``uv`` with it).
+    Raises :class:`InputError` when the surface is not closed and 2-manifold, is inconsistently
+    oriented, or has no volume.
     """
     where = where or name
     vertices = np.asarray(vertices, np.float64)
@@ -716,20 +745,56 @@ def user_shape(name, vertices, faces, where=None) -> Shape:
     extent = np.ptp(vertices, axis=0).max()
     if not np.isfinite(vertices).all() or abs(signed_volume(faces, vertices)) <= 1e-9 * extent ** 3:
         raise InputError(f"{where}: the surface encloses no volume")
-    v, f = _normalised(vertices, faces)
-    return Shape(name, v, f, ("user",), DEFAULT_MATERIAL)
+    v, f, uv = _normalised(vertices, faces, None if uv is None else np.asarray(uv, np.float64))
+    return Shape(name, v, f, ("user",), material, uv, texture, face_colors)
 
 
 SHAPE_FILES = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
 """Mesh formats a shapes folder may hold (read by trimesh)."""
 
 
-def read_shape_file(path):
-    """The surface of a mesh file (any of :data:`SHAPE_FILES`) as ``(vertices (V, 3) float, faces (T, 3) int)``.
+def _looks(visual):
+    """Keyword arguments of :func:`user_shape` (material, and uv (V, 2) per vertex with a texture) of a trimesh visual.
 
-    trimesh reads it (every mesh of a glTF scene, placed by its node transforms, joined);
-    vertices split only by texture or normal seams are merged back, so a closed textured
-    mesh stays closed. Raises :class:`InputError` naming the file.
+    The base colour factor (glTF ``baseColorFactor``, MTL ``Kd``) multiplies the texture, as both formats
+    define it; a texture's mean colour is the material's base colour.
+    """
+    if visual.kind == "texture" and visual.material is not None:
+        pbr = visual.material.to_pbr() if hasattr(visual.material, "to_pbr") else visual.material
+        factor = np.ones(4) if pbr.baseColorFactor is None else np.asarray(pbr.baseColorFactor, float)
+        factor = factor / 255 if factor.max() > 1 else factor
+        roughness = 0.5 if pbr.roughnessFactor is None else float(np.clip(pbr.roughnessFactor, 0, 1))
+        metallic = 0.0 if pbr.metallicFactor is None else float(np.clip(pbr.metallicFactor, 0, 1))
+        image = pbr.baseColorTexture
+        if image is None or visual.uv is None:
+            return dict(material=Material(tuple(factor[:3]), roughness, metallic))
+        rgba = np.asarray(image.convert("RGBA"), float) / 255
+        rgba[..., :3] = srgb_to_linear(rgba[..., :3]) * factor[:3]
+        base = tuple(float(c) for c in rgba[..., :3].reshape(-1, 3).mean(axis=0))
+        rgba[..., :3], rgba[..., 3] = linear_to_srgb(rgba[..., :3]), rgba[..., 3] * factor[3]
+        return dict(material=Material(base, roughness, metallic), uv=np.asarray(visual.uv, float),
+                    texture=np.round(rgba * 255).astype(np.uint8))
+    if visual.kind in ("face", "vertex"):
+        color = srgb_to_linear(np.asarray(visual.main_color[:3], float) / 255)
+        return dict(material=Material(tuple(float(c) for c in color), DEFAULT_MATERIAL.roughness))
+    return dict(material=DEFAULT_MATERIAL)
+
+
+def read_shape_file(path):
+    """The surface of a mesh file (any of :data:`SHAPE_FILES`) and its looks.
+
+    trimesh reads it (every mesh of a glTF scene, placed by its node transforms, joined; the
+    materials of an OBJ's MTL or a glTF packed into one texture); vertices split only by
+    texture or normal seams are merged back, so a closed textured mesh stays closed, and
+    its texture coordinates are kept per corner. Raises :class:`InputError` naming the file.
+
+    Returns
+    -------
+    vertices : (V, 3) float
+    faces : (T, 3) int
+    looks : dict
+        Keyword arguments of :func:`user_shape`: ``material``, and with a texture ``uv``
+        (T, 3, 2) and ``texture`` (H, W, 4) uint8.
     """
     import trimesh
 
@@ -739,8 +804,11 @@ def read_shape_file(path):
         raise InputError(f"{path}: not a readable mesh ({type(e).__name__}: {e})") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError(f"{path}: holds no triangles")
+    looks = _looks(mesh.visual)
+    if "uv" in looks:
+        looks["uv"] = looks["uv"][mesh.faces]  # per corner, before the seams are merged
     mesh.merge_vertices(merge_tex=True, merge_norm=True)
-    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64)
+    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64), looks
 
 
 def load_shapes_dir(folder, taken=()) -> list[Shape]:
@@ -762,7 +830,8 @@ def load_shapes_dir(folder, taken=()) -> list[Shape]:
         if path.stem.lower() in names:
             raise InputError(f"{path}: a shape named {path.stem!r} already exists; rename the file")
         names.add(path.stem.lower())
-        shapes.append(user_shape(path.stem, *read_shape_file(path), where=str(path)))
+        vertices, faces, looks = read_shape_file(path)
+        shapes.append(user_shape(path.stem, vertices, faces, where=str(path), **looks))
     return shapes
 
 

@@ -1,13 +1,15 @@
 """Small shaded pictures of library shapes (for the shape picker), drawn by a numpy z-buffer.
 
 No GPU and no renderer: triangles are projected orthographically, rasterised at pixel centres
-(2x supersampled), depth-tested and shaded with one directional light.
+(2x supersampled), depth-tested, coloured per triangle or by a texture, and shaded with one
+directional light.
 """
 
 import numpy as np
 
 from .geometry import triangle_normals
 from .io import atomic_output
+from .library import linear_to_srgb, srgb_to_linear
 
 
 def _view(azimuth: float, elevation: float):
@@ -19,13 +21,8 @@ def _view(azimuth: float, elevation: float):
     return np.stack([right, np.cross(back, right), back])
 
 
-def _to_srgb(linear):
-    linear = np.clip(linear, 0.0, 1.0)
-    return np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * linear ** (1 / 2.4) - 0.055)
-
-
 def render_thumbnail(vertices, faces, color, size: int = 128, azimuth: float = -60.0,
-                     elevation: float = 25.0) -> np.ndarray:
+                     elevation: float = 25.0, uv=None, texture=None) -> np.ndarray:
     """Picture of a closed mesh, lit from the upper left of the viewer, on a transparent background.
 
     Parameters
@@ -34,12 +31,16 @@ def render_thumbnail(vertices, faces, color, size: int = 128, azimuth: float = -
         Any units; the mesh is fitted into the picture with a small margin. z is up.
     faces : (T, 3) int
         Outward-oriented triangles (back faces are culled).
-    color : (3,) float
-        Linear RGB base colour, 0..1.
+    color : (3,) or (T, 3) float
+        Linear RGB base colour, 0..1, of the mesh or of each triangle.
     size : int
         Picture width and height, pixels.
     azimuth, elevation : float
         Viewing direction, degrees (azimuth about z from +x; elevation above the xy plane).
+    uv : (T, 3, 2) float, optional
+        Texture coordinates of each triangle corner (0, 0 at the image's lower left; repeating).
+    texture : (H, W, 3 or 4) uint8, optional
+        sRGB image (row 0 at the top) that, with ``uv``, colours the surface instead of ``color``.
 
     Returns
     -------
@@ -49,6 +50,7 @@ def render_thumbnail(vertices, faces, color, size: int = 128, azimuth: float = -
     view = _view(azimuth, elevation)
     p = np.asarray(vertices, float) @ view.T  # x right, y up, z towards the viewer
     f = np.asarray(faces, np.int64)
+    colors = np.broadcast_to(np.asarray(color, float), (len(f), 3))
     n = 2 * size  # supersampled
     lo, hi = p[:, :2].min(axis=0), p[:, :2].max(axis=0)
     scale = 0.9 * n / max((hi - lo).max(), 1e-12)
@@ -57,7 +59,8 @@ def render_thumbnail(vertices, faces, color, size: int = 128, azimuth: float = -
     normals = triangle_normals(f, p)
     length = np.linalg.norm(normals, axis=1)
     front = (normals[:, 2] > 0) & (length > 0)
-    f, normals = f[front], normals[front] / length[front, None]
+    f, normals, colors = f[front], normals[front] / length[front, None], colors[front]
+    uv = None if uv is None or texture is None else np.asarray(uv, float)[front]
     light = np.array([-0.5, 0.6, 0.65]) / np.linalg.norm([-0.5, 0.6, 0.65])
     shade = 0.3 + 0.7 * np.clip(normals @ light, 0.0, 1.0)
 
@@ -90,12 +93,21 @@ def render_thumbnail(vertices, faces, color, size: int = 128, azimuth: float = -
     order = np.lexsort((-z, pixel))
     first = np.unique(pixel[order], return_index=True)[1]
     keep = order[first]
+    if uv is None:
+        albedo = colors[tri[keep]]
+    else:  # the texel under each kept fragment, by its barycentric texture coordinates
+        bary = np.stack([1 - u[keep] - v[keep], u[keep], v[keep]], axis=1)
+        st = np.einsum("kc,kcd->kd", bary, uv[tri[keep]]) % 1.0
+        rows, cols = texture.shape[:2]
+        row = np.minimum(((1 - st[:, 1]) * rows).astype(np.int64), rows - 1)
+        col = np.minimum((st[:, 0] * cols).astype(np.int64), cols - 1)
+        albedo = srgb_to_linear(texture[row, col, :3] / 255)
     rgba = np.zeros((n * n, 4))
-    rgba[pixel[keep], :3] = shade[tri[keep], None] * np.asarray(color, float)[None]
+    rgba[pixel[keep], :3] = shade[tri[keep], None] * albedo
     rgba[pixel[keep], 3] = 1.0
     rgba = rgba.reshape(size, 2, size, 2, 4).mean(axis=(1, 3))
     rgb = np.where(rgba[..., 3:] > 0, rgba[..., :3] / np.maximum(rgba[..., 3:], 1e-12), 0.0)
-    out = np.concatenate([_to_srgb(rgb), rgba[..., 3:]], axis=2)
+    out = np.concatenate([linear_to_srgb(rgb), rgba[..., 3:]], axis=2)
     return np.round(255 * out).astype(np.uint8)
 
 

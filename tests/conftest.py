@@ -51,3 +51,33 @@ def cylinder(shared_data):
     cols, rows = int(lines[0]), int(lines[1])
     weights = np.array(lines[2:], float).reshape(cols, rows)  # column by column: bones × vertices
     return anim, weights.argmax(axis=0)
+
+
+@pytest.fixture
+def textured_shapes(tmp_path):
+    """A shapes folder holding ``Checker.obj`` with ``Checker.mtl`` and ``checker.png`` (8×8, red and blue
+    quadrants): a closed box whose faces map the whole image (two triangles per side, corners 0..1).
+
+    Returns (folder, (8, 8, 3) uint8 image, (12, 3, 2) corner texture coordinates as written).
+    """
+    import trimesh
+    from PIL import Image
+
+    folder = tmp_path / "textured"
+    folder.mkdir()
+    image = np.zeros((8, 8, 3), np.uint8)
+    red, blue = (230, 30, 30), (30, 60, 230)
+    image[:4, :4] = image[4:, 4:] = red
+    image[:4, 4:] = image[4:, :4] = blue
+    Image.fromarray(image).save(folder / "checker.png")
+    box = trimesh.creation.box()
+    corners = np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], float)
+    uv = corners[np.arange(len(box.faces)) % 2]
+    lines = ["mtllib Checker.mtl"] + [f"v {x} {y} {z}" for x, y, z in box.vertices]
+    lines += ["vt 0 0", "vt 1 0", "vt 1 1", "vt 0 1", "usemtl skin"]
+    for i, face in enumerate(box.faces):
+        tex = (1, 2, 3) if i % 2 == 0 else (1, 3, 4)
+        lines.append("f " + " ".join(f"{v + 1}/{t}" for v, t in zip(face, tex)))
+    (folder / "Checker.obj").write_text("\n".join(lines) + "\n")
+    (folder / "Checker.mtl").write_text("newmtl skin\nKd 1 1 1\nmap_Kd checker.png\n")
+    return folder, image, uv

@@ -61,7 +61,7 @@ def test_shape_is_normalised_and_its_form_tag_fits_its_extents(shape):
 
 def test_shapes_are_deterministic_read_only_constants():
     for (name, build, tags, material), shape in zip(library._CATALOGUE, SHAPES):
-        v, f = library._normalised(*build())
+        v, f, _ = library._normalised(*build())
         assert name == shape.name and np.array_equal(v, shape.vertices) and np.array_equal(f, shape.faces)
     with pytest.raises(ValueError):
         SHAPES[0].vertices[0, 0] = 1.0
@@ -142,6 +142,45 @@ def test_shapes_folder_reads_gltf_ply_and_textured_obj_as_closed_shapes(tmp_path
     shapes = load_shapes_dir(tmp_path)
     assert [s.name for s in shapes] == ["gem", "pebble", "Textured"]
     assert all(len(s.vertices) == 4 and len(s.faces) == 4 and signed_volume(s.faces, s.vertices) > 0 for s in shapes)
+
+
+def test_textured_obj_and_gltf_keep_their_image_and_corner_coordinates(textured_shapes, tmp_path):
+    folder, image, uv = textured_shapes
+    (shape,) = load_shapes_dir(folder)
+    assert len(shape.vertices) == 8 and shape.uv.shape == (12, 3, 2)  # closed again, seams merged
+    np.testing.assert_array_equal(shape.texture[..., :3], image)
+    assert (shape.texture[..., 3] == 255).all()
+    flipped = signed_volume(trimesh.creation.box().faces, trimesh.creation.box().vertices) < 0
+    np.testing.assert_allclose(shape.uv, uv[:, ::-1] if flipped else uv)
+    red, blue = library.srgb_to_linear(image[0, [0, 4]] / 255)
+    np.testing.assert_allclose(shape.material.base_color, (red + blue) / 2)  # the texture's mean colour
+    # glTF: the same mesh and texture; its base colour factor multiplies the texture (linear)
+    mesh = trimesh.load(folder / "Checker.obj", process=False)
+    mesh.visual.material = mesh.visual.material.to_pbr()
+    mesh.visual.material.baseColorFactor = [128, 255, 255, 255]
+    (tmp_path / "gl").mkdir()
+    mesh.export(tmp_path / "gl" / "Checker.glb")
+    (gl,) = load_shapes_dir(tmp_path / "gl")
+    assert gl.texture.shape == (8, 8, 4) and len(gl.vertices) == 8
+    texel = library.srgb_to_linear(gl.texture[0, 0, :3] / 255)
+    np.testing.assert_allclose(texel, red * (128 / 255, 1, 1), atol=0.01)
+
+
+def test_thumbnail_shows_the_texture_or_the_face_colours(textured_shapes):
+    from animcollage.thumbnail import render_thumbnail
+
+    (shape,) = load_shapes_dir(textured_shapes[0])
+    textured = render_thumbnail(shape.vertices, shape.faces, shape.material.base_color, 64, uv=shape.uv,
+                                texture=shape.texture)
+    plain = render_thumbnail(shape.vertices, shape.faces, shape.material.base_color, 64)
+    for picture, quadrants in ((textured, True), (plain, False)):
+        rgb = picture[picture[..., 3] == 255, :3].astype(float)
+        red = (rgb[:, 0] > 2 * rgb[:, 2]).mean()
+        blue = (rgb[:, 2] > 2 * rgb[:, 0]).mean()
+        assert (min(red, blue) > 0.3) if quadrants else (max(red, blue) == 0), (red, blue)
+    by_face = render_thumbnail(shape.vertices, shape.faces, np.repeat([[1.0, 0, 0], [0, 0, 1.0]], 6, axis=0), 64)
+    rgb = by_face[by_face[..., 3] == 255, :3]
+    assert (rgb[:, 0] > 200).any() and (rgb[:, 2] > 200).any()
 
 
 def test_load_shapes_dir_errors_name_the_folder_or_file(tmp_path):
