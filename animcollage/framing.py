@@ -167,7 +167,7 @@ def frame_subject(points, aspect: float, fps: float, lens: float = LENS, sensor:
     Parameters
     ----------
     points : (N, M, 3) float
-        What must be seen at each of N frames (e.g. the collage's cage vertices), scene units, z up.
+        What must be seen at each of N frames (e.g. the corners of the collage's parts' boxes), scene units, z up.
     aspect : float
         Picture width / height.
     fps : float

@@ -63,10 +63,10 @@ def bind(obj):
 def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None, frame_start: int = 1):
     """The objects of one part, named ``<cell>_<shape>``: returns its shape object (in ``root``), not yet bound.
 
-    The shape object holds ``part.positions`` at its reference frame, the library material of
-    ``shape`` and custom properties ``animcollage_cell``, ``animcollage_shape``,
-    ``animcollage_reference_frame`` (0-based in the animation) and ``animcollage_frame_start``;
-    its MeshDeform modifier targets the new cage object ``<name>_cage`` (in ``cages``), which
+    The shape object holds ``part.positions`` at its reference frame, the looks of ``shape``
+    (:func:`materials.assign`) and custom properties ``animcollage_cell``, ``animcollage_shape``,
+    ``animcollage_reference_frame`` (0-based in the animation), ``animcollage_frame_start`` and
+    :data:`BOUNDS`; its MeshDeform modifier targets the new cage object ``<name>_cage`` (in ``cages``), which
     plays ``part.cage_positions`` on scene frames ``frame_start`` … ``frame_start + N - 1``.
     ``matrix`` (4, 4), optional, is the world matrix of both.
     """
@@ -78,11 +78,12 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     obj = scene_io.mesh_object(part.positions[part.reference_frame], part.faces, root, name)
     if matrix is not None:
         cage.matrix_world = obj.matrix_world = Matrix(np.asarray(matrix).tolist())
-    materials.assign(obj, shape.name, shape.material, shape.vertices)
+    materials.assign(obj, shape)
     obj["animcollage_cell"] = part.cell
     obj["animcollage_shape"] = part.shape
     obj["animcollage_reference_frame"] = part.reference_frame
     obj["animcollage_frame_start"] = frame_start
+    obj[BOUNDS] = np.stack([part.positions.min(axis=1), part.positions.max(axis=1)], axis=1).ravel().tolist()
     if part.iou is not None:
         obj["animcollage_iou"] = [float(v) for v in part.iou]  # IoU with its cell at every frame
     modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
@@ -156,25 +157,29 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     return bpy.data.collections[COLLECTION]
 
 
-def collage_points(scene):
-    """(N, M, 3) float: every cage vertex of the baked collage at each of its N frames, world space, scene units.
+BOUNDS = "animcollage_bounds"
+"""Custom property of a part object: its vertices' bounding box at every frame, (N, 2, 3) in its own
+coordinates, flattened (what :func:`collage_points` frames the collage by)."""
 
-    Each shape rides inside its cage, so these bound what the collage shows (for framing it).
-    Raises InputError when ``scene`` has no baked collage.
+
+def collage_points(scene):
+    """(N, 8 P, 3) float: the corners of each of the P parts' bounding boxes at each of the N frames, world space.
+
+    The boxes are those :func:`add_part` stored (:data:`BOUNDS`), through each part's world
+    matrix, so they bound what the collage shows (for framing it). Raises InputError when
+    ``scene`` has no baked collage.
     """
-    root = next((c for c in scene.collection.children_recursive if c.name == CAGES), None)
-    cages = [o for o in root.objects if o.type == 'MESH' and o.data.shape_keys] if root is not None else []
-    if not cages:
+    root = next((c for c in scene.collection.children_recursive if c.name == COLLECTION), None)
+    parts = [o for o in root.objects if BOUNDS in o] if root is not None else []
+    if not parts:
         raise animcollage.InputError(f"scene {scene.name!r} has no baked collage: bake it first")
-    frames = []
-    for cage in cages:
-        blocks = cage.data.shape_keys.key_blocks[1:]  # frame_0001 …, after the basis
-        co = np.empty((len(blocks), len(cage.data.vertices) * 3), np.float32)
-        for block, row in zip(blocks, co):
-            block.points.foreach_get("co", row)
-        matrix = np.array(cage.matrix_world, float)
-        frames.append(co.reshape(len(blocks), -1, 3) @ matrix[:3, :3].T + matrix[:3, 3])
-    return np.concatenate(frames, axis=1)
+    corners = []
+    for obj in parts:
+        lo, hi = np.moveaxis(np.array(obj[BOUNDS].to_list()).reshape(-1, 2, 3), 1, 0)
+        box = np.stack([np.where([i & 1, i & 2, i & 4], hi, lo) for i in range(8)], axis=1)  # (N, 8, 3)
+        matrix = np.array(obj.matrix_world, float)
+        corners.append(box @ matrix[:3, :3].T + matrix[:3, 3])
+    return np.concatenate(corners, axis=1)
 
 
 def save_blend(path, copy: bool = False):

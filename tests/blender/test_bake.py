@@ -88,7 +88,7 @@ def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
     every = render.picture_coordinates(scene, bake.collage_points(scene))
     fill, margin = framing.fill_and_margin(render.picture_coordinates(scene, np.stack(shown), frames))
     assert min(fill) >= framing.FILL and min(margin) > 0, (fill, margin)
-    assert framing.fill_and_margin(every)[1].min() >= 1 - framing.MARGIN - 1e-3  # cages: inside on all 48 frames
+    assert framing.fill_and_margin(every)[1].min() >= 1 - framing.MARGIN - 1e-3  # the parts' boxes: inside on all 48 frames
     scene.render.film_transparent = True
     for frame, f in zip(frames, fill):
         render.render_still(scene, tmp_path / f"{frame}.png", frame, samples=1, resolution=(64, 48))
