@@ -1,11 +1,12 @@
-"""Cycles materials for library shapes: a Principled BSDF with the shape's procedural pattern.
+"""Cycles materials for library shapes: a Principled BSDF with the shape's procedural pattern or texture.
 
 Patterns are evaluated in the shape's own library coordinates, stored on each part's mesh as
 the point attribute ``shape_co``, so they stick to the surface while MeshDeform moves it.
 The pattern names and their meaning are those of ``animcollage.library.PATTERNS``, the extent
 of their marks that of ``animcollage.pov.PATTERN_MARK``, so Cycles and POV-Ray agree. Each
 Blender material keeps its library material as JSON in the custom property ``animcollage_material``
-(read back by :func:`library_material_of`, e.g. for the POV-Ray export).
+(read back by :func:`library_material_of`, e.g. for the POV-Ray export). A user shape's texture is an
+image packed into the .blend, so the file renders on its own.
 """
 
 import dataclasses
@@ -88,22 +89,99 @@ def library_material_of(mat):
     """The :class:`~animcollage.library.Material` behind a Blender material.
 
     That of :func:`library_material` when ``mat`` is one; otherwise a plain surface from the
-    material's viewport colour, roughness and metallic; a light grey for None.
+    material's Principled BSDF (its unlinked Base Color, Roughness and Metallic; an image's mean
+    colour where one gives the Base Color) or, without one, its viewport colour, roughness and
+    metallic; a light grey for None.
     """
     if mat is None:
         return animcollage.library.Material((0.8, 0.8, 0.8), 0.5)
     if PROPERTY in mat:
         fields = json.loads(mat[PROPERTY])
         return animcollage.library.Material(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
-    return animcollage.library.Material(tuple(mat.diffuse_color[:3]), mat.roughness, mat.metallic)
+    bsdf = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None) \
+        if mat.node_tree else None
+    if bsdf is None:
+        return animcollage.library.Material(tuple(mat.diffuse_color[:3]), mat.roughness, mat.metallic)
+    color = np.array(bsdf.inputs["Base Color"].default_value[:3])
+    pixels = image_pixels(image_of(mat)) if bsdf.inputs["Base Color"].is_linked else None
+    if pixels is not None:
+        color = animcollage.library.srgb_to_linear(pixels[..., :3].reshape(-1, 3).mean(axis=0) / 255)
+    return animcollage.library.Material(tuple(float(c) for c in np.clip(color, 0, 1)),
+                                        float(np.clip(bsdf.inputs["Roughness"].default_value, 0, 1)),
+                                        float(np.clip(bsdf.inputs["Metallic"].default_value, 0, 1)))
 
 
-def assign(obj, name, material, shape_coordinates):
-    """Give ``obj`` the library material of shape ``name`` and its (V, 3) library coordinates as ``shape_co``.
+def texture_image(name, texture):
+    """A Blender image (packed into the .blend, sRGB) of a shape's (H, W, 4) uint8 texture, made once per name."""
+    full = f"AC {name}"
+    image = bpy.data.images.get(full)
+    if image is None:
+        rows, cols = texture.shape[:2]
+        image = bpy.data.images.new(full, cols, rows, alpha=True)
+        image.pixels.foreach_set((np.flipud(texture).astype(np.float32) / 255).ravel())  # Blender's rows go up
+        image.pack()
+    return image
 
-    The mesh shades smooth except across edges sharper than :data:`SHARP_ANGLE`.
+
+def _textured(name, material, texture):
+    """:func:`library_material` with the Base Color from the image of ``texture`` through the mesh's UV map."""
+    mat = library_material(name, material)
+    tree = compat.node_tree(mat)
+    if not any(n.bl_idname == "ShaderNodeTexImage" for n in tree.nodes):
+        node = tree.nodes.new("ShaderNodeTexImage")
+        node.image = texture_image(name, texture)
+        tree.links.new(node.outputs["Color"], tree.nodes["Principled BSDF"].inputs["Base Color"])
+    return mat
+
+
+def image_of(mat):
+    """The image of the first Image Texture node of material ``mat`` (None without one)."""
+    tree = mat.node_tree if mat is not None else None
+    node = next((n for n in tree.nodes if n.bl_idname == "ShaderNodeTexImage" and n.image), None) if tree else None
+    return node.image if node is not None else None
+
+
+_pixels = {}  # (image name, size, edited) -> its pixels, so panel redraws read an image once
+
+
+def image_pixels(image):
+    """The (H, W, 3 or 4) uint8 sRGB pixels of a Blender image, row 0 at the top; None without pixels."""
+    if image is None or not image.size[0] * image.size[1]:
+        return None
+    key = (image.name_full, tuple(image.size), image.is_dirty, image.filepath_raw)
+    if key not in _pixels:
+        if len(_pixels) > 64:
+            _pixels.clear()
+        pixels = np.empty(len(image.pixels), np.float32)
+        image.pixels.foreach_get(pixels)
+        rgba = pixels.reshape(image.size[1], image.size[0], image.channels)[::-1]
+        if image.is_float:  # float images hold linear values, byte images sRGB ones
+            rgba[..., :3] = animcollage.library.linear_to_srgb(rgba[..., :3])
+        _pixels[key] = np.round(255 * np.clip(rgba, 0, 1)).astype(np.uint8)
+    return _pixels[key]
+
+
+def assign(obj, shape):
+    """Give part ``obj`` (the mesh of ``shape``, triangle for triangle) the looks of a library ``Shape``.
+
+    Its (V, 3) library coordinates become the point attribute ``shape_co``; corner texture
+    coordinates (``shape.uv``) the UV map "UVMap". The material is the library material of the
+    shape, with its texture when it has one; a shape with materials of its own (a User Shapes
+    object's: ``shape.material_names``, and ``shape.slots`` (T,) its triangles' slots) keeps those. The mesh
+    shades smooth except across edges sharper than :data:`SHARP_ANGLE`.
     """
-    obj.data.set_sharp_from_angle(angle=SHARP_ANGLE)
-    attribute = obj.data.attributes.new(ATTRIBUTE, 'FLOAT_VECTOR', 'POINT')
-    attribute.data.foreach_set("vector", np.asarray(shape_coordinates, np.float32).ravel())
-    obj.data.materials.append(library_material(name, material))
+    mesh = obj.data
+    mesh.set_sharp_from_angle(angle=SHARP_ANGLE)
+    attribute = mesh.attributes.new(ATTRIBUTE, 'FLOAT_VECTOR', 'POINT')
+    attribute.data.foreach_set("vector", np.asarray(shape.vertices, np.float32).ravel())
+    if shape.uv is not None and len(mesh.polygons) == len(shape.faces):
+        mesh.uv_layers.new(name="UVMap").data.foreach_set("uv", np.asarray(shape.uv, np.float32).ravel())
+    own = getattr(shape, "material_names", ())
+    if own and len(mesh.polygons) == len(shape.faces):
+        for name in own:
+            mesh.materials.append(bpy.data.materials.get(name) if name else None)
+        mesh.polygons.foreach_set("material_index", np.asarray(shape.slots, np.int32))
+    elif shape.texture is not None and shape.uv is not None:
+        mesh.materials.append(_textured(shape.name, shape.material, shape.texture))
+    else:
+        mesh.materials.append(library_material(shape.name, shape.material))

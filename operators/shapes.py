@@ -2,17 +2,57 @@
 
 A user shape is a closed mesh object of the scene's user collection (``scene.animcollage.user_collection``),
 named after the object and tagged ``user``; its mesh is taken as it is in world space, without
-modifiers. Toggles are stored as the names of the excluded shapes, so a shape is included
+modifiers, with its own materials, their colours per triangle and its active UV map. Toggles are stored as the names of the excluded shapes, so a shape is included
 unless switched off; a tag counts as on while none of its shapes is off.
 """
 
+import dataclasses
 import hashlib
 
+import numpy as np
+
 from .. import animcollage
-from . import preferences, scene_io, thumbnails
+from . import materials, preferences, scene_io, thumbnails
 
 _user_cache = {}  # content digest -> Shape, so redraws do not re-check unchanged meshes
 _enum_items = []  # Blender needs the items of a dynamic enum kept alive
+
+
+@dataclasses.dataclass
+class ObjectShape(animcollage.library.Shape):
+    """The shape of a User Shapes object, which keeps the object's own materials.
+
+    ``material_names``: its material slots' materials (names in ``bpy.data.materials``; "" for an
+    empty slot); ``slots`` (T,) int: the slot of each triangle.
+    """
+
+    material_names: tuple = ()
+    slots: np.ndarray | None = None
+
+
+def _looks(obj):
+    """Keyword arguments of ``user_shape`` and :class:`ObjectShape` for the materials and UV map of mesh object ``obj``.
+
+    ``face_colors`` (T, 3) are each slot's colour (:func:`materials.library_material_of`); ``uv``
+    (T, 3, 2) the active UV map's corners; ``texture`` the image of an only material that has one.
+    """
+    mesh = obj.data
+    slots = np.zeros(len(mesh.loop_triangles), np.int32)
+    mesh.loop_triangles.foreach_get("material_index", slots)
+    mats = list(mesh.materials) or [None]
+    slots = np.minimum(slots, len(mats) - 1)
+    colors = np.array([materials.library_material_of(m).base_color for m in mats])
+    looks = dict(face_colors=colors[slots], slots=slots, material_names=tuple(m.name if m else "" for m in mats))
+    if mesh.uv_layers.active is not None:
+        loops = np.empty(3 * len(mesh.loop_triangles), np.int32)
+        mesh.loop_triangles.foreach_get("loops", loops)
+        uv = np.empty(2 * len(mesh.loops), np.float32)
+        mesh.uv_layers.active.data.foreach_get("uv", uv)
+        looks["uv"] = uv.reshape(-1, 2)[loops].reshape(-1, 3, 2)
+        texture = materials.image_pixels(materials.image_of(mats[0])) if len(mats) == 1 else None
+        if texture is not None:
+            looks["texture"] = texture
+    return looks
 
 
 def user_shapes(collection, taken=()):
@@ -38,13 +78,18 @@ def user_shapes(collection, taken=()):
             problems.append(f"{obj.name}: a library shape has this name; rename the object")
             continue
         vertices, faces = scene_io.vertex_positions(obj.data, obj.matrix_world), scene_io.loop_triangles(obj.data)
-        digest = hashlib.sha1(obj.name.encode() + vertices.tobytes() + faces.tobytes()).hexdigest()
+        looks = _looks(obj)
+        digest = hashlib.sha1(repr((obj.name, looks["material_names"])).encode())
+        for array in (vertices, faces, *(v for v in looks.values() if isinstance(v, np.ndarray))):
+            digest.update(np.ascontiguousarray(array).tobytes())
+        digest = digest.hexdigest()
         if digest not in _user_cache:
             if len(_user_cache) > 256:
                 _user_cache.clear()
             try:
-                _user_cache[digest] = animcollage.library.user_shape(obj.name, vertices, faces,
-                                                                     where=f"object {obj.name}")
+                own = {k: looks.pop(k) for k in ("slots", "material_names")}
+                shape = animcollage.library.user_shape(obj.name, vertices, faces, where=f"object {obj.name}", **looks)
+                _user_cache[digest] = ObjectShape(**vars(shape), **own)
             except animcollage.InputError as e:
                 _user_cache[digest] = str(e)
         found = _user_cache[digest]

@@ -1,8 +1,8 @@
 """Preview icons of library shapes for the shape picker, rendered once and cached.
 
 Each shape's picture is drawn by :func:`animcollage.thumbnail.render_thumbnail` into
-``<cache>/thumbnails/<name>-<digest>.png`` (the digest covers the geometry and colour, so an
-edited user shape gets a new picture) and loaded into a ``bpy.utils.previews`` collection.
+``<cache>/thumbnails/<name>-<digest>.png`` (the digest covers the geometry, colours and texture,
+so an edited user shape gets a new picture) and loaded into a ``bpy.utils.previews`` collection.
 """
 
 import hashlib
@@ -13,7 +13,7 @@ import numpy as np
 from .. import animcollage
 
 SIZE = 128
-_VERSION = b"1"  # bump when the pictures change
+_VERSION = b"2"  # bump when the pictures change
 _previews = None  # the preview collection, between register() and unregister()
 _digests = {}  # (name, id(vertices)) -> digest, for the read-only built-in shapes only
 
@@ -23,8 +23,9 @@ def _digest(shape) -> str:
     if key in _digests:
         return _digests[key]
     h = hashlib.sha1(_VERSION)
-    for array in (shape.vertices, shape.faces, shape.material.base_color):
-        h.update(np.ascontiguousarray(array, np.float64).tobytes())
+    for array in (shape.vertices, shape.faces, shape.material.base_color, shape.uv, shape.texture, shape.face_colors):
+        if array is not None:
+            h.update(np.ascontiguousarray(array).tobytes())
     digest = h.hexdigest()[:12]
     if not shape.vertices.flags.writeable:  # shared constant: its id stays its own
         _digests[key] = digest
@@ -48,8 +49,9 @@ def icon(shape, cache_dir) -> int:
         file = path(shape, cache_dir)
         if not file.is_file():
             try:
-                picture = animcollage.thumbnail.render_thumbnail(shape.vertices, shape.faces,
-                                                                 shape.material.base_color, SIZE)
+                color = shape.material.base_color if shape.face_colors is None else shape.face_colors
+                picture = animcollage.thumbnail.render_thumbnail(shape.vertices, shape.faces, color, SIZE,
+                                                                 uv=shape.uv, texture=shape.texture)
                 animcollage.thumbnail.save_png(file, picture)
             except OSError:
                 return 0

@@ -143,7 +143,7 @@ def test_every_pattern_shows(tmp_path):
     objects = []
     for shape, vertices in row:
         objects.append(bake.scene_io.mesh_object(vertices, shape.faces, scene.collection, shape.name))
-        materials.assign(objects[-1], shape.name, shape.material, shape.vertices)
+        materials.assign(objects[-1], shape)
     render.frame_subject(scene, np.concatenate([v for _, v in row])[None])
     render.render_still(scene, tmp_path / "patterned.png", 1, samples=8, resolution=size)
     for obj, (shape, _) in zip(objects, row):
