@@ -6,6 +6,7 @@ one convention onto the other without mirroring the picture: the camera is writt
 explicit direction, right and up vectors swapped the same way, so each scene point lands on
 the pixel it has in Blender.
 
+A textured part is a ``mesh2`` with ``uv_vectors`` and an ``image_map`` of its PNG (uv mapping).
 Library patterns (:data:`animcollage.library.PATTERNS`) live in the shape's own coordinates.
 A part's vertices are in scene space and may be deformed, so the texture is carried by the
 least-squares affine map from the part's library coordinates to its current vertices
@@ -53,6 +54,11 @@ class PovMesh(NamedTuple):
     shape_coordinates : (n, 3) float or None
         Each vertex in the library shape's own coordinates, where its pattern is defined;
         None applies the pattern in scene coordinates.
+    uv : (m, 3, 2) float or None
+        Texture coordinates of each triangle's corners (0, 0 at the image's lower left), for ``image``.
+    image : str or None
+        PNG file (relative to the scene's folder) mapped by ``uv`` as the colour, instead of the
+        material's colour and pattern.
     """
 
     name: str
@@ -61,6 +67,8 @@ class PovMesh(NamedTuple):
     normals: np.ndarray
     material: Material
     shape_coordinates: np.ndarray | None = None
+    uv: np.ndarray | None = None
+    image: str | None = None
 
 
 def split_corners(corner_vertices, corner_normals, decimals: int = 4):
@@ -128,10 +136,10 @@ def _rgb(c) -> str:
     return "rgb " + _vec(c)
 
 
-def _vectors(v, number="%.6g") -> str:
-    """POV-Ray list body of (n, 3) values: ``n,`` then one ``<x,y,z>`` per line, each written as ``number``."""
-    v = np.asarray(v, float).reshape(-1, 3)
-    rows = (f"<{number},{number},{number}>,\n" * len(v)) % tuple(v.ravel())
+def _vectors(v, number="%.6g", size: int = 3) -> str:
+    """POV-Ray list body of (n, size) values: ``n,`` then one ``<x,y[,z]>`` per line, each written as ``number``."""
+    v = np.asarray(v, float).reshape(-1, size)
+    rows = (f"<{','.join([number] * size)}>,\n" * len(v)) % tuple(v.ravel())
     return f"{len(v)},\n{rows[:-2]}\n"
 
 
@@ -166,6 +174,9 @@ def _finish(material: Material) -> str:
 
 
 def _texture(mesh: PovMesh) -> str:
+    if mesh.image is not None and mesh.uv is not None:
+        return (f'texture {{ uv_mapping pigment {{ image_map {{ png "{mesh.image}" interpolate 2 }} }} '
+                f"{_finish(mesh.material)} }}")
     transform = ""
     if mesh.material.pattern is not None and mesh.shape_coordinates is not None:
         a = pattern_transform(mesh.shape_coordinates, mesh.vertices)
@@ -211,7 +222,8 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06))
     path : str or Path
         The .pov file (written atomically).
     meshes : list of PovMesh or equal tuples
-        ``(name, vertices (n, 3), faces (m, 3), normals (n, 3), Material[, shape_coordinates (n, 3)])``.
+        ``(name, vertices (n, 3), faces (m, 3), normals (n, 3), Material[, shape_coordinates (n, 3)[, uv
+        (m, 3, 2), image]])``.
     camera : dict
         ``location`` (3,), ``look_at`` (3,), ``up`` (3,) (default +z), ``angle_deg``: horizontal
         field of view in degrees, ``aspect``: image width / height. Perspective only.
@@ -232,10 +244,15 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06))
         if np.shape(mesh.normals) != (n, 3) or (mesh.shape_coordinates is not None
                                                and np.shape(mesh.shape_coordinates) != (n, 3)):
             raise InputError(f"{mesh.name}: normals and shape coordinates must be ({n}, 3) like the vertices")
+        mapped = mesh.image is not None and mesh.uv is not None
+        if mapped and np.shape(mesh.uv) != (len(mesh.faces), 3, 2):
+            raise InputError(f"{mesh.name}: uv must be ({len(mesh.faces)}, 3, 2), one pair per triangle corner")
         out += [f"// {mesh.name}\nmesh2 {{\n",
                 "vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
                 "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n",
+                *(["uv_vectors {\n", _vectors(mesh.uv, size=2), "}\n"] if mapped else []),
                 "face_indices {\n", _indices(mesh.faces), "}\n",
+                *(["uv_indices {\n", _indices(np.arange(3 * len(mesh.faces))), "}\n"] if mapped else []),
                 _texture(mesh), "\n}\n"]
     with atomic_output(path) as tmp:
         tmp.write_text("".join(out))

@@ -20,8 +20,19 @@ SCENES = "frame_####.pov"
 """File names of the per-frame scenes, ``#`` standing for the zero-padded frame number."""
 
 
-def _part(obj, depsgraph):
-    """The evaluated mesh of one part as an ``animcollage.pov.PovMesh`` in world space."""
+def _image_file(image, folder):
+    """The PNG of a Blender image in ``folder`` (written once, named after the image); its file name."""
+    from PIL import Image
+
+    name = f"{bpy.path.clean_name(image.name)}.png"
+    if not (Path(folder) / name).is_file():
+        with animcollage.io.atomic_output(Path(folder) / name) as tmp:
+            Image.fromarray(materials.image_pixels(image)).save(tmp, format="PNG")
+    return name
+
+
+def _part(obj, depsgraph, folder):
+    """The evaluated mesh of one part as an ``animcollage.pov.PovMesh`` in world space (its image map in ``folder``)."""
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
@@ -37,7 +48,14 @@ def _part(obj, depsgraph):
             shape_co = np.empty(3 * len(mesh.vertices), np.float32)
             mesh.attributes[materials.ATTRIBUTE].data.foreach_get("vector", shape_co)
             shape_co = shape_co.reshape(-1, 3)
-        material = materials.library_material_of(mesh.materials[0] if len(mesh.materials) else None)
+        first = mesh.materials[0] if len(mesh.materials) else None
+        material = materials.library_material_of(first)
+        image, uv = materials.image_of(first), None
+        if image is not None and mesh.uv_layers.active is not None:
+            uv = np.empty(2 * len(mesh.loops), np.float32)
+            mesh.uv_layers.active.data.foreach_get("uv", uv)
+            uv = uv.reshape(-1, 2)[loops].reshape(-1, 3, 2)
+            image = _image_file(image, folder)
         matrix = np.array(evaluated.matrix_world, float)
     finally:
         evaluated.to_mesh_clear()
@@ -47,7 +65,7 @@ def _part(obj, depsgraph):
     normals = normals @ np.linalg.inv(matrix[:3, :3])  # normals transform by the inverse transpose
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     return animcollage.pov.PovMesh(obj.name, vertices, faces, normals, material,
-                                   None if shape_co is None else shape_co[index])
+                                   None if shape_co is None else shape_co[index], uv, image if uv is not None else None)
 
 
 def _camera(scene, depsgraph):
@@ -94,7 +112,8 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     """Write the baked collage of ``scene`` as POV-Ray 3.7 scenes, one per frame, and ``NAME.ini``.
 
     Each ``frame_NNNN.pov`` holds every render-visible part of the "Collage" collection as a
-    ``mesh2`` (its evaluated mesh with Blender's shading normals and library texture), the
+    ``mesh2`` (its evaluated mesh with Blender's shading normals and the colours of its first
+    material: library texture, or an image map written beside as PNG through its UV map), the
     scene camera (perspective; lens shift is ignored) and the render-visible lights. Render
     all frames with ``cd FOLDER && povray NAME.ini``, one with ``povray frame_0001.pov``.
 
@@ -126,7 +145,7 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
         for frame in frames:
             scene.frame_set(frame)
             _, depsgraph = scene_io._depsgraph(scene, parts[0])
-            meshes = [_part(obj, depsgraph) for obj in parts]
+            meshes = [_part(obj, depsgraph, ini.parent) for obj in parts]
             animcollage.pov.write_pov_scene(ini.parent / SCENES.replace("####", f"{frame:04d}"), meshes,
                                             _camera(scene, depsgraph), _lights(scene), _background(scene))
     finally:

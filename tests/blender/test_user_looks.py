@@ -13,6 +13,8 @@ from PIL import Image
 from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
 from bl_ext.dev.animcollage.animcollage.library import load_shapes_dir
 from bl_ext.dev.animcollage.operators import bake, compat, materials, render, shapes, thumbnails
+from bl_ext.dev.animcollage.operators.pov_export import export_pov
+from test_pov import povray, render_pov  # noqa: F401 (povray: fixture)
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.usefixtures("addon")  # the thumbnails' preview collection
@@ -32,7 +34,7 @@ def one_part(shape, frames=3):
                          (shape.vertices[None] * 1.3 + rise).astype(np.float32))], np.zeros(0, np.int64))
 
 
-def test_textured_obj_keeps_its_image_in_the_baked_blend_its_render_and_thumbnail(textured_shapes, tmp_path):
+def test_textured_obj_keeps_its_image_in_the_blend_its_renders_and_thumbnail(textured_shapes, povray, tmp_path):
     folder, image, _ = textured_shapes
     out = tmp_path / "textured.blend"
     run = subprocess.run([sys.executable, "-m", "animcollage", "bake", "demo", "-k", "6", "--samples", "300",
@@ -54,6 +56,10 @@ def test_textured_obj_keeps_its_image_in_the_baked_blend_its_render_and_thumbnai
     rgb = np.asarray(Image.open(tmp_path / "still.png").convert("RGB")).reshape(-1, 3)
     red, blue = red_and_blue(rgb)
     assert red > 0.01 and blue > 0.01, (red, blue)  # both colours of the texture show on the collage
+    export_pov(scene, tmp_path / "pov", frames=[1])
+    assert (tmp_path / "pov" / "AC_Checker.png").is_file()  # the image map beside the scenes
+    traced = render_pov(povray, tmp_path / "pov", "frame_0001.pov", (64, 48)).reshape(-1, 3)
+    assert min(red_and_blue(traced)) > 0.01, red_and_blue(traced)
     (shape,) = load_shapes_dir(folder)
     thumbnails.icon(shape, tmp_path)
     picture = np.asarray(Image.open(thumbnails.path(shape, tmp_path)))
