@@ -1,4 +1,4 @@
-"""Cycles renders of a baked collage: library materials and patterns, stills and animations (the camera: test_framing.py).
+"""Cycles renders of a baked collage: library materials and patterns, stills and animations (the camera: test_camera.py).
 
 Pictures are tiny (96×64, a few samples, CPU) and checked against where the parts project.
 """
