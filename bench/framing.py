@@ -1,6 +1,6 @@
 """Framing of baked collages (issue 16): the collage's fill of the picture and its margin from the edge.
 
-    .venv/bin/python bench/framing.py [--only chicken,horse,walker] [--out out/bench-framing]
+    .venv/bin/python bench/framing.py [--only chicken,horse,pdance,walker] [--out out/bench-framing]
 
 For each sequence the whole pipeline runs (default settings, k as in bench/quality.py) and
 ``bake_to_blend`` writes ``OUT/NAME.blend`` (framed at its 1920×1080). Then:
@@ -15,7 +15,8 @@ first, middle, last frame
     transparent, 1 sample), and from the projected vertices at that frame.
 
 Sequences: the chicken-crossing PC2 (400 frames, walks about 9 body lengths), the horse
-(48 frames, gallops in place), and the demo creature walking 20 body lengths (48 frames).
+(48 frames, gallops in place), the dancing human (201 frames) and the demo creature walking
+20 body lengths (48 frames).
 """
 
 import argparse
@@ -55,6 +56,7 @@ SEQUENCES = {
     "chicken": (lambda: load_animation(DATA / "chicken-crossing" / "chicken.pc2",
                                        base=DATA / "chicken-crossing" / "base.obj"), "auto"),
     "horse": (lambda: load_animation(DATA / "horse-gallop"), 35),
+    "pdance": (lambda: load_animation(DATA / "pdance" / "pdance.mdd", base=DATA / "pdance" / "base.obj"), 20),
     "walker": (walker, "auto"),
 }
 
