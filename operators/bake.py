@@ -63,10 +63,10 @@ def bind(obj):
 def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None, frame_start: int = 1):
     """The objects of one part, named ``<cell>_<shape>``: returns its shape object (in ``root``), not yet bound.
 
-    The shape object holds ``part.positions`` at its reference frame, the library material of
-    ``shape`` and custom properties ``animcollage_cell``, ``animcollage_shape``,
-    ``animcollage_reference_frame`` (0-based in the animation) and ``animcollage_frame_start``;
-    its MeshDeform modifier targets the new cage object ``<name>_cage`` (in ``cages``), which
+    The shape object holds ``part.positions`` at its reference frame, the looks of ``shape``
+    (:func:`materials.assign`) and custom properties ``animcollage_cell``, ``animcollage_shape``,
+    ``animcollage_reference_frame`` (0-based in the animation), ``animcollage_frame_start`` and
+    :data:`BOUNDS`; its MeshDeform modifier targets the new cage object ``<name>_cage`` (in ``cages``), which
     plays ``part.cage_positions`` on scene frames ``frame_start`` … ``frame_start + N - 1``.
     ``matrix`` (4, 4), optional, is the world matrix of both.
     """
@@ -78,11 +78,12 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     obj = scene_io.mesh_object(part.positions[part.reference_frame], part.faces, root, name)
     if matrix is not None:
         cage.matrix_world = obj.matrix_world = Matrix(np.asarray(matrix).tolist())
-    materials.assign(obj, shape.name, shape.material, shape.vertices)
+    materials.assign(obj, shape)
     obj["animcollage_cell"] = part.cell
     obj["animcollage_shape"] = part.shape
     obj["animcollage_reference_frame"] = part.reference_frame
     obj["animcollage_frame_start"] = frame_start
+    obj[BOUNDS] = np.stack([part.positions.min(axis=1), part.positions.max(axis=1)], axis=1).ravel().tolist()
     if part.iou is not None:
         obj["animcollage_iou"] = [float(v) for v in part.iou]  # IoU with its cell at every frame
     modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
@@ -156,6 +157,31 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     return bpy.data.collections[COLLECTION]
 
 
+BOUNDS = "animcollage_bounds"
+"""Custom property of a part object: its vertices' bounding box at every frame, (N, 2, 3) in its own
+coordinates, flattened (what :func:`collage_points` frames the collage by)."""
+
+
+def collage_points(scene):
+    """(N, 8 P, 3) float: the corners of each of the P parts' bounding boxes at each of the N frames, world space.
+
+    The boxes are those :func:`add_part` stored (:data:`BOUNDS`), through each part's world
+    matrix, so they bound what the collage shows (for framing it). Raises InputError when
+    ``scene`` has no baked collage.
+    """
+    root = next((c for c in scene.collection.children_recursive if c.name == COLLECTION), None)
+    parts = [o for o in root.objects if BOUNDS in o] if root is not None else []
+    if not parts:
+        raise animcollage.InputError(f"scene {scene.name!r} has no baked collage: bake it first")
+    corners = []
+    for obj in parts:
+        lo, hi = np.moveaxis(np.array(obj[BOUNDS].to_list()).reshape(-1, 2, 3), 1, 0)
+        box = np.stack([np.where([i & 1, i & 2, i & 4], hi, lo) for i in range(8)], axis=1)  # (N, 8, 3)
+        matrix = np.array(obj.matrix_world, float)
+        corners.append(box @ matrix[:3, :3].T + matrix[:3, 3])
+    return np.concatenate(corners, axis=1)
+
+
 def save_blend(path, copy: bool = False):
     """Save the open file as ``path`` atomically (``copy``: keep the open file's own path)."""
     with animcollage.io.atomic_output(path) as tmp:
@@ -175,7 +201,8 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     "Source Animation", hidden in renders and the viewport) in its original size and place,
     beside the baked "Collage". The frame range is 1..N at the input's fps. With ``y_up`` every
     object is turned so that the data's +Y is Blender's +Z. A camera and lights frame the
-    animation. Every file is written atomically.
+    collage on every frame (:func:`render.frame_subject`), and the scene is saved ready to
+    render (:func:`render.ready_to_render`). Every file is written atomically.
 
     Parameters
     ----------
@@ -206,8 +233,8 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     bake_collage(scene, collage, shapes, precision=precision, matrix=matrix)
     for layer in scene.view_layers:  # shown with its eye icon, to compare with the collage
         layer.layer_collection.children[source.name].hide_viewport = True
-    points = anim.positions[:, ::7].reshape(-1, 3) @ matrix[:3, :3].T  # a sample of every frame, for framing
-    render.ensure_camera_and_lights(scene, np.stack([points.min(axis=0), points.max(axis=0)]), points=points)
+    render.frame_subject(scene, collage_points(scene))
+    render.ready_to_render(scene, path)
     scene.frame_set(render_frame)
     save_blend(path)
     if render_png is not None:
