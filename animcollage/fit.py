@@ -728,17 +728,17 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         # numpy and the k-d trees release the GIL in their larger operations: one thread per core
         with ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, len(cells)))) as workers:
             results = list(workers.map(candidates_of, cells))
-        options = [o for o, _, _ in results]
-        scores = [sc for _, sc, _ in results]
-        shape_of = [[o[0] for o in opts] for opts in options]
-        locked = {i for i, (_, _, lock) in enumerate(results) if lock}
-        picks = assign_with_variety(scores, shape_of, locked, repetition)
-        fits = []
-        for cell, cell_options, pick in zip(cells, options, picks):
-            best, d_glob, t_m, matrix = cell_options[pick]
-            shape = shapes[best]
-            fit = Fit(cell.patch, shape.name, t_m, matrix, d_glob, 0.0)
-            fit.vertices = place(shape, fit, cell, conform, seed)
-            fit.iou = volume_iou(fit.vertices, shape.faces, cell.positions[t_m], cell.faces, iou_resolution)
-            fits.append(fit)
-    return fits
+            options = [o for o, _, _ in results]
+            scores = [sc for _, sc, _ in results]
+            shape_of = [[o[0] for o in opts] for opts in options]
+            locked = {i for i, (_, _, lock) in enumerate(results) if lock}
+            picks = assign_with_variety(scores, shape_of, locked, repetition)
+
+            def placed(cell, pick):
+                best, d_glob, t_m, matrix = pick
+                fit = Fit(cell.patch, shapes[best].name, t_m, matrix, d_glob, 0.0)
+                fit.vertices = place(shapes[best], fit, cell, conform, seed)
+                fit.iou = volume_iou(fit.vertices, shapes[best].faces, cell.positions[t_m], cell.faces, iou_resolution)
+                return fit
+
+            return list(workers.map(placed, cells, [o[p] for o, p in zip(options, picks)]))
