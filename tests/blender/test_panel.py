@@ -112,8 +112,21 @@ def test_panel_properties_take_defaults_ranges_and_help_from_the_core_settings()
     assert props["auto_k"].default == (animcollage.settings.DEFAULTS.k == "auto")
     assert props["k"].hard_min == options["k"].metadata["low"]
     assert props["precision"].hard_max == options["precision"].metadata["high"]
+    conform = options["conform"]
+    assert props["conform"].default == pytest.approx(conform.default)
+    assert (props["conform"].hard_min, props["conform"].hard_max) == (conform.metadata["low"], conform.metadata["high"])
     prefs = operators.preferences.ANIMCOLLAGE_AP_preferences.bl_rna.properties
     assert prefs["precision"].default == options["precision"].default
+
+
+def test_the_panel_settings_reach_the_core(scene):
+    s = scene.animcollage
+    s.k, s.auto_k, s.samples, s.seed, s.frames, s.offset_radius, s.conform = 9, False, 700, 3, 5, 0.02, 0.25
+    core = stages.core_settings(s)
+    assert (core.k, core.samples, core.seed, core.representatives) == (9, 700, 3, 5)
+    assert core.offset == pytest.approx(0.02) and core.conform == pytest.approx(0.25)
+    s.offset_radius = 0.0  # unset: the core's share of the diagonal
+    assert stages.core_settings(s).offset is None
 
 
 def test_every_panel_draws_before_anything_ran(scene):
