@@ -21,6 +21,8 @@ class MeshAnimation:
         A label for messages and for the objects made from it.
     fps : float
         Frames per second of playback.
+    frame_start : int
+        Scene frame of the first frame (a PC2 cache's start frame, a scene file's first frame); 1 by default.
 
     Construction validates the arrays and raises :class:`InputError` when they are unusable:
     fewer than 2 frames, non-finite coordinates, or face indices out of range. Open or
@@ -31,6 +33,7 @@ class MeshAnimation:
     positions: np.ndarray
     name: str = "animation"
     fps: float = 24.0
+    frame_start: int = 1
 
     def __post_init__(self):
         self.faces = np.ascontiguousarray(self.faces, dtype=np.int64)

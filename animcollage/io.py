@@ -17,6 +17,9 @@ import numpy as np
 from .animation import MeshAnimation
 from .errors import InputError
 
+SCENE_FILES = (".blend", ".fbx", ".glb", ".gltf", ".abc", ".usd", ".usdc", ".usda")
+"""Suffixes of the scene files ``bake`` reads through Blender's own importers (not the core)."""
+
 _PC2_MAGIC = b"POINTCACHE2\0"
 _PC2_HEADER = np.dtype([("magic", "S12"), ("version", "<i4"), ("points", "<i4"),
                         ("start", "<f4"), ("rate", "<f4"), ("samples", "<i4")])
@@ -203,17 +206,22 @@ def write_npz(path, anim: MeshAnimation):
 
 # ----------------------------------------------------------------------------- point caches
 
-def _with_base(path: Path, base, positions: np.ndarray, fps: float) -> MeshAnimation:
+def _with_base(path: Path, base, positions: np.ndarray, fps: float, frame_start: int = 1) -> MeshAnimation:
     if base is None:
         raise InputError(f"{path}: a point cache holds no faces; give the base mesh (--base MESH.obj)")
     vertices, faces = read_obj(base)
     if positions.shape[1] != len(vertices):
         raise InputError(f"{path}: cache has {positions.shape[1]} points, base mesh {base} has {len(vertices)} vertices")
-    return MeshAnimation(faces, positions, name=path.stem, fps=fps)
+    return MeshAnimation(faces, positions, name=path.stem, fps=fps, frame_start=frame_start)
 
 
-def read_pc2(path, base) -> MeshAnimation:
-    """Read a ``.pc2`` point cache (little-endian, POINTCACHE2) with faces from the base OBJ ``base``."""
+def read_pc2(path, base, fps: float = 24.0) -> MeshAnimation:
+    """Read a ``.pc2`` point cache (little-endian, POINTCACHE2) with faces from the base OBJ ``base``.
+
+    The header's start frame and sample rate (scene frames between samples) are kept: sample i
+    plays on scene frame ``start + i`` at ``fps / rate`` samples per second, so the samples
+    keep their times in seconds (at ``fps`` scene frames per second) and the first its frame.
+    """
     path = Path(path)
     data = _read_bytes(path)
     if len(data) < _PC2_HEADER.itemsize or not data.startswith(_PC2_MAGIC):
@@ -223,13 +231,15 @@ def read_pc2(path, base) -> MeshAnimation:
     body = np.frombuffer(data, "<f4", offset=_PC2_HEADER.itemsize)
     if n < 0 or v <= 0 or body.size != n * v * 3:
         raise InputError(f"{path}: header says {n} frames × {v} points, file holds {body.size // 3} points")
-    fps = float(head["rate"]) if head["rate"] > 0 else 24.0
-    return _with_base(path, base, body.reshape(n, v, 3).astype(np.float64), fps if fps > 1 else 24.0)
+    start, rate = float(head["start"]), float(head["rate"])
+    if not (np.isfinite(start) and np.isfinite(rate) and rate > 0):
+        raise InputError(f"{path}: header has start frame {start:g} and sample rate {rate:g} (a positive rate needed)")
+    return _with_base(path, base, body.reshape(n, v, 3).astype(np.float64), fps / rate, round(start))
 
 
 def write_pc2(path, anim: MeshAnimation):
-    """Write the positions of ``anim`` as a ``.pc2`` point cache (start frame 0, one sample per frame)."""
-    head = np.array([(_PC2_MAGIC, 1, anim.n_vertices, 0.0, 1.0, anim.n_frames)], _PC2_HEADER)
+    """Write the positions of ``anim`` as a ``.pc2`` point cache (its start frame, one sample per frame)."""
+    head = np.array([(_PC2_MAGIC, 1, anim.n_vertices, anim.frame_start, 1.0, anim.n_frames)], _PC2_HEADER)
     with atomic_output(path) as tmp, open(tmp, "wb") as fh:
         fh.write(head.tobytes())
         fh.write(anim.positions.astype("<f4").tobytes())
@@ -267,7 +277,11 @@ def load_animation(path, base=None, fps: float = 24.0) -> MeshAnimation:
     if suffix == ".npz":
         return read_npz(path)
     if suffix == ".pc2":
-        return read_pc2(path, base)
+        return read_pc2(path, base, fps=fps)
     if suffix == ".mdd":
         return read_mdd(path, base, fps=fps)
-    raise InputError(f"{path}: unknown animation format {suffix!r} (use an OBJ folder, .npz, .pc2 or .mdd)")
+    if suffix in SCENE_FILES:
+        raise InputError(f"{path}: a scene file is read by bake, through Blender's importers "
+                         "(info, segment, cells and collage take an OBJ folder, .npz, .pc2 or .mdd)")
+    raise InputError(f"{path}: unknown animation format {suffix!r} (use an OBJ folder, .npz, .pc2 or .mdd, "
+                     f"or with bake a scene file: {', '.join(SCENE_FILES)})")

@@ -98,6 +98,25 @@ def test_npz_and_pc2_round_trips(tmp_path):
         load_animation(tmp_path / "a.pc2")
 
 
+def test_pc2_keeps_its_start_frame_and_sample_rate(tmp_path):
+    """A cache starting on frame 10 plays from frame 10; two samples a frame play at twice the fps."""
+    anim = tetra_animation()
+    write_obj(tmp_path / "base.obj", anim.positions[0], anim.faces)
+    for name, start, rate in (("ten", 10.0, 1.0), ("half", 10.0, 0.5), ("bad", 10.0, 0.0)):
+        head = np.array([(b"POINTCACHE2\0", 1, anim.n_vertices, start, rate, anim.n_frames)],
+                        "S12,<i4,<i4,<f4,<f4,<i4").tobytes()
+        (tmp_path / f"{name}.pc2").write_bytes(head + anim.positions.astype("<f4").tobytes())
+    ten = load_animation(tmp_path / "ten.pc2", base=tmp_path / "base.obj")
+    assert (ten.frame_start, ten.fps) == (10, 24.0)
+    np.testing.assert_allclose(ten.positions, anim.positions, atol=1e-6)
+    half = load_animation(tmp_path / "half.pc2", base=tmp_path / "base.obj", fps=25)
+    assert (half.frame_start, half.fps) == (10, 50.0)
+    with pytest.raises(InputError, match=r"bad.pc2: header has start frame 10 and sample rate 0[^\n]*$"):
+        load_animation(tmp_path / "bad.pc2", base=tmp_path / "base.obj")
+    write_pc2(tmp_path / "back.pc2", ten)
+    assert load_animation(tmp_path / "back.pc2", base=tmp_path / "base.obj").frame_start == 10
+
+
 def test_mdd_reader(tmp_path):
     anim = tetra_animation()
     n, v = anim.n_frames, anim.n_vertices
