@@ -17,6 +17,7 @@ from pathlib import Path
 
 from . import settings as options
 from .errors import InputError
+from .io import SCENE_FILES
 
 ENTRY_SCRIPT = Path(__file__).resolve().parents[1] / "animcollage_cli.py"
 """The Blender-side command line (source tree only): runs every command, ``bake`` included."""
@@ -29,13 +30,15 @@ class Parser(argparse.ArgumentParser):
         raise InputError(f"{self.prog}: {message}")
 
 
-def _add_input(p):
-    p.add_argument("input", help="OBJ frame folder, .npz, .pc2 or .mdd (with --base), or 'demo' for the demo creature")
+def _add_input(p, scene_files=False):
+    more = f", a scene file ({', '.join(SCENE_FILES)}) read through Blender" if scene_files else ""
+    p.add_argument("input", help=f"OBJ frame folder, .npz, .pc2 or .mdd (with --base){more}, or 'demo' for the demo creature")
     p.add_argument("--base", help="base OBJ giving the faces of a .pc2/.mdd point cache")
     p.add_argument("--fps", type=float, default=24.0, help="frames per second for formats without it (default 24)")
 
 
-def _load(args):
+def load(args):
+    """The animation ``args.input`` names (``args.base``, ``args.fps``): a file or folder the core reads, or 'demo'."""
     from .io import load_animation
 
     if args.input == "demo":
@@ -54,7 +57,7 @@ def write_json(path, data):
 
 
 def cmd_info(args):
-    anim = _load(args)
+    anim = load(args)
     lo, hi = anim.bounds()
     report = anim.manifold_report()
     print(f"name:       {anim.name}")
@@ -77,7 +80,7 @@ def cmd_segment(args):
     from .segment import segment
 
     s = options.from_arguments(args)
-    anim = _load(args)
+    anim = load(args)
     start = time.perf_counter()
     seg = segment(anim, k=s.k, n_samples=s.samples, seed=s.seed)
     seconds = time.perf_counter() - start
@@ -146,7 +149,7 @@ def cmd_cells(args):
 
     from .cells import build_cells, save_cells
 
-    anim = _load(args)
+    anim = load(args)
     labels = _segmentation_labels(args.segmentation, anim)
     start = time.perf_counter()
     cells = build_cells(anim, labels)
@@ -157,14 +160,57 @@ def cmd_cells(args):
     print(f"{len(cells)} cells over {anim.n_frames} frames in {seconds:.2f} s -> {args.output}")
 
 
-def _add_pipeline(p):
+def _add_pipeline(p, scene_files=False):
     """Options shared by the commands that run the whole pipeline (collage, bake)."""
-    _add_input(p)
+    _add_input(p, scene_files)
     options.add_arguments(p, ("k", "shapes", "shapes_dir", "offset", "conform", "samples", "seed",
                               "representatives"), required=("k",))
     p.add_argument("--assign", action="append", default=[], metavar="CELL=SHAPE",
                    help="choose the shape of a cell by hand, e.g. --assign 3=pear (repeatable)")
     p.add_argument("--timings", help="write the seconds of each stage as JSON here")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+class Progress:
+    """A ``progress(stage, fraction)`` callback showing the stages on a stream (stderr) while they run.
+
+    On a terminal each stage is a bar redrawn in place (``fraction`` 0..1 of that stage, as far as
+    the stage tells it; the elapsed seconds) and left finished when the next one starts; on
+    anything else one line per stage as it starts. ``quiet`` shows nothing. The pipeline's
+    ``"done"`` is not a stage; :meth:`close` ends the last bar.
+    """
+
+    def __init__(self, quiet: bool = False, stream=None):
+        import time
+
+        self.stream = sys.stderr if stream is None else stream
+        self.quiet, self.tty = quiet, self.stream.isatty()
+        self.stage, self.started, self.clock = None, 0.0, time.perf_counter
+
+    def _bar(self, fraction):
+        filled = round(24 * min(max(fraction, 0.0), 1.0))
+        self.stream.write(f"\r{self.stage:<8} [{'#' * filled:<24}] {100 * fraction:3.0f}% "
+                          f"{self.clock() - self.started:6.1f} s")
+
+    def __call__(self, stage, fraction):
+        if self.quiet or stage == "done":
+            return
+        if stage != self.stage:
+            self.close()
+            self.stage, self.started, fraction = stage, self.clock(), 0.0  # a new stage starts at 0
+            if not self.tty:
+                self.stream.write(f"{stage} ...\n")
+        if self.tty:
+            self._bar(fraction)
+        self.stream.flush()
+
+    def close(self):
+        """Finish the current stage's bar (on a terminal)."""
+        if self.tty and self.stage is not None and not self.quiet:
+            self._bar(1.0)
+            self.stream.write("\n")
+            self.stream.flush()
+        self.stage = None
 
 
 def _assignments(items):
@@ -178,16 +224,21 @@ def _assignments(items):
     return out
 
 
-def collage_from_arguments(args):
-    """Run the pipeline for parsed ``args`` (collage, bake); returns (animation, collage, shapes by name, settings)."""
+def collage_from_arguments(args, progress=None, read=load):
+    """Run the pipeline for parsed ``args`` (collage, bake); returns (animation, collage, shapes by name, settings).
+
+    ``read(args)`` gives the animation (:func:`load` by default); ``progress(stage, fraction)``
+    is told the stages as they run.
+    """
     from .descriptor import user_cache_dir
     from .library import library_shapes, select_shapes
     from .pipeline import make_collage
 
     s = options.from_arguments(args)
     shapes = select_shapes(library_shapes(s.shapes_dir), s.shapes)
-    anim = _load(args)
-    collage = make_collage(anim, shapes, s, assignments=_assignments(args.assign), cache_dir=user_cache_dir())
+    anim = read(args)
+    collage = make_collage(anim, shapes, s, assignments=_assignments(args.assign), cache_dir=user_cache_dir(),
+                           progress=progress)
     return anim, collage, {shape.name: shape for shape in shapes}, s
 
 
@@ -200,7 +251,9 @@ def print_summary(collage, output):
 def cmd_collage(args):
     from .collage import save_collage
 
-    _, collage, _, _ = collage_from_arguments(args)
+    progress = Progress(args.quiet)
+    _, collage, _, _ = collage_from_arguments(args, progress)
+    progress.close()
     save_collage(args.output, collage)
     if args.timings:
         write_json(args.timings, collage.timings)
@@ -208,11 +261,17 @@ def cmd_collage(args):
 
 
 def check_bake_arguments(args):
-    """The checks of ``bake`` that need no Blender (output kind, --frame with --render)."""
+    """The checks of ``bake`` that need no Blender (output kinds, --frame with --render, --object with a scene file)."""
     if not str(args.output).endswith(".blend"):
         raise InputError(f"{args.output}: the output of bake must be a .blend file")
     if args.frame is not None and args.render is None:
         raise InputError("--frame goes with --render PNG")
+    if args.object is not None and Path(args.input).suffix.lower() not in SCENE_FILES:
+        raise InputError(f"--object goes with a scene file ({', '.join(SCENE_FILES)}), not {args.input}")
+    if args.alembic is not None and not args.alembic.lower().endswith(".abc"):
+        raise InputError(f"{args.alembic}: --alembic writes an .abc file")
+    if args.usd is not None and Path(args.usd).suffix.lower() not in (".usd", ".usdc", ".usda"):
+        raise InputError(f"{args.usd}: --usd writes a .usd, .usdc or .usda file")
 
 
 def run_in_blender(args):
@@ -271,7 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=cmd_collage)
 
     p = sub.add_parser("bake", help="the whole pipeline baked into a .blend (MeshDeform on offset cages); needs bpy")
-    _add_pipeline(p)
+    _add_pipeline(p, scene_files=True)
+    p.add_argument("--object", metavar="NAME",
+                   help="the animated mesh of a scene file (default: its only animated mesh)")
     options.add_arguments(p, ("precision",))
     p.add_argument("--z-up", action="store_true", help="the input is Z-up already (default: Y-up, as OBJ files)")
     p.add_argument("-o", "--output", required=True, help=".blend file to write")
@@ -279,6 +340,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", type=int, help="frame to render, 1..N (default 1)")
     p.add_argument("--render-animation", metavar="DIR", help="render every frame with Cycles to DIR/frame_0001.png …")
     p.add_argument("--pov", metavar="DIR", help="export every frame as a POV-Ray scene, with DIR/collage.ini")
+    p.add_argument("--alembic", metavar="OUT.abc", help="export the collage's parts, deformed on every frame, as Alembic")
+    p.add_argument("--usd", metavar="OUT.usdc", help="export the collage's parts, deformed on every frame, as USD")
     p.set_defaults(run=run_in_blender)
 
     return parser

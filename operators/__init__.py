@@ -6,11 +6,12 @@ Modules reach the core by relative import (``from .. import animcollage``). To a
 
 import bpy
 
-from . import import_obj_sequence, pov_export, preferences, stage_operators, state, thumbnails
+from . import collage_export, import_obj_sequence, pov_export, preferences, stage_operators, state, thumbnails
 
 classes = (
     import_obj_sequence.ANIMCOLLAGE_OT_import_obj_sequence,
     pov_export.ANIMCOLLAGE_OT_export_pov,
+    *collage_export.classes,
     *preferences.classes,
     *state.classes,
     *stage_operators.classes,
@@ -24,9 +25,11 @@ def register():
     thumbnails.register()
     bpy.types.TOPBAR_MT_file_import.append(import_obj_sequence.menu_func_import)
     bpy.types.TOPBAR_MT_file_export.append(pov_export.menu_func_export)
+    bpy.types.TOPBAR_MT_file_export.append(collage_export.menu_func_export)
 
 
 def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(collage_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_export.remove(pov_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_import.remove(import_obj_sequence.menu_func_import)
     thumbnails.unregister()

@@ -157,6 +157,15 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     return bpy.data.collections[COLLECTION]
 
 
+def collage_parts(scene):
+    """The render-visible part objects of the baked "Collage" of ``scene``; InputError when there are none."""
+    root = next((c for c in scene.collection.children_recursive if c.name == COLLECTION), None)
+    parts = [o for o in root.objects if o.type == 'MESH' and not o.hide_render] if root else []
+    if not parts:
+        raise animcollage.InputError(f"scene {scene.name!r} has no collage parts: bake a collage first")
+    return parts
+
+
 BOUNDS = "animcollage_bounds"
 """Custom property of a part object: its vertices' bounding box at every frame, (N, 2, 3) in its own
 coordinates, flattened (what :func:`collage_points` frames the collage by)."""
@@ -194,12 +203,14 @@ Y_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], float
 
 
 def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISION, y_up: bool = True,
-                  render_png=None, render_frame: int = 1, render_folder=None, pov_folder=None):
+                  render_png=None, render_frame: int = 1, render_folder=None, pov_folder=None, alembic=None, usd=None,
+                  progress=None):
     """Write a new .blend holding the collage and the input animation; optionally render and export it.
 
     The file starts from an empty scene: the input plays as a shape-keyed object (collection
     "Source Animation", hidden in renders and the viewport) in its original size and place,
-    beside the baked "Collage". The frame range is 1..N at the input's fps. With ``y_up`` every
+    beside the baked "Collage". The frame range is the input's, ``anim.frame_start`` … ``frame_start + N - 1``,
+    at its fps. With ``y_up`` every
     object is turned so that the data's +Y is Blender's +Z. A camera and lights frame the
     collage on every frame (:func:`render.frame_subject`), and the scene is saved ready to
     render (:func:`render.ready_to_render`). Every file is written atomically.
@@ -215,34 +226,53 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
         MeshDeform precision.
     y_up : bool
     render_png : str or Path, optional
-        Render ``render_frame`` (1-based) with Cycles to this PNG.
+        Render ``render_frame`` (1-based in the animation: scene frame ``frame_start + render_frame - 1``)
+        with Cycles to this PNG.
     render_folder : str or Path, optional
         Render every frame with Cycles to ``frame_0001.png`` … in this folder.
     pov_folder : str or Path, optional
         Export every frame as a POV-Ray scene, with ``collage.ini`` to render them.
+    alembic, usd : str or Path, optional
+        Export the collage's parts, deformed on every frame, to this ``.abc`` / ``.usd(c|a)``
+        (:func:`collage_export.export_collage`).
+    progress : callable(stage: str, fraction: float), optional
+        Told ``"bake"`` (the fraction of parts bound), then ``"render"``, ``"pov"``, ``"alembic"``, ``"usd"`` as each starts.
     """
+    report = progress or (lambda stage, fraction: None)
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = max(1, round(anim.fps)), max(1, round(anim.fps)) / anim.fps
+    scene.frame_start = anim.frame_start
     matrix = Y_UP if y_up else np.eye(4)
     source = bpy.data.collections.new("Source Animation")
     scene.collection.children.link(source)
-    obj = scene_io.animation_to_object(anim, source, anim.name)
+    obj = scene_io.animation_to_object(anim, source, anim.name, anim.frame_start)
     obj.matrix_world = Matrix(matrix.tolist())
     source.hide_render = True
-    bake_collage(scene, collage, shapes, precision=precision, matrix=matrix)
+    bake_collage(scene, collage, shapes, precision=precision, matrix=matrix,
+                 progress=lambda fraction: report("bake", fraction))
     for layer in scene.view_layers:  # shown with its eye icon, to compare with the collage
         layer.layer_collection.children[source.name].hide_viewport = True
     render.frame_subject(scene, collage_points(scene))
     render.ready_to_render(scene, path)
-    scene.frame_set(render_frame)
+    frame = anim.frame_start + render_frame - 1
+    scene.frame_set(frame)
     save_blend(path)
     if render_png is not None:
+        report("render", 0.0)
         with animcollage.io.atomic_output(render_png) as tmp:
-            render.render_still(scene, tmp, render_frame)
+            render.render_still(scene, tmp, frame)
     if render_folder is not None:
+        report("render", 0.0)
         render.render_animation(scene, render_folder)
     if pov_folder is not None:
         from .pov_export import export_pov
 
+        report("pov", 0.0)
         export_pov(scene, pov_folder)
+    for stage, out in (("alembic", alembic), ("usd", usd)):
+        if out is not None:
+            from .collage_export import export_collage
+
+            report(stage, 0.0)
+            export_collage(scene, out)

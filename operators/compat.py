@@ -39,3 +39,14 @@ def fcurves(datablock):
         bag = anim_utils.action_get_channelbag_for_slot(action, data.action_slot)
         return list(bag.fcurves) if bag is not None else []
     return list(action.fcurves)
+
+
+def usd_texture_export():
+    """The ``wm.usd_export`` argument that writes a material's images beside the USD file.
+
+    Blender 4.5 replaced the ``export_textures`` toggle of 4.2 with ``export_textures_mode``
+    (4.5 has both; 5.0 only the mode).
+    """
+    if bpy.app.version >= (4, 5, 0):
+        return {"export_textures_mode": 'NEW'}
+    return {"export_textures": True}

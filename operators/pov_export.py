@@ -14,7 +14,7 @@ from bpy_extras.io_utils import ExportHelper
 
 from . import materials, scene_io
 from .. import animcollage
-from .bake import COLLECTION
+from .bake import collage_parts
 
 SCENES = "frame_####.pov"
 """File names of the per-frame scenes, ``#`` standing for the zero-padded frame number."""
@@ -132,10 +132,7 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     Path
         The .ini written. The scene's current frame is kept.
     """
-    root = next((c for c in scene.collection.children_recursive if c.name == COLLECTION), None)
-    parts = [o for o in root.objects if o.type == 'MESH' and not o.hide_render] if root else []
-    if not parts:
-        raise animcollage.InputError(f"scene {scene.name!r} has no collage parts: bake a collage first")
+    parts = collage_parts(scene)
     frames = list(range(scene.frame_start, scene.frame_end + 1) if frames is None else frames)
     _camera(scene, scene_io._depsgraph(scene, parts[0])[1])  # a missing or orthographic camera fails first
     ini = Path(folder) / f"{name}.ini"

@@ -6,6 +6,8 @@ transforms. Writing makes one shape key per frame. Bulk data moves with ``foreac
 ``foreach_set``; there is no per-vertex Python loop.
 """
 
+from pathlib import Path
+
 import bpy
 import numpy as np
 
@@ -193,3 +195,115 @@ def animation_to_object(anim, collection, name, frame_start: int = 1):
             point.interpolation = 'LINEAR'
         curve.update()
     return obj
+
+
+def _import(path):
+    """Bring the scene file ``path`` in as the open file's scene: a .blend is opened; FBX, glTF, Alembic and USD
+    are imported into an empty scene by Blender's own importers. Nothing is written to ``path``."""
+    suffix = path.suffix.lower()
+    if suffix == ".blend":
+        bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False)
+        return
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    if suffix == ".fbx":
+        bpy.ops.import_scene.fbx(filepath=str(path))
+    elif suffix in (".glb", ".gltf"):
+        bpy.ops.import_scene.gltf(filepath=str(path), loglevel=50)  # errors only: logging.CRITICAL
+    elif suffix == ".abc":
+        bpy.ops.wm.alembic_import(filepath=str(path), set_frame_range=True, as_background_job=False)
+    else:
+        bpy.ops.wm.usd_import(filepath=str(path), set_frame_range=True)
+
+
+def _frame_range(scene, path):
+    """(start, end): the range of the file's actions for FBX and glTF (their importers keep the empty scene's),
+    else the scene's (a .blend's own; Alembic and USD importers set it from the file)."""
+    if path.suffix.lower() in (".fbx", ".glb", ".gltf") and bpy.data.actions:
+        ranges = np.array([tuple(a.frame_range) for a in bpy.data.actions])
+        return int(np.floor(ranges[:, 0].min())), int(np.ceil(ranges[:, 1].max()))
+    return scene.frame_start, scene.frame_end
+
+
+def animated_meshes(scene, objects, frame_start, frame_end):
+    """The mesh objects of ``objects`` whose evaluated world-space vertices change over the frame range.
+
+    Every frame is evaluated once (an object found moving is not looked at again); a change of
+    the vertex count counts as moving. The scene's current frame is restored.
+    """
+    depsgraph = _depsgraph(scene, objects[0])[1]
+    first, moving = {}, set()
+    frame = scene.frame_current
+    try:
+        for f in range(frame_start, frame_end + 1):
+            scene.frame_set(f)
+            for obj in objects:
+                if obj.name in moving:
+                    continue
+                evaluated = obj.evaluated_get(depsgraph)
+                mesh = evaluated.to_mesh()
+                try:
+                    now = vertex_positions(mesh, evaluated.matrix_world)
+                finally:
+                    evaluated.to_mesh_clear()
+                before = first.setdefault(obj.name, now)
+                if before.shape != now.shape or not np.array_equal(before, now):
+                    moving.add(obj.name)
+    finally:
+        scene.frame_set(frame)
+    return [obj for obj in objects if obj.name in moving]
+
+
+def read_scene_file(path, name=None):
+    """The animation of one mesh of a scene file (.blend, .fbx, .glb/.gltf, .abc, .usd/.usdc/.usda), in world space.
+
+    The file is opened or imported (:func:`_import`; it replaces the open file and is never
+    written) and the mesh read with :func:`read_object_animation` over the scene's frame range,
+    or for FBX and glTF the range of the imported actions.
+
+    Parameters
+    ----------
+    path : str or Path
+    name : str, optional
+        The mesh object to read; by default the only animated mesh of the scene.
+
+    Returns
+    -------
+    MeshAnimation
+        positions (N, V, 3) in scene units (Z-up, world space), ``frame_start`` the range's first frame.
+
+    Raises
+    ------
+    InputError
+        The file cannot be read; ``name`` is no mesh of it or does not move; no mesh moves; or,
+        with no ``name``, two or more meshes move (their names are listed).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise animcollage.InputError(f"{path}: no such file")
+    try:
+        _import(path)
+    except RuntimeError as e:
+        reason = str(e).strip().splitlines()
+        raise animcollage.InputError(f"{path}: Blender cannot read it ({reason[-1] if reason else 'no reason given'})") from None
+    scene = bpy.context.scene
+    layer = bpy.context.view_layer
+    meshes = sorted((o for o in layer.objects if o.type == 'MESH'), key=lambda o: o.name)
+    start, end = _frame_range(scene, path)
+    if name is not None:
+        chosen = [o for o in meshes if o.name == name]
+        if not chosen:
+            raise animcollage.InputError(f"{path}: no mesh object named {name!r} "
+                                         f"(meshes: {', '.join(o.name for o in meshes) or 'none'})")
+        if not animated_meshes(scene, chosen, start, end):
+            raise animcollage.InputError(f"{path}: mesh {name!r} does not move over frames {start}..{end}")
+    else:
+        chosen = animated_meshes(scene, meshes, start, end) if meshes else []
+        if not chosen:
+            raise animcollage.InputError(f"{path}: no animated mesh over frames {start}..{end} "
+                                         f"(meshes: {', '.join(o.name for o in meshes) or 'none'})")
+        if len(chosen) > 1:
+            raise animcollage.InputError(f"{path}: {len(chosen)} animated meshes ({', '.join(o.name for o in chosen)}); "
+                                         "choose one with --object NAME")
+    anim = read_object_animation(scene, chosen[0], start, end)
+    anim.frame_start = start
+    return anim
