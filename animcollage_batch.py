@@ -10,7 +10,8 @@ A JSON job list of inputs × styles, with a progress line per job and a summary:
     blender -b --python animcollage_batch.py -- --jobs jobs.json
 
     {"output": "out/batch",
-     "inputs": [{"blend": "horse.blend", "object": "Horse"}, {"path": "gallop-frames/"}],
+     "inputs": [{"blend": "horse.blend", "object": "Horse"}, {"path": "gallop-frames/"},
+                {"path": "rig.fbx", "object": "Body"}],
      "styles": [{"name": "fruit", "k": 35, "shapes": "fruit", "render": true},
                 {"name": "steel", "k": 17, "shapes": "industrial", "offset": 0.05}]}
 

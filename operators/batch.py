@@ -23,8 +23,10 @@ def bake_job(source, style, output, render_png=None):
     ----------
     source : dict
         ``{"blend": FILE, "object": NAME}`` for a mesh object of a .blend (shape keys, caches,
-        armatures: whatever it plays), or ``{"path": INPUT, "base": MESH.obj}`` for an animation the
-        core reads (OBJ folder, .npz, .pc2/.mdd with base; Y-up).
+        armatures: whatever it plays), ``{"path": SCENE_FILE, "object": NAME}`` for a mesh of a
+        scene file baked into a new .blend (.blend, .fbx, .glb/.gltf, .abc, .usd…, through Blender's
+        importers; ``object`` optional when only one mesh moves), or ``{"path": INPUT, "base": MESH.obj}``
+        for an animation the core reads (OBJ folder, .npz, .pc2/.mdd with base; Y-up).
     style : dict
         Settings by name (``k``, ``shapes``, ``shapes_dir``, ``offset``, ``samples``, ``seed``,
         ``precision``, …; see :class:`animcollage.Settings`), and ``render_frame``.
@@ -68,11 +70,15 @@ def bake_job(source, style, output, render_png=None):
             with animcollage.io.atomic_output(render_png) as tmp:
                 render.render_still(scene, tmp, frame)
     else:
-        anim = animcollage.io.load_animation(source["path"], base=source.get("base"))
+        scene_file = Path(source["path"]).suffix.lower() in animcollage.io.SCENE_FILES
+        if scene_file:
+            anim = scene_io.read_scene_file(source["path"], source.get("object"))
+        else:
+            anim = animcollage.io.load_animation(source["path"], base=source.get("base"))
         collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache)
         start = time.perf_counter()
         bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, output, precision=settings.precision,
-                           render_png=render_png, render_frame=frame)
+                           y_up=not scene_file, render_png=render_png, render_frame=frame)
     return dict(collage.timings, bake=time.perf_counter() - start, parts=len(collage.parts))
 
 

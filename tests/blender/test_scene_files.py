@@ -2,13 +2,14 @@
 Alembic and USD."""
 
 import hashlib
+import json
 import math
 
 import bpy
 import numpy as np
 import pytest
 
-from bl_ext.dev.animcollage.operators import bake, scene_io
+from bl_ext.dev.animcollage.operators import bake, batch, scene_io
 from bl_ext.dev.animcollage.operators.commands import main
 
 pytestmark = pytest.mark.usefixtures("addon")
@@ -152,10 +153,15 @@ def test_alembic_round_trip_matches_the_bake(baked):
     assert (baked / "rig.usdc").stat().st_size > 1000
 
 
-def test_glb_is_baked_with_its_only_animated_mesh(files, tmp_path):
-    assert main(["bake", str(files / "rig.glb"), "-k", "2", "--samples", "150", "--quiet",
-                 "-o", str(tmp_path / "glb.blend")]) == 0
-    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "glb.blend"))
+def test_batch_jobs_take_scene_files(files):
+    """A glTF job with no object (its only animated mesh), and a .blend whose two moving meshes make its job fail."""
+    jobs = files / "jobs.json"
+    jobs.write_text(json.dumps({"output": "batch", "inputs": [{"path": "rig.glb"}, {"path": "two.blend"}],
+                                "styles": [{"name": "s", "k": 2, "samples": 150}]}))
+    lines = []
+    assert batch.run_jobs(jobs, log=lines.append) == 1
+    assert lines[0].startswith("[1/2] rig-s: ok") and "2 animated meshes (Body, Flag)" in lines[1], lines
+    bpy.ops.wm.open_mainfile(filepath=str(files / "batch" / "rig-s.blend"))
     assert (bpy.context.scene.frame_start, bpy.context.scene.frame_end) == (1, 8)
     assert bpy.data.collections["Source Animation"].objects[0].name == "Body"
 

@@ -7,7 +7,7 @@ import pytest
 import trimesh
 
 from animcollage.cells import Cell
-from animcollage.cli import main
+from animcollage.cli import Progress, main
 from animcollage.collage import animate_part, load_collage, save_collage
 from animcollage.pipeline import make_collage
 from animcollage.settings import Settings
@@ -82,7 +82,32 @@ def test_collage_command_writes_the_documented_file(tmp_path, capsys):
             assert 0 <= int(data[f"part_{i}_reference_frame"]) < 48
             assert data[f"part_{i}_iou"].shape == (48,) and np.all((data[f"part_{i}_iou"] >= 0) & (data[f"part_{i}_iou"] <= 1))
     assert set(json.loads(timings.read_text())) == {"segment", "cells", "fit", "animate"}
-    assert "parts" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "parts" in captured.out
+    assert captured.err.splitlines() == ["segment ...", "cells ...", "fit ...", "animate ..."]  # not a terminal
+
+
+def test_progress_is_a_bar_on_a_terminal_and_nothing_when_quiet():
+    import io
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    tty = Terminal()
+    progress = Progress(stream=tty)
+    for stage, fraction in (("segment", 0.0), ("bake", 0.0), ("bake", 0.5), ("done", 1.0)):
+        progress(stage, fraction)
+    progress.close()
+    lines = tty.getvalue().split("\n")
+    assert len(lines) == 3 and lines[-1] == ""  # one finished bar per stage
+    assert lines[0].startswith("\rsegment  [") and lines[0].split("\r")[-1].startswith("segment  [" + "#" * 24 + "] 100%")
+    assert "[" + "#" * 12 + " " * 12 + "]  50%" in lines[1] and lines[1].split("\r")[-1].startswith("bake     [#")
+    quiet = Terminal()
+    silent = Progress(quiet=True, stream=quiet)
+    silent("segment", 0.0)
+    silent.close()
+    assert quiet.getvalue() == ""
 
 
 @pytest.mark.parametrize("argv, message", [
