@@ -7,6 +7,14 @@ explicit direction, right and up vectors swapped the same way, so each scene poi
 the pixel it has in Blender.
 
 A textured part is a ``mesh2`` with ``uv_vectors`` and an ``image_map`` of its PNG (uv mapping).
+
+An animation is written compactly (:func:`write_pov_include`, ``includes`` of
+:func:`write_pov_scene`): what does not change, a part's faces, UVs and its normals at a
+reference frame, is written once in an include file; each frame holds only the part's vertex
+positions as integers (4 digits over the part's extent) in the part's reference coordinates,
+with the matrix of its best rigid motion from the reference (:func:`animcollage.geometry.kabsch`)
+applied to them and to the normals. Positions are exact to 1/10⁴ of the part's extent; the
+normals turn with the part's rigid motion (what MeshDeform bends besides is not in them).
 Library patterns (:data:`animcollage.library.PATTERNS`) live in the shape's own coordinates.
 A part's vertices are in scene space and may be deformed, so the texture is carried by the
 least-squares affine map from the part's library coordinates to its current vertices
@@ -26,6 +34,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import InputError
+from .geometry import kabsch
 from .io import atomic_output
 from .library import Material
 
@@ -143,6 +152,12 @@ def _vectors(v, number="%.6g", size: int = 3) -> str:
     return f"{len(v)},\n{rows[:-2]}\n"
 
 
+def _integers(v) -> str:
+    """POV-Ray list body of (n, 3) integers: ``n,`` then one ``<i,j,k>`` per line (POV-Ray's commas between items are optional)."""
+    v = np.asarray(v, np.int64).reshape(-1, 3)
+    return f"{len(v)},\n" + ("<%d,%d,%d>\n" * len(v)) % tuple(v.ravel())
+
+
 def _indices(f) -> str:
     f = np.asarray(f, np.int64).reshape(-1, 3)
     rows = ("<%d,%d,%d>,\n" * len(f)) % tuple(f.ravel())
@@ -214,7 +229,48 @@ def _light(light) -> str:
             f"fade_distance {_FADE} fade_power 2 }}\n")
 
 
-def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06)):
+def _check(mesh: PovMesh):
+    n = len(mesh.vertices)
+    if np.shape(mesh.normals) != (n, 3) or (mesh.shape_coordinates is not None
+                                           and np.shape(mesh.shape_coordinates) != (n, 3)):
+        raise InputError(f"{mesh.name}: normals and shape coordinates must be ({n}, 3) like the vertices")
+    mapped = mesh.image is not None and mesh.uv is not None
+    if mapped and np.shape(mesh.uv) != (len(mesh.faces), 3, 2):
+        raise InputError(f"{mesh.name}: uv must be ({len(mesh.faces)}, 3, 2), one pair per triangle corner")
+    return mapped
+
+
+def _topology(mesh: PovMesh, mapped: bool) -> list:
+    """The ``mesh2`` blocks of a part that do not change over an animation: UVs and faces."""
+    return [*(["uv_vectors {\n", _vectors(mesh.uv, size=2), "}\n"] if mapped else []),
+            "face_indices {\n", _indices(mesh.faces), "}\n",
+            *(["uv_indices {\n", _indices(np.arange(3 * len(mesh.faces))), "}\n"] if mapped else [])]
+
+
+def write_pov_include(path, mesh):
+    """Write the blocks of one part's ``mesh2`` that stay over an animation: its normals at this (reference) frame,
+    UVs and faces, for :func:`write_pov_scene`'s ``includes`` (atomically). ``mesh`` as there."""
+    mesh = PovMesh(*mesh)
+    mapped = _check(mesh)
+    with atomic_output(path) as tmp:
+        tmp.write_text("".join([f"// {mesh.name}: normals at the reference frame, UVs, faces\n",
+                                "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n",
+                                *_topology(mesh, mapped)]))
+
+
+def _moved_vertices(vertices, reference):
+    """Vertices (n, 3) of a part written at ``reference`` (n, 3): (its ``vertex_vectors`` block of integers in the
+    reference's POV-Ray coordinates, the ``matrix`` that places them and the included normals)."""
+    rotation, translation = kabsch(_pov(reference), _pov(vertices))
+    local = (_pov(vertices) - translation) @ rotation  # ~ the reference positions
+    origin = local.min(axis=0)
+    step = max(float((local.max(axis=0) - origin).max()) / 9999, 1e-12)
+    placement = np.vstack([step * rotation.T, origin @ rotation.T + translation])  # [k, 1] @ placement = vertex
+    return (f"vertex_vectors {{\n{_integers(np.rint((local - origin) / step))}}}\n",
+            "matrix <" + ", ".join(f"{x:.7g}" for x in placement.ravel()) + ">\n")
+
+
+def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06), includes=None):
     """Write one POV-Ray 3.7 scene (a frame): the parts as ``mesh2`` objects, camera, lights.
 
     Parameters
@@ -232,6 +288,10 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06))
         ``direction`` (3,) for a sun (parallel light), absent or None for a point light.
     background : (3,) float
         Linear RGB of the background, also the ambient light.
+    includes : list of (str, (n, 3) float), optional
+        Per mesh: the include file written by :func:`write_pov_include` for it (name relative to the
+        scene's folder) and the vertices it was written at. Each mesh is then written compactly: its
+        vertices only, the rest included (its normals turned with its rigid motion since then).
     """
     out = ["// Animation Collage frame for POV-Ray 3.7; coordinates are Blender's (x, z, y)\n",
            "#version 3.7;\n",
@@ -239,21 +299,16 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06))
            f"background {{ {_rgb(background)} }}\n",
            _camera(camera)]
     out += [_light(light) for light in lights]
-    for mesh in [PovMesh(*m) for m in meshes]:
-        n = len(mesh.vertices)
-        if np.shape(mesh.normals) != (n, 3) or (mesh.shape_coordinates is not None
-                                               and np.shape(mesh.shape_coordinates) != (n, 3)):
-            raise InputError(f"{mesh.name}: normals and shape coordinates must be ({n}, 3) like the vertices")
-        mapped = mesh.image is not None and mesh.uv is not None
-        if mapped and np.shape(mesh.uv) != (len(mesh.faces), 3, 2):
-            raise InputError(f"{mesh.name}: uv must be ({len(mesh.faces)}, 3, 2), one pair per triangle corner")
-        out += [f"// {mesh.name}\nmesh2 {{\n",
-                "vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
-                "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n",
-                *(["uv_vectors {\n", _vectors(mesh.uv, size=2), "}\n"] if mapped else []),
-                "face_indices {\n", _indices(mesh.faces), "}\n",
-                *(["uv_indices {\n", _indices(np.arange(3 * len(mesh.faces))), "}\n"] if mapped else []),
-                _texture(mesh), "\n}\n"]
+    meshes = [PovMesh(*m) for m in meshes]
+    for mesh, shared in zip(meshes, includes or [None] * len(meshes)):
+        mapped = _check(mesh)
+        if shared is None:
+            body = ["vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
+                    "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n", *_topology(mesh, mapped)]
+        else:  # mesh2 takes its blocks in this order: vertices, normals, UVs, faces, then the placement
+            vertices, placement = _moved_vertices(mesh.vertices, shared[1])
+            body = [vertices, f'#include "{shared[0]}"\n', placement]
+        out += [f"// {mesh.name}\nmesh2 {{\n", *body, _texture(mesh), "\n}\n"]
     with atomic_output(path) as tmp:
         tmp.write_text("".join(out))
 

@@ -32,7 +32,15 @@ def _image_file(image, folder):
 
 
 def _part(obj, depsgraph, folder):
-    """The evaluated mesh of one part as an ``animcollage.pov.PovMesh`` in world space (its image map in ``folder``)."""
+    """The evaluated mesh of one part in world space (its image map in ``folder``).
+
+    Returns
+    -------
+    mesh : animcollage.pov.PovMesh
+        Vertices split where the shading normals are (:func:`animcollage.pov.split_corners`).
+    index : (n,) int
+        The mesh vertex each POV-Ray vertex copies (the same on every frame: MeshDeform keeps the topology).
+    """
     evaluated = obj.evaluated_get(depsgraph)
     mesh = evaluated.to_mesh()
     try:
@@ -65,7 +73,8 @@ def _part(obj, depsgraph, folder):
     normals = normals @ np.linalg.inv(matrix[:3, :3])  # normals transform by the inverse transpose
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     return animcollage.pov.PovMesh(obj.name, vertices, faces, normals, material,
-                                   None if shape_co is None else shape_co[index], uv, image if uv is not None else None)
+                                   None if shape_co is None else shape_co[index], uv,
+                                   image if uv is not None else None), index
 
 
 def _camera(scene, depsgraph):
@@ -114,7 +123,9 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     Each ``frame_NNNN.pov`` holds every render-visible part of the "Collage" collection as a
     ``mesh2`` (its evaluated mesh with Blender's shading normals and the colours of its first
     material: library texture, or an image map written beside as PNG through its UV map), the
-    scene camera (perspective; lens shift is ignored) and the render-visible lights. Render
+    scene camera (perspective; lens shift is ignored) and the render-visible lights. The parts are
+    written compactly: faces, UVs and the normals of the first frame once per part in
+    ``part_<name>.inc``, the vertex positions per frame (see :mod:`animcollage.pov`). Render
     all frames with ``cd FOLDER && povray NAME.ini``, one with ``povray frame_0001.pov``.
 
     Parameters
@@ -138,13 +149,20 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     ini = Path(folder) / f"{name}.ini"
     animcollage.pov.write_pov_ini(ini, SCENES, frames, *_size(scene))  # checks the frames
     current = scene.frame_current
+    first, includes = None, []
     try:
         for frame in frames:
             scene.frame_set(frame)
             _, depsgraph = scene_io._depsgraph(scene, parts[0])
-            meshes = [_part(obj, depsgraph, ini.parent) for obj in parts]
+            if first is None:
+                first = [_part(obj, depsgraph, ini.parent) for obj in parts]
+                for mesh, _ in first:
+                    includes.append((f"part_{bpy.path.clean_name(mesh.name)}.inc", mesh.vertices))
+                    animcollage.pov.write_pov_include(ini.parent / includes[-1][0], mesh)
+            meshes = [mesh._replace(vertices=scene_io.evaluated_mesh(obj, depsgraph)[0][index])
+                      for obj, (mesh, index) in zip(parts, first)]
             animcollage.pov.write_pov_scene(ini.parent / SCENES.replace("####", f"{frame:04d}"), meshes,
-                                            _camera(scene, depsgraph), _lights(scene), _background(scene))
+                                            _camera(scene, depsgraph), _lights(scene), _background(scene), includes)
     finally:
         scene.frame_set(current)
     return ini

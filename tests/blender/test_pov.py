@@ -93,6 +93,23 @@ def test_ini_renders_consecutive_frames_through_a_driver(tmp_path):
     assert not (tmp_path / "bad.ini").exists()
 
 
+def test_compact_frames_render_as_the_full_mesh(povray, tmp_path):
+    """A part written once as an include at its reference pose, then moved: only its positions are in the frame,
+    and it renders as the same mesh written in full."""
+    v, f, n = sphere((0, 0, 0), radius=1.0)
+    v = v * [1.0, 0.6, 1.3]  # not round, so a turn shows
+    n = trimesh.Trimesh(v, f).vertex_normals
+    red = Material((0.8, 0.1, 0.1), 0.5)
+    pov.write_pov_include(tmp_path / "part.inc", ("egg", v, f, n, red))
+    turn = trimesh.transformations.rotation_matrix(0.7, [1, 1, 0])[:3, :3]
+    moved = ("egg", v @ turn.T + [0.3, 0, -0.2], f, n @ turn.T, red)
+    pov.write_pov_scene(tmp_path / "full.pov", [moved], camera(), [SUN])
+    pov.write_pov_scene(tmp_path / "compact.pov", [moved], camera(), [SUN], includes=[("part.inc", v)])
+    assert (tmp_path / "compact.pov").stat().st_size < 0.5 * (tmp_path / "full.pov").stat().st_size
+    full, compact = (render_pov(povray, tmp_path, f"{kind}.pov", (80, 60)) for kind in ("full", "compact"))
+    assert np.abs(full - compact).max() < 0.02 and full.std() > 0.05
+
+
 def test_scene_rejects_mismatched_normals(tmp_path):
     v, f, n = sphere((0, 0, 0))
     with pytest.raises(InputError, match="ball"):
@@ -198,8 +215,9 @@ def test_pattern_follows_the_shape(povray, tmp_path):
 def test_export_renders_the_collage_in_povray(povray, baked, toy_collage, tmp_path):
     """Frame scenes show the parts exactly where Blender's camera sees them; the .ini renders the animation."""
     ini = export_pov(baked, tmp_path, frames=[1, 2])
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["collage.ini", "collage.pov", "frame_0001.pov",
-                                                          "frame_0002.pov"]
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix != ".inc") == ["collage.ini", "collage.pov",
+                                                                                "frame_0001.pov", "frame_0002.pov"]
+    assert len(list(tmp_path.glob("part_*.inc"))) == len(toy_collage[0].parts)  # each part's faces once
     assert baked.frame_current == 1
     first = part_masks(baked, toy_collage[0], 0)
     check_colours(check_picture(render_pov(povray, tmp_path, "frame_0001.pov", SIZE), first))
@@ -216,7 +234,8 @@ def test_export_renders_the_collage_in_povray(povray, baked, toy_collage, tmp_pa
 def test_export_operator(baked, tmp_path):
     done = bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "shot.ini"), frame_start=2, frame_end=3)
     assert done == {'FINISHED'}
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["frame_0002.pov", "frame_0003.pov", "shot.ini", "shot.pov"]
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix != ".inc") == ["frame_0002.pov", "frame_0003.pov",
+                                                                                "shot.ini", "shot.pov"]
     assert "Initial_Frame=2" in (tmp_path / "shot.ini").read_text()
     with pytest.raises(RuntimeError, match="5..4 is empty"):
         bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "late" / "x.ini"), frame_start=5, frame_end=4)
