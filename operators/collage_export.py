@@ -49,7 +49,8 @@ def export_collage(scene, path):
                                                  end=scene.frame_end, evaluation_mode='RENDER', as_background_job=False)
             else:
                 done = bpy.ops.wm.usd_export(filepath=str(tmp), selected_objects_only=True, export_animation=True,
-                                             evaluation_mode='RENDER', **compat.usd_texture_export())
+                                             evaluation_mode='RENDER', convert_world_material=False,
+                                             **compat.usd_texture_export())
             if done != {'FINISHED'}:
                 raise animcollage.InputError(f"{path}: Blender's exporter did not finish ({', '.join(done)})")
     finally:

@@ -54,6 +54,11 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         row.scale_y = 1.4
         row.operator("animcollage.run_all", icon='PLAY')
         layout.operator("animcollage.frame_subject", icon='VIEW_CAMERA')
+        row = layout.row(align=True)
+        row.label(text="Export", icon='EXPORT')
+        for op, text, icon in (("export_pov", "POV-Ray", 'RENDER_STILL'), ("export_alembic", "Alembic", 'FILE_CACHE'),
+                               ("export_usd", "USD", 'FILE_3D')):
+            row.operator(f"animcollage.{op}", text=text, icon=icon)
 
 
 class ANIMCOLLAGE_PT_shapes(_Collage, bpy.types.Panel):

@@ -122,6 +122,8 @@ def test_every_panel_draws_before_anything_ran(scene):
     assert texts(main, "operator")[1:5] == ["Segment", "Cells", "Match", "Bake"]
     assert [b["icon"] for n, b in main if n == "operator"][1:5] == [stages.TODO] * 4
     assert any(n == "operator" and b["operator"] == "animcollage.run_all" for n, b in main)
+    assert [b["operator"] for n, b in main if n == "operator"][-3:] == [
+        "animcollage.export_pov", "animcollage.export_alembic", "animcollage.export_usd"]
     props = [b["property"] for n, b in main if n == "prop"]
     assert {"source", "k", "auto_k", "samples", "offset_radius", "conform", "precision",
             "frames"} <= set(props)

@@ -153,6 +153,18 @@ def test_alembic_round_trip_matches_the_bake(baked):
     assert (baked / "rig.usdc").stat().st_size > 1000
 
 
+def test_export_operators(baked, tmp_path):
+    """File > Export (and the panel's Export row): USD and Alembic of the open collage; a scene without one is refused."""
+    bpy.ops.wm.open_mainfile(filepath=str(baked / "rig.blend"))
+    assert bpy.ops.animcollage.export_usd(filepath=str(tmp_path / "c.usda")) == {'FINISHED'}
+    text = (tmp_path / "c.usda").read_text()
+    assert "timeSamples" in text and all(o.name in text for o in bake.collage_parts(bpy.context.scene))
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    with pytest.raises(RuntimeError, match="no collage parts"):
+        bpy.ops.animcollage.export_alembic(filepath=str(tmp_path / "none.abc"))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.usda"]
+
+
 def test_batch_jobs_take_scene_files(files):
     """A glTF job with no object (its only animated mesh), and a .blend whose two moving meshes make its job fail."""
     jobs = files / "jobs.json"
