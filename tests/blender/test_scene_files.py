@@ -8,70 +8,29 @@ import math
 import bpy
 import numpy as np
 import pytest
+import trimesh
 
 from bl_ext.dev.animcollage.operators import bake, batch, scene_io
 from bl_ext.dev.animcollage.operators.commands import main
+from test_extension import _rigged_tube
 
 pytestmark = pytest.mark.usefixtures("addon")
 
 
-def _cylinder(rings=13, sides=12, height=2.0, radius=0.3):
-    """A closed z-aligned cylinder from z=0 to z=height: vertices (rings*sides + 2, 3), faces (T, 3)."""
-    a = np.linspace(0, 2 * np.pi, sides, endpoint=False)
-    z = np.linspace(0, height, rings)
-    side = np.stack([np.tile(radius * np.cos(a), rings), np.tile(radius * np.sin(a), rings), np.repeat(z, sides)], 1)
-    vertices = np.concatenate([side, [[0, 0, 0], [0, 0, height]]])
-    r, s = np.meshgrid(np.arange(rings - 1), np.arange(sides), indexing="ij")
-    v0, v1 = (r * sides + s).ravel(), (r * sides + (s + 1) % sides).ravel()
-    s = np.arange(sides)
-    bottom, top = len(side), len(side) + 1
-    faces = np.concatenate([np.stack([v0, v1, v0 + sides], 1), np.stack([v1, v1 + sides, v0 + sides], 1),
-                            np.stack([np.full(sides, bottom), (s + 1) % sides, s], 1),
-                            np.stack([np.full(sides, top), (rings - 1) * sides + s,
-                                      (rings - 1) * sides + (s + 1) % sides], 1)])
-    return vertices, faces
-
-
-def _mesh(scene, name, vertices, faces):
-    mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata(np.asarray(vertices).tolist(), [], np.asarray(faces).tolist())
-    obj = bpy.data.objects.new(name, mesh)
-    scene.collection.objects.link(obj)
-    return obj
-
-
 def _rigged_scene():
-    """An empty scene with 'Body', a cylinder bent a quarter turn at its middle by a two-bone armature 'Rig' over
-    frames 1..8, and a static cube 'Ground'."""
+    """An empty scene with the rigged 'Tube' (bent up to 60° over frames 1..8, see ``test_extension``) and a static
+    cube 'Ground'."""
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
-    vertices, faces = _cylinder()
-    body = _mesh(scene, "Body", vertices, faces)
-    rig = bpy.data.objects.new("Rig", bpy.data.armatures.new("Rig"))
-    scene.collection.objects.link(rig)
-    bpy.context.view_layer.objects.active = rig
-    bpy.ops.object.mode_set(mode='EDIT')
-    lower = rig.data.edit_bones.new("lower")
-    lower.head, lower.tail = (0, 0, 0), (0, 0, 1)
-    upper = rig.data.edit_bones.new("upper")
-    upper.head, upper.tail, upper.parent, upper.use_connect = (0, 0, 1), (0, 0, 2), lower, True
-    bpy.ops.object.mode_set(mode='OBJECT')
-    top = vertices[:, 2] > 1.0
-    for name, mask in (("lower", ~top), ("upper", top)):
-        body.vertex_groups.new(name=name).add(np.flatnonzero(mask).tolist(), 1.0, 'REPLACE')
-    body.parent = rig
-    body.modifiers.new("Rig", 'ARMATURE').object = rig
-    bone = rig.pose.bones["upper"]
-    bone.rotation_mode = 'XYZ'
-    for frame, angle in ((1, 0.0), (8, math.pi / 2)):
-        bone.rotation_euler = (angle, 0.0, 0.0)
-        bone.keyframe_insert("rotation_euler", frame=frame)
-    cube_v = np.array([[x, y, z] for x in (3, 4) for y in (0, 1) for z in (0, 1)], float)
-    cube_f = [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-              [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]
-    _mesh(scene, "Ground", cube_v, cube_f)
+    _rigged_tube(scene, 8, scene_io)
+    _cube(scene, "Ground")
     scene.frame_start, scene.frame_end = 1, 8
     return scene
+
+
+def _cube(scene, name):
+    box = trimesh.creation.box(extents=(1, 1, 1))
+    return scene_io.mesh_object(box.vertices + [3, 0, 0.5], box.faces, scene.collection, name)
 
 
 def digest(path):
@@ -81,31 +40,28 @@ def digest(path):
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     """rig.fbx and rig.glb (Blender's exporters; the files' scene range is the importers' default 1..250, the action
-    1..8), two.blend (Body and a second animated mesh 'Flag'), still.blend (nothing moves)."""
+    1..8), two.blend (Tube and a second animated mesh 'Flag'), still.blend (nothing moves)."""
     folder = tmp_path_factory.mktemp("scenes")
     scene = _rigged_scene()
     assert bpy.ops.export_scene.fbx(filepath=str(folder / "rig.fbx")) == {'FINISHED'}
     assert bpy.ops.export_scene.gltf(filepath=str(folder / "rig.glb"), export_format='GLB') == {'FINISHED'}
-    flag = bpy.data.objects["Ground"].copy()
-    flag.name = "Flag"
-    scene.collection.objects.link(flag)
+    flag = _cube(scene, "Flag")
     for frame, x in ((1, 0.0), (8, 2.0)):
         flag.location.x = x
         flag.keyframe_insert("location", frame=frame)
     bpy.ops.wm.save_as_mainfile(filepath=str(folder / "two.blend"), copy=True)
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    vertices, faces = _cylinder()
-    _mesh(bpy.context.scene, "Body", vertices, faces)
+    _cube(bpy.context.scene, "Box")
     bpy.ops.wm.save_as_mainfile(filepath=str(folder / "still.blend"), copy=True)
     return folder
 
 
 @pytest.fixture(scope="module")
 def baked(files):
-    """rig.fbx baked once with --object Body, also written as Alembic and USD."""
+    """rig.fbx baked once with --object Tube, also written as Alembic and USD."""
     out = files / "baked"
     before = digest(files / "rig.fbx")
-    assert main(["bake", str(files / "rig.fbx"), "--object", "Body", "-k", "2", "--samples", "150", "--quiet",
+    assert main(["bake", str(files / "rig.fbx"), "--object", "Tube", "-k", "2", "--samples", "150", "--quiet",
                  "-o", str(out / "rig.blend"), "--alembic", str(out / "rig.abc"), "--usd", str(out / "rig.usdc")]) == 0
     assert digest(files / "rig.fbx") == before
     return out
@@ -127,13 +83,13 @@ def test_fbx_bake_plays_the_rig_on_the_actions_frames(baked):
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, 8)
     source = bpy.data.collections["Source Animation"].objects[0]
-    assert source.name == "Body" and len(source.data.shape_keys.key_blocks) == 9
+    assert source.name == "Tube" and len(source.data.shape_keys.key_blocks) == 9
     first, last = _parts_at((1, 8))
-    top = [name for name in first if first[name][:, 2].mean() > 1.2]
-    assert top and len(top) < len(first)  # a part on the upper half, which bends a quarter turn about x
+    top = [name for name in first if first[name][:, 2].mean() > 1.1]
+    assert top and len(top) < len(first)  # a part on the upper half, which bends 60° about x
     for name in top:
         moved = last[name].mean(axis=0) - first[name].mean(axis=0)
-        assert moved[1] < -0.3 and moved[2] < -0.2, moved  # Z-up world space as imported: toward -y, down
+        assert moved[1] < -0.2 and moved[2] < -0.1, moved  # Z-up world space as imported: toward -y, down
 
 
 def test_alembic_round_trip_matches_the_bake(baked):
@@ -172,17 +128,17 @@ def test_batch_jobs_take_scene_files(files):
                                 "styles": [{"name": "s", "k": 2, "samples": 150}]}))
     lines = []
     assert batch.run_jobs(jobs, log=lines.append) == 1
-    assert lines[0].startswith("[1/2] rig-s: ok") and "2 animated meshes (Body, Flag)" in lines[1], lines
+    assert lines[0].startswith("[1/2] rig-s: ok") and "2 animated meshes (Flag, Tube)" in lines[1], lines
     bpy.ops.wm.open_mainfile(filepath=str(files / "batch" / "rig-s.blend"))
     assert (bpy.context.scene.frame_start, bpy.context.scene.frame_end) == (1, 8)
-    assert bpy.data.collections["Source Animation"].objects[0].name == "Body"
+    assert bpy.data.collections["Source Animation"].objects[0].name == "Tube"
 
 
 def test_scene_file_errors(files, tmp_path, capsys):
     before = {p.name: digest(p) for p in files.glob("*.blend")}
-    runs = [(["two.blend"], "2 animated meshes (Body, Flag); choose one with --object NAME"),
-            (["two.blend", "--object", "Nope"], "no mesh object named 'Nope' (meshes: Body, Flag, Ground)"),
-            (["still.blend"], "no animated mesh over frames 1..250 (meshes: Body)")]
+    runs = [(["two.blend"], "2 animated meshes (Flag, Tube); choose one with --object NAME"),
+            (["two.blend", "--object", "Nope"], "no mesh object named 'Nope' (meshes: Flag, Ground, Tube)"),
+            (["still.blend"], "no animated mesh over frames 1..250 (meshes: Box)")]
     for arguments, message in runs:
         assert main(["bake", str(files / arguments[0]), *arguments[1:], "-k", "2", "-o", str(tmp_path / "x.blend"),
                      "--alembic", str(tmp_path / "x.abc")]) == 2
