@@ -6,6 +6,9 @@ transforms. Writing makes one shape key per frame. Bulk data moves with ``foreac
 ``foreach_set``; there is no per-vertex Python loop.
 """
 
+import contextlib
+import os
+import sys
 from pathlib import Path
 
 import bpy
@@ -197,6 +200,25 @@ def animation_to_object(anim, collection, name, frame_start: int = 1):
     return obj
 
 
+@contextlib.contextmanager
+def _silenced():
+    """Blender's readers print to the process's stdout and stderr from C code: send both to /dev/null meanwhile."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        for fd, copy in zip((1, 2), saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
 def _import(path):
     """Bring the scene file ``path`` in as the open file's scene: a .blend is opened; FBX, glTF, Alembic and USD
     are imported into an empty scene by Blender's own importers. Nothing is written to ``path``."""
@@ -256,8 +278,8 @@ def animated_meshes(scene, objects, frame_start, frame_end):
 def read_scene_file(path, name=None):
     """The animation of one mesh of a scene file (.blend, .fbx, .glb/.gltf, .abc, .usd/.usdc/.usda), in world space.
 
-    The file is opened or imported (:func:`_import`; it replaces the open file and is never
-    written) and the mesh read with :func:`read_object_animation` over the scene's frame range,
+    The file is opened or imported (:func:`_import`, Blender's messages silenced; it replaces the
+    open file and is never written) and the mesh read with :func:`read_object_animation` over the scene's frame range,
     or for FBX and glTF the range of the imported actions.
 
     Parameters
@@ -281,10 +303,13 @@ def read_scene_file(path, name=None):
     if not path.is_file():
         raise animcollage.InputError(f"{path}: no such file")
     try:
-        _import(path)
+        with _silenced():
+            _import(path)
     except RuntimeError as e:
         reason = str(e).strip().splitlines()
         raise animcollage.InputError(f"{path}: Blender cannot read it ({reason[-1] if reason else 'no reason given'})") from None
+    if not bpy.data.objects:
+        raise animcollage.InputError(f"{path}: Blender read no objects from it (not a {path.suffix} scene?)")
     scene = bpy.context.scene
     layer = bpy.context.view_layer
     meshes = sorted((o for o in layer.objects if o.type == 'MESH'), key=lambda o: o.name)

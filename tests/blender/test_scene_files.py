@@ -40,7 +40,7 @@ def digest(path):
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     """rig.fbx and rig.glb (Blender's exporters; the files' scene range is the importers' default 1..250, the action
-    1..8), two.blend (Tube and a second animated mesh 'Flag'), still.blend (nothing moves)."""
+    1..8), two.blend (Tube and a second animated mesh 'Flag'), still.blend (nothing moves), bad.glb (not glTF)."""
     folder = tmp_path_factory.mktemp("scenes")
     scene = _rigged_scene()
     assert bpy.ops.export_scene.fbx(filepath=str(folder / "rig.fbx")) == {'FINISHED'}
@@ -53,6 +53,7 @@ def files(tmp_path_factory):
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     _cube(bpy.context.scene, "Box")
     bpy.ops.wm.save_as_mainfile(filepath=str(folder / "still.blend"), copy=True)
+    (folder / "bad.glb").write_text("not glTF")
     return folder
 
 
@@ -138,10 +139,11 @@ def test_scene_file_errors(files, tmp_path, capsys):
     before = {p.name: digest(p) for p in files.glob("*.blend")}
     runs = [(["two.blend"], "2 animated meshes (Flag, Tube); choose one with --object NAME"),
             (["two.blend", "--object", "Nope"], "no mesh object named 'Nope' (meshes: Flag, Ground, Tube)"),
-            (["still.blend"], "no animated mesh over frames 1..250 (meshes: Box)")]
+            (["still.blend"], "no animated mesh over frames 1..250 (meshes: Box)"),
+            (["bad.glb"], "bad.glb: Blender cannot read it (")]
     for arguments, message in runs:
         assert main(["bake", str(files / arguments[0]), *arguments[1:], "-k", "2", "-o", str(tmp_path / "x.blend"),
                      "--alembic", str(tmp_path / "x.abc")]) == 2
         err = capsys.readouterr().err.splitlines()
-        assert len(err) == 1 and err[0].startswith("error: ") and err[0].endswith(message), err
+        assert len(err) == 1 and err[0].startswith("error: ") and message in err[0], err
     assert list(tmp_path.iterdir()) == [] and {p.name: digest(p) for p in files.glob("*.blend")} == before
