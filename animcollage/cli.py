@@ -177,7 +177,8 @@ class Progress:
     On a terminal each stage is a bar redrawn in place (``fraction`` 0..1 of that stage, as far as
     the stage tells it; the elapsed seconds) and left finished when the next one starts; on
     anything else one line per stage as it starts. ``quiet`` shows nothing. The pipeline's
-    ``"done"`` is not a stage; :meth:`close` ends the last bar.
+    ``"done"`` is not a stage. As a context manager it ends the last bar on leaving (:meth:`close`),
+    or on an error only its line, so that the error's line stands on its own.
     """
 
     def __init__(self, quiet: bool = False, stream=None):
@@ -204,13 +205,20 @@ class Progress:
             self._bar(fraction)
         self.stream.flush()
 
-    def close(self):
-        """Finish the current stage's bar (on a terminal)."""
+    def close(self, done: bool = True):
+        """End the current stage's line on a terminal: its bar finished (``done``), or as it stands."""
         if self.tty and self.stage is not None and not self.quiet:
-            self._bar(1.0)
+            if done:
+                self._bar(1.0)
             self.stream.write("\n")
             self.stream.flush()
         self.stage = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, traceback):
+        self.close(done=kind is None)
 
 
 def _assignments(items):
@@ -251,9 +259,8 @@ def print_summary(collage, output):
 def cmd_collage(args):
     from .collage import save_collage
 
-    progress = Progress(args.quiet)
-    _, collage, _, _ = collage_from_arguments(args, progress)
-    progress.close()
+    with Progress(args.quiet) as progress:
+        _, collage, _, _ = collage_from_arguments(args, progress)
     save_collage(args.output, collage)
     if args.timings:
         write_json(args.timings, collage.timings)

@@ -22,18 +22,17 @@ def cmd_bake(args):
     """``bake``: the pipeline, baked into a .blend (optionally rendered and exported)."""
     cli = animcollage.cli
     cli.check_bake_arguments(args)
-    progress = cli.Progress(args.quiet)
-    anim, collage, shapes, settings = cli.collage_from_arguments(args, progress, _read)
-    frame = 1 if args.frame is None else args.frame
-    if not 1 <= frame <= anim.n_frames:
-        raise animcollage.InputError(f"--frame {frame} is outside the animation's frames 1..{anim.n_frames}")
-    scene_file = Path(args.input).suffix.lower() in animcollage.io.SCENE_FILES  # read in world space, Z-up
-    start = time.perf_counter()
-    bake.bake_to_blend(anim, collage, shapes, args.output, precision=settings.precision,
-                       y_up=not (args.z_up or scene_file), render_png=args.render, render_frame=frame,
-                       render_folder=args.render_animation, pov_folder=args.pov, alembic=args.alembic, usd=args.usd,
-                       progress=progress)
-    progress.close()
+    with cli.Progress(args.quiet) as progress:
+        anim, collage, shapes, settings = cli.collage_from_arguments(args, progress, _read)
+        frame = 1 if args.frame is None else args.frame
+        if not 1 <= frame <= anim.n_frames:
+            raise animcollage.InputError(f"--frame {frame} is outside the animation's frames 1..{anim.n_frames}")
+        scene_file = Path(args.input).suffix.lower() in animcollage.io.SCENE_FILES  # read in world space, Z-up
+        start = time.perf_counter()
+        bake.bake_to_blend(anim, collage, shapes, args.output, precision=settings.precision,
+                           y_up=not (args.z_up or scene_file), render_png=args.render, render_frame=frame,
+                           render_folder=args.render_animation, pov_folder=args.pov, alembic=args.alembic,
+                           usd=args.usd, progress=progress)
     collage.timings["bake"] = time.perf_counter() - start
     if args.timings:
         cli.write_json(args.timings, collage.timings)

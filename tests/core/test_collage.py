@@ -103,6 +103,11 @@ def test_progress_is_a_bar_on_a_terminal_and_nothing_when_quiet():
     assert len(lines) == 3 and lines[-1] == ""  # one finished bar per stage
     assert lines[0].startswith("\rsegment  [") and lines[0].split("\r")[-1].startswith("segment  [" + "#" * 24 + "] 100%")
     assert "[" + "#" * 12 + " " * 12 + "]  50%" in lines[1] and lines[1].split("\r")[-1].startswith("bake     [#")
+    broken = Terminal()
+    with pytest.raises(ValueError), Progress(stream=broken) as progress:
+        progress("fit", 0.0)
+        raise ValueError("a failing stage")
+    assert broken.getvalue().endswith("\n") and "100%" not in broken.getvalue()  # ended, not shown as finished
     quiet = Terminal()
     silent = Progress(quiet=True, stream=quiet)
     silent("segment", 0.0)
