@@ -9,12 +9,12 @@ the pixel it has in Blender.
 A textured part is a ``mesh2`` with ``uv_vectors`` and an ``image_map`` of its PNG (uv mapping).
 
 An animation is written compactly (:func:`write_pov_include`, ``includes`` of
-:func:`write_pov_scene`): what does not change, a part's faces, UVs and its normals at a
-reference frame, is written once in an include file; each frame holds only the part's vertex
-positions as integers (4 digits over the part's extent) in the part's reference coordinates,
-with the matrix of its best rigid motion from the reference (:func:`animcollage.geometry.kabsch`)
-applied to them and to the normals. Positions are exact to 1/10⁴ of the part's extent; the
-normals turn with the part's rigid motion (what MeshDeform bends besides is not in them).
+:func:`write_pov_scene`): what does not change, a part's faces and UVs, is written once in an
+include file, with the SDL that builds its ``mesh2``; each frame holds only the part's vertex
+positions, as integers (4 digits over the part's extent, exact to 1/10⁴ of it) with the scale and
+offset that place them. POV-Ray computes the shading normals from them on every frame: the sum of
+each vertex's face normals weighted by area (vertices split at Blender's sharp edges keep them
+sharp). That takes it about 0.6 s of parsing for 80,000 triangles.
 Library patterns (:data:`animcollage.library.PATTERNS`) live in the shape's own coordinates.
 A part's vertices are in scene space and may be deformed, so the texture is carried by the
 least-squares affine map from the part's library coordinates to its current vertices
@@ -34,7 +34,6 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import InputError
-from .geometry import kabsch
 from .io import atomic_output
 from .library import Material
 
@@ -152,12 +151,6 @@ def _vectors(v, number="%.6g", size: int = 3) -> str:
     return f"{len(v)},\n{rows[:-2]}\n"
 
 
-def _integers(v) -> str:
-    """POV-Ray list body of (n, 3) integers: ``n,`` then one ``<i,j,k>`` per line (POV-Ray's commas between items are optional)."""
-    v = np.asarray(v, np.int64).reshape(-1, 3)
-    return f"{len(v)},\n" + ("<%d,%d,%d>\n" * len(v)) % tuple(v.ravel())
-
-
 def _indices(f) -> str:
     f = np.asarray(f, np.int64).reshape(-1, 3)
     rows = ("<%d,%d,%d>,\n" * len(f)) % tuple(f.ravel())
@@ -247,27 +240,48 @@ def _topology(mesh: PovMesh, mapped: bool) -> list:
             *(["uv_indices {\n", _indices(np.arange(3 * len(mesh.faces))), "}\n"] if mapped else [])]
 
 
+_PART = """#declare NV = dimension_size(P, 1);
+#declare N = array[NV];
+#for (K, 0, NV - 1) #declare N[K] = <0, 0, 1e-9>; #end
+#for (K, 0, dimension_size(F, 1) - 1)  // area-weighted vertex normals
+  #declare C = vcross(P[F[K].y] - P[F[K].x], P[F[K].z] - P[F[K].x]);
+  #declare N[F[K].x] = N[F[K].x] + C; #declare N[F[K].y] = N[F[K].y] + C; #declare N[F[K].z] = N[F[K].z] + C;
+#end
+mesh2 {
+  vertex_vectors { NV, #for (K, 0, NV - 1) P[K] #end }
+  normal_vectors { NV, #for (K, 0, NV - 1) N[K] #end }
+"""
+
+
 def write_pov_include(path, mesh):
-    """Write the blocks of one part's ``mesh2`` that stay over an animation: its normals at this (reference) frame,
-    UVs and faces, for :func:`write_pov_scene`'s ``includes`` (atomically). ``mesh`` as there."""
+    """Write what stays of one part over an animation, for :func:`write_pov_scene`'s ``includes`` (atomically).
+
+    The include holds the part's faces (and UVs) and builds its ``mesh2`` from the frame's
+    ``P`` (array of its vertices), ``Placement`` (transform) and ``Texture``. ``mesh`` as in
+    :func:`write_pov_scene` (its vertices and normals are not written).
+    """
     mesh = PovMesh(*mesh)
     mapped = _check(mesh)
+    faces = np.asarray(mesh.faces, np.int64).reshape(-1, 3)
+    uv = ["  uv_vectors {\n", _vectors(mesh.uv, size=2), "}\n"] if mapped else []
+    uv_indices = ["  uv_indices {\n", _indices(np.arange(3 * len(faces))), "}\n"] if mapped else []
     with atomic_output(path) as tmp:
-        tmp.write_text("".join([f"// {mesh.name}: normals at the reference frame, UVs, faces\n",
-                                "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n",
-                                *_topology(mesh, mapped)]))
+        tmp.write_text("".join([f"// {mesh.name}: faces and UVs; the frame declares P, Placement, Texture\n",
+                                f"#declare F = array[{len(faces)}] {{\n", ("<%d,%d,%d>,\n" * len(faces)
+                                                                           % tuple(faces.ravel()))[:-2], "}\n",
+                                _PART, *uv, "  face_indices { dimension_size(F, 1), #for (K, 0, dimension_size(F, 1) - 1) "
+                                "F[K] #end }\n", *uv_indices,
+                                "  transform { Placement }\n  texture { Texture }\n}\n"]))
 
 
-def _moved_vertices(vertices, reference):
-    """Vertices (n, 3) of a part written at ``reference`` (n, 3): (its ``vertex_vectors`` block of integers in the
-    reference's POV-Ray coordinates, the ``matrix`` that places them and the included normals)."""
-    rotation, translation = kabsch(_pov(reference), _pov(vertices))
-    local = (_pov(vertices) - translation) @ rotation  # ~ the reference positions
-    origin = local.min(axis=0)
-    step = max(float((local.max(axis=0) - origin).max()) / 9999, 1e-12)
-    placement = np.vstack([step * rotation.T, origin @ rotation.T + translation])  # [k, 1] @ placement = vertex
-    return (f"vertex_vectors {{\n{_integers(np.rint((local - origin) / step))}}}\n",
-            "matrix <" + ", ".join(f"{x:.7g}" for x in placement.ravel()) + ">\n")
+def _positions(vertices) -> str:
+    """The SDL of one frame's vertices (n, 3) for a part's include: ``P`` as integers and the ``Placement`` of them."""
+    v = _pov(vertices)
+    origin = v.min(axis=0)
+    step = max(float((v.max(axis=0) - origin).max()) / 9999, 1e-12)
+    q = np.rint((v - origin) / step).astype(np.int64)
+    return (f"#declare P = array[{len(q)}] {{\n" + ("<%d,%d,%d>,\n" * len(q) % tuple(q.ravel()))[:-2] + "}\n"
+            f"#declare Placement = transform {{ scale {step:.7g} translate {_vec(origin)} }}\n")
 
 
 def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06), includes=None):
@@ -288,10 +302,10 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06),
         ``direction`` (3,) for a sun (parallel light), absent or None for a point light.
     background : (3,) float
         Linear RGB of the background, also the ambient light.
-    includes : list of (str, (n, 3) float), optional
-        Per mesh: the include file written by :func:`write_pov_include` for it (name relative to the
-        scene's folder) and the vertices it was written at. Each mesh is then written compactly: its
-        vertices only, the rest included (its normals turned with its rigid motion since then).
+    includes : list of str, optional
+        Per mesh, the include file :func:`write_pov_include` wrote for it (relative to the scene's
+        folder). Each mesh is then written compactly: its vertices and texture, the rest included
+        (its normals computed by POV-Ray).
     """
     out = ["// Animation Collage frame for POV-Ray 3.7; coordinates are Blender's (x, z, y)\n",
            "#version 3.7;\n",
@@ -303,12 +317,12 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06),
     for mesh, shared in zip(meshes, includes or [None] * len(meshes)):
         mapped = _check(mesh)
         if shared is None:
-            body = ["vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
-                    "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n", *_topology(mesh, mapped)]
-        else:  # mesh2 takes its blocks in this order: vertices, normals, UVs, faces, then the placement
-            vertices, placement = _moved_vertices(mesh.vertices, shared[1])
-            body = [vertices, f'#include "{shared[0]}"\n', placement]
-        out += [f"// {mesh.name}\nmesh2 {{\n", *body, _texture(mesh), "\n}\n"]
+            out += [f"// {mesh.name}\nmesh2 {{\n", "vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
+                    "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n", *_topology(mesh, mapped),
+                    _texture(mesh), "\n}\n"]
+        else:
+            out += [f"// {mesh.name}\n", _positions(mesh.vertices), f"#declare Texture = {_texture(mesh)}\n",
+                    f'#include "{shared}"\n']
     with atomic_output(path) as tmp:
         tmp.write_text("".join(out))
 

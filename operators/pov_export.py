@@ -124,8 +124,8 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     ``mesh2`` (its evaluated mesh with Blender's shading normals and the colours of its first
     material: library texture, or an image map written beside as PNG through its UV map), the
     scene camera (perspective; lens shift is ignored) and the render-visible lights. The parts are
-    written compactly: faces, UVs and the normals of the first frame once per part in
-    ``part_<name>.inc``, the vertex positions per frame (see :mod:`animcollage.pov`). Render
+    written compactly: faces and UVs once per part in ``part_<name>.inc``, the vertex positions
+    per frame; POV-Ray computes the normals (see :mod:`animcollage.pov`). Render
     all frames with ``cd FOLDER && povray NAME.ini``, one with ``povray frame_0001.pov``.
 
     Parameters
@@ -157,8 +157,8 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
             if first is None:
                 first = [_part(obj, depsgraph, ini.parent) for obj in parts]
                 for mesh, _ in first:
-                    includes.append((f"part_{bpy.path.clean_name(mesh.name)}.inc", mesh.vertices))
-                    animcollage.pov.write_pov_include(ini.parent / includes[-1][0], mesh)
+                    includes.append(f"part_{bpy.path.clean_name(mesh.name)}.inc")
+                    animcollage.pov.write_pov_include(ini.parent / includes[-1], mesh)
             meshes = [mesh._replace(vertices=scene_io.evaluated_mesh(obj, depsgraph)[0][index])
                       for obj, (mesh, index) in zip(parts, first)]
             animcollage.pov.write_pov_scene(ini.parent / SCENES.replace("####", f"{frame:04d}"), meshes,

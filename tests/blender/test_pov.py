@@ -94,8 +94,8 @@ def test_ini_renders_consecutive_frames_through_a_driver(tmp_path):
 
 
 def test_compact_frames_render_as_the_full_mesh(povray, tmp_path):
-    """A part written once as an include at its reference pose, then moved: only its positions are in the frame,
-    and it renders as the same mesh written in full."""
+    """A part's faces written once as an include, then the part moved: only its positions are in the frame, and it
+    renders as the same mesh written in full (POV-Ray's normals from the positions: the area-weighted ones)."""
     v, f, n = sphere((0, 0, 0), radius=1.0)
     v = v * [1.0, 0.6, 1.3]  # not round, so a turn shows
     n = trimesh.Trimesh(v, f).vertex_normals
@@ -104,7 +104,7 @@ def test_compact_frames_render_as_the_full_mesh(povray, tmp_path):
     turn = trimesh.transformations.rotation_matrix(0.7, [1, 1, 0])[:3, :3]
     moved = ("egg", v @ turn.T + [0.3, 0, -0.2], f, n @ turn.T, red)
     pov.write_pov_scene(tmp_path / "full.pov", [moved], camera(), [SUN])
-    pov.write_pov_scene(tmp_path / "compact.pov", [moved], camera(), [SUN], includes=[("part.inc", v)])
+    pov.write_pov_scene(tmp_path / "compact.pov", [moved], camera(), [SUN], includes=["part.inc"])
     assert (tmp_path / "compact.pov").stat().st_size < 0.5 * (tmp_path / "full.pov").stat().st_size
     full, compact = (render_pov(povray, tmp_path, f"{kind}.pov", (80, 60)) for kind in ("full", "compact"))
     assert np.abs(full - compact).max() < 0.02 and full.std() > 0.05
