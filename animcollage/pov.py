@@ -15,6 +15,7 @@ positions, as integers (4 digits over the part's extent, exact to 1/10⁴ of it)
 offset that place them. POV-Ray computes the shading normals from them on every frame: the sum of
 each vertex's face normals weighted by area (vertices split at Blender's sharp edges keep them
 sharp). That takes it about 0.6 s of parsing for 80,000 triangles.
+
 Library patterns (:data:`animcollage.library.PATTERNS`) live in the shape's own coordinates.
 A part's vertices are in scene space and may be deformed, so the texture is carried by the
 least-squares affine map from the part's library coordinates to its current vertices
@@ -233,11 +234,12 @@ def _check(mesh: PovMesh):
     return mapped
 
 
-def _topology(mesh: PovMesh, mapped: bool) -> list:
-    """The ``mesh2`` blocks of a part that do not change over an animation: UVs and faces."""
-    return [*(["uv_vectors {\n", _vectors(mesh.uv, size=2), "}\n"] if mapped else []),
-            "face_indices {\n", _indices(mesh.faces), "}\n",
-            *(["uv_indices {\n", _indices(np.arange(3 * len(mesh.faces))), "}\n"] if mapped else [])]
+def _uv(mesh: PovMesh, mapped: bool):
+    """The ``uv_vectors`` and ``uv_indices`` blocks of a part's ``mesh2`` (empty unless ``mapped``)."""
+    if not mapped:
+        return "", ""
+    return ("uv_vectors {\n" + _vectors(mesh.uv, size=2) + "}\n",
+            "uv_indices {\n" + _indices(np.arange(3 * len(mesh.faces))) + "}\n")
 
 
 _PART = """#declare NV = dimension_size(P, 1);
@@ -261,16 +263,14 @@ def write_pov_include(path, mesh):
     :func:`write_pov_scene` (its vertices and normals are not written).
     """
     mesh = PovMesh(*mesh)
-    mapped = _check(mesh)
+    uv, uv_indices = _uv(mesh, _check(mesh))
     faces = np.asarray(mesh.faces, np.int64).reshape(-1, 3)
-    uv = ["  uv_vectors {\n", _vectors(mesh.uv, size=2), "}\n"] if mapped else []
-    uv_indices = ["  uv_indices {\n", _indices(np.arange(3 * len(faces))), "}\n"] if mapped else []
     with atomic_output(path) as tmp:
         tmp.write_text("".join([f"// {mesh.name}: faces and UVs; the frame declares P, Placement, Texture\n",
                                 f"#declare F = array[{len(faces)}] {{\n", ("<%d,%d,%d>,\n" * len(faces)
                                                                            % tuple(faces.ravel()))[:-2], "}\n",
-                                _PART, *uv, "  face_indices { dimension_size(F, 1), #for (K, 0, dimension_size(F, 1) - 1) "
-                                "F[K] #end }\n", *uv_indices,
+                                _PART, uv, "  face_indices { dimension_size(F, 1), #for (K, 0, dimension_size(F, 1) - 1) "
+                                "F[K] #end }\n", uv_indices,
                                 "  transform { Placement }\n  texture { Texture }\n}\n"]))
 
 
@@ -315,11 +315,11 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06),
     out += [_light(light) for light in lights]
     meshes = [PovMesh(*m) for m in meshes]
     for mesh, shared in zip(meshes, includes or [None] * len(meshes)):
-        mapped = _check(mesh)
+        uv, uv_indices = _uv(mesh, _check(mesh))
         if shared is None:
             out += [f"// {mesh.name}\nmesh2 {{\n", "vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
-                    "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n", *_topology(mesh, mapped),
-                    _texture(mesh), "\n}\n"]
+                    "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n", uv,
+                    "face_indices {\n", _indices(mesh.faces), "}\n", uv_indices, _texture(mesh), "\n}\n"]
         else:
             out += [f"// {mesh.name}\n", _positions(mesh.vertices), f"#declare Texture = {_texture(mesh)}\n",
                     f'#include "{shared}"\n']

@@ -162,7 +162,9 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
     covered = np.abs(pixels - background).sum(axis=2) > 30
     assert 0.05 < covered.mean() < 0.9  # the collage is in the picture, not all of it
     assert sorted(p.name for p in pov.glob("frame_*.pov")) == [f"frame_{f:04d}.pov" for f in range(1, 7)]
-    assert "mesh2" in (pov / "frame_0003.pov").read_text() and (pov / "collage.ini").is_file()
+    parts = sorted(pov.glob("part_*.inc"))  # faces once per part; each frame includes them after its positions
+    assert parts and all("mesh2" in p.read_text() for p in parts) and (pov / "collage.ini").is_file()
+    assert (pov / "frame_0003.pov").read_text().count("#include") == len(parts)
 
 
 def test_collage_plays_on_the_frames_the_source_was_read_from():
