@@ -7,6 +7,15 @@ explicit direction, right and up vectors swapped the same way, so each scene poi
 the pixel it has in Blender.
 
 A textured part is a ``mesh2`` with ``uv_vectors`` and an ``image_map`` of its PNG (uv mapping).
+
+An animation is written compactly (:func:`write_pov_include`, ``includes`` of
+:func:`write_pov_scene`): what does not change, a part's faces and UVs, is written once in an
+include file, with the SDL that builds its ``mesh2``; each frame holds only the part's vertex
+positions, as integers (4 digits over the part's extent, exact to 1/10⁴ of it) with the scale and
+offset that place them. POV-Ray computes the shading normals from them on every frame: the sum of
+each vertex's face normals weighted by area (vertices split at Blender's sharp edges keep them
+sharp). That takes it about 0.6 s of parsing for 80,000 triangles.
+
 Library patterns (:data:`animcollage.library.PATTERNS`) live in the shape's own coordinates.
 A part's vertices are in scene space and may be deformed, so the texture is carried by the
 least-squares affine map from the part's library coordinates to its current vertices
@@ -214,7 +223,68 @@ def _light(light) -> str:
             f"fade_distance {_FADE} fade_power 2 }}\n")
 
 
-def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06)):
+def _check(mesh: PovMesh):
+    n = len(mesh.vertices)
+    if np.shape(mesh.normals) != (n, 3) or (mesh.shape_coordinates is not None
+                                           and np.shape(mesh.shape_coordinates) != (n, 3)):
+        raise InputError(f"{mesh.name}: normals and shape coordinates must be ({n}, 3) like the vertices")
+    mapped = mesh.image is not None and mesh.uv is not None
+    if mapped and np.shape(mesh.uv) != (len(mesh.faces), 3, 2):
+        raise InputError(f"{mesh.name}: uv must be ({len(mesh.faces)}, 3, 2), one pair per triangle corner")
+    return mapped
+
+
+def _uv(mesh: PovMesh, mapped: bool):
+    """The ``uv_vectors`` and ``uv_indices`` blocks of a part's ``mesh2`` (empty unless ``mapped``)."""
+    if not mapped:
+        return "", ""
+    return ("uv_vectors {\n" + _vectors(mesh.uv, size=2) + "}\n",
+            "uv_indices {\n" + _indices(np.arange(3 * len(mesh.faces))) + "}\n")
+
+
+_PART = """#declare NV = dimension_size(P, 1);
+#declare N = array[NV];
+#for (K, 0, NV - 1) #declare N[K] = <0, 0, 1e-9>; #end
+#for (K, 0, dimension_size(F, 1) - 1)  // area-weighted vertex normals
+  #declare C = vcross(P[F[K].y] - P[F[K].x], P[F[K].z] - P[F[K].x]);
+  #declare N[F[K].x] = N[F[K].x] + C; #declare N[F[K].y] = N[F[K].y] + C; #declare N[F[K].z] = N[F[K].z] + C;
+#end
+mesh2 {
+  vertex_vectors { NV, #for (K, 0, NV - 1) P[K] #end }
+  normal_vectors { NV, #for (K, 0, NV - 1) N[K] #end }
+"""
+
+
+def write_pov_include(path, mesh):
+    """Write what stays of one part over an animation, for :func:`write_pov_scene`'s ``includes`` (atomically).
+
+    The include holds the part's faces (and UVs) and builds its ``mesh2`` from the frame's
+    ``P`` (array of its vertices), ``Placement`` (transform) and ``Texture``. ``mesh`` as in
+    :func:`write_pov_scene` (its vertices and normals are not written).
+    """
+    mesh = PovMesh(*mesh)
+    uv, uv_indices = _uv(mesh, _check(mesh))
+    faces = np.asarray(mesh.faces, np.int64).reshape(-1, 3)
+    with atomic_output(path) as tmp:
+        tmp.write_text("".join([f"// {mesh.name}: faces and UVs; the frame declares P, Placement, Texture\n",
+                                f"#declare F = array[{len(faces)}] {{\n", ("<%d,%d,%d>,\n" * len(faces)
+                                                                           % tuple(faces.ravel()))[:-2], "}\n",
+                                _PART, uv, "  face_indices { dimension_size(F, 1), #for (K, 0, dimension_size(F, 1) - 1) "
+                                "F[K] #end }\n", uv_indices,
+                                "  transform { Placement }\n  texture { Texture }\n}\n"]))
+
+
+def _positions(vertices) -> str:
+    """The SDL of one frame's vertices (n, 3) for a part's include: ``P`` as integers and the ``Placement`` of them."""
+    v = _pov(vertices)
+    origin = v.min(axis=0)
+    step = max(float((v.max(axis=0) - origin).max()) / 9999, 1e-12)
+    q = np.rint((v - origin) / step).astype(np.int64)
+    return (f"#declare P = array[{len(q)}] {{\n" + ("<%d,%d,%d>,\n" * len(q) % tuple(q.ravel()))[:-2] + "}\n"
+            f"#declare Placement = transform {{ scale {step:.7g} translate {_vec(origin)} }}\n")
+
+
+def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06), includes=None):
     """Write one POV-Ray 3.7 scene (a frame): the parts as ``mesh2`` objects, camera, lights.
 
     Parameters
@@ -232,6 +302,10 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06))
         ``direction`` (3,) for a sun (parallel light), absent or None for a point light.
     background : (3,) float
         Linear RGB of the background, also the ambient light.
+    includes : list of str, optional
+        Per mesh, the include file :func:`write_pov_include` wrote for it (relative to the scene's
+        folder). Each mesh is then written compactly: its vertices and texture, the rest included
+        (its normals computed by POV-Ray).
     """
     out = ["// Animation Collage frame for POV-Ray 3.7; coordinates are Blender's (x, z, y)\n",
            "#version 3.7;\n",
@@ -239,21 +313,16 @@ def write_pov_scene(path, meshes, camera, lights, background=(0.05, 0.05, 0.06))
            f"background {{ {_rgb(background)} }}\n",
            _camera(camera)]
     out += [_light(light) for light in lights]
-    for mesh in [PovMesh(*m) for m in meshes]:
-        n = len(mesh.vertices)
-        if np.shape(mesh.normals) != (n, 3) or (mesh.shape_coordinates is not None
-                                               and np.shape(mesh.shape_coordinates) != (n, 3)):
-            raise InputError(f"{mesh.name}: normals and shape coordinates must be ({n}, 3) like the vertices")
-        mapped = mesh.image is not None and mesh.uv is not None
-        if mapped and np.shape(mesh.uv) != (len(mesh.faces), 3, 2):
-            raise InputError(f"{mesh.name}: uv must be ({len(mesh.faces)}, 3, 2), one pair per triangle corner")
-        out += [f"// {mesh.name}\nmesh2 {{\n",
-                "vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
-                "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n",
-                *(["uv_vectors {\n", _vectors(mesh.uv, size=2), "}\n"] if mapped else []),
-                "face_indices {\n", _indices(mesh.faces), "}\n",
-                *(["uv_indices {\n", _indices(np.arange(3 * len(mesh.faces))), "}\n"] if mapped else []),
-                _texture(mesh), "\n}\n"]
+    meshes = [PovMesh(*m) for m in meshes]
+    for mesh, shared in zip(meshes, includes or [None] * len(meshes)):
+        uv, uv_indices = _uv(mesh, _check(mesh))
+        if shared is None:
+            out += [f"// {mesh.name}\nmesh2 {{\n", "vertex_vectors {\n", _vectors(_pov(mesh.vertices)), "}\n",
+                    "normal_vectors {\n", _vectors(_pov(mesh.normals), "%.4f"), "}\n", uv,
+                    "face_indices {\n", _indices(mesh.faces), "}\n", uv_indices, _texture(mesh), "\n}\n"]
+        else:
+            out += [f"// {mesh.name}\n", _positions(mesh.vertices), f"#declare Texture = {_texture(mesh)}\n",
+                    f'#include "{shared}"\n']
     with atomic_output(path) as tmp:
         tmp.write_text("".join(out))
 
