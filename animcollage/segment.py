@@ -5,14 +5,20 @@ Pipeline of :func:`segment`:
 1. ``L`` samples spread evenly over the reference pose by geodesic farthest-point sampling.
 2. Motion affinity of every pair of samples, streamed over frames (running sums, O(L^2) memory).
 3. Spectral clustering after Ng, Jordan and Weiss; ``k="auto"`` takes the largest eigengap.
+   Steps 1-3 up to the eigenvectors do not depend on k: :class:`MotionAnalysis` keeps them, so
+   another k costs only what follows.
 4. Triangles take the cluster of their geodesically nearest sample (multi-source Dijkstra);
-   patches that are not edge-connected are split, slivers folded into a neighbour.
+   every edge-connected piece becomes a patch, then neighbouring patches merge, the pair whose
+   union moves most rigidly first, until there are exactly k.
 5. Beyond the paper: alternate per-patch, per-frame rigid fits (Kabsch) with reassignment of
    boundary triangles to the neighbouring patch whose motion explains them better, under a
    boundary-length smoothness term, keeping every patch edge-connected.
 """
 
-from dataclasses import dataclass
+import hashlib
+import warnings
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -23,7 +29,7 @@ from scipy.spatial.distance import pdist, squareform
 from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
-from .errors import InputError
+from .errors import InputError, InputWarning
 from .geometry import best_rotation
 from .settings import DEFAULTS
 from .mesh import edge_length_graph, face_adjacency, face_components, unique_edges
@@ -42,15 +48,18 @@ class Segmentation:
     Attributes
     ----------
     face_labels : (T,) int32
-        Patch of every triangle, 0..k-1; every patch is edge-connected.
+        Patch of every triangle, 0..k-1; every patch is edge-connected (unless the mesh has
+        more separate pieces than k).
     k : int
-        Final patch count, after splitting disconnected patches and folding slivers.
+        Patch count: the requested k, or the eigengap's choice.
     requested_k : int or None
         The k that was asked for; None for ``"auto"``.
     eigengap_k : int or None
         The cluster count chosen by the eigengap when ``k="auto"``, else None.
     sample_vertices : (L,) int
         The vertices whose motion was clustered.
+    analysis : MotionAnalysis
+        The k-independent work, to pass back to :func:`segment` for another k.
     """
 
     face_labels: np.ndarray
@@ -58,6 +67,7 @@ class Segmentation:
     requested_k: int | None
     eigengap_k: int | None
     sample_vertices: np.ndarray
+    analysis: "MotionAnalysis"
 
 
 # ----------------------------------------------------------------------------- sampling
@@ -178,143 +188,147 @@ def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int = 7) -> n
 
 # ----------------------------------------------------------------------------- spectral clustering
 
-def spectral_clusters(affinity: np.ndarray, k, seed: int = 0, max_k: int = 40):
-    """Spectral clustering after Ng, Jordan and Weiss (2002).
-
-    L = D^-1/2 A D^-1/2 (zero diagonal), its k largest eigenvectors (``eigsh``) as rows of an
-    embedding, rows scaled to unit length, then seeded k-means.
+def spectrum(affinity: np.ndarray, m: int, seed: int = 0):
+    """The ``m`` largest eigenpairs of L = D^-1/2 A D^-1/2 (zero diagonal), after Ng, Jordan and Weiss (2002).
 
     Parameters
     ----------
     affinity : (L, L) float, symmetric, values in 0..1
-    k : int or "auto"
-        Cluster count; ``"auto"`` takes the k in 2..max_k after which the eigenvalues drop most.
+    m : int, 1..L
     seed : int
-        Seeds the eigensolver start vector and k-means.
-    max_k : int
-        Largest k the eigengap may choose.
+        Seeds the eigensolver's start vector.
 
     Returns
     -------
-    labels : (L,) int, 0..k-1
-    k : int
-        The count used (the eigengap's choice for ``"auto"``).
+    values : (m,) float, descending
+    vectors : (L, m) float, the eigenvectors in the same order
     """
-    rng = np.random.default_rng(seed)
     a = affinity.copy()
     np.fill_diagonal(a, 0.0)
     inv = 1.0 / np.sqrt(np.maximum(a.sum(axis=1), 1e-300))
     a *= inv[:, None]
     a *= inv[None, :]
     n = len(a)
-    auto = k == "auto"
-    m = min(max_k + 1, n) if auto else int(k)
-    v0 = rng.uniform(-1, 1, n)
     vals = None
     if m < n - 1:
         try:
-            vals, vecs = eigsh(a, k=m, which="LA", v0=v0)
+            vals, vecs = eigsh(a, k=m, which="LA", v0=np.random.default_rng(seed).uniform(-1, 1, n))
         except ArpackNoConvergence:  # nearly repeated eigenvalues (very well separated clusters)
             pass
     if vals is None:
         vals, vecs = scipy.linalg.eigh(a, subset_by_index=[n - m, n - 1])
     order = np.argsort(vals)[::-1]
-    vals, vecs = vals[order], vecs[:, order]
-    if auto:
-        gaps = vals[1:-1] - vals[2:]  # gaps[i]: drop after eigenvalue i + 2
-        k = int(np.argmax(gaps)) + 2 if len(gaps) else min(2, n)
-    y = vecs[:, :k]
+    return vals[order], vecs[:, order]
+
+
+def eigengap(values: np.ndarray) -> int:
+    """The cluster count after which the descending eigenvalues ``values`` (m,) drop most (2..m-1)."""
+    gaps = values[1:-1] - values[2:]  # gaps[i]: drop after eigenvalue i + 2
+    return int(np.argmax(gaps)) + 2 if len(gaps) else min(2, len(values))
+
+
+def spectral_clusters(vectors: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """k-means of the spectral embedding: the first ``k`` eigenvectors (L, m) as rows, scaled to unit length.
+
+    Returns
+    -------
+    (L,) int labels 0..k-1
+    """
+    y = vectors[:, :k].copy()
     y /= np.maximum(np.linalg.norm(y, axis=1, keepdims=True), 1e-300)
-    km = KMeans(n_clusters=k, n_init=4, random_state=int(rng.integers(2**31))).fit(y)
-    return km.labels_, k
+    return KMeans(n_clusters=k, n_init=4, random_state=seed).fit(y).labels_
 
 
 # ----------------------------------------------------------------------------- triangles to patches
 
-def faces_from_samples(faces: np.ndarray, points: np.ndarray, samples: np.ndarray,
-                       sample_labels: np.ndarray, graph: sp.csr_matrix = None) -> np.ndarray:
+def faces_from_samples(faces: np.ndarray, nearest: np.ndarray, distance: np.ndarray, samples: np.ndarray,
+                       sample_labels: np.ndarray) -> np.ndarray:
     """Label every triangle with the cluster of its geodesically nearest samples.
 
-    Multi-source Dijkstra over the edge graph of ``points`` gives each vertex its nearest
-    sample; a triangle takes the label of a majority of its corners, or of its nearest corner
-    when all three differ.
+    A triangle takes the label of a majority of its corners, or of its nearest corner when all
+    three differ.
 
     Parameters
     ----------
     faces : (T, 3) int
-    points : (V, 3) float, the reference pose
+    nearest : (V,) int
+        The geodesically nearest sample vertex of every vertex (multi-source Dijkstra), -1 if none.
+    distance : (V,) float
+        The geodesic distance to it, scene units.
     samples : (L,) int
     sample_labels : (L,) int
-    graph : (V, V) sparse, optional
-        :func:`~animcollage.mesh.edge_length_graph` of ``faces`` and ``points``, if at hand.
 
     Returns
     -------
     (T,) int64 labels
     """
-    if graph is None:
-        graph = edge_length_graph(faces, points)
-    dist, _, source = dijkstra(graph, indices=samples, min_only=True, return_predecessors=True)
-    label_of = np.zeros(len(points), np.int64)
+    label_of = np.zeros(len(nearest), np.int64)
     label_of[samples] = sample_labels
-    corner = label_of[np.maximum(source, 0)][faces]  # a component without samples gets label 0; _connect splits it off
-    nearest = corner[np.arange(len(faces)), np.argmin(dist[faces], axis=1)]
+    corner = label_of[np.maximum(nearest, 0)][faces]  # a component without samples gets label 0; it is split off
+    closest = corner[np.arange(len(faces)), np.argmin(distance[faces], axis=1)]
     return np.where(corner[:, 0] == corner[:, 1], corner[:, 0],
                     np.where(corner[:, 2] == corner[:, 1], corner[:, 1],
-                             np.where(corner[:, 0] == corner[:, 2], corner[:, 0], nearest)))
+                             np.where(corner[:, 0] == corner[:, 2], corner[:, 0], closest)))
 
 
-def _connect(faces: np.ndarray, adjacency: sp.csr_matrix, labels: np.ndarray, cost: np.ndarray = None,
-             min_faces: float = np.inf) -> np.ndarray:
-    """Make every patch edge-connected: split it into pieces, keep big pieces, fold the rest into a neighbour.
+def _fold(adjacency: sp.csr_matrix, piece: np.ndarray, patch: np.ndarray, cost) -> np.ndarray:
+    """Labels where every piece without a patch has joined the neighbouring patch its triangles cost least in.
 
-    Each label keeps its largest piece; other pieces with at least ``min_faces`` triangles become
-    patches of their own; smaller ones join the neighbouring patch that costs least (``cost``
-    (T, k): cost of triangle t in patch q; without it, the neighbour sharing most edges). A
-    piece joins a patch it touches, so that patch stays connected.
+    Parameters
+    ----------
+    adjacency : (T, T) sparse, the face adjacency
+    piece : (T,) int, the edge-connected piece of every triangle (pieces 0..n-1)
+    patch : (n,) int, the patch of every piece, -1 for pieces to fold
+    cost : callable
+        ``cost(t, p)``: (broadcast) cost of triangles t in patch p, e.g. a :class:`_Costs`.
+
+    A piece joins a patch it touches (pieces touching none wait for a neighbour to join one), so
+    a connected patch stays connected.
 
     Returns
     -------
-    (T,) int64 labels 0..k'-1, kept pieces numbered in the order of their first triangle.
+    (T,) int64 patch of every triangle
+    """
+    patch = np.array(patch, np.int64)
+    adj = adjacency.tocoo()
+    touching = np.stack([piece[adj.row], piece[adj.col]], axis=1)
+    touching = touching[touching[:, 0] != touching[:, 1]]  # one row per adjacent triangle pair across pieces
+    triangles = sp.csr_matrix((np.ones(len(piece)), (piece, np.arange(len(piece)))), shape=(len(patch), len(piece)))
+    while (patch < 0).any():
+        touch = touching[(patch[touching[:, 0]] < 0) & (patch[touching[:, 1]] >= 0)]
+        pairs = np.unique(np.stack([touch[:, 0], patch[touch[:, 1]]], axis=1), axis=0)  # (orphan, patch)
+        rows = triangles[pairs[:, 0]]
+        which = np.repeat(np.arange(len(pairs)), np.diff(rows.indptr))
+        score = np.bincount(which, cost(rows.indices, pairs[which, 1]), minlength=len(pairs))
+        pairs = pairs[np.lexsort((score, pairs[:, 0]))]
+        pairs = pairs[np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]]  # best neighbour of every orphan
+        patch[pairs[:, 0]] = pairs[:, 1]
+    return patch[piece]
+
+
+def _connect(faces: np.ndarray, adjacency: sp.csr_matrix, labels: np.ndarray, cost, groups: np.ndarray) -> np.ndarray:
+    """Make every patch edge-connected within each group: keep its largest piece there, fold the rest into a neighbour.
+
+    ``cost`` is as for :func:`_fold`; ``groups`` (T,) int are the mesh's separate pieces: a patch
+    may span several, with one piece in each (when there are more of them than patches).
+
+    Returns
+    -------
+    (T,) int64 labels; the same patch count
     """
     piece = face_components(faces, labels, adjacency=adjacency)
     n_pieces = piece.max() + 1
     size = np.bincount(piece, minlength=n_pieces)
-    piece_label = np.zeros(n_pieces, np.int64)
+    piece_label, key = np.zeros(n_pieces, np.int64), np.zeros(n_pieces, np.int64)
     piece_label[piece] = labels
-    # Largest piece of every label (ties: lowest piece number), plus pieces big enough to stand alone.
-    order = np.lexsort((-size, piece_label))
+    key[piece] = labels * (groups.max() + 1) + groups
+    # Largest piece of every (label, group) (ties: lowest piece number).
+    order = np.lexsort((-size, key))
     first = np.ones(n_pieces, bool)
-    first[1:] = piece_label[order[1:]] != piece_label[order[:-1]]
-    keep = np.zeros(n_pieces, bool)
-    keep[order[first]] = True
-    keep |= size >= min_faces
-    new_label = np.full(n_pieces, -1)
-    new_label[keep] = np.arange(keep.sum())
-    source = piece_label.copy()  # the old label whose fit a piece now follows (the cost column)
-    adj = adjacency.tocoo()
-    touching = np.stack([piece[adj.row], piece[adj.col]], axis=1)
-    touching = touching[touching[:, 0] != touching[:, 1]]  # one row per adjacent triangle pair across pieces
-    piece_cost = None
-    if cost is not None:
-        piece_cost = sp.csr_matrix((np.ones(len(piece)), (piece, np.arange(len(piece)))),
-                                   shape=(n_pieces, len(piece))) @ cost  # (pieces, k)
-    while (new_label < 0).any():
-        touch = touching[(new_label[touching[:, 0]] < 0) & (new_label[touching[:, 1]] >= 0)]
-        if len(touch) == 0:  # orphans that touch no patch: the biggest becomes a patch
-            lone = np.flatnonzero(new_label < 0)
-            new_label[lone[np.argmax(size[lone])]] = new_label.max() + 1
-            continue
-        if piece_cost is None:
-            touch, votes = np.unique(touch, axis=0, return_counts=True)
-            score = -votes  # most shared edges
-        else:
-            score = piece_cost[touch[:, 0], source[touch[:, 1]]]
-        touch = touch[np.lexsort((score, touch[:, 0]))]
-        touch = touch[np.r_[True, touch[1:, 0] != touch[:-1, 0]]]  # best neighbour of every orphan
-        new_label[touch[:, 0]] = new_label[touch[:, 1]]
-        source[touch[:, 0]] = source[touch[:, 1]]
-    return new_label[piece]
+    first[1:] = key[order[1:]] != key[order[:-1]]
+    patch = np.full(n_pieces, -1)
+    patch[order[first]] = piece_label[order[first]]
+    return _fold(adjacency, piece, patch, cost)
 
 
 # ----------------------------------------------------------------------------- rigid fits
@@ -328,88 +342,141 @@ def _membership(faces: np.ndarray, face_labels: np.ndarray, n_vertices: int) -> 
     return m
 
 
-def _fit_terms(positions: np.ndarray, reference: int, frames: slice):
-    """Per-vertex products the rigid fits of any patch are sums of, for some frames.
+class _Moments(NamedTuple):
+    """Sums over the vertices of P groups that their best rigid motions and fit errors follow from.
 
-    Returns
-    -------
-    x0 : (V, 3) reference positions
-    moving : (V, F*3) positions in the F frames, frame-major
-    outer : (V, F*9) ``x0 x_frame^T`` of every frame, frame-major, row-major 3x3
+    count (P,), first0 (P, 3) sum of reference positions, first (P, N, 3) sum of positions per
+    frame, cross (P, N, 3, 3) sum of x_ref x_frame^T, square (P,) sum of N |x_ref|^2 + sum_f |x_f|^2.
+    Moments of a union of groups are the sums of theirs.
     """
-    moving = positions[frames].transpose(1, 0, 2)  # (V, F, 3)
-    x0 = positions[reference]
-    outer = np.einsum("vi,vfj->vfij", x0, moving)
-    return x0, moving.reshape(len(x0), -1), outer.reshape(len(x0), -1)
+
+    count: np.ndarray
+    first0: np.ndarray
+    first: np.ndarray
+    cross: np.ndarray
+    square: np.ndarray
+
+    def __add__(self, other):
+        return _Moments(*(a + b for a, b in zip(self, other)))
+
+    def take(self, rows):
+        return _Moments(*(a[rows] for a in self))
 
 
-def _rigid_fits(terms, members: sp.csr_matrix):
-    """Best rigid motion (Kabsch, least squares) of every patch from the reference frame to some frames.
+def _centred(m: _Moments):
+    """Centroids (P, 3) and (P, N, 3) and cross-covariances (P, N, 3, 3) of moments ``m``."""
+    count = np.maximum(m.count, 1e-300)[:, None]  # an empty group fits nothing
+    c0, c = m.first0 / count, m.first / count[:, :, None]
+    return c0, c, m.cross / count[:, :, None, None] - c0[:, None, :, None] * c[:, :, None, :]
 
-    Parameters
-    ----------
-    terms : the tuple of :func:`_fit_terms`
-    members : (k, V) sparse 0/1, from :func:`_membership`
+
+def _rigid_fits(m: _Moments):
+    """Best rigid motion (Kabsch, least squares) of every group from the reference frame to every frame.
 
     Returns
     -------
-    rotations : (k, F, 3, 3) float
+    rotations : (P, N, 3, 3) float
         ``x_frame ≈ rotations @ x_reference + translations``.
-    translations : (k, F, 3) float, scene units
+    translations : (P, N, 3) float, scene units
     """
-    x0, moving, outer = terms
-    n_frames = moving.shape[1] // 3
-    count = np.maximum(np.asarray(members.sum(axis=1)).ravel()[:, None], 1)  # an unused label fits nothing
-    c0 = (members @ x0) / count  # (k, 3)
-    c = ((members @ moving) / count).reshape(-1, n_frames, 3)  # (k, F, 3)
-    h = ((members @ outer) / count).reshape(-1, n_frames, 3, 3)
-    h -= c0[:, None, :, None] * c[:, :, None, :]  # cross-covariance of the centred points
+    c0, c, h = _centred(m)
     rotations = best_rotation(h)
-    translations = c - np.einsum("kfij,kj->kfi", rotations, c0)
-    return rotations, translations
+    return rotations, c - np.einsum("pfij,pj->pfi", rotations, c0)
 
 
-def _vertex_costs(terms, rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """(V, k) float: squared fit error of every vertex under every patch's motion, summed over the frames.
+def _fit_errors(m: _Moments) -> np.ndarray:
+    """(P,) float: squared error of every group under its best rigid motion, summed over vertices and frames.
 
-    Expands sum_f |R_f x0 + t_f - x_f|^2 into matrix products, so no (V, k, F) array is formed.
+    sum |R (x0 - c0) - (x - c)|^2 = square - n (N |c0|^2 + sum_f |c_f|^2 + 2 sum_f tr(R_f h_f)),
+    with h the cross-covariance; exact to about 1e-8 of ``square`` (expanded float64 sums).
     """
-    x0, moving, outer = terms
-    n_frames = moving.shape[1] // 3
-    k = len(rotations)
-    own = n_frames * np.einsum("vi,vi->v", x0, x0) + np.einsum("vi,vi->v", moving, moving)
-    cost = own[:, None] + np.einsum("kfi,kfi->k", translations, translations)[None, :]
-    cost += 2 * x0 @ np.einsum("kfji,kfj->ki", rotations, translations).T
-    cost -= 2 * outer @ rotations.transpose(0, 1, 3, 2).reshape(k, -1).T
-    cost -= 2 * moving @ translations.reshape(k, -1).T
-    return np.maximum(cost, 0.0)
+    c0, c, h = _centred(m)
+    n_frames = h.shape[1]
+    gain = n_frames * np.einsum("pi,pi->p", c0, c0) + np.einsum("pfi,pfi->p", c, c)
+    gain += 2 * np.einsum("pfij,pfji->p", best_rotation(h), h)
+    return np.maximum(m.square - m.count * gain, 0.0)
 
 
 class _Motion:
-    """An animation ready for rigid fits of patches: frames centred, fit products cached if small.
+    """An animation ready for rigid fits of patches: every frame centred, each vertex's trajectory a row.
 
     Centring each frame changes no rigid fit error (the translation absorbs it) and keeps the
-    expanded sums of :func:`_vertex_costs` accurate. Frames are handled in chunks whose
-    products hold at most ``CHUNK_VALUES`` numbers (64 MB), so memory is bounded whatever N is.
+    expanded sums of :func:`_fit_errors` accurate.
+
+    Attributes
+    ----------
+    x0 : (V, 3) float, the reference frame
+    moving : (V, N*3) float, every vertex's positions in all frames, frame-major
+    square : (V,) float, N |x0|^2 + sum over frames of |x|^2
     """
 
-    CHUNK_VALUES = 1 << 23
+    CHUNK_VALUES = 1 << 22
+    """Most numbers of the per-pair moments held at once (32 MB) when merge candidates are priced."""
 
     def __init__(self, positions: np.ndarray, reference: int = 0):
-        self.positions = positions - positions.mean(axis=1, keepdims=True)
-        self.reference = reference
-        n_frames, n_vertices, _ = positions.shape
-        step = max(1, self.CHUNK_VALUES // (12 * n_vertices))
-        self.chunks = [slice(i, i + step) for i in range(0, n_frames, step)]
-        self._cache = _fit_terms(self.positions, reference, self.chunks[0]) if len(self.chunks) == 1 else None
+        centred = positions - positions.mean(axis=1, keepdims=True)
+        self.n_frames = len(positions)
+        self.x0 = centred[reference]
+        self.moving = np.ascontiguousarray(centred.transpose(1, 0, 2)).reshape(len(self.x0), -1)
+        self.square = (self.n_frames * np.einsum("vi,vi->v", self.x0, self.x0)
+                       + np.einsum("vi,vi->v", self.moving, self.moving))
 
-    def vertex_costs(self, members: sp.csr_matrix) -> np.ndarray:
-        """(V, k) float: squared error of every vertex under every patch's best rigid motion, summed over frames."""
-        cost = 0.0
-        for chunk in self.chunks:
-            terms = self._cache or _fit_terms(self.positions, self.reference, chunk)
-            cost = cost + _vertex_costs(terms, *_rigid_fits(terms, members))
-        return cost
+    def moments(self, members: sp.csr_matrix) -> _Moments:
+        """The :class:`_Moments` of groups of vertices, ``members`` (P, V) sparse 0/1 (or weights)."""
+        n = self.n_frames
+        members = sp.csr_matrix(members)
+        weighted = members.copy()
+        cross = []
+        for i in range(3):  # sum of x0_i x_frame over the members, one coordinate at a time
+            weighted.data = members.data * self.x0[members.indices, i]
+            cross.append(weighted @ self.moving)
+        cross = np.stack(cross, axis=1)
+        return _Moments(np.asarray(members.sum(axis=1)).ravel(), members @ self.x0,
+                        (members @ self.moving).reshape(-1, n, 3), cross.reshape(-1, 3, n, 3).transpose(0, 2, 1, 3),
+                        members @ self.square)
+
+    def costs(self, rotations: np.ndarray, translations: np.ndarray, vertices: np.ndarray,
+              patches: np.ndarray) -> np.ndarray:
+        """(P,) float: squared error of vertex ``vertices[i]`` under the motion of patch ``patches[i]``, over all frames.
+
+        ``rotations`` (k, N, 3, 3) and ``translations`` (k, N, 3) are :func:`_rigid_fits` of the patches.
+        """
+        out = np.empty(len(vertices))
+        order = np.argsort(patches, kind="stable")
+        ids, starts = np.unique(patches[order], return_index=True)
+        for p, rows in zip(ids, np.split(order, starts[1:])):  # a loop over patches
+            v = vertices[rows]
+            d = self.x0[v] @ rotations[p].transpose(2, 0, 1).reshape(3, -1)
+            d += translations[p].ravel()
+            d -= self.moving[v]
+            out[rows] = np.einsum("ij,ij->i", d, d)
+        return out
+
+
+class _Costs:
+    """Fit cost of triangles under the current patches' rigid motions, each (vertex, patch) computed once, when asked.
+
+    ``costs(t, p)`` with int arrays t (triangles) and p (patches), broadcast together, gives the
+    squared errors of the corners of t under the best rigid motion of p, summed over frames.
+    """
+
+    def __init__(self, motion: _Motion, faces: np.ndarray, labels: np.ndarray):
+        self.motion, self.faces = motion, faces
+        self.fits = _rigid_fits(motion.moments(_membership(faces, labels, len(motion.x0))))
+        self.table = np.full((len(motion.x0), labels.max() + 1), np.nan)
+
+    def __call__(self, t, p) -> np.ndarray:
+        t, p = np.broadcast_arrays(t, p)
+        v = self.faces[t]
+        q = np.broadcast_to(p[..., None], v.shape)
+        got = self.table[v, q]
+        missing = np.isnan(got)
+        if missing.any():
+            k = self.table.shape[1]
+            pairs = np.unique(v[missing] * k + q[missing])
+            self.table.flat[pairs] = self.motion.costs(*self.fits, pairs // k, pairs % k)
+            got = self.table[v, q]
+        return got.sum(axis=-1)
 
 
 def rigid_residual(anim, face_labels: np.ndarray) -> float:
@@ -427,18 +494,17 @@ def rigid_residual(anim, face_labels: np.ndarray) -> float:
     Returns
     -------
     float, dimensionless: 0 for a perfectly rigid segmentation (up to about 1e-8, as the fit
-    errors come from expanded float64 sums, see :func:`_vertex_costs`)
+    errors come from expanded float64 sums, see :func:`_fit_errors`)
     """
     labels = np.asarray(face_labels)
     if labels.shape != (anim.n_faces,) or not np.issubdtype(labels.dtype, np.integer) or labels.min() < 0:
         raise InputError(f"face_labels must be {anim.n_faces} non-negative integers, got {labels.dtype} {labels.shape}")
     members = _membership(anim.faces, labels, anim.n_vertices)
-    cost = _Motion(anim.positions).vertex_costs(members)
-    pairs = members.tocoo()
-    return float(np.sqrt(cost[pairs.col, pairs.row].sum() / (anim.n_frames * pairs.nnz)) / anim.diagonal(0))
+    error = _fit_errors(_Motion(anim.positions).moments(members)).sum()
+    return float(np.sqrt(error / (anim.n_frames * members.nnz)) / anim.diagonal(0))
 
 
-# ----------------------------------------------------------------------------- refinement
+# ----------------------------------------------------------------------------- merging and refinement
 
 def _face_graph(faces: np.ndarray, points: np.ndarray) -> sp.csr_matrix:
     """(T, T) sparse float: length of the edge two triangles share (its pattern is the face adjacency).
@@ -453,6 +519,82 @@ def _face_graph(faces: np.ndarray, points: np.ndarray) -> sp.csr_matrix:
     graph.setdiag(0.0)
     graph.eliminate_zeros()
     return graph
+
+
+def _pieces(analysis, labels: np.ndarray, min_faces: float, k: int) -> np.ndarray:
+    """Labels (T,) int64 0..n-1: each edge-connected piece of ``labels`` (T,) int with at least ``min_faces``
+    triangles, or among the k largest, a patch; smaller ones folded where their motion fits best."""
+    piece = face_components(analysis.faces, labels, adjacency=analysis.graph)
+    size = np.bincount(piece)
+    big = (size >= min_faces) | (np.argsort(np.argsort(-size, kind="stable")) < k)
+    patch = np.where(big, np.arange(len(size)), -1)
+    kept = _fold(analysis.graph, piece, patch, _Costs(analysis.motion, analysis.faces, piece))
+    return np.unique(kept, return_inverse=True)[1].astype(np.int64)
+
+
+def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
+    """Merge patches, two at a time, until there are ``k``: each time the pair whose union moves most rigidly.
+
+    Of the candidate pairs, the merge taken is the one whose union's best rigid motion (Kabsch,
+    reference frame to every frame) adds least squared fit error to the two patches' own,
+    among those that leave the fewest patches not edge-connected: only neighbouring patches
+    merge, unless the mesh has more separate pieces than ``k`` (then one patch gathers
+    pieces). Union fits come from summed moments, so a pair costs O(N), not O(its vertices).
+
+    Parameters
+    ----------
+    analysis : MotionAnalysis
+    face_labels : (T,) int, labels 0..P-1, every patch edge-connected
+    k : int
+
+    Returns
+    -------
+    (T,) int64 labels 0..min(P, k)-1
+    """
+    labels = np.asarray(face_labels, np.int64)
+    n = int(labels.max()) + 1
+    if n <= k:
+        return labels
+    moments = analysis.motion.moments(_membership(analysis.faces, labels, len(analysis.motion.x0)))
+    error = _fit_errors(moments)
+    adj = analysis.graph.tocoo()
+    touching = np.zeros((n, n), bool)
+    touching[labels[adj.row], labels[adj.col]] = True
+    np.fill_diagonal(touching, False)
+    budget = int(analysis.components.max() + 1 > k)  # patches that must span pieces: 1 if pieces > k
+    split = np.zeros(n, bool)  # patch spans separate pieces
+    alive = np.ones(n, bool)
+    growth = np.full((n, n), np.inf)
+
+    step = max(1, _Motion.CHUNK_VALUES // (9 * analysis.motion.n_frames))
+
+    def price(a, b):  # growth of the fit error if patches a[i] and b[i] merged, in chunks of bounded memory
+        for s in range(0, len(a), step):
+            i, j = a[s:s + step], b[s:s + step]
+            growth[i, j] = growth[j, i] = _fit_errors(moments.take(i) + moments.take(j)) - error[i] - error[j]
+
+    price(*np.nonzero(np.triu(touching | bool(budget), 1)))
+    into = np.arange(n)
+    for _ in range(n - k):  # a loop over merges
+        apart = split[:, None] | split[None, :] | ~touching
+        excess = np.maximum(split.sum() - split[:, None] - split[None, :] + apart - budget, 0)
+        excess = np.where(np.isfinite(growth), excess, np.iinfo(np.int64).max)
+        p, q = np.unravel_index(np.argmin(np.where(excess == excess.min(), growth, np.inf)), growth.shape)
+        error[p] += error[q] + growth[p, q]
+        split[p] = apart[p, q]
+        for a in moments:
+            a[p] += a[q]
+        touching[p] |= touching[q]
+        touching[:, p] = touching[p]
+        touching[p, p] = False
+        touching[q] = touching[:, q] = False
+        alive[q] = False
+        growth[q] = growth[:, q] = np.inf
+        into[into == q] = p
+        others = np.flatnonzero(alive & (touching[p] | bool(budget)))
+        others = others[others != p]
+        price(np.full(len(others), p), others)
+    return np.unique(into[labels], return_inverse=True)[1].astype(np.int64)
 
 
 def _neighbour_table(graph: sp.csr_matrix):
@@ -473,15 +615,17 @@ def _neighbour_table(graph: sp.csr_matrix):
     return neighbours, weights
 
 
-def _relabel_boundary(neighbours: np.ndarray, weights: np.ndarray, labels: np.ndarray, cost: np.ndarray,
+def _relabel_boundary(neighbours: np.ndarray, weights: np.ndarray, labels: np.ndarray, cost,
                       penalty: float, priority: np.ndarray, min_faces: int = 1, max_passes: int = 50) -> int:
     """Move triangles to a neighbouring patch while that lowers data cost + boundary length (in place).
 
-    Energy: ``sum_t cost[t, label_t] + penalty * (length of the edges between patches)``. Each
-    pass, every boundary triangle finds its best label among its own and its neighbours'; of
-    the triangles that gain, those whose ``priority`` beats every gaining neighbour move
-    together (an independent set, so the energy strictly falls). Moves that would leave a
-    patch with fewer than ``min_faces`` triangles are dropped.
+    Energy: ``sum_t cost(t, label_t) + penalty * (length of the edges between patches)``, with
+    ``cost`` a :class:`_Costs`. Each pass, every boundary triangle finds its best label among
+    its own and its neighbours'; of the triangles that gain, those whose ``priority`` beats
+    every gaining neighbour move together (an independent set, so the energy strictly falls).
+    Moves that would leave a patch with fewer than ``min_faces`` triangles are dropped. After
+    the first pass only triangles that wanted to move or touch one that moved are looked at
+    (no other one's choice can have changed).
 
     Returns
     -------
@@ -489,17 +633,20 @@ def _relabel_boundary(neighbours: np.ndarray, weights: np.ndarray, labels: np.nd
     """
     valid = neighbours >= 0
     safe = np.maximum(neighbours, 0)
+    k = int(labels.max()) + 1
     moves = 0
+    t = np.arange(len(labels))  # triangles whose best move may have changed
     for _ in range(max_passes):
-        near = np.where(valid, labels[safe], -1)  # (T, D)
-        t = np.flatnonzero((valid & (near != labels[:, None])).any(axis=1))  # boundary triangles
-        near, w, own = near[t], weights[t], labels[t]
+        near, ok = labels[safe[t]], valid[t]
+        t = t[(ok & (near != labels[t, None])).any(axis=1)]  # on a boundary
+        near, w, own, ok = labels[safe[t]], weights[t], labels[t], valid[t]
+        near = np.where(ok, near, -1)
         total = w.sum(axis=1)
         # Length of the triangle's edges shared with neighbours in each candidate's patch.
         inside = ((near[:, :, None] == near[:, None, :]) * w[:, None, :]).sum(axis=2)
-        cand_energy = np.where(valid[t], cost[t[:, None], np.maximum(near, 0)] + penalty * (total[:, None] - inside),
+        cand_energy = np.where(ok, cost(t[:, None], np.where(ok, near, own[:, None])) + penalty * (total[:, None] - inside),
                                np.inf)
-        own_energy = cost[t, own] + penalty * (total - (w * (near == own[:, None])).sum(axis=1))
+        own_energy = cost(t, own) + penalty * (total - (w * (near == own[:, None])).sum(axis=1))
         best = np.argmin(cand_energy, axis=1)
         gain = own_energy - cand_energy[np.arange(len(t)), best]
         want = gain > 1e-12 * np.abs(own_energy)
@@ -507,23 +654,24 @@ def _relabel_boundary(neighbours: np.ndarray, weights: np.ndarray, labels: np.nd
             break
         rank = np.full(len(labels), -1)
         rank[t[want]] = priority[t[want]]
-        rival = np.where(valid[t], rank[safe[t]], -1).max(axis=1)
+        rival = np.where(ok, rank[safe[t]], -1).max(axis=1)
         pick = want & (rank[t] > rival)
         go, target = t[pick], near[pick, best[pick]]
         # Drop every move out of a patch that would end up too small.
-        left = np.bincount(labels, minlength=cost.shape[1]) - np.bincount(labels[go], minlength=cost.shape[1])
+        left = np.bincount(labels, minlength=k) - np.bincount(labels[go], minlength=k)
         keep = left[labels[go]] >= min_faces
         go, target = go[keep], target[keep]
         if len(go) == 0:
             break
         labels[go] = target
         moves += len(go)
+        # Only a triangle that wanted to move or whose neighbour moved can want to now.
+        t = np.union1d(t[want], safe[go][valid[go]])
     return moves
 
 
-def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: float = 0.25,
-                   min_share: float = 0.25, reference_frame: int = 0, seed: int = 0,
-                   graph: sp.csr_matrix = None) -> np.ndarray:
+def refine_patches(analysis, face_labels: np.ndarray, n_iter: int = 10, smoothness: float = 0.25,
+                   min_share: float = 0.25, seed: int = 0) -> np.ndarray:
     """Lower the rigid-fit residual of a segmentation while keeping every patch edge-connected.
 
     Alternates (1) the best rigid motion of every patch from the reference frame to every frame
@@ -533,8 +681,9 @@ def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: 
 
     Parameters
     ----------
-    anim : MeshAnimation
-    face_labels : (T,) int, labels 0..k-1, every patch edge-connected
+    analysis : MotionAnalysis
+        Of the animation (its motion, face graph and separate pieces).
+    face_labels : (T,) int, labels 0..k-1, every patch edge-connected (or one piece per separate piece of the mesh)
     n_iter : int
         Most fit/relabel rounds.
     smoothness : float
@@ -543,32 +692,26 @@ def refine_patches(anim, face_labels: np.ndarray, n_iter: int = 10, smoothness: 
     min_share : float
         Moves never shrink a patch below this fraction of the mean patch size (a patch the
         others' motion explains as well would otherwise dwindle to a sliver).
-    reference_frame : int
-        Frame the rigid motions start from; the boundary is measured in it.
     seed : int
         Orders simultaneous moves.
-    graph : (T, T) sparse, optional
-        :func:`_face_graph` of the reference pose, if the caller has it.
 
     Returns
     -------
-    (T,) int64 labels 0..k'-1 (k' <= k: a patch is never emptied, nor a new one created)
+    (T,) int64 labels 0..k-1 (a patch is never emptied, nor a new one created)
     """
-    if graph is None:
-        graph = _face_graph(anim.faces, anim.positions[reference_frame])
+    faces, graph = analysis.faces, analysis.graph
     labels = np.asarray(face_labels, np.int64).copy()
-    motion = _Motion(anim.positions, reference_frame)
     neighbours, weights = _neighbour_table(graph)
     mean_edge = graph.data.mean() if graph.nnz else 1.0  # mean length of the edges between triangles
     priority = np.random.default_rng(seed).permutation(len(labels))
     min_faces = max(1, int(min_share * len(labels) / (labels.max() + 1)))
+    every = np.arange(len(labels))
     for _ in range(n_iter):
-        members = _membership(anim.faces, labels, anim.n_vertices)
-        cost = motion.vertex_costs(members)[anim.faces].sum(axis=1)  # (T, k)
-        penalty = smoothness * cost[np.arange(len(labels)), labels].mean() / max(mean_edge, 1e-300)
+        cost = _Costs(analysis.motion, faces, labels)
+        penalty = smoothness * cost(every, labels).mean() / max(mean_edge, 1e-300)
         if _relabel_boundary(neighbours, weights, labels, cost, penalty, priority, min_faces) == 0:
             break
-        labels = _connect(anim.faces, graph, labels, cost)
+        labels = _connect(faces, graph, labels, cost, analysis.components)
     return labels
 
 
@@ -594,10 +737,85 @@ def _check_k(k):
     return int(k)
 
 
+@dataclass
+class MotionAnalysis:
+    """What :func:`segment` computes before it knows k (steps 1-3 up to the eigenvectors), to re-segment at another k.
+
+    Attributes
+    ----------
+    key : tuple
+        What it was made from: a digest of the faces and positions, the sample count, seed,
+        reference frame and affinity neighbours. :func:`segment` reuses it only for the same key.
+    faces : (T, 3) int
+    samples : (L,) int, the sample vertices
+    affinity : (L, L) float, see :func:`motion_affinity`
+    nearest : (V,) int, the geodesically nearest sample of every vertex (-1: none on its piece)
+    distance : (V,) float, the geodesic distance to it, scene units
+    graph : (T, T) sparse float, shared edge lengths of triangles (:func:`_face_graph`) in the reference pose
+    components : (T,) int, the separate (edge-connected) piece of the mesh of every triangle
+    motion : _Motion, the frames ready for rigid fits
+    kmeans_seed : int
+    spectra : dict
+        ``m`` -> (values (m,), vectors (L, m)) of :func:`spectrum`, filled as needed.
+    """
+
+    key: tuple
+    faces: np.ndarray
+    samples: np.ndarray
+    affinity: np.ndarray
+    nearest: np.ndarray
+    distance: np.ndarray
+    graph: sp.csr_matrix
+    components: np.ndarray
+    motion: _Motion
+    kmeans_seed: int
+    spectra: dict = field(default_factory=dict)
+
+    def spectrum(self, m: int):
+        """The ``m`` largest eigenpairs of the normalised affinity (computed once per m)."""
+        if m not in self.spectra:
+            self.spectra[m] = spectrum(self.affinity, m, self.key[2])
+        return self.spectra[m]
+
+
+def _key(anim, n_samples, seed, reference_frame, neighbours) -> tuple:
+    digest = hashlib.blake2b(anim.faces.tobytes(), digest_size=16)
+    digest.update(anim.positions.tobytes())
+    return digest.hexdigest(), int(n_samples), int(seed), int(reference_frame), int(neighbours)
+
+
+def analyse_motion(anim, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS.seed, reference_frame: int = 0,
+                   neighbours: int = 7) -> MotionAnalysis:
+    """The k-independent part of :func:`segment`: samples, motion affinity, nearest samples, face graph.
+
+    Parameters are those of :func:`segment`. Raises InputError for a bad ``reference_frame``, fewer
+    than 2 samples, or an animation without motion (every frame a rigid motion of the reference frame).
+    """
+    if not 0 <= reference_frame < anim.n_frames:
+        raise InputError(f"reference frame {reference_frame} is outside 0..{anim.n_frames - 1}")
+    if int(n_samples) < 2:
+        raise InputError(f"need at least 2 samples, got {n_samples}")
+    points = anim.positions[reference_frame]
+    edge_graph = edge_length_graph(anim.faces, points)
+    samples = sample_vertices(anim.faces, points, n_samples, seed, edge_graph)
+    mean, std = pair_motion(anim.positions, samples)
+    if std.max(initial=0.0) <= RIGID_TOLERANCE * anim.diagonal(reference_frame):
+        raise InputError(f"{anim.name}: no motion to segment (every frame is a rigid motion of frame "
+                         f"{reference_frame})")
+    distance, _, nearest = dijkstra(edge_graph, indices=samples, min_only=True, return_predecessors=True)
+    graph = _face_graph(anim.faces, points)
+    rng = np.random.default_rng(seed)
+    rng.uniform(size=len(samples))  # the eigensolver's start vector, drawn by spectrum() from the same seed
+    return MotionAnalysis(_key(anim, n_samples, seed, reference_frame, neighbours), anim.faces, samples,
+                          motion_affinity(mean, std, neighbours), nearest, distance, graph,
+                          face_components(anim.faces, adjacency=graph), _Motion(anim.positions, reference_frame),
+                          int(rng.integers(2**31)))
+
+
 def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS.seed, reference_frame: int = 0,
-            refine: bool = True, neighbours: int = 7, max_k: int = 40, min_patch: float = 0.5,
-            smoothness: float = 0.25, min_share: float = 0.25, n_iter: int = 10) -> Segmentation:
-    """Split an animated mesh into edge-connected patches that each move almost rigidly.
+            refine: bool = True, neighbours: int = 7, max_k: int = 40, min_patch: float = 0.2, smoothness: float = 0.25,
+            min_share: float = 0.25, n_iter: int = 10, analysis: MotionAnalysis = None) -> Segmentation:
+    """Split an animated mesh into exactly k edge-connected patches that each move almost rigidly.
 
     Parameters
     ----------
@@ -617,15 +835,21 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
     max_k : int
         Largest count ``"auto"`` may pick.
     min_patch : float
-        A cut-off piece of a patch becomes a patch of its own when it has at least this
-        fraction of the mean patch size (triangles / k); smaller pieces (slivers) are folded
-        into a neighbour.
+        Pieces of a cluster with at least this fraction of the mean patch size (triangles / k),
+        and the k largest, are patches that :func:`merge_patches` may merge; smaller pieces are
+        folded into the neighbour that fits their motion best.
     smoothness, min_share, n_iter : float, float, int
         Passed to :func:`refine_patches`.
+    analysis : MotionAnalysis, optional
+        ``Segmentation.analysis`` of an earlier call: reused when it was made from the same
+        animation, ``n_samples``, ``seed``, ``reference_frame`` and ``neighbours`` (a new k then
+        costs only the clustering, merging and refinement), else made afresh.
 
     Returns
     -------
     Segmentation
+        Exactly k patches (the eigengap's choice for "auto"), each edge-connected; when the mesh
+        has more separate pieces than k, one patch gathers pieces and an :class:`InputWarning` says so.
 
     Raises
     ------
@@ -638,30 +862,27 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
     # machine (or inside Blender) cost more than they save.
     with threadpool_limits(1):
         requested = _check_k(k)
-        if not 0 <= reference_frame < anim.n_frames:
-            raise InputError(f"reference frame {reference_frame} is outside 0..{anim.n_frames - 1}")
-        if int(n_samples) < 2:
-            raise InputError(f"need at least 2 samples, got {n_samples}")
-        points = anim.positions[reference_frame]
-        edge_graph = edge_length_graph(anim.faces, points)
-        samples = sample_vertices(anim.faces, points, n_samples, seed, edge_graph)
-        if requested is not None and requested > len(samples):
-            raise InputError(f"k={requested} is more than the {len(samples)} sample vertices "
+        if analysis is None or analysis.key != _key(anim, n_samples, seed, reference_frame, neighbours):
+            analysis = analyse_motion(anim, n_samples, seed, reference_frame, neighbours)
+        n = len(analysis.samples)
+        if requested is not None and requested > n:
+            raise InputError(f"k={requested} is more than the {n} sample vertices "
                              f"(use a smaller k or more samples)")
-        mean, std = pair_motion(anim.positions, samples)
-        if std.max(initial=0.0) <= RIGID_TOLERANCE * anim.diagonal(reference_frame):
-            raise InputError(f"{anim.name}: no motion to segment (every frame is a rigid motion of frame "
-                             f"{reference_frame})")
-        sample_labels, k_used = spectral_clusters(motion_affinity(mean, std, neighbours),
-                                                  "auto" if requested is None else requested, seed, max_k)
-        graph = _face_graph(anim.faces, points)
-        labels = faces_from_samples(anim.faces, points, samples, sample_labels, edge_graph)
-        labels = _connect(anim.faces, graph, labels, min_faces=min_patch * anim.n_faces / k_used)
+        values, vectors = analysis.spectrum(min(max(max_k + 1, requested or 0), n))
+        k_used = requested or eigengap(values)
+        sample_labels = spectral_clusters(vectors, k_used, analysis.kmeans_seed)
+        labels = faces_from_samples(anim.faces, analysis.nearest, analysis.distance, analysis.samples, sample_labels)
+        labels = _pieces(analysis, labels, min_patch * anim.n_faces / k_used, k_used)
+        labels = merge_patches(analysis, labels, k_used)
         if refine:
-            labels = refine_patches(anim, labels, n_iter, smoothness, min_share, reference_frame, seed, graph)
+            labels = refine_patches(analysis, labels, n_iter, smoothness, min_share, seed)
+        split = disconnected_patches(anim.faces, labels)
+        if split:
+            warnings.warn(f"{anim.name} has {analysis.components.max() + 1} separate pieces, more than k={k_used}: "
+                          f"{split} patch{'es' * (split > 1)} not edge-connected", InputWarning, stacklevel=2)
         return Segmentation(face_labels=labels.astype(np.int32), k=int(labels.max()) + 1,
                             requested_k=requested, eigengap_k=None if requested is not None else k_used,
-                            sample_vertices=samples)
+                            sample_vertices=analysis.samples, analysis=analysis)
 
 
 # ----------------------------------------------------------------------------- reporting
