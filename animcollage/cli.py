@@ -4,6 +4,8 @@ Each command is a function ``cmd_<name>(args)`` registered in :func:`build_parse
 options of the pipeline come from :mod:`.settings`. Error contract: bad input raises
 :class:`InputError`; :func:`main` prints ``error: <message>`` on stderr and returns 2.
 Outputs are written atomically (``io.atomic_output``), so nothing is left half-written.
+An :class:`InputWarning` (e.g. a mesh with more separate pieces than k) is one ``warning: …``
+line on stderr.
 
 ``bake`` needs Blender. Its implementation is Blender code (the extension's
 ``operators.commands``), which passes it to :func:`main`; the core on its own runs ``bake``
@@ -13,10 +15,11 @@ through the Blender-side entry script ``animcollage_cli.py`` beside this package
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 
 from . import settings as options
-from .errors import InputError
+from .errors import InputError, InputWarning
 
 ENTRY_SCRIPT = Path(__file__).resolve().parents[1] / "animcollage_cli.py"
 """The Blender-side command line (source tree only): runs every command, ``bake`` included."""
@@ -123,31 +126,14 @@ def cmd_match(args):
                      indent=2))
 
 
-def _segmentation_labels(path, anim):
-    """(T,) int: ``face_labels`` of a segmentation ``.npz`` (with ``k``), checked against ``anim``."""
-    import numpy as np
-
-    from .io import read_arrays
-
-    data = read_arrays(path, "segmentation", ("face_labels", "k"))
-    labels, k = data["face_labels"], data["k"]
-    if labels.shape != (anim.n_faces,) or not np.issubdtype(labels.dtype, np.integer):
-        raise InputError(f"{path}: face_labels has shape {labels.shape} ({labels.dtype}), "
-                         f"but {anim.name} has {anim.n_faces} triangles (integer labels needed)")
-    if k.shape != () or not np.issubdtype(k.dtype, np.integer):
-        raise InputError(f"{path}: k must be one integer, got {k.dtype} {k.shape}")
-    if labels.min() < 0 or labels.max() >= k:
-        raise InputError(f"{path}: face_labels outside 0..k-1 (k = {int(k)})")
-    return labels
-
-
 def cmd_cells(args):
     import time
 
     from .cells import build_cells, save_cells
+    from .io import read_segmentation
 
     anim = _load(args)
-    labels = _segmentation_labels(args.segmentation, anim)
+    labels = read_segmentation(args.segmentation, anim)
     start = time.perf_counter()
     cells = build_cells(anim, labels)
     seconds = time.perf_counter() - start
@@ -160,8 +146,12 @@ def cmd_cells(args):
 def _add_pipeline(p):
     """Options shared by the commands that run the whole pipeline (collage, bake)."""
     _add_input(p)
-    options.add_arguments(p, ("k", "shapes", "shapes_dir", "offset", "samples", "seed", "representatives"),
-                          required=("k",))
+    given = p.add_mutually_exclusive_group(required=True)
+    options.add_arguments(given, ("k",), required=("k",))
+    given.add_argument("--segmentation", metavar="SEG.npz",
+                       help="segment no more: use these patch labels (face_labels, k), e.g. of another sequence "
+                            "of the same mesh")
+    options.add_arguments(p, ("shapes", "shapes_dir", "offset", "samples", "seed", "representatives"))
     p.add_argument("--assign", action="append", default=[], metavar="CELL=SHAPE",
                    help="choose the shape of a cell by hand, e.g. --assign 3=pear (repeatable)")
     p.add_argument("--timings", help="write the seconds of each stage as JSON here")
@@ -181,13 +171,16 @@ def _assignments(items):
 def collage_from_arguments(args):
     """Run the pipeline for parsed ``args`` (collage, bake); returns (animation, collage, shapes by name, settings)."""
     from .descriptor import user_cache_dir
+    from .io import read_segmentation
     from .library import library_shapes, select_shapes
     from .pipeline import make_collage
 
     s = options.from_arguments(args)
     shapes = select_shapes(library_shapes(s.shapes_dir), s.shapes)
     anim = _load(args)
-    collage = make_collage(anim, shapes, s, assignments=_assignments(args.assign), cache_dir=user_cache_dir())
+    labels = None if args.segmentation is None else read_segmentation(args.segmentation, anim)
+    collage = make_collage(anim, shapes, s, assignments=_assignments(args.assign), cache_dir=user_cache_dir(),
+                           face_labels=labels)
     return anim, collage, {shape.name: shape for shape in shapes}, s
 
 
@@ -295,9 +288,15 @@ def main(argv=None, commands=None) -> int:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        args = build_parser().parse_args(argv)
-        args.argv = argv
-        code = (commands or {}).get(args.command, args.run)(args)
+        with warnings.catch_warnings():
+            shown = warnings.showwarning
+            warnings.simplefilter("always", InputWarning)
+            warnings.showwarning = lambda message, category, *rest: (
+                print(f"warning: {message}", file=sys.stderr) if issubclass(category, InputWarning)
+                else shown(message, category, *rest))
+            args = build_parser().parse_args(argv)
+            args.argv = argv
+            code = (commands or {}).get(args.command, args.run)(args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -186,6 +186,24 @@ def read_arrays(path, kind: str, required=()) -> dict:
     return arrays
 
 
+def read_segmentation(path, anim: MeshAnimation) -> np.ndarray:
+    """The ``face_labels`` (T,) int of a segmentation ``.npz`` (arrays ``face_labels``, ``k``), checked against ``anim``.
+
+    InputError when the file is unreadable, lacks either array, has another triangle count
+    than ``anim``, or labels outside 0..k-1.
+    """
+    data = read_arrays(path, "segmentation", ("face_labels", "k"))
+    labels, k = data["face_labels"], data["k"]
+    if labels.shape != (anim.n_faces,) or not np.issubdtype(labels.dtype, np.integer):
+        raise InputError(f"{path}: face_labels has shape {labels.shape} ({labels.dtype}), "
+                         f"but {anim.name} has {anim.n_faces} triangles (integer labels needed)")
+    if k.shape != () or not np.issubdtype(k.dtype, np.integer):
+        raise InputError(f"{path}: k must be one integer, got {k.dtype} {k.shape}")
+    if labels.min() < 0 or labels.max() >= k:
+        raise InputError(f"{path}: face_labels outside 0..k-1 (k = {int(k)})")
+    return labels
+
+
 def read_npz(path) -> MeshAnimation:
     """Read an animation saved by :func:`write_npz` (arrays ``positions``, ``faces``; optional ``name``, ``fps``)."""
     data = read_arrays(path, "animation", ("faces", "positions"))

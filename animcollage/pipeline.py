@@ -75,11 +75,16 @@ class Pipeline:
         A segmentation to start from (the stages after it can run at once).
     choices : dict[int, Choice], optional
         The artist's choices by cell label.
+    analysis : segment.MotionAnalysis, optional
+        The motion analysis of an earlier segmentation: :meth:`segment` reuses it when it fits
+        (same animation, samples and seed), so a new k costs only the clustering onwards.
 
     Attributes
     ----------
     segmentation : segment.Segmentation or None
         Of the last :meth:`segment` run.
+    analysis : segment.MotionAnalysis or None
+        Of the last :meth:`segment` run (or as given).
     face_labels : (T,) int32 or None
     cells : list of cells.Cell or None
     fits : dict[int, fit.Fit]
@@ -90,7 +95,7 @@ class Pipeline:
     """
 
     def __init__(self, anim, shapes, settings: Settings = DEFAULTS, candidates=None, cache_dir=None,
-                 face_labels=None, choices=None):
+                 face_labels=None, choices=None, analysis=None):
         if not shapes:
             raise InputError("no shapes to build the collage from (check --shapes / --shapes-dir)")
         self.anim, self.settings, self.cache_dir = anim, settings.check(), cache_dir
@@ -101,7 +106,7 @@ class Pipeline:
             if choice.shape is not None and choice.shape not in self.library:
                 raise InputError(f"assignment for cell {cell}: no shape named {choice.shape!r} "
                                  f"(shapes: {', '.join(self.library)})")
-        self.segmentation = None
+        self.segmentation, self.analysis = None, analysis
         self.face_labels = None if face_labels is None else np.asarray(face_labels, np.int32)
         self.cells, self.parts, self.timings = None, None, {}
 
@@ -117,13 +122,21 @@ class Pipeline:
 
     # ------------------------------------------------------------------------- stages
 
-    def segment(self) -> set:
+    def segment(self, motion=None) -> set:
         """Segment the animation (Sect. 4); returns the labels of cells whose triangles changed.
 
-        The choices and fits of those cells are dropped; the cells are rebuilt when next needed.
+        ``motion``, another animation of the same mesh (a MeshAnimation with as many triangles),
+        is segmented instead: its kinematic motion gives the labels (paper Sect. 8, the melting
+        horse cut like the galloping one). The choices and fits of changed cells are dropped;
+        the cells are rebuilt when next needed.
         """
-        s = self.settings
-        self.segmentation = self._timed("segment", segment, self.anim, s.k, n_samples=s.samples, seed=s.seed)
+        s, motion = self.settings, self.anim if motion is None else motion
+        if motion.n_faces != self.anim.n_faces:
+            raise InputError(f"{motion.name} has {motion.n_faces} triangles, {self.anim.name} {self.anim.n_faces}: "
+                             f"a segmentation comes only from the same mesh")
+        self.segmentation = self._timed("segment", segment, motion, s.k, n_samples=s.samples, seed=s.seed,
+                                        analysis=self.analysis)
+        self.analysis = self.segmentation.analysis
         return self.use_labels(self.segmentation.face_labels)
 
     def use_labels(self, face_labels) -> set:
@@ -244,7 +257,7 @@ class Pipeline:
 
 
 def make_collage(anim, shapes, settings: Settings = DEFAULTS, assignments=None, cache_dir=None,
-                 progress=None) -> Collage:
+                 progress=None, face_labels=None) -> Collage:
     """Rebuild ``anim`` as a collage of ``shapes``: the :class:`Pipeline` run once.
 
     Parameters
@@ -258,11 +271,16 @@ def make_collage(anim, shapes, settings: Settings = DEFAULTS, assignments=None, 
     cache_dir : path, optional
         Descriptor cache folder.
     progress : callable(stage: str, fraction: float), optional
+    face_labels : (T,) int, optional
+        A segmentation to use (e.g. of another sequence of the same mesh): the stages after
+        segmenting run on it.
 
     Returns
     -------
     Collage
-        Timings under the keys of the paper's Table 1: ``segment``, ``cells``, ``fit``, ``animate``.
+        Timings under the keys of the paper's Table 1: ``segment`` (unless ``face_labels`` are
+        given), ``cells``, ``fit``, ``animate``.
     """
     choices = {cell: Choice(shape=name) for cell, name in (assignments or {}).items()}
-    return Pipeline(anim, shapes, settings, cache_dir=cache_dir, choices=choices).run(progress=progress)
+    pipeline = Pipeline(anim, shapes, settings, cache_dir=cache_dir, face_labels=face_labels, choices=choices)
+    return pipeline.run("segment" if face_labels is None else "cells", progress=progress)

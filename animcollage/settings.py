@@ -8,6 +8,7 @@ offset defaults to a share of the bounding-box diagonal, the cage and fit consta
 voxels of the cell or ratios.
 """
 
+import argparse
 from dataclasses import dataclass, field, fields, replace
 
 from .errors import InputError
@@ -124,18 +125,21 @@ def help_text(name: str, default: bool = True) -> str:
 def add_arguments(parser, names, required=()):
     """Add the command-line options of settings ``names`` to an argparse ``parser``.
 
-    Each takes its flag, help and default from :data:`OPTIONS`; ``required`` names must be given.
+    Each takes its flag, help and default from :data:`OPTIONS`; ``required`` names must be given
+    (have no default; in a mutually exclusive group, the group says whether one must be given).
     Values are checked later by :meth:`Settings.check` (via :func:`from_arguments`).
     """
     for name in names:
         f = OPTIONS[name]
         flags = [f.metadata["cli"]] + (["-r"] if name == "representatives" else [])
         kind = float if name == "offset" else int if isinstance(f.default, int) else str
-        extra = dict(required=True) if name in required else dict(default=f.default)
+        extra = dict(default=f.default) if name not in required else (
+            dict(required=True) if isinstance(parser, argparse.ArgumentParser) else {})
         parser.add_argument(*sorted(flags, key=len), dest=name, type=kind,
                             help=help_text(name, name not in required).replace("%", "%%"), **extra)
 
 
 def from_arguments(args, base: Settings = DEFAULTS) -> Settings:
-    """Settings from parsed arguments: every attribute of ``args`` that names a setting."""
-    return base.replace(**{n: getattr(args, n) for n in NAMES if hasattr(args, n)}).check("command line")
+    """Settings from parsed arguments: every attribute of ``args`` that names a setting and is given (not None)."""
+    return base.replace(**{n: getattr(args, n) for n in NAMES if getattr(args, n, None) is not None}).check(
+        "command line")

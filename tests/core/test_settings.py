@@ -7,20 +7,27 @@ from animcollage.errors import InputError
 from animcollage.settings import DEFAULTS, OPTIONS, Settings
 
 
-def _actions(command):
+def _parser(command):
     sub = next(a for a in cli.build_parser()._actions if a.dest == "command")
-    return {a.dest: a for a in sub.choices[command]._actions}
+    return sub.choices[command]
 
 
 @pytest.mark.parametrize("command", ["segment", "collage", "bake"])
 def test_command_line_options_take_the_settings_defaults_and_help(command):
-    actions = _actions(command)
+    parser = _parser(command)
+    actions = {a.dest: a for a in parser._actions}
     named = [name for name in OPTIONS if name in actions]
     assert {"k", "samples", "seed"} <= set(named)
+    # collage and bake need -k or --segmentation (labels to use instead), not both
+    either = {a.dest for g in parser._mutually_exclusive_groups if g.required for a in g._group_actions}
+    assert either == ({"k", "segmentation"} if command != "segment" else set())
     for name in named:
         action = actions[name]
         assert OPTIONS[name].metadata["cli"] in action.option_strings
-        assert action.required if name == "k" else action.default == OPTIONS[name].default
+        if name == "k":
+            assert action.required != (name in either) and action.default is None
+        else:
+            assert action.default == OPTIONS[name].default
         assert OPTIONS[name].metadata["help"].replace("%", "%%") in action.help
 
 
