@@ -10,11 +10,13 @@ A JSON job list of inputs × styles, with a progress line per job and a summary:
     blender -b --python animcollage_batch.py -- --jobs jobs.json
 
     {"output": "out/batch",
-     "inputs": [{"blend": "horse.blend", "object": "Horse"}, {"path": "gallop-frames/"}],
+     "inputs": [{"blend": "horse.blend", "object": "Horse"}, {"path": "gallop-frames/"},
+                {"path": "collapse-frames/", "segmentation": "gallop-seg.npz"}],
      "styles": [{"name": "fruit", "k": 35, "shapes": "fruit", "render": true},
                 {"name": "steel", "k": 17, "shapes": "industrial", "offset": 0.05}]}
 
-Exit code 0, or 2 on bad input or when any job failed (the others still run). This folder is
+An input's ``segmentation`` (a ``segment`` output, e.g. of another sequence of the same mesh)
+is used instead of segmenting it. Exit code 0, or 2 on bad input or when any job failed (the others still run). This folder is
 loaded as the extension package it is.
 """
 

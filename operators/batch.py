@@ -24,7 +24,8 @@ def bake_job(source, style, output, render_png=None):
     source : dict
         ``{"blend": FILE, "object": NAME}`` for a mesh object of a .blend (shape keys, caches,
         armatures: whatever it plays), or ``{"path": INPUT, "base": MESH.obj}`` for an animation the
-        core reads (OBJ folder, .npz, .pc2/.mdd with base; Y-up).
+        core reads (OBJ folder, .npz, .pc2/.mdd with base; Y-up). Either may add
+        ``"segmentation": SEG.npz``: its labels are used instead of segmenting (``k`` is then unused).
     style : dict
         Settings by name (``k``, ``shapes``, ``shapes_dir``, ``offset``, ``samples``, ``seed``,
         ``precision``, …; see :class:`animcollage.Settings`), and ``render_frame``.
@@ -58,7 +59,8 @@ def bake_job(source, style, output, render_png=None):
             raise animcollage.InputError(f"{blend}: no object named {source.get('object')!r}")
         scene = bpy.context.scene
         anim = scene_io.read_object_animation(scene, obj)
-        collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache)
+        collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache,
+                                                    face_labels=_labels(source, anim))
         start = time.perf_counter()
         bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=settings.precision)
         render.ensure_camera_and_lights(scene, anim.bounds())
@@ -69,11 +71,18 @@ def bake_job(source, style, output, render_png=None):
                 render.render_still(scene, tmp, frame)
     else:
         anim = animcollage.io.load_animation(source["path"], base=source.get("base"))
-        collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache)
+        collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache,
+                                                    face_labels=_labels(source, anim))
         start = time.perf_counter()
         bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, output, precision=settings.precision,
                            render_png=render_png, render_frame=frame)
     return dict(collage.timings, bake=time.perf_counter() - start, parts=len(collage.parts))
+
+
+def _labels(source, anim):
+    """The face labels (T,) int of the source's ``segmentation`` file, or None without one."""
+    path = source.get("segmentation")
+    return None if path is None else animcollage.io.read_segmentation(path, anim)
 
 
 def _name(source):
@@ -98,7 +107,7 @@ def run_jobs(jobs_path, log=print):
     if not inputs or not styles:
         raise animcollage.InputError(f"{jobs_path}: needs at least one input and one style")
     for source in inputs:
-        for key in ("blend", "path", "base"):
+        for key in ("blend", "path", "base", "segmentation"):
             if key in source:
                 source[key] = str(jobs_path.parent / source[key])
     jobs = [(source, style) for source in inputs for style in styles]
@@ -132,6 +141,8 @@ def main(argv):
     parser.add_argument("--object", help="name of the animated mesh object to bake")
     animcollage.settings.add_arguments(parser, ("k", "shapes", "shapes_dir", "offset", "samples", "seed",
                                                 "representatives", "precision"))
+    parser.add_argument("--segmentation", metavar="SEG.npz",
+                        help="use these patch labels (face_labels, k) instead of segmenting")
     parser.add_argument("-o", "--output", help="the .blend to write (never the input file)")
     parser.add_argument("--render", help="also render a still to this PNG")
     parser.add_argument("--frame", type=int, default=1, help="frame to render (default 1)")
@@ -148,7 +159,10 @@ def main(argv):
         names = animcollage.settings.NAMES & set(vars(args))
         style = {name: getattr(args, name) for name in names if getattr(args, name) is not None}
         style["render_frame"] = args.frame
-        result = bake_job({"blend": blend, "object": args.object}, style, Path(args.output), args.render)
+        source = {"blend": blend, "object": args.object}
+        if args.segmentation is not None:
+            source["segmentation"] = args.segmentation
+        result = bake_job(source, style, Path(args.output), args.render)
         print(f"{result['parts']} parts; " + ", ".join(f"{k} {v:.2f} s" for k, v in result.items() if k != "parts")
               + f" -> {args.output}")
         return 0
