@@ -6,7 +6,7 @@ object in the viewport (parts carry ``animcollage_cell`` and ``animcollage_shape
 """
 
 import bpy
-from bpy.props import EnumProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from . import shapes, stages
 from .. import animcollage
@@ -30,6 +30,12 @@ class ANIMCOLLAGE_OT_segment(_Stage, bpy.types.Operator):
 
     bl_idname = "animcollage.segment"
     bl_label = "Segment"
+
+    live: BoolProperty(name="Live", options={'HIDDEN', 'SKIP_SAVE'},
+                       description="Take the animations from the cache of the last Segment (a new k on the slider)")
+
+    def make_job(self, context, backup):
+        return stages.Job(context, backup, live=self.live)
 
     def invoke(self, context, event):
         _show_face_colours(context)

@@ -37,6 +37,23 @@ VIEWPORT_COLOURS = "Patches Viewport"
 PREVIEW_MATERIAL = "Collage Patches"
 
 
+_cache = {}
+"""The last Segment's motion analysis: ``key`` (:func:`analysis_key`), ``source`` and ``motion`` (the
+animations read) and ``analysis``. One entry, replaced when what it depends on changes."""
+
+
+def analysis_key(scene, settings) -> tuple:
+    """What the cached motion analysis depends on: the source, the labels' source, frame range, samples, seed."""
+    names = tuple("" if obj is None else obj.name_full for obj in (settings.source, settings.segmentation_source))
+    return names + (scene.frame_start, scene.frame_end, settings.samples, settings.seed)
+
+
+def live_ready(scene) -> bool:
+    """Whether a new k can be segmented from the cache: Segment ran, and nothing the cache depends on changed since."""
+    settings = scene.animcollage
+    return settings.segmentation is not None and _cache.get("key") == analysis_key(scene, settings)
+
+
 class Job:
     """What one operator run works on: the scene, and the core pipeline its stages share.
 
@@ -46,13 +63,17 @@ class Job:
         The scene and view layer, the scene's ``animcollage`` settings, the run's :class:`~.jobs.Backup`.
     span : (float, float)
         Part of the operator's progress bar the current stage fills (see :meth:`progress`).
+    live : bool
+        Take the animations from the cache of the last Segment when it still fits (a new k on
+        the slider), instead of reading the objects again.
     """
 
-    def __init__(self, context, backup):
+    def __init__(self, context, backup, live=False):
         self.scene, self.settings, self.backup = context.scene, context.scene.animcollage, backup
         self.view_layer = context.view_layer
         self.span = (0.0, 1.0)
-        self._anim = self._library = self._pipeline = None
+        self.live = live and live_ready(self.scene)
+        self._anim = self._motion = self._library = self._pipeline = None
 
     def progress(self, fraction, text):
         lo, hi = self.span
@@ -64,8 +85,20 @@ class Job:
             source = self.settings.source
             if source is None:
                 raise animcollage.InputError("no source object: pick the animated mesh in the Collage panel")
-            self._anim = scene_io.read_object_animation(self.scene, source)
+            self._anim = _cache["source"] if self.live else scene_io.read_object_animation(self.scene, source)
         return self._anim
+
+    def motion(self):
+        """The animation whose motion is segmented: that of the labels' source, else the source's (read once)."""
+        if self._motion is None:
+            other = self.settings.segmentation_source
+            if self.live:
+                self._motion = _cache["motion"]
+            elif other is None:
+                self._motion = self.animation()
+            else:
+                self._motion = scene_io.read_object_animation(self.scene, other)
+        return self._motion
 
     def library(self):
         """Every shape of the scene's library by name (included or not)."""
@@ -91,7 +124,8 @@ class Job:
             self._pipeline = animcollage.pipeline.Pipeline(
                 anim, list(library.values()), core_settings(s),
                 candidates=[x.name for x in shapes.included(s, library.values())],
-                cache_dir=preferences.cache_dir(), face_labels=labels, choices=choices)
+                cache_dir=preferences.cache_dir(), face_labels=labels, choices=choices,
+                analysis=_cache.get("analysis"))  # used only if made from the same motion, samples and seed
         return self._pipeline
 
     def face_labels(self):
@@ -199,13 +233,17 @@ def _preview_object(job, vertices, faces, face_groups, colours, name, kind, attr
 
 
 def segment(job):
-    """Segment the source; show and keep the labels; keep the entries of cells that did not change."""
+    """Segment the source (or the motion of the labels' source); show and keep the labels, and the motion analysis.
+
+    The entries of cells that did not change are kept.
+    """
     s = job.settings
-    anim, p = job.animation(), job.pipeline()
+    anim, motion, p = job.animation(), job.motion(), job.pipeline()
     old = p.face_labels
-    yield job.progress(0.05, f"segmenting {anim.name} ({anim.n_frames} frames, {anim.n_faces} triangles)")
-    yield Work(p.segment)
+    yield job.progress(0.05, f"segmenting {motion.name} ({motion.n_frames} frames, {motion.n_faces} triangles)")
+    yield Work(p.segment, motion)
     seg = p.segmentation
+    _cache.update(key=analysis_key(job.scene, s), source=anim, motion=motion, analysis=p.analysis)
     yield job.progress(0.9, "showing the patches")
     if old is None or not np.array_equal(old, seg.face_labels):
         dropped = [i for i, e in enumerate(s.cells) if e.cell not in p.choices]
@@ -225,7 +263,9 @@ def segment(job):
     if seg.eigengap_k is not None:
         s.eigengap_k = seg.eigengap_k
     chosen = f" (the eigengap chose {seg.eigengap_k})" if seg.eigengap_k is not None else ""
-    return f"{seg.k} patches{chosen}"
+    split = animcollage.segment.disconnected_patches(anim.faces, seg.face_labels)
+    apart = f"; {split} not edge-connected (the mesh has more separate pieces than patches)" if split else ""
+    return f"{seg.k} patches{chosen}" + (f" from {motion.name}" if motion is not anim else "") + apart
 
 
 def cells_preview(job):
@@ -465,7 +505,8 @@ def stage_states(settings):
     """
     seg = settings.segmentation
     segmented = seg is not None and seg.type == 'MESH' and LABELS in seg.data.attributes
-    states = {"segment": (DONE, f"Segment ({settings.patches} patches)") if segmented else (TODO, "Segment")}
+    states = {"segment": (DONE if settings.auto_k or settings.patches == settings.k else STALE,
+                          f"Segment ({settings.patches} patches)") if segmented else (TODO, "Segment")}
     if settings.cells_preview is None:
         states["cells"] = (TODO, "Cells")
     else:

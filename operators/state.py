@@ -35,6 +35,17 @@ def _is_source(self, obj):
     return obj.type == 'MESH' and not own.intersection(c.name for c in obj.users_collection)
 
 
+def _resegment(self, context):
+    """A new k (or Auto) re-segments at once, from the cached motion analysis, once Segment has run."""
+    from . import stages
+
+    if stages.live_ready(context.scene):
+        try:
+            bpy.ops.animcollage.segment('EXEC_DEFAULT', live=True)
+        except RuntimeError:  # the operator has reported why; the slider keeps its value
+            pass
+
+
 def _select_part(self, context):
     """Picking a cell in the list selects its part in the viewport, when it is baked."""
     if not 0 <= self.active_cell < len(self.cells):
@@ -78,10 +89,14 @@ class ANIMCOLLAGE_PG_cell(bpy.types.PropertyGroup):
 class ANIMCOLLAGE_PG_settings(bpy.types.PropertyGroup):
     source: PointerProperty(name="Source", type=bpy.types.Object, poll=_is_source,
                             description="Animated mesh to rebuild as a collage (never modified)")
-    k: IntProperty(**_core("k", name="Patches", default=17, soft_min=2, soft_max=60,
+    segmentation_source: PointerProperty(name="Labels From", type=bpy.types.Object, poll=_is_source,
+                                         description="Another object with the same mesh whose motion is "
+                                                     "segmented (Segment copies its labels); empty: the source")
+    k: IntProperty(**_core("k", name="Patches", default=17, soft_min=2, soft_max=60, update=_resegment,
                            description="Number of rigid patches to cut the animation into (the slider's "
-                                       "start: with Auto on, the eigengap chooses)"))
-    auto_k: BoolProperty(name="Auto", default=animcollage.settings.DEFAULTS.k == "auto",
+                                       "start: with Auto on, the eigengap chooses; once segmented, a new "
+                                       "value re-segments at once)"))
+    auto_k: BoolProperty(name="Auto", default=animcollage.settings.DEFAULTS.k == "auto", update=_resegment,
                          description="Let the eigengap of the motion spectrum choose the number of patches")
     eigengap_k: IntProperty(name="Eigengap Choice", description="Patch count the eigengap chose at the last auto run")
     patches: IntProperty(name="Patches Made", description="Patch count of the current segmentation")

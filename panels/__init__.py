@@ -25,6 +25,7 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         s = context.scene.animcollage
         layout.operator("animcollage.import_obj_sequence", icon='IMPORT')
         layout.prop(s, "source")
+        layout.prop(s, "segmentation_source")
 
         col = layout.column(align=True)
         row = col.row(align=True)

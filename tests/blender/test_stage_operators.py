@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from bl_ext.dev.animcollage import operators
+from bl_ext.dev.animcollage import animcollage, operators
 from bl_ext.dev.animcollage.animcollage.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.mesh import face_adjacency
 from bl_ext.dev.animcollage.operators import bake, jobs, scene_io, stages
@@ -77,6 +77,21 @@ def pick(scene, cell):
     return obj
 
 
+def assert_patch_colours(preview, labels, faces):
+    """The preview's face colours: one per patch, different across every patch boundary."""
+    colour = preview.data.attributes[stages.COLOURS]
+    assert colour.domain == 'FACE' and len(colour.data) == len(faces)
+    rgba = np.empty(4 * len(colour.data), np.float32)
+    colour.data.foreach_get("color_srgb", rgba)
+    rgba = rgba.reshape(-1, 4)
+    adjacent = face_adjacency(faces).tocoo()
+    across = labels[adjacent.row] != labels[adjacent.col]
+    assert across.any()
+    assert (np.abs(rgba[adjacent.row[across]] - rgba[adjacent.col[across]]).max(axis=1) > 0.05).all()
+    same = ~across
+    assert np.abs(rgba[adjacent.row[same]] - rgba[adjacent.col[same]]).max() < 1e-6  # one colour per patch
+
+
 def test_problems_are_reported_and_change_nothing(creature):
     scene = fresh_scene(creature, source=False)
     before = snapshot(scene)
@@ -110,18 +125,8 @@ def test_segment_colours_patches_on_a_preview_and_leaves_the_source_alone(creatu
     assert state_of(source) == before
 
     labels = stages.stored_labels(s, creature.n_faces)
-    assert s.patches == labels.max() + 1 >= K
-    colour = preview.data.attributes[stages.COLOURS]
-    assert colour.domain == 'FACE' and len(colour.data) == creature.n_faces
-    rgba = np.empty(4 * len(colour.data), np.float32)
-    colour.data.foreach_get("color_srgb", rgba)
-    rgba = rgba.reshape(-1, 4)
-    adjacent = face_adjacency(creature.faces).tocoo()
-    across = labels[adjacent.row] != labels[adjacent.col]
-    assert across.any()
-    assert (np.abs(rgba[adjacent.row[across]] - rgba[adjacent.col[across]]).max(axis=1) > 0.05).all()
-    same = ~across
-    assert np.abs(rgba[adjacent.row[same]] - rgba[adjacent.col[same]]).max() < 1e-6  # one colour per patch
+    assert s.patches == labels.max() + 1 == K
+    assert_patch_colours(preview, labels, creature.faces)
 
     # auto: the eigengap's choice is recorded; the same labels again keep the entries
     s.auto_k = True
@@ -148,6 +153,53 @@ def test_resegmenting_keeps_the_entries_of_cells_that_did_not_change(baked, caps
     assert stages.stage_states(s)["match"] == (stages.STALE, f"Match ({len(entries) - 2}/{len(entries)})")
     assert stages.stage_states(s)["cells"][0] == stages.TODO  # the cells preview showed other cells
     assert stages.stage_states(s)["bake"][0] == stages.STALE
+
+
+def test_a_new_k_resegments_at_once_from_the_cached_motion_analysis(creature):
+    scene = fresh_scene(creature)
+    s = scene.animcollage
+    s.k = 9  # nothing segmented yet: the slider just sets k
+    assert s.segmentation is None and not stages.live_ready(scene)
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    assert s.patches == 9 and stages.live_ready(scene)
+    analysis = stages._cache["analysis"]
+    s.k = 7  # the slider, once segmented: new patches and preview colours at once, from the cache
+    labels = stages.stored_labels(s, creature.n_faces)
+    assert s.patches == labels.max() + 1 == 7 and stages._cache["analysis"] is analysis
+    assert stages.stage_states(s)["segment"][0] == stages.DONE
+    assert_patch_colours(s.segmentation, labels, creature.faces)
+    stages._cache.clear()  # the same k from scratch gives the same labels
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    np.testing.assert_array_equal(stages.stored_labels(s), labels)
+    s.seed = 3  # the cache no longer fits: a new k waits for Segment
+    assert not stages.live_ready(scene)
+    s.k = 8
+    assert s.patches == 7 and stages.stage_states(s)["segment"][0] == stages.STALE
+
+
+def test_segment_takes_the_labels_of_another_object_with_the_same_mesh(creature):
+    scene = fresh_scene(creature)
+    s = scene.animcollage
+    source = s.source
+    backwards = animcollage.MeshAnimation(creature.faces, creature.positions[::-1].copy())  # other reference pose
+    other = scene_io.animation_to_object(backwards, scene.collection, "other")
+    s.source = other
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    own = stages.stored_labels(s)
+    s.source, s.segmentation_source = source, other
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    np.testing.assert_array_equal(stages.stored_labels(s, creature.n_faces), own)
+    preview = np.empty(3 * creature.n_vertices, np.float32)
+    s.segmentation.data.vertices.foreach_get("co", preview)
+    shown = np.empty_like(preview)
+    source.data.vertices.foreach_get("co", shown)
+    np.testing.assert_allclose(preview, shown)  # shown on the source's own rest pose
+    small = make_creature(n_frames=FRAMES, resolution=0.05).animation
+    s.segmentation_source = scene_io.animation_to_object(small, scene.collection, "small")
+    before = snapshot(scene)
+    with pytest.raises(RuntimeError, match="same mesh"):
+        bpy.ops.animcollage.segment()
+    assert snapshot(scene) == before
 
 
 def test_cells_preview_is_closed_and_one_cell_per_patch(creature):
