@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from animcollage.animation import MeshAnimation
 from animcollage.cells import Cell
 from animcollage.cli import main
 from animcollage.collage import animate_part, load_collage, save_collage
@@ -13,6 +14,7 @@ from animcollage.pipeline import make_collage
 from animcollage.settings import Settings
 from animcollage.creature import make_creature
 from animcollage.geometry import kabsch
+from animcollage.io import write_npz
 from animcollage.library import builtin_shapes
 from animcollage.metrics import coverage_precision
 
@@ -98,6 +100,41 @@ def test_collage_command_errors(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and message in err and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_collage_on_the_labels_of_another_sequence_of_the_same_mesh(tmp_path, cylinder, capsys):
+    anim = cylinder[0]
+    write_npz(tmp_path / "bend.npz", anim)
+    write_npz(tmp_path / "back.npz", MeshAnimation(anim.faces, anim.positions[::-1].copy()))
+    seg, out, timings = tmp_path / "seg.npz", tmp_path / "c.npz", tmp_path / "t.json"
+    assert main(["segment", str(tmp_path / "bend.npz"), "-k", "4", "-o", str(seg)]) == 0
+    assert main(["collage", str(tmp_path / "back.npz"), "--segmentation", str(seg), "--shapes", "fruit",
+                 "-o", str(out), "--timings", str(timings)]) == 0
+    assert set(json.loads(timings.read_text())) == {"cells", "fit", "animate"}  # no segmenting
+    labels = np.load(seg)["face_labels"]
+    with np.load(out) as data:
+        assert int(data["count"]) == 4
+        assert all(data[f"part_{i}_positions"].shape[0] == anim.n_frames for i in range(4))
+    assert load_collage(out).face_labels.tolist() == labels.tolist()
+
+
+def test_collage_with_bad_segmentation_exits_2_without_output(tmp_path, cylinder, capsys):
+    anim = cylinder[0]
+    write_npz(tmp_path / "cyl.npz", anim)
+    labels = np.zeros(anim.n_faces, np.int32)
+    np.savez(tmp_path / "fewer.npz", face_labels=labels[:-2], k=1)
+    np.savez(tmp_path / "range.npz", face_labels=labels + 4, k=4)
+    np.savez(tmp_path / "nolabels.npz", k=4)
+    for bad, message in (("fewer.npz", "triangles"), ("range.npz", "outside 0..k-1"), ("nolabels.npz", "face_labels")):
+        capsys.readouterr()
+        out = tmp_path / "c.npz"
+        assert main(["collage", str(tmp_path / "cyl.npz"), "--segmentation", str(tmp_path / bad), "-o", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith(f"error: {tmp_path / bad}") and message in err and err.count("\n") == 1
+        assert not out.exists()
+    assert main(["collage", str(tmp_path / "cyl.npz"), "-k", "3", "--segmentation", str(tmp_path / "range.npz"),
+                 "-o", str(out)]) == 2  # one or the other
+    assert "not allowed with" in capsys.readouterr().err and not out.exists()
 
 
 def test_every_part_lies_inside_its_cage(demo):

@@ -9,7 +9,7 @@ from sklearn.metrics import adjusted_rand_score
 
 from animcollage.animation import MeshAnimation
 from animcollage.cli import main
-from animcollage.errors import InputError
+from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
 from animcollage.mesh import face_adjacency
 from animcollage.segment import (disconnected_patches, pair_motion, patch_palette, rigid_residual,
@@ -55,7 +55,7 @@ def test_horse_beats_dem_bones_with_connected_patches(horse):
     seg = segment(horse, k=17)
     labels = seg.face_labels
     assert labels.dtype == np.int32 and labels.shape == (horse.n_faces,)
-    assert set(np.unique(labels)) == set(range(seg.k)) and seg.k >= 17
+    assert set(np.unique(labels)) == set(range(seg.k)) and seg.k == 17
     assert disconnected_patches(horse.faces, labels) == 0
     assert rigid_residual(horse, labels) < 0.00788  # Dem Bones at k=17, see shared/data/README.md
 
@@ -63,9 +63,54 @@ def test_horse_beats_dem_bones_with_connected_patches(horse):
 def test_creature_parts_are_recovered(creature):
     n_parts = len(creature.part_names)
     seg = segment(creature.animation, k=n_parts)
-    assert adjusted_rand_score(creature.face_labels, seg.face_labels) > 0.9
+    assert adjusted_rand_score(creature.face_labels, seg.face_labels) > 0.95
     assert disconnected_patches(creature.animation.faces, seg.face_labels) == 0
-    assert segment(creature.animation, k="auto").eigengap_k == n_parts
+    auto = segment(creature.animation, k="auto", analysis=seg.analysis)
+    assert auto.eigengap_k == auto.k == n_parts
+
+
+@pytest.mark.parametrize("k", [3, 8, 15])
+def test_k_patches_exactly_each_edge_connected(creature, k):
+    seg = segment(creature.animation, k=k, n_samples=500)
+    assert seg.k == k and set(np.unique(seg.face_labels)) == set(range(k))
+    assert disconnected_patches(creature.animation.faces, seg.face_labels) == 0
+
+
+def test_a_new_k_reuses_the_motion_analysis_and_gives_what_a_fresh_run_gives(creature):
+    anim = creature.animation
+    first = segment(anim, k=12, n_samples=500)
+    again = segment(anim, k=7, n_samples=500, analysis=first.analysis)
+    assert again.analysis is first.analysis and again.k == 7
+    assert np.array_equal(again.face_labels, segment(anim, k=7, n_samples=500).face_labels)
+    assert segment(anim, k=7, n_samples=500, seed=1, analysis=first.analysis).analysis is not first.analysis
+    moved = MeshAnimation(anim.faces, anim.positions[::-1].copy())  # another animation: analysed afresh
+    assert segment(moved, k=7, n_samples=500, analysis=first.analysis).analysis is not first.analysis
+
+
+def separate_pieces(n_pieces=5, n_frames=6, seed=0):
+    """``n_pieces`` separate tetrahedra in a row, each turning about its own random axis."""
+    rng = np.random.default_rng(seed)
+    tetra = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
+    faces = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    frames = []
+    turns = [Rotation.random(random_state=i) for i in range(n_pieces)]
+    for f in range(n_frames):
+        frames.append(np.concatenate([(tetra - 0.3) @ (turns[i] ** (f / n_frames)).as_matrix().T
+                                      + [3.0 * i, 0, 0] + rng.normal(0, 0.01, 3) for i in range(n_pieces)]))
+    return MeshAnimation(np.concatenate([faces + 4 * i for i in range(n_pieces)]), np.stack(frames), name="pieces")
+
+
+def test_more_separate_pieces_than_k_gives_k_patches_one_of_them_split(tmp_path, capsys):
+    anim = separate_pieces()
+    with pytest.warns(InputWarning, match="5 separate pieces, more than k=3: 1 patch not edge-connected"):
+        seg = segment(anim, k=3, n_samples=20)
+    assert seg.k == 3 and disconnected_patches(anim.faces, seg.face_labels) == 1
+    assert np.array_equal(seg.face_labels.reshape(-1, 4), seg.face_labels[::4, None].repeat(4, axis=1))  # uncut
+    write_npz(tmp_path / "pieces.npz", anim)
+    assert main(["segment", str(tmp_path / "pieces.npz"), "-k", "3", "--samples", "20",
+                 "-o", str(tmp_path / "seg.npz")]) == 0
+    err = capsys.readouterr().err
+    assert err.startswith("warning: pieces has 5 separate pieces") and err.count("\n") == 1
 
 
 def test_scale_and_placement_do_not_matter(cylinder):
