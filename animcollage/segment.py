@@ -540,9 +540,16 @@ def _face_graph(faces: np.ndarray, points: np.ndarray) -> sp.csr_matrix:
 
 
 def _pieces(analysis, labels: np.ndarray, min_faces: float, k: int) -> np.ndarray:
-    """Labels (T,) int64 0..n-1: each edge-connected piece of ``labels`` (T,) int a patch if it has at least
-    ``min_faces`` triangles, is among the k largest or the largest of its part of the mesh; the
-    other pieces folded where their motion fits best."""
+    """The edge-connected pieces of clusters as patches, small ones folded into a neighbour.
+
+    A piece of ``labels`` (T,) int stays a patch if it has at least ``min_faces`` triangles, is
+    among the ``k`` largest, or is the largest on its separate part of the mesh; every other
+    piece joins the neighbouring patch whose rigid motion fits it best (:func:`_fold`).
+
+    Returns
+    -------
+    (T,) int64 labels 0..n-1, every patch edge-connected
+    """
     piece = face_components(analysis.faces, labels, adjacency=analysis.graph)
     size = np.bincount(piece)
     part = np.zeros(len(size), np.int64)
@@ -561,7 +568,8 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
     reference frame to every frame) adds least squared fit error to the two patches' own,
     among those that leave the fewest patches not edge-connected: only neighbouring patches
     merge, unless the mesh has more separate pieces than ``k`` (then one patch gathers
-    pieces). Union fits come from summed moments, so a pair costs O(N), not O(its vertices).
+    pieces). Union fits come from summed moments (a vertex on both patches counts twice, as in
+    :func:`rigid_residual`), so a pair costs O(N), not O(its vertices).
 
     Parameters
     ----------
@@ -590,7 +598,8 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
 
     step = max(1, _Motion.CHUNK_VALUES // (9 * analysis.motion.n_frames))
 
-    def price(a, b):  # growth of the fit error if patches a[i] and b[i] merged, in chunks of bounded memory
+    def price(a, b):
+        """Fill ``growth`` for patches a[i] and b[i] ((n,) int each), in chunks of bounded memory."""
         for s in range(0, len(a), step):
             i, j = a[s:s + step], b[s:s + step]
             growth[i, j] = growth[j, i] = _fit_errors(moments.take(i) + moments.take(j)) - error[i] - error[j]
@@ -692,8 +701,8 @@ def _relabel_boundary(neighbours: np.ndarray, weights: np.ndarray, labels: np.nd
     return moves
 
 
-def refine_patches(analysis, face_labels: np.ndarray, n_iter: int = 10, smoothness: float = 0.25,
-                   min_share: float = 0.25, seed: int = 0) -> np.ndarray:
+def refine_patches(analysis, face_labels: np.ndarray, n_iter: int, smoothness: float, min_share: float,
+                   seed: int) -> np.ndarray:
     """Lower the rigid-fit residual of a segmentation while keeping every patch edge-connected.
 
     Alternates (1) the best rigid motion of every patch from the reference frame to every frame
@@ -802,8 +811,9 @@ class MotionAnalysis:
 
 
 def _key(anim, n_samples, seed, reference_frame, neighbours) -> tuple:
-    digest = hashlib.blake2b(anim.faces.tobytes(), digest_size=16)
-    digest.update(anim.positions.tobytes())
+    """:attr:`MotionAnalysis.key`: a digest of ``anim``'s faces (T, 3) and positions (N, V, 3), and the parameters."""
+    digest = hashlib.blake2b(memoryview(anim.faces).cast("B"), digest_size=16)  # C-contiguous, as MeshAnimation keeps them
+    digest.update(memoryview(anim.positions).cast("B"))
     return digest.hexdigest(), int(n_samples), int(seed), int(reference_frame), int(neighbours)
 
 
@@ -837,7 +847,7 @@ def analyse_motion(anim, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS
 
 def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS.seed, reference_frame: int = 0,
             refine: bool = True, neighbours: int = 7, max_k: int = 40, min_patch: float = 0.2, smoothness: float = 0.25,
-            min_share: float = 0.25, n_iter: int = 10, analysis: MotionAnalysis = None) -> Segmentation:
+            min_share: float = 0.25, n_iter: int = 6, analysis: MotionAnalysis = None) -> Segmentation:
     """Split an animated mesh into exactly k edge-connected patches that each move almost rigidly.
 
     Parameters
@@ -860,7 +870,10 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
     min_patch : float
         Pieces of a cluster with at least this fraction of the mean patch size (triangles / k),
         and the k largest, are patches that :func:`merge_patches` may merge; smaller pieces are
-        folded into the neighbour that fits their motion best.
+        folded into the neighbour that fits their motion best. 0.2 and 6 rounds (``n_iter``)
+        were chosen on the horse (k = 17, 25, 35), lion, pdance, the creature and the cylinder,
+        seeds 0-2: 0.2 gave the lowest mean residual of 0, 0.1, 0.2, 0.3 and 0.5; 10 rounds
+        lower it by about 1% for 40% more time (a new k on the slider).
     smoothness, min_share, n_iter : float, float, int
         Passed to :func:`refine_patches`.
     analysis : MotionAnalysis, optional
@@ -899,7 +912,7 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
         labels = merge_patches(analysis, labels, k_used)
         if refine:
             labels = refine_patches(analysis, labels, n_iter, smoothness, min_share, seed)
-        split = disconnected_patches(anim.faces, labels)
+        split = disconnected_patches(anim.faces, labels, analysis.graph)
         if split:
             warnings.warn(f"{anim.name} has {analysis.components.max() + 1} separate pieces, more than k={k_used}: "
                           f"{split} patch{'es' * (split > 1)} not edge-connected", InputWarning, stacklevel=2)
@@ -910,16 +923,18 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
 
 # ----------------------------------------------------------------------------- reporting
 
-def disconnected_patches(faces: np.ndarray, face_labels: np.ndarray) -> int:
+def disconnected_patches(faces: np.ndarray, face_labels: np.ndarray, adjacency: sp.spmatrix = None) -> int:
     """Number of patches that are not edge-connected (made of two or more pieces).
 
     Parameters
     ----------
     faces : (T, 3) int
     face_labels : (T,) int
+    adjacency : (T, T) sparse, optional
+        The face adjacency of ``faces``, if at hand (see :func:`~animcollage.mesh.face_components`).
     """
     labels = np.asarray(face_labels)
-    piece = face_components(faces, labels)
+    piece = face_components(faces, labels, adjacency=adjacency)
     pairs = np.unique(np.stack([labels, piece], axis=1), axis=0)
     return int((np.bincount(pairs[:, 0] - pairs[:, 0].min()) > 1).sum())
 
