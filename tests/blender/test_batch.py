@@ -4,11 +4,13 @@ import hashlib
 import json
 
 import bpy
+import numpy as np
 import pytest
 
 from bl_ext.dev.animcollage.animcollage.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.io import write_npz
 from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
+from bl_ext.dev.animcollage.animcollage.segment import segment
 from bl_ext.dev.animcollage.operators import bake, batch, scene_io
 
 
@@ -23,6 +25,9 @@ def inputs(tmp_path_factory):
     scene.frame_start, scene.frame_end = 1, 12
     bpy.ops.wm.save_as_mainfile(filepath=str(folder / "critter.blend"))
     write_npz(folder / "critter.npz", anim)
+    labels = segment(anim, k=6, n_samples=300).face_labels
+    np.savez(folder / "seg6.npz", face_labels=labels, k=6)
+    np.savez(folder / "short.npz", face_labels=labels[:-1], k=6)
     return folder
 
 
@@ -60,16 +65,17 @@ def test_job_list_runs_every_job_and_reports_failures(inputs):
     jobs = inputs / "jobs.json"
     jobs.write_text(json.dumps({
         "output": "results",
-        "inputs": [{"blend": "critter.blend", "object": "Critter"}, {"path": "critter.npz"},
-                   {"blend": "critter.blend", "object": "Nobody"}],
+        "inputs": [{"blend": "critter.blend", "object": "Critter"}, {"path": "critter.npz", "segmentation": "seg6.npz"},
+                   {"blend": "critter.blend", "object": "Nobody"}, {"path": "critter.npz", "segmentation": "short.npz"}],
         "styles": [{"name": "fruit", "k": 8, "shapes": "fruit", "samples": 300},
                    {"name": "broken", "k": 8, "shapes": "no-such-tag"}],
     }))
     lines = []
-    assert batch.run_jobs(jobs, log=lines.append) == 4
-    assert len(lines) == 7 and lines[-1] == "batch: 2 of 6 jobs done, 4 failed"
-    assert lines[0].startswith("[1/6] Critter-fruit: ok") and lines[2].startswith("[3/6] critter-fruit: ok")
-    assert "Nobody" in lines[4] and "no-such-tag" in lines[1]
+    assert batch.run_jobs(jobs, log=lines.append) == 6
+    assert len(lines) == 9 and lines[-1] == "batch: 2 of 8 jobs done, 6 failed"
+    assert lines[0].startswith("[1/8] Critter-fruit: ok, 8 parts")
+    assert lines[2].startswith("[3/8] critter-fruit: ok, 6 parts")  # the given labels, not k=8
+    assert "Nobody" in lines[4] and "no-such-tag" in lines[1] and "short.npz" in lines[6]
     written = sorted(p.name for p in (inputs / "results").iterdir())
     assert written == ["Critter-fruit.blend", "critter-fruit.blend"]
 
