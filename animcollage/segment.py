@@ -846,7 +846,8 @@ def analyse_motion(anim, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS
 
 
 def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS.seed, reference_frame: int = 0,
-            refine: bool = True, neighbours: int = 7, max_k: int = 40, min_patch: float = 0.2, smoothness: float = 0.25,
+            refine: bool = True, neighbours: int = 7, max_k: int = 40, oversegment: float = 1.5, min_patch: float = 0.2,
+            smoothness: float = 0.25,
             min_share: float = 0.25, n_iter: int = 6, analysis: MotionAnalysis = None) -> Segmentation:
     """Split an animated mesh into exactly k edge-connected patches that each move almost rigidly.
 
@@ -867,6 +868,11 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
         Local scale of the affinity, see :func:`motion_affinity`.
     max_k : int
         Largest count ``"auto"`` may pick.
+    oversegment : float
+        Clusters per patch: k-means makes ``oversegment * k`` clusters, and :func:`merge_patches`
+        joins their pieces by rigidity down to k. 1.5 was chosen on the horse (k = 17, 35),
+        lion, pdance (k = 11, 17), the creature and the cylinder, seeds 0-1, against 1 and 2:
+        the residual is 9% lower on lion, half on pdance at k = 11, about the same elsewhere.
     min_patch : float
         Pieces of a cluster with at least this fraction of the mean patch size (triangles / k),
         and the k largest, are patches that :func:`merge_patches` may merge; smaller pieces are
@@ -904,9 +910,11 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
         if requested is not None and requested > n:
             raise InputError(f"k={requested} is more than the {n} sample vertices "
                              f"(use a smaller k or more samples)")
-        values, vectors = analysis.spectrum(min(max(max_k + 1, requested or 0), n))
-        k_used = requested or eigengap(values)
-        sample_labels = spectral_clusters(vectors, k_used, analysis.kmeans_seed)
+        # One spectrum for every k up to max_k (a new k then needs no eigensolver run).
+        values, vectors = analysis.spectrum(min(max(round(oversegment * max(max_k, requested or 0)), max_k + 1), n))
+        k_used = requested or eigengap(values[:max_k + 1])
+        sample_labels = spectral_clusters(vectors, min(max(round(oversegment * k_used), k_used), n),
+                                          analysis.kmeans_seed)
         labels = faces_from_samples(anim.faces, analysis.nearest, analysis.distance, analysis.samples, sample_labels)
         labels = _pieces(analysis, labels, min_patch * anim.n_faces / k_used, k_used)
         labels = merge_patches(analysis, labels, k_used)
