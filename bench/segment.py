@@ -1,21 +1,32 @@
-"""Rigid segmentation benchmark: residual, disconnected patches, label count and seconds.
+"""Rigid segmentation benchmark (issues 3 and 13): k patches exactly, rigidity, connectivity, ground truth, time.
 
-Goals (issue 3; Dem Bones figures from ../shared/data/README.md, measured on this machine):
-horse-gallop k=35 residual < 0.00478 with 0 disconnected patches, k=17 < 0.00788, about 2 s at
-k=35; cylinder ARI >= 0.9 against the dominant bone at k=4. Also prints the procedural
-creature (ARI against its parts) and the eigengap's choice for k=auto. Seconds are wall time of
-:func:`animcollage.segment.segment` (loading excluded), the median of ``--repeat`` runs after one
-warm-up run.
+One row each for horse-gallop at k=35 and k=17, the bending cylinder (k=4; ground-truth skinning),
+the demo creature (k = its parts; ground-truth parts), lion-poses and pdance (k=auto): the patch
+count (it must equal k, or the eigengap's choice), the rigid residual (RMS Kabsch fit error of
+the patches over all frames, a fraction of the bounding-box diagonal), the patches that are
+not edge-connected, the adjusted Rand index against the ground truth (per triangle: the
+dominant bone of most of its corners; per vertex: the patch of most of its triangles), the
+seconds of :func:`animcollage.segment.segment` (loading excluded; the median of ``--repeat``
+fresh runs after a warm-up), and the live-k seconds (another k from the run's cached
+:class:`~animcollage.segment.MotionAnalysis`: the median over k-2, k-1, k+1 and k+2).
 
-    .venv/bin/python bench/segment.py [--repeat 3] [--no-creature]
+Dem Bones (``py-dem-bones`` 0.13.1 from PyPI: SSDR with rigid bones, one influence per vertex,
+20 iterations, every core) runs at the same k on the horse and pdance, in a scratch venv made
+on first use (``--dem-bones-venv``, default /tmp/dembones-venv); its vertex bones become face
+labels by the majority of the corners, measured with the same residual.
 
-Dem Bones itself is not run: the README's figures are printed beside ours (the py-dem-bones
-0.13 binding's weight getter does not return the computed weights).
+Goals: horse residual below Dem Bones' (k=35 < 0.00478, k=17 < 0.00788 in ../shared/data/README.md)
+with 0 disconnected and patches = k; live k <= 0.3 s on the horse; cylinder ARI per triangle
+>= 0.95; pdance in less than half of Dem Bones' time.
+
+    .venv/bin/python bench/segment.py [--repeat 3] [--no-dem-bones] [--dem-bones-venv DIR]
 """
 
 import argparse
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -27,10 +38,21 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
 from animcollage.animation import MeshAnimation  # noqa: E402
+from animcollage.creature import make_creature  # noqa: E402
 from animcollage.io import load_animation, read_obj  # noqa: E402
 from animcollage.segment import disconnected_patches, rigid_residual, segment  # noqa: E402
 
-DEM_BONES = {35: (0.00478, 14, 5.2), 17: (0.00788, 3, 2.6)}  # residual, disconnected, seconds
+DEM_BONES_README = {35: 0.00478, 17: 0.00788}  # horse residuals in ../shared/data/README.md
+DEM_BONES_RUN = """
+import sys, time
+import numpy as np
+import py_dem_bones
+data = np.load(sys.argv[1])
+start = time.perf_counter()
+result = py_dem_bones.solve_skinning(data["positions"][0], data["positions"], int(sys.argv[2]),
+                                     faces=data["faces"].tolist(), max_influences=1, iterations=20)
+np.savez(sys.argv[3], bones=result.weights.argmax(axis=0), seconds=time.perf_counter() - start)
+"""
 
 
 def load_cylinder():
@@ -43,6 +65,12 @@ def load_cylinder():
     return anim, weights.argmax(axis=0)
 
 
+def majority(faces, vertex_labels):
+    """(T,) the label of most of each triangle's corners (of the first corner when all differ)."""
+    corner = vertex_labels[faces]
+    return np.where(corner[:, 1] == corner[:, 2], corner[:, 1], corner[:, 0])
+
+
 def vertex_labels(faces, face_labels, n_vertices):
     """(V,) label of the majority of each vertex's triangles."""
     votes = np.zeros((n_vertices, face_labels.max() + 1))
@@ -50,70 +78,80 @@ def vertex_labels(faces, face_labels, n_vertices):
     return votes.argmax(axis=1)
 
 
-def timed(anim, k, repeat, **kw):
-    """Segment once to warm up, then ``repeat`` times; returns (Segmentation, median seconds, first seconds)."""
-    start = time.perf_counter()
-    seg = segment(anim, k=k, **kw)
-    first = time.perf_counter() - start
+def timed(anim, k, repeat):
+    """Segment once to warm up, then ``repeat`` times; returns (Segmentation, median seconds)."""
+    seg = segment(anim, k=k)
     runs = []
     for _ in range(repeat):
         start = time.perf_counter()
-        again = segment(anim, k=k, **kw)
+        again = segment(anim, k=k)
         runs.append(time.perf_counter() - start)
         assert np.array_equal(again.face_labels, seg.face_labels), "same seed gave different labels"
-    return seg, (statistics.median(runs) if runs else first), first
+    return seg, statistics.median(runs)
+
+
+def live_seconds(anim, seg):
+    """Median seconds of a new k (k-2, k-1, k+1, k+2) from the cached motion analysis; each gives that k."""
+    runs = []
+    for k in (seg.k - 2, seg.k - 1, seg.k + 1, seg.k + 2):
+        start = time.perf_counter()
+        other = segment(anim, k=k, analysis=seg.analysis)
+        runs.append(time.perf_counter() - start)
+        assert other.k == k and other.analysis is seg.analysis
+    return statistics.median(runs)
+
+
+def dem_bones(venv: Path, anim, k):
+    """Dem Bones at ``k`` bones in the scratch venv (made on first use): (face labels (T,), seconds)."""
+    python = venv / "bin" / "python"
+    if not python.exists():
+        subprocess.run(["python3", "-m", "venv", str(venv)], check=True)
+        subprocess.run([str(python), "-m", "pip", "install", "-q", "py-dem-bones==0.13.1", "numpy"], check=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        np.savez(Path(tmp) / "in.npz", positions=anim.positions, faces=anim.faces)
+        subprocess.run([str(python), "-c", DEM_BONES_RUN, str(Path(tmp) / "in.npz"), str(k), str(Path(tmp) / "out.npz")],
+                       check=True)
+        with np.load(Path(tmp) / "out.npz") as out:
+            return majority(anim.faces, out["bones"]), float(out["seconds"])
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="timed runs after the warm-up (default 3)")
-    parser.add_argument("--no-creature", action="store_true", help="skip the procedural creature")
+    parser.add_argument("--no-dem-bones", action="store_true", help="skip Dem Bones")
+    parser.add_argument("--dem-bones-venv", type=Path, default=Path("/tmp/dembones-venv"),
+                        help="scratch venv with py-dem-bones (made on first use; default /tmp/dembones-venv)")
     args = parser.parse_args()
 
     horse = load_animation(DATA / "horse-gallop")
-    print(f"horse-gallop: {horse.n_frames} frames, {horse.n_vertices} vertices, {horse.n_faces} triangles")
-    for k in (35, 17):
-        seg, seconds, first = timed(horse, k, args.repeat)
-        res = rigid_residual(horse, seg.face_labels)
-        disc = disconnected_patches(horse.faces, seg.face_labels)
-        goal_res, goal_disc, goal_s = DEM_BONES[k]
-        print(f"  k={k}: residual {res:.5f} (Dem Bones {goal_res}), {disc} disconnected (Dem Bones {goal_disc}), "
-              f"{seg.k} labels, {seconds:.2f} s (first run {first:.2f} s; Dem Bones {goal_s} s)"
-              f"  -> {'PASS' if res < goal_res and disc == 0 else 'FAIL'}")
-        plain = segment(horse, k=k, refine=False)
-        print(f"        without refinement: residual {rigid_residual(horse, plain.face_labels):.5f}, "
-              f"{plain.k} labels")
-        exact = segment(horse, k=k, min_patch=float("inf"))  # fold every cut-off piece, split none
-        print(f"        min_patch=inf: residual {rigid_residual(horse, exact.face_labels):.5f}, "
-              f"{disconnected_patches(horse.faces, exact.face_labels)} disconnected, {exact.k} labels")
-    seg, seconds, _ = timed(horse, "auto", 0)
-    print(f"  k=auto: eigengap chose {seg.eigengap_k}, {seg.k} labels, residual "
-          f"{rigid_residual(horse, seg.face_labels):.5f}, {seconds:.2f} s")
-
-    cyl, bones = load_cylinder()
-    for k in (4, "auto"):
-        seg, seconds, _ = timed(cyl, k, 0)
-        per_vertex = adjusted_rand_score(bones, vertex_labels(cyl.faces, seg.face_labels, cyl.n_vertices))
-        triangle_bone = np.array([np.bincount(bones[f], minlength=4).argmax() for f in cyl.faces])
-        per_triangle = adjusted_rand_score(triangle_bone, seg.face_labels)
-        chose = f", eigengap chose {seg.eigengap_k}" if seg.eigengap_k else ""
-        print(f"cylinder k={k}: ARI {per_vertex:.3f} per vertex, {per_triangle:.3f} per triangle, {seg.k} labels"
-              f"{chose}, residual {rigid_residual(cyl, seg.face_labels):.5f}, {seconds:.2f} s"
-              + (f"  -> {'PASS' if per_vertex >= 0.9 else 'FAIL'}" if k == 4 else ""))
-
-    if not args.no_creature:
-        from animcollage.creature import make_creature
-
-        creature = make_creature()
-        anim, truth = creature.animation, creature.face_labels
-        n_parts = len(creature.part_names)
-        for k in (n_parts, "auto"):
-            seg, seconds, _ = timed(anim, k, 0)
-            chose = f", eigengap chose {seg.eigengap_k}" if seg.eigengap_k else ""
-            print(f"creature k={k}: ARI {adjusted_rand_score(truth, seg.face_labels):.3f}, {seg.k} labels{chose}, "
-                  f"residual {rigid_residual(anim, seg.face_labels):.5f} (ground truth "
-                  f"{rigid_residual(anim, truth):.5f}), "
-                  f"{disconnected_patches(anim.faces, seg.face_labels)} disconnected, {seconds:.2f} s")
+    cylinder, bones = load_cylinder()
+    creature = make_creature()
+    pdance = load_animation(DATA / "pdance" / "pdance.mdd", base=DATA / "pdance" / "base.obj")
+    cases = [("horse k=35", horse, 35, None, True), ("horse k=17", horse, 17, None, True),
+             ("cylinder k=4", cylinder, 4, majority(cylinder.faces, bones), False),
+             (f"creature k={len(creature.part_names)}", creature.animation, len(creature.part_names),
+              creature.face_labels, False),
+             ("lion-poses k=auto", load_animation(DATA / "lion-poses"), "auto", None, False),
+             ("pdance k=auto", pdance, "auto", None, True)]
+    print(f"{'sequence':<18} {'patches':>7} {'residual':>9} {'discon.':>7} {'ARI tri/vert':>12} {'seconds':>8} "
+          f"{'live k s':>8} | {'Dem Bones: residual':>19} {'discon.':>7} {'seconds':>8}")
+    for name, anim, k, truth, compare in cases:
+        seg, seconds = timed(anim, k, args.repeat)
+        live = live_seconds(anim, seg)
+        ari = "-"
+        if truth is not None:
+            per_vertex = (adjusted_rand_score(bones, vertex_labels(anim.faces, seg.face_labels, anim.n_vertices))
+                          if anim is cylinder else None)
+            ari = f"{adjusted_rand_score(truth, seg.face_labels):.3f}" + (f"/{per_vertex:.3f}" if per_vertex else "")
+        shown = f"{seg.k}" + (f" (eigengap {seg.eigengap_k})" if seg.eigengap_k else "")
+        row = (f"{name:<18} {shown:>7} {rigid_residual(anim, seg.face_labels):>9.5f} "
+               f"{disconnected_patches(anim.faces, seg.face_labels):>7} {ari:>12} {seconds:>8.2f} {live:>8.3f}")
+        if compare and not args.no_dem_bones:
+            labels, dem_seconds = dem_bones(args.dem_bones_venv, anim, seg.k)
+            readme = f" (README {DEM_BONES_README[seg.k]})" if anim is horse else ""
+            row += (f" | {rigid_residual(anim, labels):>10.5f}{readme:>9} {disconnected_patches(anim.faces, labels):>7} "
+                    f"{dem_seconds:>8.2f}")
+        print(row, flush=True)
 
 
 if __name__ == "__main__":
