@@ -115,9 +115,9 @@ def sample_vertices(faces: np.ndarray, points: np.ndarray, n_samples: int, seed:
 def pair_motion(positions, samples: np.ndarray):
     """Mean and standard deviation over time of the distance between every pair of samples.
 
-    Streams over frames, keeping running sums of the distances and of their squares
-    (float64; the variance of a pair is then exact to about 1e-8 of its distance), so memory
-    is O(L^2) whatever the number of frames.
+    Streams over frames, keeping a running sum of the distances; the sums of their squares come
+    from one Gram matrix of the samples' trajectories, each frame centred (float64: the variance
+    of a pair is exact to about 1e-8 of the squared size of the shape). Memory is O(L^2 + L N).
 
     Parameters
     ----------
@@ -129,18 +129,23 @@ def pair_motion(positions, samples: np.ndarray):
     mean, std : (L*(L-1)/2,) float
         Condensed pair order of :func:`scipy.spatial.distance.pdist`, in scene units.
     """
-    total = squares = None
-    n = 0
-    for n, frame in enumerate(positions, start=1):
-        d = pdist(np.asarray(frame, np.float64)[samples])
+    total, trajectories = None, []
+    for frame in positions:
+        x = np.asarray(frame, np.float64)[samples]
+        trajectories.append(x - x.mean(axis=0))
+        d = pdist(x)
         if total is None:
-            total, squares = d.copy(), d * d
+            total = d
         else:
             total += d
-            d *= d
-            squares += d
-    mean = total / n
+    n = len(trajectories)
+    x = np.stack(trajectories, axis=1).reshape(len(samples), -1)  # (L, 3N)
+    square = np.einsum("ij,ij->i", x, x)
+    i, j = np.triu_indices(len(samples), 1)  # the condensed order
+    squares = square[i] + square[j]
+    squares -= 2 * (x @ x.T)[i, j]
     squares /= n
+    mean = total / n
     squares -= mean * mean
     return mean, np.sqrt(np.maximum(squares, 0.0, out=squares), out=squares)
 
