@@ -32,8 +32,15 @@ class Work:
 
 _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="animcollage")
 _cancel = threading.Event()
+_running = []
+"""The operators whose job runs now (from its start to its end, a restore of the scene included)."""
 listeners = []
 """Callables ``(operator idname, fraction, text)`` told of every progress step (a test can cancel from one)."""
+
+
+def busy() -> bool:
+    """Whether a job is running (so a property update must not start another)."""
+    return bool(_running)
 
 
 def request_cancel():
@@ -188,6 +195,7 @@ class JobOperator:
     # ----------------------------------------------------------------- machinery
     def _start(self, context, threaded):
         _cancel.clear()
+        _running.append(self)
         self._threaded, self._timer, self._future = threaded, None, None
         self._backup = Backup(context.scene)
         self._gen = self.run(self.make_job(context, self._backup))
@@ -250,6 +258,8 @@ class JobOperator:
             self._backup.restore() if restore else self._backup.discard()
         except Exception as e:
             level, message = {'ERROR'}, f"{message}; the scene could not be fully put back ({e})"
+        finally:
+            _running.remove(self)
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
         if not bpy.app.background:

@@ -36,10 +36,13 @@ def _is_source(self, obj):
 
 
 def _resegment(self, context):
-    """A new k (or Auto) re-segments at once, from the cached motion analysis, once Segment has run."""
-    from . import stages
+    """A new k (or Auto) re-segments at once, from the cached motion analysis, once Segment has run.
 
-    if stages.live_ready(context.scene):
+    Not while a job runs (a restore of the settings sets k too), nor for the k segmented already.
+    """
+    from . import jobs, stages
+
+    if not jobs.busy() and stages.live_ready(context.scene) and (self.auto_k or self.k != self.patches):
         try:
             bpy.ops.animcollage.segment('EXEC_DEFAULT', live=True)
         except RuntimeError:  # the operator has reported why; the slider keeps its value
