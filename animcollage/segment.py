@@ -116,8 +116,9 @@ def pair_motion(positions, samples: np.ndarray):
     """Mean and standard deviation over time of the distance between every pair of samples.
 
     Streams over frames, keeping a running sum of the distances; the sums of their squares come
-    from one Gram matrix of the samples' trajectories, each frame centred (float64: the variance
-    of a pair is exact to about 1e-8 of the squared size of the shape). Memory is O(L^2 + L N).
+    from one Gram matrix of the samples' trajectories, each frame centred (float64; a variance
+    within the rounding error of these sums, about 1e-15 of the squared size, counts as 0).
+    Memory is O(L^2 + L N).
 
     Parameters
     ----------
@@ -142,12 +143,14 @@ def pair_motion(positions, samples: np.ndarray):
     x = np.stack(trajectories, axis=1).reshape(len(samples), -1)  # (L, 3N)
     square = np.einsum("ij,ij->i", x, x)
     i, j = np.triu_indices(len(samples), 1)  # the condensed order
-    squares = square[i] + square[j]
-    squares -= 2 * (x @ x.T)[i, j]
+    noise = square[i] + square[j]
+    squares = noise - 2 * (x @ x.T)[i, j]
+    noise *= 8 * np.finfo(np.float64).eps / n  # rounding error of the expanded sums
     squares /= n
     mean = total / n
     squares -= mean * mean
-    return mean, np.sqrt(np.maximum(squares, 0.0, out=squares), out=squares)
+    squares[squares <= noise] = 0.0  # e.g. two vertices at one place in every frame: no stretch, not noise
+    return mean, np.sqrt(squares, out=squares)
 
 
 def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int = 7) -> np.ndarray:

@@ -182,7 +182,11 @@ def test_samples_are_spread_and_statistics_streamed(cylinder):
     mean, std = pair_motion(iter(anim.positions), s)  # any iterable of frames
     d = np.linalg.norm(anim.positions[:, s[:, None]] - anim.positions[:, s[None, :]], axis=3)
     i, j = np.triu_indices(50, 1)
-    assert np.allclose(mean, d.mean(axis=0)[i, j]) and np.allclose(std, d.std(axis=0)[i, j])
+    size = anim.diagonal(0)  # the sums of squares are exact to about 1e-15 of size^2
+    assert np.allclose(mean, d.mean(axis=0)[i, j]) and np.allclose(std, d.std(axis=0)[i, j], atol=1e-7 * size)
+    frames = np.random.default_rng(0).normal(size=(50, 3, 3)) * 10 + 100
+    frames = np.concatenate([frames, frames[:, :1]], axis=1)  # vertex 3 is vertex 0 in every frame
+    assert pair_motion(frames, np.arange(4))[1][2] == 0  # no stretch (not rounding noise, not nan)
 
 
 def test_cli_writes_labels_and_timings(tmp_path, cylinder):
