@@ -44,10 +44,10 @@ class Settings:
     shapes_dir: object = _option(None, "folder of user shapes (OBJ, glTF, PLY, STL or OFF files) added to the "
                                        "built-in library", "", None, None,
                                  "--shapes-dir")
-    conform: float = _option(0.6, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
+    conform: float = _option(0.7, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
                                   "library shape as it is (the paper), 1 wraps it onto the cell",
                              "share of the gap", 0.0, 1.0, "--conform")
-    fill: float = _option(1.8, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
+    fill: float = _option(3.0, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",
                                  "", 1.0, None)
     candidates: int = _option(3, "best descriptor matches per cell that are fitted and ranked by how well they fit",

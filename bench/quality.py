@@ -35,8 +35,8 @@ diagonal (same segmentation, cells and fits; only the cages change).
 
 k per sequence: horse 35 (the paper's Table 1), lion 25 (the same body plan, fewer triangles),
 pdance 20 (a human: head, torso, two segments per limb plus hands and feet), cylinder 4 (its
-four bones), chicken and the demo creature 'auto' (the chicken has 41 separate pieces, which
-the segmentation must keep apart anyway).
+four bones), the chicken 45 (more than its 41 separate pieces: with fewer, patches must gather
+pieces), the demo creature 'auto'.
 """
 
 import argparse
@@ -80,7 +80,7 @@ SEQUENCES = {  # name: (loader, k)
     "horse": (lambda: load_animation(DATA / "horse-gallop"), 35),
     "lion": (lambda: load_animation(DATA / "lion-poses"), 25),
     "chicken": (lambda: load_animation(DATA / "chicken-crossing" / "chicken.pc2",
-                                       base=DATA / "chicken-crossing" / "base.obj"), "auto"),
+                                       base=DATA / "chicken-crossing" / "base.obj"), 45),
     "pdance": (lambda: load_animation(DATA / "pdance" / "pdance.mdd", base=DATA / "pdance" / "base.obj"), 20),
     "cylinder": (_cylinder, 4),
     "creature": (lambda: make_creature().animation, "auto"),
