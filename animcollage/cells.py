@@ -16,7 +16,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .errors import InputError
+from .errors import InputError, InputWarning
 from .io import atomic_output, read_arrays
 from .geometry import signed_volume, triangle_areas
 from .mesh import face_edges, unique_edges
@@ -199,7 +199,7 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
             shell_volume = signed_volume(cell_faces, positions).min()
             warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g} "
                           f"<= {min_volume_ratio:g} * area^1.5; closed as a shell instead (least volume "
-                          f"{shell_volume:.3g})", stacklevel=2)
+                          f"{shell_volume:.3g})", InputWarning, stacklevel=2)
         cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions.astype(np.float32),
                           source.astype(np.int32)))
     return cells

@@ -9,7 +9,7 @@ import pytest
 from animcollage import cli, geometry, mesh
 from animcollage.animation import MeshAnimation
 from animcollage.cells import Cell, boundary_loops, build_cells, load_cells, save_cells
-from animcollage.errors import InputError
+from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
 from animcollage.skeleton import medial_skeleton
 
@@ -133,7 +133,7 @@ def test_degenerate_flat_patch_warns_and_is_closed_as_a_shell():
     anim = MeshAnimation(faces, np.stack([plane, plane + [0, 0, 1]]), name="plane")
     labels = np.zeros(len(faces), int)
     labels[0] = 1  # a single triangle
-    with pytest.warns(UserWarning, match="closed as a shell"):
+    with pytest.warns(InputWarning, match="closed as a shell"):  # the command line shows it as one line
         cells = build_cells(anim, labels, skeleton=anim.positions)  # skeleton in the plane: fans are flat
     for c in cells:
         assert_closed_cell(c)
