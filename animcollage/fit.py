@@ -22,7 +22,7 @@ Scaling: by default the shape is scaled along each of its principal axes (an aff
 similarity does poorly for a round shape in a long cell; on the horse (k=35, ``bench/fit.py``)
 per-axis scaling gives a higher IoU with the cell and a higher coverage of the horse at the
 same precision. The scale search weighs coverage against precision with ``fill``
-(``Settings.fill``; with the conform step after it, 3 was chosen with ``bench/quality.py`` on the
+(``Settings.fill``; with the conform step after it, 4 was chosen with ``bench/quality.py`` on the
 horse, the lion and the dancer: the inflated shape is then pulled back onto its cell).
 """
 
