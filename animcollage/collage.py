@@ -102,13 +102,14 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     -------
     Part
     """
-    rest = cell.positions[reference_frame].astype(float)
+    positions = cell.positions.astype(float)
+    rest = positions[reference_frame]
     shape_vertices = np.asarray(shape_vertices, float)
     # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
     cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=settings.cage_resolution,
                                             max_vertices=settings.cage_vertices, holds=(shape_vertices, faces))
-    following = deform(surface_following(cage_vertices, cage_faces, rest, cell.faces), cell.positions)
-    rot, shift = kabsch(rest, cell.positions.astype(float))  # the cell's best rigid motion to every frame
+    following = deform(surface_following(cage_vertices, cage_faces, rest, cell.faces), positions)
+    rot, shift = kabsch(rest, positions)  # the cell's best rigid motion to every frame
     rigid = cage_vertices @ np.swapaxes(rot, -1, -2) + shift[:, None]
     cage_positions = rigid + bend_share(rest, radius) * (following - rigid)
     probes = _interior_points(shape_vertices, faces)  # ride with the shape: they measure its overlap with the cell
@@ -118,7 +119,7 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     # the shape's volume follows its cage's (exact at the reference frame, where the cage is at rest)
     shape_volume = abs(signed_volume(faces, shape_vertices)) * (np.abs(signed_volume(cage_faces, cage_positions))
                                                                 / abs(signed_volume(cage_faces, cage_vertices)))
-    iou = part_iou(shape_volume, probe_positions, cell.faces, cell.positions, reference_frame)
+    iou = part_iou(shape_volume, probe_positions, cell.faces, positions, reference_frame)
     return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
                 np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), iou.astype(np.float32))
 

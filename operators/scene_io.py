@@ -319,7 +319,8 @@ def read_scene_file(path, name=None):
         if not chosen:
             raise animcollage.InputError(f"{path}: no mesh object named {name!r} "
                                          f"(meshes: {', '.join(o.name for o in meshes) or 'none'})")
-        if not animated_meshes(scene, chosen, start, end):
+        anim = read_object_animation(scene, chosen[0], start, end)  # read once: whether it moves shows in it
+        if (anim.positions == anim.positions[0]).all():
             raise animcollage.InputError(f"{path}: mesh {name!r} does not move over frames {start}..{end}")
     else:
         chosen = animated_meshes(scene, meshes, start, end) if meshes else []
@@ -329,6 +330,6 @@ def read_scene_file(path, name=None):
         if len(chosen) > 1:
             raise animcollage.InputError(f"{path}: {len(chosen)} animated meshes ({', '.join(o.name for o in chosen)}); "
                                          "choose one with --object NAME")
-    anim = read_object_animation(scene, chosen[0], start, end)
+        anim = read_object_animation(scene, chosen[0], start, end)
     anim.frame_start = start
     return anim

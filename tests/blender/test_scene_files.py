@@ -3,7 +3,6 @@ Alembic and USD."""
 
 import hashlib
 import json
-import math
 
 import bpy
 import numpy as np
