@@ -10,7 +10,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
+from threadpoolctl import threadpool_limits
 
 from .cage import offset_cage
 from .errors import InputError
@@ -36,24 +37,54 @@ class Part:
         Frame t_m at which the shape was fitted and the cage bound.
     faces : (m, 3) int32
         The shape's triangles.
-    positions : (N, n, 3) float32
-        The shape's vertices at every frame, scene units.
+    vertices : (n, 3) float32
+        The shape's vertices at ``reference_frame``, scene units.
     cage_faces : (c, 3) int32
         Triangles of the offset cage.
     cage_positions : (N, k, 3) float32
         The offset cage at every frame (it follows the cell by mean value coordinates).
     iou : (N,) float32 or None
         Volumetric IoU of the shape and its cell at every frame (:func:`part_iou`); None when unknown.
+
+    The shape follows its cage by mean value coordinates (:meth:`follow`); :attr:`positions`, the
+    shape at every frame, is computed on first use only: Blender's MeshDeform does that job in a
+    bake.
     """
 
     cell: int
     shape: str
     reference_frame: int
     faces: np.ndarray
-    positions: np.ndarray
+    vertices: np.ndarray
     cage_faces: np.ndarray
     cage_positions: np.ndarray
     iou: np.ndarray = None
+    _positions: np.ndarray = field(default=None, repr=False, compare=False)
+
+    def follow(self, points) -> np.ndarray:
+        """(N, p, 3) float: ``points`` (p, 3), given at the reference frame, carried by the cage to every frame."""
+        rest = self.cage_positions[self.reference_frame].astype(float)  # the cage at rest there
+        return deform(mean_value_coordinates(rest, self.cage_faces, np.asarray(points, float)), self.cage_positions)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(N, n, 3) float32: the shape's vertices at every frame, scene units (computed once)."""
+        if self._positions is None:
+            self._positions = self.follow(self.vertices).astype(np.float32)
+        return self._positions
+
+    def bounds(self) -> np.ndarray:
+        """(N, 2, 3) float: the shape's bounding box (min, max corners) at every frame.
+
+        From :attr:`positions` when known, else from the vertices of the shape's convex hull
+        alone: exact for a rigid or affine motion of the cage, close for a bending one.
+        """
+        if self._positions is None:
+            hull = self.vertices[ConvexHull(self.vertices, qhull_options="QJ").vertices]  # QJ: flat shapes too
+            moved = self.follow(hull)
+        else:
+            moved = self._positions
+        return np.stack([moved.min(axis=1), moved.max(axis=1)], axis=1)
 
 
 @dataclass
@@ -112,16 +143,14 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     rot, shift = kabsch(rest, positions)  # the cell's best rigid motion to every frame
     rigid = cage_vertices @ np.swapaxes(rot, -1, -2) + shift[:, None]
     cage_positions = rigid + bend_share(rest, radius) * (following - rigid)
+    part = Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_vertices.astype(np.float32),
+                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32))
     probes = _interior_points(shape_vertices, faces)  # ride with the shape: they measure its overlap with the cell
-    moved = deform(mean_value_coordinates(cage_vertices, cage_faces, np.concatenate([shape_vertices, probes])),
-                    cage_positions)
-    shape_positions, probe_positions = moved[:, :len(shape_vertices)], moved[:, len(shape_vertices):]
     # the shape's volume follows its cage's (exact at the reference frame, where the cage is at rest)
     shape_volume = abs(signed_volume(faces, shape_vertices)) * (np.abs(signed_volume(cage_faces, cage_positions))
                                                                 / abs(signed_volume(cage_faces, cage_vertices)))
-    iou = part_iou(shape_volume, probe_positions, cell.faces, positions, reference_frame)
-    return Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_positions.astype(np.float32),
-                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), iou.astype(np.float32))
+    part.iou = part_iou(shape_volume, part.follow(probes), cell.faces, positions, reference_frame).astype(np.float32)
+    return part
 
 
 def bend_share(cell_vertices, radius: float) -> float:
@@ -219,8 +248,8 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
         placed = fit.vertices if fit.vertices is not None else place(shape, fit, cell, settings.conform, settings.seed)
         return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, fit.shape, settings)
 
-    # numpy releases the GIL in the large array operations of cages and weights
-    with ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
+    # numpy releases the GIL in the large array operations of cages and weights; BLAS threads on top only cost time
+    with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
         return list(pool.map(animate, cells, fits))
 
 
@@ -246,9 +275,12 @@ def load_collage(path) -> Collage:
     """Read a ``COLLAGE.npz`` written by :func:`save_collage` (timings are not stored)."""
     d = read_arrays(path, "collage", ("count", "face_labels"))
     try:
-        parts = [Part(int(d[f"part_{i}_cell"]), str(d[f"part_{i}_shape"]), int(d[f"part_{i}_reference_frame"]),
-                      d[f"part_{i}_faces"], d[f"part_{i}_positions"], d[f"part_{i}_cage_faces"],
-                      d[f"part_{i}_cage_positions"], d.get(f"part_{i}_iou")) for i in range(int(d["count"]))]
+        parts = []
+        for i in range(int(d["count"])):
+            reference_frame, positions = int(d[f"part_{i}_reference_frame"]), d[f"part_{i}_positions"]
+            parts.append(Part(int(d[f"part_{i}_cell"]), str(d[f"part_{i}_shape"]), reference_frame,
+                              d[f"part_{i}_faces"], positions[reference_frame], d[f"part_{i}_cage_faces"],
+                              d[f"part_{i}_cage_positions"], d.get(f"part_{i}_iou"), positions))
     except KeyError as e:
         raise InputError(f"{path}: missing array {e} (not a collage file)") from None
     return Collage(parts, d["face_labels"])

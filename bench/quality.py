@@ -155,8 +155,7 @@ def stiffness(anim, collage, cells):
         radius = fraction * anim.diagonal(0)
         values = []
         for p in collage.parts:
-            placed = p.positions[p.reference_frame]  # the cage is at rest there: the placed shape, exactly
-            part = animate_part(by_patch[p.cell], placed, p.faces, p.reference_frame, radius, shape=p.shape)
+            part = animate_part(by_patch[p.cell], p.vertices, p.faces, p.reference_frame, radius, shape=p.shape)
             values.append(non_rigidity(part.positions))
         out.append(float(np.mean(values)))
     return out

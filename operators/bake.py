@@ -63,7 +63,7 @@ def bind(obj):
 def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None, frame_start: int = 1):
     """The objects of one part, named ``<cell>_<shape>``: returns its shape object (in ``root``), not yet bound.
 
-    The shape object holds ``part.positions`` at its reference frame, the looks of ``shape``
+    The shape object holds ``part.vertices`` (the shape at its reference frame), the looks of ``shape``
     (:func:`materials.assign`) and custom properties ``animcollage_cell``, ``animcollage_shape``,
     ``animcollage_reference_frame`` (0-based in the animation), ``animcollage_frame_start`` and
     :data:`BOUNDS`; its MeshDeform modifier targets the new cage object ``<name>_cage`` (in ``cages``), which
@@ -75,7 +75,7 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
         animcollage.MeshAnimation(part.cage_faces, part.cage_positions, name=f"{name}_cage"), cages, f"{name}_cage",
         frame_start)
     cage.display_type = 'WIRE'
-    obj = scene_io.mesh_object(part.positions[part.reference_frame], part.faces, root, name)
+    obj = scene_io.mesh_object(part.vertices, part.faces, root, name)
     if matrix is not None:
         cage.matrix_world = obj.matrix_world = Matrix(np.asarray(matrix).tolist())
     materials.assign(obj, shape)
@@ -83,7 +83,7 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     obj["animcollage_shape"] = part.shape
     obj["animcollage_reference_frame"] = part.reference_frame
     obj["animcollage_frame_start"] = frame_start
-    obj[BOUNDS] = np.stack([part.positions.min(axis=1), part.positions.max(axis=1)], axis=1).ravel().tolist()
+    obj[BOUNDS] = part.bounds().ravel().tolist()
     if part.iou is not None:
         obj["animcollage_iou"] = [float(v) for v in part.iou]  # IoU with its cell at every frame
     modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
@@ -124,7 +124,7 @@ def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix
     root.children.link(cages)
     cages.hide_render = True
     start = scene.frame_start  # the animation's first frame, as it was read from the scene
-    scene.frame_end = start + collage.parts[0].positions.shape[0] - 1
+    scene.frame_end = start + collage.parts[0].cage_positions.shape[0] - 1
     objects = [add_part(part, shapes[part.shape], root, cages, precision, matrix, start) for part in collage.parts]
     yield from bind_parts(scene, objects)
     for layer in scene.view_layers:

@@ -100,6 +100,6 @@ def toy_collage():
     for i, name in enumerate(names):
         center = np.array([1.3 * i, 0.0, 0.0])
         parts.append(Part(i, name, 0, shapes[name].faces.astype(np.int32),
-                          move(shapes[name].vertices @ stand.T, center),
+                          move(shapes[name].vertices @ stand.T, center)[0],
                           cage.faces.astype(np.int32), move(cage.vertices, center)))
     return Collage(parts, np.zeros(0, np.int64)), shapes

@@ -132,7 +132,7 @@ def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):
     n = 3
     positions = np.stack([shape.vertices + [0, 0, 0.1 * f] for f in range(n)]).astype(np.float32)
     cage = np.stack([shape.vertices * 1.3 + [0, 0, 0.1 * f] for f in range(n)]).astype(np.float32)
-    part = Part(0, shape.name, 0, shape.faces.astype(np.int32), positions, shape.faces.astype(np.int32), cage)
+    part = Part(0, shape.name, 0, shape.faces.astype(np.int32), positions[0], shape.faces.astype(np.int32), cage)
     others = {o.name for o in bpy.data.objects} - {o.name for o in bpy.data.collections[bake.COLLECTION].all_objects}
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
     assert len(bpy.data.collections[bake.COLLECTION].objects) == 1
@@ -177,7 +177,7 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
     shape = builtin_shapes()[0]
     positions = np.stack([shape.vertices + [0, 0, 0.5 * f] for f in range(4)]).astype(np.float32)
     cage = np.stack([shape.vertices * 1.3 + [0, 0, 0.5 * f] for f in range(4)]).astype(np.float32)
-    part = Part(0, shape.name, 2, shape.faces.astype(np.int32), positions, shape.faces.astype(np.int32), cage)
+    part = Part(0, shape.name, 2, shape.faces.astype(np.int32), positions[2], shape.faces.astype(np.int32), cage)
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
     assert (scene.frame_start, scene.frame_end) == (10, 13)
     obj = bpy.data.collections[bake.COLLECTION].objects[0]

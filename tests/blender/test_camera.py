@@ -31,7 +31,7 @@ def walker_collage(lengths=20.0):
             return (v[None] + walk[:, None]).astype(np.float32)
 
         faces = shapes[name].faces.astype(np.int32)
-        parts.append(Part(i, name, 0, faces, move(rest), faces, move((rest - offset) * 1.1 + offset)))
+        parts.append(Part(i, name, 0, faces, rest.astype(np.float32), faces, move((rest - offset) * 1.1 + offset)))
     return Collage(parts, np.zeros(0, np.int64)), shapes
 
 

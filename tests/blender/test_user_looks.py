@@ -30,7 +30,7 @@ def one_part(shape, frames=3):
     """A collage of ``shape`` alone, rising 0.2 a frame, Z-up, its cage the shape grown by 30 %."""
     rise = np.array([0, 0, 0.2])[None, None] * np.arange(frames)[:, None, None]
     faces = shape.faces.astype(np.int32)
-    return Collage([Part(0, shape.name, 0, faces, (shape.vertices[None] + rise).astype(np.float32), faces,
+    return Collage([Part(0, shape.name, 0, faces, shape.vertices.astype(np.float32), faces,
                          (shape.vertices[None] * 1.3 + rise).astype(np.float32))], np.zeros(0, np.int64))
 
 

@@ -1,5 +1,6 @@
 """The whole pipeline: rigid invariance, the demo creature's collage, the collage and bake commands."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -45,6 +46,18 @@ def test_a_rigidly_moving_cell_moves_its_shape_rigidly():
         moved = part.positions[2] @ r.T + tr
         assert np.abs(moved - part.positions[t]).max() < 1e-4  # rigid, not just close
         np.testing.assert_allclose(r, rotation([1, 2, 3], 0.3 * (t - 2)), atol=1e-4)
+
+
+def test_a_part_computes_its_frames_only_when_asked_and_its_hull_bounds_them(demo):
+    _, collage = demo
+    for part in collage.parts[:4]:
+        fresh = dataclasses.replace(part, _positions=None)
+        bounds = fresh.bounds()  # from the convex hull alone
+        assert fresh._positions is None
+        np.testing.assert_allclose(fresh.positions[part.reference_frame], part.vertices, atol=1e-5)
+        size = np.ptp(part.vertices, axis=0).max()
+        assert np.abs(bounds - fresh.bounds()).max() < 0.02 * size  # the bending parts too, nearly
+        assert (bounds[:, 1] >= bounds[:, 0]).all() and bounds.shape == (len(part.cage_positions), 2, 3)
 
 
 def test_demo_collage_rebuilds_the_creature(demo):
