@@ -1,17 +1,31 @@
-"""Benchmark of the whole pipeline and the Blender bake (issue 6 goals).
+"""Benchmark of the whole pipeline and the Blender bake (issues 6 and 15 goals).
 
-    .venv/bin/python bench/collage.py [--input ../shared/data/horse-gallop] [-k 35] [--every 4] [--no-blender]
+    .venv/bin/python bench/collage.py [--cases horse,pdance,horse-sub,pdance-sub] [--no-blender]
+    .venv/bin/python bench/collage.py --input ../shared/data/horse-gallop -k 35   # one sequence of your own
 
-Prints the seconds of each stage (the paper's Table 1 columns), then per frame the coverage
-(share of the input's volume inside the union of parts) and precision (share of the parts'
-volume inside the input), in the core output and, unless --no-blender, in Blender's evaluated
-meshes of the baked .blend; then the bake's seconds and playback frames per second (frame
-change plus evaluation of every part, headless).
+Each sequence runs in a fresh process (so that its peak memory is its own): the seconds of each
+stage (the paper's Table 1 columns), their sum and the peak memory of the whole run (loading
+included). Then, unless --no-blender, the collage is baked in another fresh process with bpy and
+the playback rate is measured as the timeline plays it: frame change plus evaluation of every
+part, every frame; with the coverage (share of the input's volume inside the union of parts)
+and precision (share of the parts' volume inside the input), mean over 12 frames, in the core
+output and in Blender's evaluated meshes, and the .blend's size.
+
+The cases: the galloping horse (k=35); pdance, 201 frames (k=20), the long proxy; the horse
+Loop-subdivided once (67k triangles, k=35), the dense proxy; pdance subdivided once (201
+frames, 56k triangles, k=20), long and dense at once (harsher than the goal's 222 frames and 30k
+triangles). Goals (issue 15, on 2 cores): horse stages <= 6 s; long and dense runs <= 15 s and
+<= 1.5 GB; playback >= 48 fps on the horse, >= 30 fps on 200 frames. Segmentation against Dem
+Bones is in bench/segment.py.
 """
 
 import argparse
 import importlib
 import importlib.util
+import json
+import pickle
+import resource
+import subprocess
 import sys
 import tempfile
 import time
@@ -21,12 +35,54 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+DATA = ROOT.parent / "shared" / "data"
 
+from animcollage.animation import MeshAnimation  # noqa: E402
 from animcollage.io import load_animation  # noqa: E402
 from animcollage.library import builtin_shapes  # noqa: E402
 from animcollage.metrics import coverage_precision  # noqa: E402
 from animcollage.pipeline import make_collage  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402
+
+# name: (input, base, k, subdivided once, seconds goal of the four stages, playback goal in fps)
+CASES = {
+    "horse": (DATA / "horse-gallop", None, 35, False, 6.0, 48.0),
+    "pdance": (DATA / "pdance" / "pdance.mdd", DATA / "pdance" / "base.obj", 20, False, 15.0, 30.0),
+    "horse-sub": (DATA / "horse-gallop", None, 35, True, 15.0, None),
+    "pdance-sub": (DATA / "pdance" / "pdance.mdd", DATA / "pdance" / "base.obj", 20, True, None, None),
+}
+MEMORY_GOAL = 1.5  # GB, the long and dense runs
+MEASURED_FRAMES = 12  # frames (evenly spread) where coverage and precision are measured
+
+
+def subdivided(anim):
+    """``anim`` with its mesh Loop-subdivided once (4x the triangles), every frame alike."""
+    import trimesh.remesh
+
+    frames = [trimesh.remesh.subdivide_loop(p, anim.faces) for p in anim.positions]
+    return MeshAnimation(frames[0][1], np.stack([v for v, _ in frames]), name=f"{anim.name}-sub", fps=anim.fps)
+
+
+def peak_gb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB on Linux
+
+
+def load(path, base, sub):
+    anim = load_animation(path, base=base)
+    return subdivided(anim) if sub else anim
+
+
+def run_pipeline(path, base, k, sub, out):
+    """One run: load, the four stages; prints a JSON line, pickles (anim, collage) to ``out``."""
+    anim = load(path, base, sub)
+    start = time.perf_counter()
+    collage = make_collage(anim, builtin_shapes(), Settings(k=k))
+    total = time.perf_counter() - start
+    result = dict(name=anim.name, frames=anim.n_frames, triangles=anim.n_faces, k=k, parts=len(collage.parts),
+                  timings=collage.timings, total=total, peak_gb=peak_gb())
+    with open(out, "wb") as f:
+        pickle.dump((anim, collage), f)
+    print(json.dumps(result))
 
 
 def blender_module(name):
@@ -39,68 +95,107 @@ def blender_module(name):
     return importlib.import_module(f"animcollage_extension.{name}")
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--input", default=str(ROOT.parent / "shared" / "data" / "horse-gallop"))
-    ap.add_argument("-k", type=int, default=35)
-    ap.add_argument("--every", type=int, default=4, help="measure coverage every this many frames")
-    ap.add_argument("--no-blender", action="store_true")
-    args = ap.parse_args()
+def run_bake(pickled):
+    """Bake the pickled collage with bpy, play it, measure it; prints a JSON line."""
+    import bpy
 
-    anim = load_animation(args.input)
-    shapes = builtin_shapes()
+    bake = blender_module("operators.bake")
+    evaluated_mesh = blender_module("operators.scene_io").evaluated_mesh
+    with open(pickled, "rb") as f:
+        anim, collage = pickle.load(f)
+    frames = np.linspace(0, anim.n_frames - 1, MEASURED_FRAMES).round().astype(int)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.blend"
+        start = time.perf_counter()
+        bake.bake_to_blend(anim, collage, {s.name: s for s in builtin_shapes()}, path)
+        bake_seconds = time.perf_counter() - start
+        blend_mb = path.stat().st_size / 1e6
+    scene = bpy.context.scene
+    parts = list(bpy.data.collections[bake.COLLECTION].objects)
+    source = bpy.data.collections["Source Animation"].objects[0]
     start = time.perf_counter()
-    collage = make_collage(anim, shapes, Settings(k=args.k))
-    total = time.perf_counter() - start
-    print(f"{anim.name}: k={args.k}, {len(collage.parts)} parts, whole library ({len(shapes)} shapes)")
-    print("seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in collage.timings.items()) + f", total {total:.2f}")
-
-    frames = list(range(0, anim.n_frames, args.every))
+    for f in range(scene.frame_start, scene.frame_end + 1):
+        scene.frame_set(f)
+        dg = bpy.context.evaluated_depsgraph_get()
+        for o in parts:
+            o.evaluated_get(dg).to_mesh()
+            o.evaluated_get(dg).to_mesh_clear()
+    fps = anim.n_frames / (time.perf_counter() - start)
+    blender = []
+    for f in frames:
+        scene.frame_set(scene.frame_start + int(f))
+        dg = bpy.context.evaluated_depsgraph_get()
+        v, t = evaluated_mesh(source, dg)
+        blender.append(coverage_precision(v, t, [evaluated_mesh(o, dg) for o in parts]))
     core = [coverage_precision(anim.positions[f], anim.faces, [(p.positions[f], p.faces) for p in collage.parts])
             for f in frames]
-    if args.no_blender:
-        blender = None
+    print(json.dumps(dict(bake_seconds=bake_seconds, fps=fps, part_vertices=sum(len(o.data.vertices) for o in parts),
+                          blend_mb=blend_mb, core=np.mean(core, axis=0).tolist(),
+                          blender=np.mean(blender, axis=0).tolist())))
+
+
+def child(*args):
+    """Run this script with ``args`` in a fresh process; its last JSON line."""
+    run = subprocess.run([sys.executable, __file__, *map(str, args)], capture_output=True, text=True)
+    if run.returncode:
+        sys.exit(f"{' '.join(map(str, args))} failed:\n{run.stderr[-3000:]}")
+    return json.loads(run.stdout.strip().splitlines()[-1])
+
+
+def mark(value, goal, at_most=True):
+    if goal is None:
+        return f"{value:.2f}  "
+    return f"{value:.2f}" + ("  " if (value <= goal if at_most else value >= goal) else " !")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of {', '.join(CASES)}")
+    ap.add_argument("--input", help="a sequence of your own instead of the cases (folder, .npz, .pc2/.mdd)")
+    ap.add_argument("--base", help="base OBJ of a .pc2/.mdd --input")
+    ap.add_argument("-k", type=int, default=35, help="patches for --input (default 35)")
+    ap.add_argument("--no-blender", action="store_true", help="no bake and playback")
+    ap.add_argument("--pipeline", nargs=5, metavar=("INPUT", "BASE", "K", "SUB", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--bake", metavar="PICKLE", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.pipeline:
+        path, base, k, sub, out = args.pipeline
+        return run_pipeline(path, None if base == "-" else base, int(k), sub == "1", out)
+    if args.bake:
+        return run_bake(args.bake)
+
+    if args.input:
+        cases = {Path(args.input).stem: (args.input, args.base, args.k, False, None, None)}
     else:
-        import bpy
-
-        bake = blender_module("operators.bake")
-        evaluated_mesh = blender_module("operators.scene_io").evaluated_mesh
-
-        with tempfile.TemporaryDirectory() as tmp:
-            start = time.perf_counter()
-            bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, Path(tmp) / "bench.blend")
-            bake_seconds = time.perf_counter() - start
-        scene = bpy.context.scene
-        parts = list(bpy.data.collections[bake.COLLECTION].objects)
-        source = bpy.data.collections["Source Animation"].objects[0]
-        blender = []
-        for f in frames:
-            scene.frame_set(f + 1)
-            dg = bpy.context.evaluated_depsgraph_get()
-            v, t = evaluated_mesh(source, dg)
-            blender.append(coverage_precision(v, t, [evaluated_mesh(o, dg) for o in parts]))
-        start = time.perf_counter()
-        for f in range(1, anim.n_frames + 1):
-            scene.frame_set(f)
-            dg = bpy.context.evaluated_depsgraph_get()
-            for o in parts:
-                o.evaluated_get(dg).to_mesh()
-                o.evaluated_get(dg).to_mesh_clear()
-        fps = anim.n_frames / (time.perf_counter() - start)
-
-    print("frame  core coverage  core precision" + ("  blender coverage  blender precision" if blender else ""))
-    for i, f in enumerate(frames):
-        line = f"{f + 1:5d}  {core[i][0]:13.3f}  {core[i][1]:14.3f}"
-        if blender:
-            line += f"  {blender[i][0]:16.3f}  {blender[i][1]:17.3f}"
-        print(line)
-    c = np.mean(core, axis=0)
-    print(f"mean core: coverage {c[0]:.3f}, precision {c[1]:.3f}")
-    if blender:
-        b = np.mean(blender, axis=0)
-        print(f"mean blender: coverage {b[0]:.3f}, precision {b[1]:.3f}")
-        print(f"bake (binding included): {bake_seconds:.2f} s; playback: {fps:.1f} frames/s "
-              f"(frame change + evaluation of {len(parts)} parts)")
+        unknown = set(args.cases.split(",")) - set(CASES)
+        if unknown:
+            sys.exit(f"error: unknown cases {', '.join(sorted(unknown))} (cases: {', '.join(CASES)})")
+        cases = {name: CASES[name] for name in args.cases.split(",")}
+    print(f"{'sequence':<16} {'frames':>6} {'triangles':>9} {'k':>3} | {'segment':>7} {'cells':>6} {'fit':>6} "
+          f"{'animate':>7} {'sum':>7} | {'total':>6} {'peak GB':>7}")
+    baked = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, (path, base, k, sub, goal, fps_goal) in cases.items():
+            out = Path(tmp) / f"{name}.pickle"
+            r = child("--pipeline", path, base or "-", k, int(sub), out)
+            t = r["timings"]
+            stages = sum(t.values())
+            memory_goal = MEMORY_GOAL if goal is not None and goal > 6 else None
+            print(f"{name:<16} {r['frames']:>6} {r['triangles']:>9} {k:>3} | {t['segment']:>7.2f} {t['cells']:>6.2f} "
+                  f"{t['fit']:>6.2f} {t['animate']:>7.2f} {mark(stages, goal):>7} | {r['total']:>6.2f} "
+                  f"{mark(r['peak_gb'], memory_goal):>7}", flush=True)
+            if not args.no_blender and (fps_goal is not None or args.input):
+                baked[name] = (out, fps_goal)
+        if baked:
+            print(f"\n{'bake':<16} {'seconds':>7} {'fps':>7} {'part verts':>10} {'.blend MB':>9} | "
+                  f"{'core cov':>8} {'prec':>6} | {'blender cov':>11} {'prec':>6}")
+        for name, (out, fps_goal) in baked.items():
+            b = child("--bake", out)
+            print(f"{name:<16} {b['bake_seconds']:>7.2f} {mark(b['fps'], fps_goal, at_most=False):>7} "
+                  f"{b['part_vertices']:>10} {b['blend_mb']:>9.1f} | {b['core'][0]:>8.3f} {b['core'][1]:>6.3f} | "
+                  f"{b['blender'][0]:>11.3f} {b['blender'][1]:>6.3f}", flush=True)
+    print(f"\n'!' marks a missed goal: stages <= 6 s (horse), <= 15 s and <= {MEMORY_GOAL} GB (long, dense); "
+          "playback >= 48 fps (horse), >= 30 fps (200 frames).")
 
 
 if __name__ == "__main__":

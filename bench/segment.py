@@ -17,7 +17,7 @@ labels by the majority of the corners, measured with the same residual.
 
 Goals: horse residual below Dem Bones' (k=35 < 0.00478, k=17 < 0.00788 in ../shared/data/README.md)
 with 0 disconnected and patches = k; live k <= 0.3 s on the horse; cylinder ARI per triangle
->= 0.95; pdance in less than half of Dem Bones' time.
+>= 0.95; time (``ours/DB``) <= 0.25 x Dem Bones' on the horse and <= 0.5 x on pdance (long).
 
     .venv/bin/python bench/segment.py [--repeat 3] [--no-dem-bones] [--dem-bones-venv DIR]
 """
@@ -134,7 +134,7 @@ def main():
              ("lion-poses k=auto", load_animation(DATA / "lion-poses"), "auto", None, False),
              ("pdance k=auto", pdance, "auto", None, True)]
     print(f"{'sequence':<18} {'patches':>7} {'residual':>9} {'discon.':>7} {'ARI tri/vert':>12} {'seconds':>8} "
-          f"{'live k s':>8} | {'Dem Bones: residual':>19} {'discon.':>7} {'seconds':>8}")
+          f"{'live k s':>8} | {'Dem Bones: residual':>19} {'discon.':>7} {'seconds':>8} {'ours/DB':>7}")
     for name, anim, k, truth, compare in cases:
         seg, seconds = timed(anim, k, args.repeat)
         live = live_seconds(anim, seg)
@@ -150,7 +150,7 @@ def main():
             labels, dem_seconds = dem_bones(args.dem_bones_venv, anim, seg.k)
             readme = f" (README {DEM_BONES_README[seg.k]})" if anim is horse else ""
             row += (f" | {rigid_residual(anim, labels):>10.5f}{readme:>9} {disconnected_patches(anim.faces, labels):>7} "
-                    f"{dem_seconds:>8.2f}")
+                    f"{dem_seconds:>8.2f} {seconds / dem_seconds:>7.2f}")
         print(row, flush=True)
 
 
