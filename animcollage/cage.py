@@ -100,7 +100,10 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
                 grid, occupied, distance = _distance_field(v, f, samples, h, reach)
                 signed = False
             if not signed and coarse > level - 2 * h:  # cubes then reach into the cell
-                distance = np.where(occupied, (1 - ndimage.distance_transform_edt(occupied)) * h, distance)
+                box, _ = _box(grid, occupied, margin=1)  # the margin is empty: depths inside the box are exact
+                distance = distance.copy()
+                distance[box] = np.where(occupied[box], (1 - ndimage.distance_transform_edt(occupied[box])) * h,
+                                         distance[box])
                 signed = True
             cv, cf = _march(distance, grid, coarse, level)
             if pitch is not None or len(cv) <= max_vertices:
@@ -113,7 +116,9 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
         for push in range(_PUSHES):
             cv = _project(smooth, distance, grid, level + lift, coarse)
             # the cell's voxels with a margin, and its vertices exactly (sharp corners fall between voxel centres)
-            outside = (distance <= 0.5 * radius) & ~voxelize(cv, cf, grid)
+            outside = distance <= 0.5 * radius
+            box, near = _box(grid, outside)
+            outside[box] &= ~voxelize(cv, cf, near)
             loose = winding_numbers(cv, cf, cell) <= 0.5
             if not outside.any() and not loose.any():
                 return cv, cf
@@ -138,6 +143,17 @@ def _surface_samples(v, f, spacing):
     j = r - i * (i + 1) // 2
     a, b = (i / n[t])[:, None], (j / n[t])[:, None]
     return tri[t, 0] * (1 - a) + tri[t, 1] * (a - b) + tri[t, 2] * b
+
+
+def _box(grid, mask, margin: int = 0):
+    """The bounding box of ``mask`` (X, Y, Z) bool grown by ``margin`` voxels: (slices, its Grid)."""
+    lo, hi = [], []
+    for axis in range(3):
+        hit = np.flatnonzero(mask.any(axis=tuple(a for a in range(3) if a != axis)))
+        lo.append(max(hit[0] - margin, 0))
+        hi.append(min(hit[-1] + 1 + margin, mask.shape[axis]))
+    return tuple(map(slice, lo, hi)), Grid(grid.origin + grid.pitch * np.array(lo), grid.pitch,
+                                           tuple(int(b - a) for a, b in zip(lo, hi)))
 
 
 def _voxel_of(grid, points):

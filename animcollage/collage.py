@@ -248,9 +248,12 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
         placed = fit.vertices if fit.vertices is not None else place(shape, fit, cell, settings.conform, settings.seed)
         return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, fit.shape, settings)
 
-    # numpy releases the GIL in the large array operations of cages and weights; BLAS threads on top only cost time
+    # numpy releases the GIL in the large array operations of cages and weights; BLAS threads on top only cost
+    # time. The largest cells go first, so that no thread is left alone with one at the end.
+    order = sorted(range(len(cells)), key=lambda i: -len(cells[i].faces))
     with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
-        return list(pool.map(animate, cells, fits))
+        parts = dict(zip(order, pool.map(animate, [cells[i] for i in order], [fits[i] for i in order])))
+    return [parts[i] for i in range(len(cells))]
 
 
 def save_collage(path, collage: Collage):
