@@ -205,18 +205,23 @@ def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, referenc
     if probe_positions.shape[1] == 0:
         return np.zeros(n_frames)
     cells = np.asarray(cell_positions, float)
-    tri = cells[:, np.asarray(cell_faces)]  # (N, m, 3 corners, 3)
-    normal = triangle_normals(np.asarray(cell_faces), cells)  # (N, m, 3)
+    faces = np.asarray(cell_faces)
+    per = len(_SAMPLE_WEIGHTS)
+    samples = np.einsum("sk,mkd->msd", _SAMPLE_WEIGHTS, cells[reference_frame][faces]).reshape(-1, 3)
+    k = min(near, len(samples))
+    _, idx = cKDTree(samples).query(probe_positions[reference_frame], k=k)
+    # only the triangles near some probe are followed through the frames
+    used, local = np.unique(idx.reshape(len(idx), k) // per, return_inverse=True)
+    idx = (local.reshape(-1, k) * per + idx.reshape(-1, k) % per)  # (s, k) into the used triangles' samples
+    tri = cells[:, faces[used]]  # (N, u, 3 corners, 3)
+    normal = triangle_normals(faces[used], cells)  # (N, u, 3)
     samples = np.einsum("sk,nmkd->nmsd", _SAMPLE_WEIGHTS, tri).reshape(n_frames, -1, 3)
-    k = min(near, samples.shape[1])
-    _, idx = cKDTree(samples[reference_frame]).query(probe_positions[reference_frame], k=k)
-    idx = idx.reshape(len(idx), k)
     gap = probe_positions[:, :, None, :] - samples[:, idx]  # (N, s, k, 3)
     nearest = np.argmin(np.einsum("nskd,nskd->nsk", gap, gap), axis=2)  # (N, s)
     pick = np.take_along_axis(idx[None], nearest[..., None], axis=2)[..., 0]  # sample index per frame and probe
     side = np.einsum("nsd,nsd->ns", np.take_along_axis(gap, nearest[..., None, None], axis=2)[:, :, 0],
-                     normal[np.arange(n_frames)[:, None], pick // len(_SAMPLE_WEIGHTS)])
-    cell_volume = np.abs(signed_volume(cell_faces, cells))
+                     normal[np.arange(n_frames)[:, None], pick // per])
+    cell_volume = np.abs(signed_volume(faces, cells))
     both = np.minimum((side <= 0).mean(axis=1) * shape_volume, cell_volume)  # the overlap is in both
     return both / np.maximum(shape_volume + cell_volume - both, 1e-30)
 
