@@ -5,7 +5,7 @@
 
 Each sequence runs in a fresh process (so that its peak memory is its own): the seconds of each
 stage (the paper's Table 1 columns), their sum and the peak memory of the whole run (loading
-included). Then, unless --no-blender, the collage is baked in another fresh process with bpy and
+included; a subdivided proxy is made beforehand and read from an .npz, like any input). Then, unless --no-blender, the collage is baked in another fresh process with bpy and
 the playback rate is measured as the timeline plays it: frame change plus evaluation of every
 part, every frame; with the coverage (share of the input's volume inside the union of parts)
 and precision (share of the parts' volume inside the input), mean over 12 frames, in the core
@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
 from animcollage.animation import MeshAnimation  # noqa: E402
-from animcollage.io import load_animation  # noqa: E402
+from animcollage.io import load_animation, write_npz  # noqa: E402
 from animcollage.library import builtin_shapes  # noqa: E402
 from animcollage.metrics import coverage_precision  # noqa: E402
 from animcollage.pipeline import make_collage  # noqa: E402
@@ -67,14 +67,9 @@ def peak_gb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB on Linux
 
 
-def load(path, base, sub):
-    anim = load_animation(path, base=base)
-    return subdivided(anim) if sub else anim
-
-
-def run_pipeline(path, base, k, sub, out):
+def run_pipeline(path, base, k, out):
     """One run: load, the four stages; prints a JSON line, pickles (anim, collage) to ``out``."""
-    anim = load(path, base, sub)
+    anim = load_animation(path, base=base)
     start = time.perf_counter()
     collage = make_collage(anim, builtin_shapes(), Settings(k=k))
     total = time.perf_counter() - start
@@ -155,12 +150,12 @@ def main():
     ap.add_argument("--base", help="base OBJ of a .pc2/.mdd --input")
     ap.add_argument("-k", type=int, default=35, help="patches for --input (default 35)")
     ap.add_argument("--no-blender", action="store_true", help="no bake and playback")
-    ap.add_argument("--pipeline", nargs=5, metavar=("INPUT", "BASE", "K", "SUB", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--pipeline", nargs=4, metavar=("INPUT", "BASE", "K", "OUT"), help=argparse.SUPPRESS)
     ap.add_argument("--bake", metavar="PICKLE", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.pipeline:
-        path, base, k, sub, out = args.pipeline
-        return run_pipeline(path, None if base == "-" else base, int(k), sub == "1", out)
+        path, base, k, out = args.pipeline
+        return run_pipeline(path, None if base == "-" else base, int(k), out)
     if args.bake:
         return run_bake(args.bake)
 
@@ -177,7 +172,10 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for name, (path, base, k, sub, goal, fps_goal) in cases.items():
             out = Path(tmp) / f"{name}.pickle"
-            r = child("--pipeline", path, base or "-", k, int(sub), out)
+            if sub:  # made here and read back as a file, like any input: the child's memory is the pipeline's
+                path, base = Path(tmp) / f"{name}.npz", None
+                write_npz(path, subdivided(load_animation(CASES[name][0], base=CASES[name][1])))
+            r = child("--pipeline", path, base or "-", k, out)
             t = r["timings"]
             stages = sum(t.values())
             memory_goal = MEMORY_GOAL if goal is not None and goal > 6 else None
