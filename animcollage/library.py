@@ -414,6 +414,19 @@ def _watermelon():
     return _sphere_grid(_revolve(prof[:, :1], prof[:, 1:], 44))
 
 
+def _leaf():
+    """A leaf (basil, lettuce): a thin blade, broad below the middle and pointed at the tip, thickest
+    along the midrib, curled along its length and cupped across; genus 0, its poles at stalk and tip."""
+    s = 0.5 - 0.5 * np.cos(np.linspace(0.0, np.pi, 61))[:, None]  # along the blade, rows closer at the ends
+    th = _theta(36)[None]
+    x = s - 0.5
+    width = 0.3 * np.sin(np.pi * s) ** 0.8 * (1.15 - 0.3 * s)
+    y = width * np.cos(th)
+    half = 0.018 * np.sin(np.pi * s) ** 0.5 * (1 + 1.2 * np.exp(-(y / np.maximum(0.12 * width, 1e-9)) ** 2))
+    z = half * np.sin(th) + 0.12 * x ** 2 + 0.25 * y ** 2
+    return _sphere_grid(np.stack(np.broadcast_arrays(x, y, z), axis=-1))
+
+
 def _pumpkin():
     c, s = _meridian()
     r = 0.5 * c
@@ -658,6 +671,7 @@ _CATALOGUE = [
     ("watermelon", _watermelon, ("fruit", "round"), _mat("3a7a30", 0.35, pattern="stripes", pattern_color="1a4018", scale=8)),
     ("pumpkin", _pumpkin, ("vegetable", "round"), _mat("e07818", 0.5)),
     ("carrot", _carrot, ("vegetable", "long"), _mat("f07820", 0.6)),
+    ("leaf", _leaf, ("vegetable", "flat"), _mat("3f8a2a", 0.55)),
     ("cucumber", _cucumber, ("vegetable", "long"), _mat("2a5a20", 0.4, pattern="speckles", pattern_color="90b060", scale=40)),
     ("eggplant", _eggplant, ("vegetable", "long"), _mat("3a1040", 0.15)),
     ("chili", _chili, ("vegetable", "long", "curved"), _mat("c01010", 0.15)),
