@@ -118,8 +118,13 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
             # the cell's voxels with a margin, and its vertices exactly (sharp corners fall between voxel centres)
             outside = distance <= 0.5 * radius
             box, near = _box(grid, outside)
-            outside[box] &= ~voxelize(cv, cf, near)
-            loose = winding_numbers(cv, cf, cell) <= 0.5
+            held = voxelize(cv, cf, near)
+            outside[box] &= ~held
+            # a vertex whose voxel and its 26 neighbours are held is inside (the cage has no dents smaller
+            # than its pitch, >= a fine voxel); the others are checked exactly
+            unsure = ~ndimage.binary_erosion(held, np.ones((3, 3, 3), bool))[tuple(_voxel_of(near, cell).T)]
+            loose = np.zeros(len(cell), bool)
+            loose[unsure] = winding_numbers(cv, cf, cell[unsure]) <= 0.5
             if not outside.any() and not loose.any():
                 return cv, cf
             bad = np.concatenate([grid.points(outside), cell[loose]])
