@@ -414,6 +414,30 @@ def _watermelon():
     return _sphere_grid(_revolve(prof[:, :1], prof[:, 1:], 44))
 
 
+def _potato():
+    """A potato: an ellipsoid (1 : 0.64 : 0.54) with a few shallow bumps and dents (fixed, not random)."""
+    c, s = _meridian(41)
+    th = _theta(48)
+    x, y, z = (0.5 * s)[:, None] * np.ones_like(th), 0.32 * c[:, None] * np.cos(th), 0.27 * c[:, None] * np.sin(th)
+    p = np.stack([x, y, z], axis=-1)
+    unit = p / np.linalg.norm(p, axis=-1, keepdims=True).clip(1e-12)
+    bumps = np.array([[0.6, 0.5, 0.6], [-0.5, 0.7, -0.5], [0.1, -0.9, 0.4], [-0.8, -0.2, 0.6], [0.3, 0.3, -0.9]])
+    bumps /= np.linalg.norm(bumps, axis=1, keepdims=True)
+    height = np.array([0.07, -0.05, 0.06, 0.05, -0.04])
+    scale = 1 + np.einsum("b,rub->ru", height, np.exp((unit @ bumps.T - 1) / 0.12))
+    return _sphere_grid(p * scale[..., None])
+
+
+def _onion():
+    """An onion bulb: round below, drawn up into a short neck, with a flat root disc."""
+    c, s = _meridian()
+    r = 0.42 * c * (1 - 0.55 * np.clip(s, 0, 1) ** 3)
+    z = 0.4 * s + 0.22 * np.clip(s, 0, 1) ** 4
+    r = np.where(s < -0.96, r * 0.9, r)  # the root disc
+    prof = _path(*_with_stem(np.column_stack([r, z]), 0.03, 0.72), step=0.045)
+    return _sphere_grid(_revolve(prof[:, :1], prof[:, 1:], 40))
+
+
 def _leaf():
     """A leaf (basil, lettuce): a thin blade, broad below the middle and pointed at the tip, thickest
     along the midrib, curled along its length and cupped across; genus 0, its poles at stalk and tip."""
@@ -672,6 +696,8 @@ _CATALOGUE = [
     ("pumpkin", _pumpkin, ("vegetable", "round"), _mat("e07818", 0.5)),
     ("carrot", _carrot, ("vegetable", "long"), _mat("f07820", 0.6)),
     ("leaf", _leaf, ("vegetable", "flat"), _mat("3f8a2a", 0.55)),
+    ("potato", _potato, ("vegetable", "round"), _mat("a87a48", 0.8, pattern="seeds", pattern_color="5a3a1a", scale=8)),
+    ("onion", _onion, ("vegetable", "round"), _mat("c88a3a", 0.45, pattern="stripes", pattern_color="a86a28", scale=12)),
     ("cucumber", _cucumber, ("vegetable", "long"), _mat("2a5a20", 0.4, pattern="speckles", pattern_color="90b060", scale=40)),
     ("eggplant", _eggplant, ("vegetable", "long"), _mat("3a1040", 0.15)),
     ("chili", _chili, ("vegetable", "long", "curved"), _mat("c01010", 0.15)),

@@ -52,7 +52,7 @@ class Settings:
                                  "", 1.0, None)
     candidates: int = _option(3, "best descriptor matches per cell that are fitted and ranked by how well they fit",
                               "shapes", 1, None)
-    repetition: float = _option(1.5, "cost of reusing a shape, times the share of cells already using it "
+    repetition: float = _option(0.5, "cost of reusing a shape, times the share of cells already using it "
                                       "(variety; 0: none)", "", 0.0, None)
     cage_resolution: int = _option(48, "voxels along a cell's longest side when its offset cage is built",
                                    "voxels", 8, 512)
