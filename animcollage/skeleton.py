@@ -31,8 +31,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from .errors import InputError
-from .geometry import cross, signed_volume
-from .mesh import vertex_adjacency
+from .geometry import cross, norm, signed_volume
+from .mesh import face_edges, vertex_adjacency
 
 
 def vertex_normals(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -55,7 +55,7 @@ def vertex_normals(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
     t = len(faces)
     incidence = sp.csr_matrix((np.ones(3 * t), (faces.ravel(), np.repeat(np.arange(t), 3))), shape=(x.shape[0], t))
     n = (incidence @ face_n.reshape(t, -1)).reshape(x.shape)
-    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    length = norm(n)[..., None]
     n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
     return np.moveaxis(n, 0, -2)
 
@@ -67,7 +67,8 @@ def outward_faces(anim, frame: int = 0) -> np.ndarray:
     return anim.faces
 
 
-def medial_depth(points: np.ndarray, normals: np.ndarray, max_radius: float, max_iterations: int = 100) -> np.ndarray:
+def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max_radius: float,
+                 max_iterations: int = 100) -> np.ndarray:
     """Radius of the inner medial ball at every point by the shrinking-ball method.
 
     Parameters
@@ -76,6 +77,11 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, max_radius: float, max
         Surface samples (the mesh vertices of one frame).
     normals : (V, 3) float
         Outward unit normals at ``points``.
+    edges : (E, 2) int
+        Pairs of neighbouring points (the mesh edges; repeats are harmless). The ball through
+        a point and its neighbour, centred on the inner normal line, bounds the answer from
+        above, so the shrinking starts there instead of at ``max_radius``: the same radii, 3x
+        faster on the subdivided horse (the first queries, from far centres, cost the most).
     max_radius : float
         Starting (and largest) radius, scene units; points with nothing on their inner side
         (an open sheet) keep it.
@@ -88,17 +94,22 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, max_radius: float, max
         ``r`` such that the ball of centre ``points - r * normals`` and radius ``r`` holds no
         sample, scene units.
     """
+
+    def ball_through(p, q):
+        """(M,) float: radius of the ball through points p and q with its centre on p's inner normal, inf if none."""
+        d = points[p] - points[q]
+        along = 2.0 * np.einsum("ij,ij->i", d, normals[p])
+        return np.where(along > 0, np.einsum("ij,ij->i", d, d) / np.where(along > 0, along, 1.0), np.inf)
+
     tree = cKDTree(points)
     r = np.full(len(points), float(max_radius))
+    pairs = np.concatenate([edges, edges[:, ::-1]])
+    np.minimum.at(r, pairs[:, 0], ball_through(pairs[:, 0], pairs[:, 1]))
     active = np.arange(len(points))
     for _ in range(max_iterations):
-        p, n = points[active], normals[active]
-        _, nearest = tree.query(p - r[active, None] * n)
-        d = p - points[nearest]
-        along = 2.0 * np.einsum("ij,ij->i", d, n)
-        # the ball through p and q with its centre on the inner normal line
-        shrunk = np.einsum("ij,ij->i", d, d) / np.where(along > 0, along, 1.0)
-        smaller = (along > 0) & (shrunk < r[active] * (1 - 1e-9))
+        _, nearest = tree.query(points[active] - r[active, None] * normals[active])
+        shrunk = ball_through(active, nearest)
+        smaller = shrunk < r[active] * (1 - 1e-9)
         r[active[smaller]] = shrunk[smaller]
         active = active[smaller]
         if len(active) == 0:
@@ -106,9 +117,14 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, max_radius: float, max
     return r
 
 
-def medial_skeleton(anim, reference_frame: int = 0, smoothing_iterations: int = 10, smoothing_step: float = 0.5,
-                    ball_fraction: float = 0.5, spike_factor: float = 1.5, spike_iterations: int = 3) -> np.ndarray:
-    """Medial skeleton mesh of every frame: one inner medial point per vertex, same connectivity.
+class MedialSkeleton:
+    """Medial skeleton mesh of an animation, one block of frames at a time.
+
+    Construction does the frame-independent work: the medial depths ``r`` (V,) at the
+    reference frame, the spike filter and the 1-ring mean. :meth:`frames` then gives the
+    skeleton of any range of frames; blocks of :attr:`block` frames keep the temporaries
+    cache-sized and the memory at O(block x triangles) (pdance, 201 frames of 7k vertices:
+    0.55 s against 2.0 s for all frames at once). :func:`medial_skeleton` is all frames.
 
     Parameters
     ----------
@@ -126,6 +142,61 @@ def medial_skeleton(anim, reference_frame: int = 0, smoothing_iterations: int = 
         A depth larger than this multiple of the neighbours' mean depth is cut down to it.
     spike_iterations : int
         Passes of the spike filter.
+    """
+
+    #: Float64 values of a (T, block, 3) temporary: 2**19 (4 MB) is cache-sized (as fast from 2**17 to 2**20).
+    BLOCK_VALUES = 2 ** 19
+
+    def __init__(self, anim, reference_frame: int = 0, smoothing_iterations: int = 10, smoothing_step: float = 0.5,
+                 ball_fraction: float = 0.5, spike_factor: float = 1.5, spike_iterations: int = 3):
+        if not 0 <= reference_frame < anim.n_frames:
+            raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
+        self.anim, self.faces = anim, outward_faces(anim, reference_frame)
+        self.iterations, self.step = smoothing_iterations, smoothing_step
+        ref = anim.positions[reference_frame]
+        normals = vertex_normals(self.faces, ref)
+        r = medial_depth(ref, normals, face_edges(self.faces), max_radius=anim.diagonal(reference_frame))
+        r[~normals.any(axis=1)] = 0.0
+        adjacency = vertex_adjacency(self.faces, anim.n_vertices).astype(float)
+        degree = np.asarray(adjacency.sum(axis=1)).ravel()
+        self.mean = (sp.diags(1.0 / np.maximum(degree, 1)) @ adjacency).tocsr()  # (V, V): mean over the 1-ring
+        for _ in range(spike_iterations):
+            r = np.minimum(r, spike_factor * (self.mean @ r))
+        self.depth = r
+        self.limit = (ball_fraction * r)[:, None]
+        self.block = max(1, self.BLOCK_VALUES // (3 * max(len(self.faces), 1)))
+
+    def frames(self, start: int, stop: int) -> np.ndarray:
+        """(stop - start, V, 3) float: skeleton positions of frames ``start`` .. ``stop - 1``, scene units.
+
+        Vertices used by no triangle stay on the surface.
+        """
+        x = self.anim.positions[start:stop]
+        # (V, n, 3) layout so that the sparse mean acts on one (V, 3n) block for all frames
+        normals = np.moveaxis(vertex_normals(self.faces, x), 1, 0)
+        centre = np.moveaxis(x, 1, 0) - self.depth[:, None, None] * normals
+        v, n = centre.shape[:2]
+        skeleton, offset = centre.copy(), np.empty_like(centre)
+        for _ in range(self.iterations):
+            mean = (self.mean @ skeleton.reshape(v, -1)).reshape(v, n, 3)
+            mean -= skeleton
+            mean *= self.step
+            skeleton += mean
+            # pull back into the ball of radius limit around the unsmoothed point
+            np.subtract(skeleton, centre, out=offset)
+            scale = norm(offset)
+            np.maximum(scale, 1e-300, out=scale)
+            np.divide(self.limit, scale, out=scale)
+            np.minimum(scale, 1.0, out=scale)
+            np.multiply(offset, scale[..., None], out=skeleton)
+            skeleton += centre
+        return np.moveaxis(skeleton, 0, 1)
+
+
+def medial_skeleton(anim, **options) -> np.ndarray:
+    """Medial skeleton mesh of every frame: one inner medial point per vertex, same connectivity.
+
+    ``options`` are those of :class:`MedialSkeleton`.
 
     Returns
     -------
@@ -133,27 +204,8 @@ def medial_skeleton(anim, reference_frame: int = 0, smoothing_iterations: int = 
         Skeleton positions of every vertex in every frame, scene units. Vertices used by no
         triangle stay on the surface.
     """
-    if not 0 <= reference_frame < anim.n_frames:
-        raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
-    faces = outward_faces(anim, reference_frame)
-    normals = vertex_normals(faces, anim.positions)  # (N, V, 3)
-    ref = anim.positions[reference_frame]
-    r = medial_depth(ref, normals[reference_frame], max_radius=anim.diagonal(reference_frame))
-    r[~normals[reference_frame].any(axis=1)] = 0.0
-    adjacency = vertex_adjacency(faces, anim.n_vertices).astype(float)
-    degree = np.asarray(adjacency.sum(axis=1)).ravel()
-    mean = sp.diags(1.0 / np.maximum(degree, 1)) @ adjacency  # (V, V): mean over the 1-ring
-    for _ in range(spike_iterations):
-        r = np.minimum(r, spike_factor * (mean @ r))
-
-    # (V, N, 3) layout so that the sparse mean acts on one (V, 3N) block for all frames
-    centre = np.moveaxis(anim.positions - r[None, :, None] * normals, 1, 0)
-    v, n = centre.shape[:2]
-    limit = (ball_fraction * r)[:, None, None]
-    skeleton = centre.copy()
-    for _ in range(smoothing_iterations):
-        skeleton += smoothing_step * ((mean @ skeleton.reshape(v, -1)).reshape(v, n, 3) - skeleton)
-        offset = skeleton - centre
-        length = np.linalg.norm(offset, axis=2, keepdims=True)
-        skeleton = centre + offset * np.minimum(1.0, limit / np.maximum(length, 1e-300))
-    return np.moveaxis(skeleton, 0, 1)
+    skeleton = MedialSkeleton(anim, **options)
+    out = np.empty(anim.positions.shape)
+    for start in range(0, anim.n_frames, skeleton.block):
+        out[start:start + skeleton.block] = skeleton.frames(start, start + skeleton.block)
+    return out

@@ -11,7 +11,7 @@ from animcollage.animation import MeshAnimation
 from animcollage.cells import Cell, boundary_loops, build_cells, load_cells, save_cells
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
-from animcollage.skeleton import medial_skeleton
+from animcollage.skeleton import MedialSkeleton, medial_depth, medial_skeleton, vertex_normals
 
 
 def face_labels_from_vertices(faces, vertex_labels):
@@ -50,6 +50,27 @@ def test_cylinder_skeleton_lies_on_the_axis(cylinder):
     inner = np.abs(anim.positions[0, :, 0]) < 1.5
     assert np.median(off_axis[inner]) < 0.02
     assert off_axis.max() < 0.25
+
+
+def test_medial_depth_is_the_largest_empty_inner_ball(cylinder):
+    anim, _ = cylinder
+    p, faces = anim.positions[2], anim.faces
+    n = vertex_normals(faces, p)
+    r = medial_depth(p, n, mesh.face_edges(faces), max_radius=anim.diagonal(2))
+    # brute force: the smallest ball through v and any other sample q, centred on v's inner normal line
+    d = p[:, None] - p[None]
+    along = 2 * np.einsum("vqi,vi->vq", d, n)
+    through = np.where(along > 1e-12, np.einsum("vqi,vqi->vq", d, d) / np.where(along > 1e-12, along, 1), np.inf)
+    np.testing.assert_allclose(r, np.minimum(through.min(axis=1), anim.diagonal(2)), rtol=1e-8)
+
+
+def test_skeleton_blocks_are_the_whole_skeleton(cylinder):
+    anim, _ = cylinder
+    whole = medial_skeleton(anim, reference_frame=1)
+    blocks = MedialSkeleton(anim, reference_frame=1)
+    assert blocks.block >= 1
+    for start, stop in [(0, 1), (1, 4), (3, 5)]:
+        np.testing.assert_array_equal(blocks.frames(start, stop), whole[start:stop])
 
 
 def test_cylinder_cells_are_closed_and_fill_the_cylinder(cylinder_cells):

@@ -3,7 +3,7 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from animcollage.geometry import (best_rotation, cross, kabsch, signed_volume, smooth_min, tetra_volumes,
+from animcollage.geometry import (best_rotation, cross, kabsch, norm, signed_volume, smooth_min, tetra_volumes,
                                   triangle_areas, triangle_normals)
 
 CUBE_V = np.array([(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
@@ -15,6 +15,12 @@ def test_cross_is_the_cross_product():
     rng = np.random.default_rng(0)
     u, w = rng.normal(size=(2, 50, 4, 3))
     assert np.array_equal(cross(u, w), np.cross(u, w))
+
+
+def test_norm_is_the_euclidean_length():
+    u = np.random.default_rng(0).normal(size=(50, 4, 3))
+    assert np.array_equal(norm(u), np.linalg.norm(u, axis=-1))
+    assert norm(np.array([3.0, 4.0, 12.0])) == 13.0
 
 
 def test_triangle_normals_and_areas_of_a_right_triangle():
