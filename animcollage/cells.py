@@ -18,9 +18,9 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError, InputWarning
 from .io import atomic_output, read_arrays
-from .geometry import signed_volume, triangle_areas
+from .geometry import cross, norm, signed_volume, tetra_volumes, triangle_areas
 from .mesh import face_edges, unique_edges
-from .skeleton import medial_skeleton, outward_faces, vertex_normals
+from .skeleton import MedialSkeleton, outward_faces, vertex_normals
 
 
 @dataclass
@@ -120,13 +120,51 @@ def _fan_cell(patch_faces, loops, n_vertices):
     return np.vstack([patch_faces] + fans)
 
 
-def _fan_centres(skeleton, vertices, loops):
-    """(N, loops, 3): centroid of each loop's skeleton points per frame; loops index into ``vertices``."""
-    if not loops:
-        return np.zeros((len(skeleton), 0, 3))
-    sizes = np.array([len(loop) for loop in loops])
-    sums = np.add.reduceat(skeleton[:, vertices[np.concatenate(loops)]], np.cumsum(sizes) - sizes, axis=1)
-    return sums / sizes[None, :, None]
+def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, skeleton_frames, block, n_patches):
+    """Fan centres and fan-closed volumes of all patches, a block of frames at a time.
+
+    Parameters
+    ----------
+    faces : (T, 3) int
+        Outward-oriented triangles of the mesh.
+    patch_of_face : (T,) int
+        Patch index 0 .. n_patches - 1 of every triangle.
+    loops : list of (L,) int
+        Boundary loops of all patches (mesh vertex indices, in the patch triangles' direction).
+    patch_of_loop : (loops,) int
+        Patch each loop bounds.
+    positions : (N, V, 3) float
+        Mesh positions, scene units.
+    skeleton_frames : callable
+        ``skeleton_frames(start, stop)`` is the (stop - start, V, 3) medial skeleton of those frames.
+    block : int
+        Frames per call of ``skeleton_frames``.
+
+    Returns
+    -------
+    centres : (N, loops, 3) float
+        Fan vertex of every loop: the centroid of its vertices' skeleton points.
+    volumes : (N, n_patches) float
+        Signed volume of every patch closed by the fans of its loops, cubic scene units.
+    """
+    n_frames = len(positions)
+    centres, volumes = np.zeros((n_frames, len(loops), 3)), np.zeros((n_frames, n_patches))
+    ring = np.concatenate(loops) if loops else np.zeros(0, int)
+    sizes = np.array([len(loop) for loop in loops], int)
+    firsts = np.cumsum(sizes) - sizes
+    following = np.concatenate([np.roll(loop, -1) for loop in loops]) if loops else ring
+    # volumes as sums of cones from the origin: a fan (loop[j+1], loop[j], c) adds c . (loop[j+1] x loop[j]) / 6
+    membership = csr_matrix((np.ones(len(faces)), (np.arange(len(faces)), patch_of_face)), shape=(len(faces), n_patches))
+    for start in range(0, n_frames, block):
+        x = positions[start:start + block]
+        volumes[start:start + block] = membership.T.dot(tetra_volumes(faces, x).T).T
+        if not loops:
+            continue
+        c = np.add.reduceat(skeleton_frames(start, start + block)[:, ring], firsts, axis=1) / sizes[None, :, None]
+        centres[start:start + block] = c
+        fan = np.einsum("nli,nli->nl", c, np.add.reduceat(cross(x[:, following], x[:, ring]), firsts, axis=1)) / 6.0
+        np.add.at(volumes[start:start + block], (slice(None), patch_of_loop), fan)
+    return centres, volumes
 
 
 def _shell(patch_faces, loops, outer, depth):
@@ -151,7 +189,7 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
     face_labels : (T,) int
         Patch label of every triangle (any integers; patches need not be edge-connected).
     skeleton : (N, V, 3) float, optional
-        Medial skeleton positions; :func:`~animcollage.skeleton.medial_skeleton` when omitted.
+        Medial skeleton positions; :class:`~animcollage.skeleton.MedialSkeleton` when omitted.
     reference_frame : int
         Frame for the skeleton and for sizes.
     min_volume_ratio : float
@@ -175,33 +213,48 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
     if not 0 <= reference_frame < anim.n_frames:
         raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
     if skeleton is None:
-        skeleton = medial_skeleton(anim, reference_frame=reference_frame)
-    skeleton = np.asarray(skeleton, float)
-    if skeleton.shape != anim.positions.shape:
-        raise InputError(f"{anim.name}: skeleton must have shape {anim.positions.shape}, got {skeleton.shape}")
+        medial = MedialSkeleton(anim, reference_frame=reference_frame)
+        skeleton_frames, block = medial.frames, medial.block
+    else:
+        skeleton = np.asarray(skeleton, float)
+        if skeleton.shape != anim.positions.shape:
+            raise InputError(f"{anim.name}: skeleton must have shape {anim.positions.shape}, got {skeleton.shape}")
+        skeleton_frames, block = (lambda start, stop: skeleton[start:stop]), anim.n_frames
     faces = outward_faces(anim, reference_frame)
-    depth = np.linalg.norm(skeleton[reference_frame] - anim.positions[reference_frame], axis=1)
-    cells = []
-    for patch in np.unique(labels):
-        vertices, local = np.unique(faces[labels == patch], return_inverse=True)
+    patches, patch_of_face = np.unique(labels, return_inverse=True)
+    parts = []  # (vertices, local faces, loops in local indices) of every patch
+    for i in range(len(patches)):
+        vertices, local = np.unique(faces[patch_of_face == i], return_inverse=True)
         local = local.reshape(-1, 3)
-        loops = boundary_loops(local)
-        outer = anim.positions[:, vertices]
-        cell_faces = _fan_cell(local, loops, len(vertices))
-        positions = np.concatenate([outer, _fan_centres(skeleton, vertices, loops)], axis=1)
-        source = np.concatenate([vertices, np.full(len(loops), -1)])
-        area = float(triangle_areas(local, outer[reference_frame]).sum())
-        volume = signed_volume(cell_faces, positions)
+        parts.append((vertices, local, boundary_loops(local)))
+    loops = [vertices[loop] for vertices, _, patch_loops in parts for loop in patch_loops]  # mesh vertex indices
+    patch_of_loop = np.repeat(np.arange(len(parts)), [len(part[2]) for part in parts])
+    centres, volumes = _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, anim.positions,
+                                         skeleton_frames, block, len(patches))
+    cells, reference_skeleton = [], None
+    for i, (patch, (vertices, local, patch_loops)) in enumerate(zip(patches, parts)):
+        n_fans = len(patch_loops)
+        positions = np.empty((anim.n_frames, len(vertices) + n_fans, 3), np.float32)
+        positions[:, :len(vertices)] = anim.positions[:, vertices]
+        positions[:, len(vertices):] = centres[:, patch_of_loop == i]
+        cell_faces = _fan_cell(local, patch_loops, len(vertices))
+        source = np.concatenate([vertices, np.full(n_fans, -1)])
+        area = float(triangle_areas(local, anim.positions[reference_frame, vertices]).sum())
+        volume = volumes[:, i]
         if volume.min() <= min_volume_ratio * area ** 1.5:
+            if reference_skeleton is None:
+                reference_skeleton = skeleton_frames(reference_frame, reference_frame + 1)[0]
+            depth = norm(reference_skeleton[vertices] - anim.positions[reference_frame, vertices])
             floor = shell_thickness * np.sqrt(area)
-            cell_faces, positions = _shell(local, loops, outer, np.maximum(0.5 * depth[vertices], floor))
+            cell_faces, shell_positions = _shell(local, patch_loops, anim.positions[:, vertices],
+                                                 np.maximum(0.5 * depth, floor))
+            positions = shell_positions.astype(np.float32)
             source = np.concatenate([vertices, np.full(len(vertices), -1)])
-            shell_volume = signed_volume(cell_faces, positions).min()
+            shell_volume = signed_volume(cell_faces, shell_positions).min()
             warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g} "
                           f"<= {min_volume_ratio:g} * area^1.5; closed as a shell instead (least volume "
                           f"{shell_volume:.3g})", InputWarning, stacklevel=2)
-        cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions.astype(np.float32),
-                          source.astype(np.int32)))
+        cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions, source.astype(np.int32)))
     return cells
 
 
