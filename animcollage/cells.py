@@ -136,7 +136,8 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
     positions : (N, V, 3) float
         Mesh positions, scene units.
     skeleton_frames : callable
-        ``skeleton_frames(start, stop)`` is the (stop - start, V, 3) medial skeleton of those frames.
+        ``skeleton_frames(start, stop)`` is the (stop - start, M, 3) medial skeleton of those
+        frames at the M loop vertices ``np.unique(np.concatenate(loops))``.
     block : int
         Frames per call of ``skeleton_frames``.
 
@@ -150,6 +151,7 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
     n_frames = len(positions)
     centres, volumes = np.zeros((n_frames, len(loops), 3)), np.zeros((n_frames, n_patches))
     ring = np.concatenate(loops) if loops else np.zeros(0, int)
+    ring_point = np.unique(ring, return_inverse=True)[1]
     sizes = np.array([len(loop) for loop in loops], int)
     firsts = np.cumsum(sizes) - sizes
     following = np.concatenate([np.roll(loop, -1) for loop in loops]) if loops else ring
@@ -160,7 +162,7 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
         volumes[start:start + block] = membership.T.dot(tetra_volumes(faces, x).T).T
         if not loops:
             continue
-        c = np.add.reduceat(skeleton_frames(start, start + block)[:, ring], firsts, axis=1) / sizes[None, :, None]
+        c = np.add.reduceat(skeleton_frames(start, start + block)[:, ring_point], firsts, axis=1) / sizes[None, :, None]
         centres[start:start + block] = c
         fan = np.einsum("nli,nli->nl", c, np.add.reduceat(cross(x[:, following], x[:, ring]), firsts, axis=1)) / 6.0
         np.add.at(volumes[start:start + block], (slice(None), patch_of_loop), fan)
@@ -212,14 +214,10 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         raise InputError(f"{anim.name}: face labels must be {anim.n_faces} integers, got {labels.dtype} {labels.shape}")
     if not 0 <= reference_frame < anim.n_frames:
         raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
-    if skeleton is None:
-        medial = MedialSkeleton(anim, reference_frame=reference_frame)
-        skeleton_frames, block = medial.frames, medial.block
-    else:
+    if skeleton is not None:
         skeleton = np.asarray(skeleton, float)
         if skeleton.shape != anim.positions.shape:
             raise InputError(f"{anim.name}: skeleton must have shape {anim.positions.shape}, got {skeleton.shape}")
-        skeleton_frames, block = (lambda start, stop: skeleton[start:stop]), anim.n_frames
     faces = outward_faces(anim, reference_frame)
     patches, patch_of_face = np.unique(labels, return_inverse=True)
     parts = []  # (vertices, local faces, loops in local indices) of every patch
@@ -229,6 +227,12 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         parts.append((vertices, local, boundary_loops(local)))
     loops = [vertices[loop] for vertices, _, patch_loops in parts for loop in patch_loops]  # mesh vertex indices
     patch_of_loop = np.repeat(np.arange(len(parts)), [len(part[2]) for part in parts])
+    loop_points = np.unique(np.concatenate(loops)) if loops else np.zeros(0, int)
+    if skeleton is None:
+        medial = MedialSkeleton(anim, reference_frame=reference_frame)
+        skeleton_frames, block = medial.at(loop_points).frames, medial.block
+    else:
+        skeleton_frames, block = (lambda start, stop: skeleton[start:stop, loop_points]), anim.n_frames
     centres, volumes = _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, anim.positions,
                                          skeleton_frames, block, len(patches))
     cells, reference_skeleton = [], None
@@ -243,7 +247,8 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         volume = volumes[:, i]
         if volume.min() <= min_volume_ratio * area ** 1.5:
             if reference_skeleton is None:
-                reference_skeleton = skeleton_frames(reference_frame, reference_frame + 1)[0]
+                reference_skeleton = (medial.frames(reference_frame, reference_frame + 1)[0] if skeleton is None
+                                      else skeleton[reference_frame])
             depth = norm(reference_skeleton[vertices] - anim.positions[reference_frame, vertices])
             floor = shell_thickness * np.sqrt(area)
             cell_faces, shell_positions = _shell(local, patch_loops, anim.positions[:, vertices],

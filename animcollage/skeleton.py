@@ -26,6 +26,8 @@ every frame, and it places more skeleton points outside the surface (``bench/cel
 --compare`` prints both figures).
 """
 
+import copy
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
@@ -125,6 +127,7 @@ class MedialSkeleton:
     skeleton of any range of frames; blocks of :attr:`block` frames keep the temporaries
     cache-sized and the memory at O(block x triangles) (pdance, 201 frames of 7k vertices:
     0.55 s against 2.0 s for all frames at once). :func:`medial_skeleton` is all frames.
+    :meth:`at` restricts the work to the few vertices a caller needs.
 
     Parameters
     ----------
@@ -152,45 +155,85 @@ class MedialSkeleton:
         if not 0 <= reference_frame < anim.n_frames:
             raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
         self.anim, self.faces = anim, outward_faces(anim, reference_frame)
-        self.iterations, self.step = smoothing_iterations, smoothing_step
+        self.iterations, self.step, self.ball_fraction = smoothing_iterations, smoothing_step, ball_fraction
         ref = anim.positions[reference_frame]
         normals = vertex_normals(self.faces, ref)
         r = medial_depth(ref, normals, face_edges(self.faces), max_radius=anim.diagonal(reference_frame))
         r[~normals.any(axis=1)] = 0.0
-        adjacency = vertex_adjacency(self.faces, anim.n_vertices).astype(float)
-        degree = np.asarray(adjacency.sum(axis=1)).ravel()
-        self.mean = (sp.diags(1.0 / np.maximum(degree, 1)) @ adjacency).tocsr()  # (V, V): mean over the 1-ring
+        self.adjacency = vertex_adjacency(self.faces, anim.n_vertices)
+        degree = np.asarray(self.adjacency.sum(axis=1)).ravel()
+        self.mean = (sp.diags(1.0 / np.maximum(degree, 1)) @ self.adjacency.astype(float)).tocsr()  # 1-ring mean
         for _ in range(spike_iterations):
             r = np.minimum(r, spike_factor * (self.mean @ r))
         self.depth = r
-        self.limit = (ball_fraction * r)[:, None]
         self.block = max(1, self.BLOCK_VALUES // (3 * max(len(self.faces), 1)))
+        self._focus(np.arange(anim.n_vertices))
+
+    def at(self, vertices: np.ndarray) -> "MedialSkeleton":
+        """This skeleton, with :meth:`frames` giving only ``vertices`` (M,) int (distinct), in that order.
+
+        Smoothing moves a point by its neighbours, one ring per step, so a vertex's skeleton
+        point depends only on its ``smoothing_iterations``-ring: only that ring is computed,
+        each step on one ring fewer. The values are the same, bit for bit.
+        """
+        focused = copy.copy(self)
+        focused._focus(np.asarray(vertices, np.int64))
+        return focused
+
+    def _focus(self, vertices):
+        """Set up :meth:`frames` for ``vertices``: the rings around them, in ring order, and the shrinking means."""
+        k, v = self.iterations, self.anim.n_vertices
+        ring = np.full(v, k + 2)
+        ring[vertices] = 0
+        for d in range(1, k + 2):  # ring k + 1: the far corners of the triangles around ring k
+            reached = ring < d
+            ring[(self.adjacency @ reached) & ~reached] = d
+        rest = np.flatnonzero((ring > 0) & (ring <= k + 1))
+        self.order = np.concatenate([vertices, rest[np.argsort(ring[rest], kind="stable")]])  # (W,) mesh vertices
+        self.n_targets = len(vertices)
+        # within[d]: how many of self.order are in rings 0..d
+        within = len(vertices) + np.searchsorted(ring[self.order[len(vertices):]], np.arange(k + 2), side="right")
+        position = np.full(v, -1)
+        position[self.order] = np.arange(len(self.order))
+        self.region_faces = position[self.faces[(ring[self.faces] <= k).any(axis=1)]]  # original order kept
+        rows = self.mean[self.order[:within[k]]]  # each row's entries in their original order, so sums are too
+        rows = sp.csr_matrix((rows.data, position[rows.indices], rows.indptr), shape=(within[k], len(self.order)))
+        self.means = []  # step j updates rings 0..k-j from rings 0..k-j+1
+        for j in range(1, k + 1):
+            m = within[k - j]
+            end = rows.indptr[m]
+            self.means.append(sp.csr_matrix((rows.data[:end], rows.indices[:end], rows.indptr[:m + 1]),
+                                            shape=(m, within[k - j + 1])))
+        self.region_depth = self.depth[self.order]
+        self.limit = (self.ball_fraction * self.region_depth)[:, None]
 
     def frames(self, start: int, stop: int) -> np.ndarray:
-        """(stop - start, V, 3) float: skeleton positions of frames ``start`` .. ``stop - 1``, scene units.
+        """(stop - start, M, 3) float: skeleton points of frames ``start`` .. ``stop - 1``, scene units.
 
-        Vertices used by no triangle stay on the surface.
+        M is V, or the vertices given to :meth:`at`. Vertices used by no triangle stay on the surface.
         """
-        x = self.anim.positions[start:stop]
-        # (V, n, 3) layout so that the sparse mean acts on one (V, 3n) block for all frames
-        normals = np.moveaxis(vertex_normals(self.faces, x), 1, 0)
-        centre = np.moveaxis(x, 1, 0) - self.depth[:, None, None] * normals
-        v, n = centre.shape[:2]
+        x = self.anim.positions[start:stop][:, self.order]
+        # (W, n, 3) layout so that a sparse mean acts on one (W, 3n) block for all frames
+        normals = np.moveaxis(vertex_normals(self.region_faces, x), 1, 0)
+        centre = np.moveaxis(x, 1, 0) - self.region_depth[:, None, None] * normals
+        n = centre.shape[1]
         skeleton, offset = centre.copy(), np.empty_like(centre)
-        for _ in range(self.iterations):
-            mean = (self.mean @ skeleton.reshape(v, -1)).reshape(v, n, 3)
-            mean -= skeleton
-            mean *= self.step
-            skeleton += mean
+        for mean in self.means:
+            m, used = mean.shape
+            points = skeleton[:m]
+            step = (mean @ skeleton[:used].reshape(used, -1)).reshape(m, n, 3)
+            step -= points
+            step *= self.step
+            points += step
             # pull back into the ball of radius limit around the unsmoothed point
-            np.subtract(skeleton, centre, out=offset)
-            scale = norm(offset)
+            np.subtract(points, centre[:m], out=offset[:m])
+            scale = norm(offset[:m])
             np.maximum(scale, 1e-300, out=scale)
-            np.divide(self.limit, scale, out=scale)
+            np.divide(self.limit[:m], scale, out=scale)
             np.minimum(scale, 1.0, out=scale)
-            np.multiply(offset, scale[..., None], out=skeleton)
-            skeleton += centre
-        return np.moveaxis(skeleton, 0, 1)
+            np.multiply(offset[:m], scale[..., None], out=points)
+            points += centre[:m]
+        return np.moveaxis(skeleton[:self.n_targets], 0, 1)
 
 
 def medial_skeleton(anim, **options) -> np.ndarray:

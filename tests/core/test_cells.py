@@ -73,6 +73,14 @@ def test_skeleton_blocks_are_the_whole_skeleton(cylinder):
         np.testing.assert_array_equal(blocks.frames(start, stop), whole[start:stop])
 
 
+def test_skeleton_at_a_few_vertices_is_the_same_as_everywhere(horse):
+    few = np.array([4000, 17, 8000, 18])  # any order; neighbours share their rings
+    for medial in (MedialSkeleton(horse), MedialSkeleton(horse, smoothing_iterations=0)):
+        focused = medial.at(few)
+        assert len(focused.order) < horse.n_vertices
+        np.testing.assert_array_equal(focused.frames(3, 7), medial.frames(3, 7)[:, few])
+
+
 def test_cylinder_cells_are_closed_and_fill_the_cylinder(cylinder_cells):
     anim, labels, cells = cylinder_cells
     assert [c.patch for c in cells] == sorted(np.unique(labels).tolist())
