@@ -62,6 +62,12 @@ def face_components(faces: np.ndarray, mask: np.ndarray = None, adjacency: sp.sp
     return connected_components(adj, directed=False)[1]
 
 
+def vertex_face_incidence(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """(V, T) sparse float: 1 where vertex v is a corner of triangle t (sums per-triangle values onto corners)."""
+    t = len(faces)
+    return sp.csr_matrix((np.ones(3 * t), (np.ravel(faces), np.repeat(np.arange(t), 3))), shape=(n_vertices, t))
+
+
 def vertex_adjacency(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     """(V, V) sparse bool, symmetric: vertices joined by a triangle edge."""
     e = face_edges(faces)

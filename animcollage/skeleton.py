@@ -34,16 +34,18 @@ from scipy.spatial import cKDTree
 
 from .errors import InputError
 from .geometry import cross, norm, signed_volume
-from .mesh import face_edges, vertex_adjacency
+from .mesh import face_edges, vertex_adjacency, vertex_face_incidence
 
 
-def vertex_normals(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
+def vertex_normals(faces: np.ndarray, positions: np.ndarray, incidence: sp.spmatrix = None) -> np.ndarray:
     """Area-weighted unit vertex normals.
 
     Parameters
     ----------
     faces : (T, 3) int
     positions : (V, 3) or (N, V, 3) float
+    incidence : (V, T) sparse, optional
+        :func:`~animcollage.mesh.vertex_face_incidence` of ``faces``, when the caller has it.
 
     Returns
     -------
@@ -54,9 +56,9 @@ def vertex_normals(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
     x = np.ascontiguousarray(np.moveaxis(np.asarray(positions, float), -2, 0))
     a = x[faces[:, 0]]
     face_n = cross(x[faces[:, 1]] - a, x[faces[:, 2]] - a)  # (T, ..., 3), twice the area
-    t = len(faces)
-    incidence = sp.csr_matrix((np.ones(3 * t), (faces.ravel(), np.repeat(np.arange(t), 3))), shape=(x.shape[0], t))
-    n = (incidence @ face_n.reshape(t, -1)).reshape(x.shape)
+    if incidence is None:
+        incidence = vertex_face_incidence(faces, x.shape[0])
+    n = (incidence @ face_n.reshape(len(faces), -1)).reshape(x.shape)
     length = norm(n)[..., None]
     n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
     return np.moveaxis(n, 0, -2)
@@ -196,6 +198,7 @@ class MedialSkeleton:
         position = np.full(v, -1)
         position[self.order] = np.arange(len(self.order))
         self.region_faces = position[self.faces[(ring[self.faces] <= k).any(axis=1)]]  # original order kept
+        self.incidence = vertex_face_incidence(self.region_faces, len(self.order))
         rows = self.mean[self.order[:within[k]]]  # each row's entries in their original order, so sums are too
         rows = sp.csr_matrix((rows.data, position[rows.indices], rows.indptr), shape=(within[k], len(self.order)))
         self.means = []  # step j updates rings 0..k-j from rings 0..k-j+1
@@ -212,10 +215,10 @@ class MedialSkeleton:
 
         M is V, or the vertices given to :meth:`at`. Vertices used by no triangle stay on the surface.
         """
-        x = self.anim.positions[start:stop][:, self.order]
         # (W, n, 3) layout so that a sparse mean acts on one (W, 3n) block for all frames
-        normals = np.moveaxis(vertex_normals(self.region_faces, x), 1, 0)
-        centre = np.moveaxis(x, 1, 0) - self.region_depth[:, None, None] * normals
+        x = np.moveaxis(self.anim.positions[start:stop], 1, 0)[self.order]
+        normals = np.moveaxis(vertex_normals(self.region_faces, np.moveaxis(x, 0, 1), self.incidence), 1, 0)
+        centre = x - self.region_depth[:, None, None] * normals
         n = centre.shape[1]
         skeleton, offset = centre.copy(), np.empty_like(centre)
         for mean in self.means:

@@ -52,6 +52,14 @@ def test_cylinder_skeleton_lies_on_the_axis(cylinder):
     assert off_axis.max() < 0.25
 
 
+def test_vertex_face_incidence_sums_triangle_values_onto_corners():
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    incidence = mesh.vertex_face_incidence(faces, 5)
+    np.testing.assert_array_equal(incidence @ np.array([1.0, 10.0]), [11, 1, 11, 10, 0])
+    points = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.5], [3, 3, 3]])
+    np.testing.assert_array_equal(vertex_normals(faces, points, incidence), vertex_normals(faces, points))
+
+
 def test_medial_depth_is_the_largest_empty_inner_ball(cylinder):
     anim, _ = cylinder
     p, faces = anim.positions[2], anim.faces
