@@ -105,7 +105,9 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max
         along = 2.0 * np.einsum("ij,ij->i", d, normals[p])
         return np.where(along > 0, np.einsum("ij,ij->i", d, d) / np.where(along > 0, along, 1.0), np.inf)
 
-    tree = cKDTree(points)
+    # a centre's nearest samples lie all over its sphere, so the query visits many leaves:
+    # leaves of 64 points make it 1.5x faster than the default 16 on the subdivided horse
+    tree = cKDTree(points, leafsize=64)
     r = np.full(len(points), float(max_radius))
     pairs = np.concatenate([edges, edges[:, ::-1]])
     np.minimum.at(r, pairs[:, 0], ball_through(pairs[:, 0], pairs[:, 1]))
