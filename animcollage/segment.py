@@ -422,10 +422,11 @@ class _Motion:
     """Most numbers of the per-pair moments held at once (32 MB) when merge candidates are priced."""
 
     def __init__(self, positions: np.ndarray, reference: int = 0):
-        centred = positions - positions.mean(axis=1, keepdims=True)
         self.n_frames = len(positions)
-        self.x0 = centred[reference]
-        self.moving = np.ascontiguousarray(centred.transpose(1, 0, 2)).reshape(len(self.x0), -1)
+        moving = np.ascontiguousarray(positions.transpose(1, 0, 2))  # (V, N, 3), centred in place: one copy
+        moving -= positions.mean(axis=1)
+        self.x0 = moving[:, reference].copy()
+        self.moving = moving.reshape(len(self.x0), -1)
         self.square = (self.n_frames * np.einsum("vi,vi->v", self.x0, self.x0)
                        + np.einsum("vi,vi->v", self.moving, self.moving))
         self.x0_single, self.moving_single = self.x0.astype(np.float32), self.moving.astype(np.float32)
