@@ -20,7 +20,7 @@ from .errors import InputError, InputWarning
 from .io import atomic_output, read_arrays
 from .geometry import cross, norm, signed_volume, triangle_areas
 from .mesh import face_edges, unique_edges
-from .skeleton import MedialSkeleton, outward_faces, vertex_normals
+from .skeleton import MedialSkeleton, frame_block, outward_faces, vertex_normals
 
 
 @dataclass
@@ -156,7 +156,8 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
     firsts = np.cumsum(sizes) - sizes
     following = np.concatenate([np.roll(loop, -1) for loop in loops]) if loops else ring
     # volumes as sums of cones from the origin: a fan (loop[j+1], loop[j], c) adds c . (loop[j+1] x loop[j]) / 6
-    membership = csr_matrix((np.ones(len(faces)), (np.arange(len(faces)), patch_of_face)), shape=(len(faces), n_patches))
+    membership = csr_matrix((np.ones(len(faces)), (np.arange(len(faces)), patch_of_face)),
+                            shape=(len(faces), n_patches))
     for start in range(0, n_frames, block):
         x = positions[start:start + block]
         # geometry.tetra_volumes, gathered vertex-major: the same values, 1.8x faster on (n, V, 3)
@@ -233,12 +234,19 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
     loop_points = np.unique(np.concatenate(loops)) if loops else np.zeros(0, int)
     if skeleton is None:
         medial = MedialSkeleton(anim, reference_frame=reference_frame)
-        skeleton_frames, block = medial.at(loop_points).frames, medial.block
+        skeleton_frames = medial.at(loop_points).frames
+
+        def reference_skeleton():
+            return medial.frames(reference_frame, reference_frame + 1)[0]
     else:
-        skeleton_frames, block = (lambda start, stop: skeleton[start:stop, loop_points]), anim.n_frames
+        def skeleton_frames(start, stop):
+            return skeleton[start:stop, loop_points]
+
+        def reference_skeleton():
+            return skeleton[reference_frame]
     centres, volumes = _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, anim.positions,
-                                         skeleton_frames, block, len(patches))
-    cells, reference_skeleton = [], None
+                                         skeleton_frames, frame_block(anim.n_faces), len(patches))
+    cells = []
     for i, (patch, (vertices, local, patch_loops)) in enumerate(zip(patches, parts)):
         n_fans = len(patch_loops)
         positions = np.empty((anim.n_frames, len(vertices) + n_fans, 3), np.float32)
@@ -249,10 +257,7 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         area = float(triangle_areas(local, anim.positions[reference_frame, vertices]).sum())
         volume = volumes[:, i]
         if volume.min() <= min_volume_ratio * area ** 1.5:
-            if reference_skeleton is None:
-                reference_skeleton = (medial.frames(reference_frame, reference_frame + 1)[0] if skeleton is None
-                                      else skeleton[reference_frame])
-            depth = norm(reference_skeleton[vertices] - anim.positions[reference_frame, vertices])
+            depth = norm(reference_skeleton()[vertices] - anim.positions[reference_frame, vertices])
             floor = shell_thickness * np.sqrt(area)
             cell_faces, shell_positions = _shell(local, patch_loops, anim.positions[:, vertices],
                                                  np.maximum(0.5 * depth, floor))

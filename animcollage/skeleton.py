@@ -123,12 +123,21 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max
     return r
 
 
+#: Float64 values of a (T, block, 3) temporary: 2**19 (4 MB) is cache-sized (as fast from 2**17 to 2**20).
+BLOCK_VALUES = 2 ** 19
+
+
+def frame_block(n_faces: int) -> int:
+    """Frames to process at once so that a (n_faces, frames, 3) float64 temporary holds about :data:`BLOCK_VALUES`."""
+    return max(1, BLOCK_VALUES // (3 * max(n_faces, 1)))
+
+
 class MedialSkeleton:
     """Medial skeleton mesh of an animation, one block of frames at a time.
 
     Construction does the frame-independent work: the medial depths ``r`` (V,) at the
     reference frame, the spike filter and the 1-ring mean. :meth:`frames` then gives the
-    skeleton of any range of frames; blocks of :attr:`block` frames keep the temporaries
+    skeleton of any range of frames; blocks of :func:`frame_block` frames keep the temporaries
     cache-sized and the memory at O(block x triangles) (pdance, 201 frames of 7k vertices:
     0.55 s against 2.0 s for all frames at once). :func:`medial_skeleton` is all frames.
     :meth:`at` restricts the work to the few vertices a caller needs.
@@ -151,9 +160,6 @@ class MedialSkeleton:
         Passes of the spike filter.
     """
 
-    #: Float64 values of a (T, block, 3) temporary: 2**19 (4 MB) is cache-sized (as fast from 2**17 to 2**20).
-    BLOCK_VALUES = 2 ** 19
-
     def __init__(self, anim, reference_frame: int = 0, smoothing_iterations: int = 10, smoothing_step: float = 0.5,
                  ball_fraction: float = 0.5, spike_factor: float = 1.5, spike_iterations: int = 3):
         if not 0 <= reference_frame < anim.n_frames:
@@ -170,7 +176,6 @@ class MedialSkeleton:
         for _ in range(spike_iterations):
             r = np.minimum(r, spike_factor * (self.mean @ r))
         self.depth = r
-        self.block = max(1, self.BLOCK_VALUES // (3 * max(len(self.faces), 1)))
         self._focus(np.arange(anim.n_vertices))
 
     def at(self, vertices: np.ndarray) -> "MedialSkeleton":
@@ -252,8 +257,8 @@ def medial_skeleton(anim, **options) -> np.ndarray:
         Skeleton positions of every vertex in every frame, scene units. Vertices used by no
         triangle stay on the surface.
     """
-    skeleton = MedialSkeleton(anim, **options)
+    skeleton, block = MedialSkeleton(anim, **options), frame_block(anim.n_faces)
     out = np.empty(anim.positions.shape)
-    for start in range(0, anim.n_frames, skeleton.block):
-        out[start:start + skeleton.block] = skeleton.frames(start, start + skeleton.block)
+    for start in range(0, anim.n_frames, block):
+        out[start:start + block] = skeleton.frames(start, start + block)
     return out

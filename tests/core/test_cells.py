@@ -11,7 +11,7 @@ from animcollage.animation import MeshAnimation
 from animcollage.cells import Cell, boundary_loops, build_cells, load_cells, save_cells
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
-from animcollage.skeleton import MedialSkeleton, medial_depth, medial_skeleton, vertex_normals
+from animcollage.skeleton import MedialSkeleton, frame_block, medial_depth, medial_skeleton, vertex_normals
 
 
 def face_labels_from_vertices(faces, vertex_labels):
@@ -76,7 +76,7 @@ def test_skeleton_blocks_are_the_whole_skeleton(cylinder):
     anim, _ = cylinder
     whole = medial_skeleton(anim, reference_frame=1)
     blocks = MedialSkeleton(anim, reference_frame=1)
-    assert blocks.block >= 1
+    assert frame_block(anim.n_faces) >= 1 and frame_block(10 ** 9) == 1
     for start, stop in [(0, 1), (1, 4), (3, 5)]:
         np.testing.assert_array_equal(blocks.frames(start, stop), whole[start:stop])
 
