@@ -52,6 +52,14 @@ def test_cylinder_skeleton_lies_on_the_axis(cylinder):
     assert off_axis.max() < 0.25
 
 
+def test_unique_edges_are_sorted_pairs_with_every_side_s_edge():
+    faces = np.array([[2, 0, 1], [1, 3, 2]], np.int32)
+    edges, side = mesh.unique_edges(faces)
+    np.testing.assert_array_equal(edges, [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]])
+    assert edges.dtype == np.int32
+    np.testing.assert_array_equal(side, [[1, 0, 2], [3, 4, 2]])  # side j runs from corner j to j + 1
+
+
 def test_vertex_face_incidence_sums_triangle_values_onto_corners():
     faces = np.array([[0, 1, 2], [0, 2, 3]])
     incidence = mesh.vertex_face_incidence(faces, 5)
