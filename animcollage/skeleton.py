@@ -5,21 +5,23 @@ largest empty ball touching the surface at ``v`` from inside. Method:
 
 1. **Medial depth once, at the reference frame.** For every vertex the radius ``r_v`` of the
    inner medial ball tangent at ``v`` (centre ``v - r_v n_v``) by the shrinking-ball method
-   (Ma, Bai and Chen 2012): start with a huge ball and repeatedly shrink it to the ball
-   through ``v`` and the vertex nearest to its centre (a k-d tree query for all vertices at
-   once) until it holds no vertex. It is the empty-ball counterpart of the inner Voronoi
-   pole of Amenta et al., with the centre kept on the normal line, so ``r_v`` is exactly the
-   depth the per-frame formula needs.
+   (Ma, Bai and Chen 2012): start with the smallest ball through ``v`` and a mesh neighbour
+   and repeatedly shrink it to the ball through ``v`` and the vertex nearest to its centre
+   (a k-d tree query for all vertices at once) until it holds no vertex. It is the empty-ball
+   counterpart of the inner Voronoi pole of Amenta et al., with the centre kept on the normal
+   line, so ``r_v`` is exactly the depth the per-frame formula needs.
 2. **Spike filter.** ``r_v <- min(r_v, spike_factor * mean of the neighbours' r)``: it only
    shrinks balls, and a smaller ball tangent at the same point lies inside the larger one,
    so it stays empty.
-3. **Every frame, vectorised.** ``S_t(v) = v_t - r_v n_t(v)`` with the area-weighted vertex
-   normals of frame ``t``: the ball rides along with the local surface.
+3. **Every frame, vectorised over blocks of frames.** ``S_t(v) = v_t - r_v n_t(v)`` with the
+   area-weighted vertex normals of frame ``t``: the ball rides along with the local surface.
 4. **Ball-constrained Laplacian smoothing** of ``S_t`` over the mesh edges; after every step a
    point is pulled back into the ball of radius ``ball_fraction * r_v`` around its unsmoothed
    position, so smoothing removes jitter without leaving the medial ball (and thus the shape).
    Unconstrained smoothing, plain or tangential (normal component removed), pushed 80-90
-   points of the horse out of thin parts after 5 steps.
+   points of the horse out of thin parts after 5 steps. A caller that needs few vertices
+   (the cells need their boundary loops') gets them from their smoothing rings alone
+   (:meth:`MedialSkeleton.at`).
 
 Why not a Voronoi diagram per frame: it costs far more per frame than this whole function for
 every frame, and it places more skeleton points outside the surface (``bench/cells.py
@@ -158,6 +160,18 @@ class MedialSkeleton:
         A depth larger than this multiple of the neighbours' mean depth is cut down to it.
     spike_iterations : int
         Passes of the spike filter.
+
+    Attributes
+    ----------
+    faces : (T, 3) int
+        The outward-oriented triangles.
+    depth : (V,) float
+        Medial depth ``r`` of every vertex after the spike filter, scene units.
+    mean : (V, V) sparse float
+        Mean over the 1-ring.
+    order : (W,) int
+        The vertices :meth:`frames` works on: the wanted ones first, then their rings in ring
+        order (all V vertices, or the wanted ones' rings after :meth:`at`).
     """
 
     def __init__(self, anim, reference_frame: int = 0, smoothing_iterations: int = 10, smoothing_step: float = 0.5,
@@ -222,7 +236,8 @@ class MedialSkeleton:
 
         M is V, or the vertices given to :meth:`at`. Vertices used by no triangle stay on the surface.
         """
-        # (W, n, 3) layout so that a sparse mean acts on one (W, 3n) block for all frames
+        # (W, n, 3) layout so that a sparse mean acts on one (W, 3n) block for all frames; the
+        # moves of axes around vertex_normals (which works vertex-major inside) copy nothing
         x = np.moveaxis(self.anim.positions[start:stop], 1, 0)[self.order]
         normals = np.moveaxis(vertex_normals(self.region_faces, np.moveaxis(x, 0, 1), self.incidence), 1, 0)
         centre = x - self.region_depth[:, None, None] * normals
@@ -231,10 +246,10 @@ class MedialSkeleton:
         for mean in self.means:
             m, used = mean.shape
             points = skeleton[:m]
-            step = (mean @ skeleton[:used].reshape(used, -1)).reshape(m, n, 3)
-            step -= points
-            step *= self.step
-            points += step
+            move = (mean @ skeleton[:used].reshape(used, -1)).reshape(m, n, 3)
+            move -= points
+            move *= self.step
+            points += move
             # pull back into the ball of radius limit around the unsmoothed point
             np.subtract(points, centre[:m], out=offset[:m])
             scale = norm(offset[:m])
