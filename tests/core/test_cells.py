@@ -184,6 +184,16 @@ def test_degenerate_flat_patch_warns_and_is_closed_as_a_shell():
         assert_closed_cell(c)
 
 
+def test_shells_from_the_computed_skeleton_are_closed(cylinder):
+    anim, vertex_labels = cylinder
+    labels = face_labels_from_vertices(anim.faces, vertex_labels)
+    with pytest.warns(InputWarning, match="closed as a shell"):  # every patch counts as degenerate
+        cells = build_cells(anim, labels, min_volume_ratio=1e9)
+    for c in cells:
+        assert (c.source_vertex == -1).sum() == (c.source_vertex >= 0).sum()  # an inner copy of every vertex
+        assert_closed_cell(c)
+
+
 def test_rigid_motion_moves_each_cell_rigidly(cylinder):
     anim, vertex_labels = cylinder
     rest = anim.positions[0]
