@@ -150,11 +150,11 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
     """
     n_frames = len(positions)
     centres, volumes = np.zeros((n_frames, len(loops), 3)), np.zeros((n_frames, n_patches))
-    ring = np.concatenate(loops) if loops else np.zeros(0, int)
-    ring_point = np.unique(ring, return_inverse=True)[1]
+    stacked = np.concatenate(loops) if loops else np.zeros(0, int)  # all loops end to end
+    point = np.unique(stacked, return_inverse=True)[1]  # index of each among skeleton_frames' M vertices
+    successor = np.concatenate([np.roll(loop, -1) for loop in loops]) if loops else stacked
     sizes = np.array([len(loop) for loop in loops], int)
     firsts = np.cumsum(sizes) - sizes
-    following = np.concatenate([np.roll(loop, -1) for loop in loops]) if loops else ring
     # volumes as sums of cones from the origin: a fan (loop[j+1], loop[j], c) adds c . (loop[j+1] x loop[j]) / 6
     membership = csr_matrix((np.ones(len(faces)), (np.arange(len(faces)), patch_of_face)),
                             shape=(len(faces), n_patches))
@@ -166,9 +166,9 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
         volumes[start:start + block] = membership.T.dot(cones).T
         if not loops:
             continue
-        c = np.add.reduceat(skeleton_frames(start, start + block)[:, ring_point], firsts, axis=1) / sizes[None, :, None]
+        c = np.add.reduceat(skeleton_frames(start, start + block)[:, point], firsts, axis=1) / sizes[None, :, None]
         centres[start:start + block] = c
-        fan = np.einsum("nli,nli->nl", c, np.add.reduceat(cross(x[:, following], x[:, ring]), firsts, axis=1)) / 6.0
+        fan = np.einsum("nli,nli->nl", c, np.add.reduceat(cross(x[:, successor], x[:, stacked]), firsts, axis=1)) / 6.0
         np.add.at(volumes[start:start + block], (slice(None), patch_of_loop), fan)
     return centres, volumes
 
@@ -195,7 +195,8 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
     face_labels : (T,) int
         Patch label of every triangle (any integers; patches need not be edge-connected).
     skeleton : (N, V, 3) float, optional
-        Medial skeleton positions; :class:`~animcollage.skeleton.MedialSkeleton` when omitted.
+        Medial skeleton positions; when omitted, :class:`~animcollage.skeleton.MedialSkeleton`
+        computes it where the cells need it (the loop vertices, and the reference frame for shells).
     reference_frame : int
         Frame for the skeleton and for sizes.
     min_volume_ratio : float
