@@ -5,43 +5,49 @@ largest empty ball touching the surface at ``v`` from inside. Method:
 
 1. **Medial depth once, at the reference frame.** For every vertex the radius ``r_v`` of the
    inner medial ball tangent at ``v`` (centre ``v - r_v n_v``) by the shrinking-ball method
-   (Ma, Bai and Chen 2012): start with a huge ball and repeatedly shrink it to the ball
-   through ``v`` and the vertex nearest to its centre (a k-d tree query for all vertices at
-   once) until it holds no vertex. It is the empty-ball counterpart of the inner Voronoi
-   pole of Amenta et al., with the centre kept on the normal line, so ``r_v`` is exactly the
-   depth the per-frame formula needs.
+   (Ma, Bai and Chen 2012): start with the smallest ball through ``v`` and a mesh neighbour
+   and repeatedly shrink it to the ball through ``v`` and the vertex nearest to its centre
+   (a k-d tree query for all vertices at once) until it holds no vertex. It is the empty-ball
+   counterpart of the inner Voronoi pole of Amenta et al., with the centre kept on the normal
+   line, so ``r_v`` is exactly the depth the per-frame formula needs.
 2. **Spike filter.** ``r_v <- min(r_v, spike_factor * mean of the neighbours' r)``: it only
    shrinks balls, and a smaller ball tangent at the same point lies inside the larger one,
    so it stays empty.
-3. **Every frame, vectorised.** ``S_t(v) = v_t - r_v n_t(v)`` with the area-weighted vertex
-   normals of frame ``t``: the ball rides along with the local surface.
+3. **Every frame, vectorised over blocks of frames.** ``S_t(v) = v_t - r_v n_t(v)`` with the
+   area-weighted vertex normals of frame ``t``: the ball rides along with the local surface.
 4. **Ball-constrained Laplacian smoothing** of ``S_t`` over the mesh edges; after every step a
    point is pulled back into the ball of radius ``ball_fraction * r_v`` around its unsmoothed
    position, so smoothing removes jitter without leaving the medial ball (and thus the shape).
    Unconstrained smoothing, plain or tangential (normal component removed), pushed 80-90
-   points of the horse out of thin parts after 5 steps.
+   points of the horse out of thin parts after 5 steps. A caller that needs few vertices
+   (the cells need their boundary loops') gets them from their smoothing rings alone
+   (:meth:`MedialSkeleton.at`).
 
 Why not a Voronoi diagram per frame: it costs far more per frame than this whole function for
 every frame, and it places more skeleton points outside the surface (``bench/cells.py
 --compare`` prints both figures).
 """
 
+import copy
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from .errors import InputError
-from .geometry import cross, signed_volume
-from .mesh import vertex_adjacency
+from .geometry import cross, norm, signed_volume
+from .mesh import face_edges, vertex_adjacency, vertex_face_incidence
 
 
-def vertex_normals(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
+def vertex_normals(faces: np.ndarray, positions: np.ndarray, incidence: sp.spmatrix = None) -> np.ndarray:
     """Area-weighted unit vertex normals.
 
     Parameters
     ----------
     faces : (T, 3) int
     positions : (V, 3) or (N, V, 3) float
+    incidence : (V, T) sparse, optional
+        :func:`~animcollage.mesh.vertex_face_incidence` of ``faces``, when the caller has it.
 
     Returns
     -------
@@ -52,10 +58,10 @@ def vertex_normals(faces: np.ndarray, positions: np.ndarray) -> np.ndarray:
     x = np.ascontiguousarray(np.moveaxis(np.asarray(positions, float), -2, 0))
     a = x[faces[:, 0]]
     face_n = cross(x[faces[:, 1]] - a, x[faces[:, 2]] - a)  # (T, ..., 3), twice the area
-    t = len(faces)
-    incidence = sp.csr_matrix((np.ones(3 * t), (faces.ravel(), np.repeat(np.arange(t), 3))), shape=(x.shape[0], t))
-    n = (incidence @ face_n.reshape(t, -1)).reshape(x.shape)
-    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    if incidence is None:
+        incidence = vertex_face_incidence(faces, x.shape[0])
+    n = (incidence @ face_n.reshape(len(faces), -1)).reshape(x.shape)
+    length = norm(n)[..., None]
     n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
     return np.moveaxis(n, 0, -2)
 
@@ -67,7 +73,8 @@ def outward_faces(anim, frame: int = 0) -> np.ndarray:
     return anim.faces
 
 
-def medial_depth(points: np.ndarray, normals: np.ndarray, max_radius: float, max_iterations: int = 100) -> np.ndarray:
+def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max_radius: float,
+                 max_iterations: int = 100) -> np.ndarray:
     """Radius of the inner medial ball at every point by the shrinking-ball method.
 
     Parameters
@@ -76,6 +83,11 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, max_radius: float, max
         Surface samples (the mesh vertices of one frame).
     normals : (V, 3) float
         Outward unit normals at ``points``.
+    edges : (E, 2) int
+        Pairs of neighbouring points (the mesh edges; repeats are harmless). The ball through
+        a point and its neighbour, centred on the inner normal line, bounds the answer from
+        above, so the shrinking starts there instead of at ``max_radius``: the same radii, 3x
+        faster on the subdivided horse (the first queries, from far centres, cost the most).
     max_radius : float
         Starting (and largest) radius, scene units; points with nothing on their inner side
         (an open sheet) keep it.
@@ -88,17 +100,24 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, max_radius: float, max
         ``r`` such that the ball of centre ``points - r * normals`` and radius ``r`` holds no
         sample, scene units.
     """
-    tree = cKDTree(points)
+
+    def ball_through(p, q):
+        """(M,) float: radius of the ball through points p and q with its centre on p's inner normal, inf if none."""
+        d = points[p] - points[q]
+        along = 2.0 * np.einsum("ij,ij->i", d, normals[p])
+        return np.where(along > 0, np.einsum("ij,ij->i", d, d) / np.where(along > 0, along, 1.0), np.inf)
+
+    # a centre's nearest samples lie all over its sphere, so the query visits many leaves:
+    # leaves of 64 points make it 1.5x faster than the default 16 on the subdivided horse
+    tree = cKDTree(points, leafsize=64)
     r = np.full(len(points), float(max_radius))
+    pairs = np.concatenate([edges, edges[:, ::-1]])
+    np.minimum.at(r, pairs[:, 0], ball_through(pairs[:, 0], pairs[:, 1]))
     active = np.arange(len(points))
     for _ in range(max_iterations):
-        p, n = points[active], normals[active]
-        _, nearest = tree.query(p - r[active, None] * n)
-        d = p - points[nearest]
-        along = 2.0 * np.einsum("ij,ij->i", d, n)
-        # the ball through p and q with its centre on the inner normal line
-        shrunk = np.einsum("ij,ij->i", d, d) / np.where(along > 0, along, 1.0)
-        smaller = (along > 0) & (shrunk < r[active] * (1 - 1e-9))
+        _, nearest = tree.query(points[active] - r[active, None] * normals[active])
+        shrunk = ball_through(active, nearest)
+        smaller = shrunk < r[active] * (1 - 1e-9)
         r[active[smaller]] = shrunk[smaller]
         active = active[smaller]
         if len(active) == 0:
@@ -106,9 +125,24 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, max_radius: float, max
     return r
 
 
-def medial_skeleton(anim, reference_frame: int = 0, smoothing_iterations: int = 10, smoothing_step: float = 0.5,
-                    ball_fraction: float = 0.5, spike_factor: float = 1.5, spike_iterations: int = 3) -> np.ndarray:
-    """Medial skeleton mesh of every frame: one inner medial point per vertex, same connectivity.
+#: Float64 values of a (T, block, 3) temporary: 2**19 (4 MB) is cache-sized (as fast from 2**17 to 2**20).
+BLOCK_VALUES = 2 ** 19
+
+
+def frame_block(n_faces: int) -> int:
+    """Frames to process at once so that a (n_faces, frames, 3) float64 temporary holds about :data:`BLOCK_VALUES`."""
+    return max(1, BLOCK_VALUES // (3 * max(n_faces, 1)))
+
+
+class MedialSkeleton:
+    """Medial skeleton mesh of an animation, one block of frames at a time.
+
+    Construction does the frame-independent work: the medial depths ``r`` (V,) at the
+    reference frame, the spike filter and the 1-ring mean. :meth:`frames` then gives the
+    skeleton of any range of frames; blocks of :func:`frame_block` frames keep the temporaries
+    cache-sized and the memory at O(block x triangles) (pdance, 201 frames of 7k vertices:
+    0.55 s against 2.0 s for all frames at once). :func:`medial_skeleton` is all frames.
+    :meth:`at` restricts the work to the few vertices a caller needs.
 
     Parameters
     ----------
@@ -127,33 +161,119 @@ def medial_skeleton(anim, reference_frame: int = 0, smoothing_iterations: int = 
     spike_iterations : int
         Passes of the spike filter.
 
+    Attributes
+    ----------
+    faces : (T, 3) int
+        The outward-oriented triangles.
+    depth : (V,) float
+        Medial depth ``r`` of every vertex after the spike filter, scene units.
+    mean : (V, V) sparse float
+        Mean over the 1-ring.
+    order : (W,) int
+        The vertices :meth:`frames` works on: the wanted ones first, then their rings in ring
+        order (all V vertices, or the wanted ones' rings after :meth:`at`).
+    """
+
+    def __init__(self, anim, reference_frame: int = 0, smoothing_iterations: int = 10, smoothing_step: float = 0.5,
+                 ball_fraction: float = 0.5, spike_factor: float = 1.5, spike_iterations: int = 3):
+        if not 0 <= reference_frame < anim.n_frames:
+            raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
+        self.anim, self.faces = anim, outward_faces(anim, reference_frame)
+        self.iterations, self.step, self.ball_fraction = smoothing_iterations, smoothing_step, ball_fraction
+        ref = anim.positions[reference_frame]
+        normals = vertex_normals(self.faces, ref)
+        r = medial_depth(ref, normals, face_edges(self.faces), max_radius=anim.diagonal(reference_frame))
+        r[~normals.any(axis=1)] = 0.0
+        self.adjacency = vertex_adjacency(self.faces, anim.n_vertices)
+        degree = np.asarray(self.adjacency.sum(axis=1)).ravel()
+        self.mean = (sp.diags(1.0 / np.maximum(degree, 1)) @ self.adjacency.astype(float)).tocsr()  # 1-ring mean
+        for _ in range(spike_iterations):
+            r = np.minimum(r, spike_factor * (self.mean @ r))
+        self.depth = r
+        self._focus(np.arange(anim.n_vertices))
+
+    def at(self, vertices: np.ndarray) -> "MedialSkeleton":
+        """This skeleton, with :meth:`frames` giving only ``vertices`` (M,) int (distinct), in that order.
+
+        Smoothing moves a point by its neighbours, one ring per step, so a vertex's skeleton
+        point depends only on its ``smoothing_iterations``-ring: only that ring is computed,
+        each step on one ring fewer. The values are the same, bit for bit.
+        """
+        focused = copy.copy(self)
+        focused._focus(np.asarray(vertices, np.int64))
+        return focused
+
+    def _focus(self, vertices):
+        """Set up :meth:`frames` for ``vertices``: the rings around them, in ring order, and the shrinking means."""
+        k, v = self.iterations, self.anim.n_vertices
+        ring = np.full(v, k + 2)
+        ring[vertices] = 0
+        for d in range(1, k + 2):  # ring k + 1: the far corners of the triangles around ring k
+            reached = ring < d
+            ring[(self.adjacency @ reached) & ~reached] = d
+        rest = np.flatnonzero((ring > 0) & (ring <= k + 1))
+        self.order = np.concatenate([vertices, rest[np.argsort(ring[rest], kind="stable")]])  # (W,) mesh vertices
+        self.n_targets = len(vertices)
+        # within[d]: how many of self.order are in rings 0..d
+        within = len(vertices) + np.searchsorted(ring[self.order[len(vertices):]], np.arange(k + 2), side="right")
+        position = np.full(v, -1)
+        position[self.order] = np.arange(len(self.order))
+        self.region_faces = position[self.faces[(ring[self.faces] <= k).any(axis=1)]]  # original order kept
+        self.incidence = vertex_face_incidence(self.region_faces, len(self.order))
+        rows = self.mean[self.order[:within[k]]]  # each row's entries in their original order, so sums are too
+        rows = sp.csr_matrix((rows.data, position[rows.indices], rows.indptr), shape=(within[k], len(self.order)))
+        self.means = []  # step j updates rings 0..k-j from rings 0..k-j+1
+        for j in range(1, k + 1):
+            m = within[k - j]
+            end = rows.indptr[m]
+            self.means.append(sp.csr_matrix((rows.data[:end], rows.indices[:end], rows.indptr[:m + 1]),
+                                            shape=(m, within[k - j + 1])))
+        self.region_depth = self.depth[self.order]
+        self.limit = (self.ball_fraction * self.region_depth)[:, None]
+
+    def frames(self, start: int, stop: int) -> np.ndarray:
+        """(stop - start, M, 3) float: skeleton points of frames ``start`` .. ``stop - 1``, scene units.
+
+        M is V, or the vertices given to :meth:`at`. Vertices used by no triangle stay on the surface.
+        """
+        # (W, n, 3) layout so that a sparse mean acts on one (W, 3n) block for all frames; the
+        # moves of axes around vertex_normals (which works vertex-major inside) copy nothing
+        x = np.moveaxis(self.anim.positions[start:stop], 1, 0)[self.order]
+        normals = np.moveaxis(vertex_normals(self.region_faces, np.moveaxis(x, 0, 1), self.incidence), 1, 0)
+        centre = x - self.region_depth[:, None, None] * normals
+        n = centre.shape[1]
+        skeleton, offset = centre.copy(), np.empty_like(centre)
+        for mean in self.means:
+            m, used = mean.shape
+            points = skeleton[:m]
+            move = (mean @ skeleton[:used].reshape(used, -1)).reshape(m, n, 3)
+            move -= points
+            move *= self.step
+            points += move
+            # pull back into the ball of radius limit around the unsmoothed point
+            np.subtract(points, centre[:m], out=offset[:m])
+            scale = norm(offset[:m])
+            np.maximum(scale, 1e-300, out=scale)
+            np.divide(self.limit[:m], scale, out=scale)
+            np.minimum(scale, 1.0, out=scale)
+            np.multiply(offset[:m], scale[..., None], out=points)
+            points += centre[:m]
+        return np.moveaxis(skeleton[:self.n_targets], 0, 1)
+
+
+def medial_skeleton(anim, **options) -> np.ndarray:
+    """Medial skeleton mesh of every frame: one inner medial point per vertex, same connectivity.
+
+    ``options`` are those of :class:`MedialSkeleton`.
+
     Returns
     -------
     (N, V, 3) float
         Skeleton positions of every vertex in every frame, scene units. Vertices used by no
         triangle stay on the surface.
     """
-    if not 0 <= reference_frame < anim.n_frames:
-        raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
-    faces = outward_faces(anim, reference_frame)
-    normals = vertex_normals(faces, anim.positions)  # (N, V, 3)
-    ref = anim.positions[reference_frame]
-    r = medial_depth(ref, normals[reference_frame], max_radius=anim.diagonal(reference_frame))
-    r[~normals[reference_frame].any(axis=1)] = 0.0
-    adjacency = vertex_adjacency(faces, anim.n_vertices).astype(float)
-    degree = np.asarray(adjacency.sum(axis=1)).ravel()
-    mean = sp.diags(1.0 / np.maximum(degree, 1)) @ adjacency  # (V, V): mean over the 1-ring
-    for _ in range(spike_iterations):
-        r = np.minimum(r, spike_factor * (mean @ r))
-
-    # (V, N, 3) layout so that the sparse mean acts on one (V, 3N) block for all frames
-    centre = np.moveaxis(anim.positions - r[None, :, None] * normals, 1, 0)
-    v, n = centre.shape[:2]
-    limit = (ball_fraction * r)[:, None, None]
-    skeleton = centre.copy()
-    for _ in range(smoothing_iterations):
-        skeleton += smoothing_step * ((mean @ skeleton.reshape(v, -1)).reshape(v, n, 3) - skeleton)
-        offset = skeleton - centre
-        length = np.linalg.norm(offset, axis=2, keepdims=True)
-        skeleton = centre + offset * np.minimum(1.0, limit / np.maximum(length, 1e-300))
-    return np.moveaxis(skeleton, 0, 1)
+    skeleton, block = MedialSkeleton(anim, **options), frame_block(anim.n_faces)
+    out = np.empty(anim.positions.shape)
+    for start in range(0, anim.n_frames, block):
+        out[start:start + block] = skeleton.frames(start, start + block)
+    return out

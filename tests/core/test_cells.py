@@ -11,7 +11,7 @@ from animcollage.animation import MeshAnimation
 from animcollage.cells import Cell, boundary_loops, build_cells, load_cells, save_cells
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
-from animcollage.skeleton import medial_skeleton
+from animcollage.skeleton import MedialSkeleton, frame_block, medial_depth, medial_skeleton, vertex_normals
 
 
 def face_labels_from_vertices(faces, vertex_labels):
@@ -50,6 +50,51 @@ def test_cylinder_skeleton_lies_on_the_axis(cylinder):
     inner = np.abs(anim.positions[0, :, 0]) < 1.5
     assert np.median(off_axis[inner]) < 0.02
     assert off_axis.max() < 0.25
+
+
+def test_unique_edges_are_sorted_pairs_with_every_side_s_edge():
+    faces = np.array([[2, 0, 1], [1, 3, 2]], np.int32)
+    edges, side = mesh.unique_edges(faces)
+    np.testing.assert_array_equal(edges, [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]])
+    assert edges.dtype == np.int32
+    np.testing.assert_array_equal(side, [[1, 0, 2], [3, 4, 2]])  # side j runs from corner j to j + 1
+
+
+def test_vertex_face_incidence_sums_triangle_values_onto_corners():
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    incidence = mesh.vertex_face_incidence(faces, 5)
+    np.testing.assert_array_equal(incidence @ np.array([1.0, 10.0]), [11, 1, 11, 10, 0])
+    points = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.5], [3, 3, 3]])
+    np.testing.assert_array_equal(vertex_normals(faces, points, incidence), vertex_normals(faces, points))
+
+
+def test_medial_depth_is_the_largest_empty_inner_ball(cylinder):
+    anim, _ = cylinder
+    p, faces = anim.positions[2], anim.faces
+    n = vertex_normals(faces, p)
+    r = medial_depth(p, n, mesh.face_edges(faces), max_radius=anim.diagonal(2))
+    # brute force: the smallest ball through v and any other sample q, centred on v's inner normal line
+    d = p[:, None] - p[None]
+    along = 2 * np.einsum("vqi,vi->vq", d, n)
+    through = np.where(along > 1e-12, np.einsum("vqi,vqi->vq", d, d) / np.where(along > 1e-12, along, 1), np.inf)
+    np.testing.assert_allclose(r, np.minimum(through.min(axis=1), anim.diagonal(2)), rtol=1e-8)
+
+
+def test_skeleton_blocks_are_the_whole_skeleton(cylinder):
+    anim, _ = cylinder
+    whole = medial_skeleton(anim, reference_frame=1)
+    blocks = MedialSkeleton(anim, reference_frame=1)
+    assert frame_block(anim.n_faces) >= 1 and frame_block(10 ** 9) == 1
+    for start, stop in [(0, 1), (1, 4), (3, 5)]:
+        np.testing.assert_array_equal(blocks.frames(start, stop), whole[start:stop])
+
+
+def test_skeleton_at_a_few_vertices_is_the_same_as_everywhere(horse):
+    few = np.array([4000, 17, 8000, 18])  # any order; neighbours share their rings
+    for medial in (MedialSkeleton(horse), MedialSkeleton(horse, smoothing_iterations=0)):
+        focused = medial.at(few)
+        assert len(focused.order) < horse.n_vertices
+        np.testing.assert_array_equal(focused.frames(3, 7), medial.frames(3, 7)[:, few])
 
 
 def test_cylinder_cells_are_closed_and_fill_the_cylinder(cylinder_cells):
@@ -136,6 +181,16 @@ def test_degenerate_flat_patch_warns_and_is_closed_as_a_shell():
     with pytest.warns(InputWarning, match="closed as a shell"):  # the command line shows it as one line
         cells = build_cells(anim, labels, skeleton=anim.positions)  # skeleton in the plane: fans are flat
     for c in cells:
+        assert_closed_cell(c)
+
+
+def test_shells_from_the_computed_skeleton_are_closed(cylinder):
+    anim, vertex_labels = cylinder
+    labels = face_labels_from_vertices(anim.faces, vertex_labels)
+    with pytest.warns(InputWarning, match="closed as a shell"):  # every patch counts as degenerate
+        cells = build_cells(anim, labels, min_volume_ratio=1e9)
+    for c in cells:
+        assert (c.source_vertex == -1).sum() == (c.source_vertex >= 0).sum()  # an inner copy of every vertex
         assert_closed_cell(c)
 
 
