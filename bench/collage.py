@@ -74,7 +74,7 @@ def run_pipeline(path, base, k, out):
     collage = make_collage(anim, builtin_shapes(), Settings(k=k))
     total = time.perf_counter() - start
     result = dict(name=anim.name, frames=anim.n_frames, triangles=anim.n_faces, k=k, parts=len(collage.parts),
-                  timings=collage.timings, total=total, peak_gb=peak_gb())
+                  timings=collage.timings, total=total, peak_gb=peak_gb())  # before pickling, the bench's own
     with open(out, "wb") as f:
         pickle.dump((anim, collage), f)
     print(json.dumps(result))
