@@ -5,7 +5,7 @@ import numpy as np
 from .geometry import kabsch
 from .mesh import face_components
 from .mvc import winding_numbers
-from .voxel import Grid, _along_rays, voxelize
+from .voxel import Grid, ray_votes, voxelize
 
 
 def coverage_precision(vertices, faces, parts, resolution: int = 128):
@@ -64,17 +64,7 @@ def solid_occupancy(vertices, faces, grid) -> np.ndarray:
 
 def _piece_occupancy(vertices, faces, grid) -> np.ndarray:
     """:func:`solid_occupancy` of one piece."""
-    tri = np.asarray(vertices, float)[np.asarray(faces)]
-    # a triangle can cross a ray of the grid only if its box meets the grid's box along two axes
-    lo, hi = grid.origin - grid.pitch, grid.origin + grid.pitch * np.array(grid.shape)
-    tri = tri[((tri.max(axis=1) >= lo) & (tri.min(axis=1) <= hi)).sum(axis=1) >= 2]
-    votes = np.zeros(grid.shape, np.int8)
-    if len(tri) == 0:
-        return votes > 0
-    for axis in range(3):
-        order = [(axis + 1) % 3, (axis + 2) % 3, axis]
-        occ = _along_rays(tri[:, :, order], grid.origin[order], grid.pitch, tuple(grid.shape[i] for i in order), False)
-        votes += np.moveaxis(occ, [0, 1, 2], order)
+    votes = ray_votes(vertices, faces, grid)
     inside = votes >= 2
     unsure = np.argwhere((votes == 1) | (votes == 2))
     if len(unsure):

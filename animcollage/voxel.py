@@ -73,41 +73,69 @@ class Grid:
         return self.pitch ** 3
 
 
-def _along_rays(tri: np.ndarray, origin: np.ndarray, pitch: float, shape, nonzero: bool) -> np.ndarray:
-    """Occupancy from the crossings of rays along the last axis: their parity, or (``nonzero``)
-    their count signed by the triangles' facing (a winding number along the ray).
+def _along_rays(x, y, z, lo, hi, origin_z: float, pitch: float, shape, nonzero: bool) -> np.ndarray:
+    """Occupancy from the crossings of rays along one axis: their parity, or (``nonzero``) their
+    count signed by the triangles' facing (a winding number along the ray).
 
-    ``tri`` (T, 3, 3): triangle corners with the ray axis last; returns (X, Y, Z) bool.
+    ``x``, ``y`` (T, 3): the triangle corners' column coordinates (voxel units, jittered), ``lo``,
+    ``hi`` (T, 2) their least and greatest (x, y); ``z`` (T, 3): the corners along the ray, scene
+    units, where ``origin_z`` is the first voxel centre's. ``shape`` (nx, ny, nz): columns and
+    voxels along the ray. Returns (nz, nx, ny) bool: the ray axis first.
     """
     nx, ny, nz = shape
-    xy = (tri[:, :, :2] - origin[:2]) / pitch - _JITTER  # column coordinates, jittered
-    lo = np.clip(np.ceil(xy.min(axis=1)), 0, None).astype(np.int64)
-    hi = np.minimum(np.floor(xy.max(axis=1)), [nx - 1, ny - 1]).astype(np.int64)
-    span = np.maximum(hi - lo + 1, 0)
+    first = np.clip(np.ceil(lo), 0, None).astype(np.int64)
+    last = np.minimum(np.floor(hi), [nx - 1, ny - 1]).astype(np.int64)
+    span = np.maximum(last - first + 1, 0)
     count = span[:, 0] * span[:, 1]
-    t = np.repeat(np.arange(len(tri)), count)
+    t = np.repeat(np.arange(len(x)), count)
     if len(t) == 0:
-        return np.zeros(shape, bool)
+        return np.zeros((nz, nx, ny), bool)
     r = np.arange(len(t)) - np.repeat(np.cumsum(count) - count, count)
-    ix = lo[t, 0] + r // span[t, 1]
-    iy = lo[t, 1] + r % span[t, 1]
-    p = np.stack([ix, iy], axis=1).astype(float)
-    a, b, c = xy[t, 0], xy[t, 1], xy[t, 2]
+    ix = first[t, 0] + r // span[t, 1]
+    iy = first[t, 1] + r % span[t, 1]
+    px, py = ix.astype(float), iy.astype(float)
+    (ax, bx, cx), (ay, by, cy) = x[t].T, y[t].T
 
-    def edge(u, v):  # 2D cross product of (v - u) and (p - u)
-        return (v[:, 0] - u[:, 0]) * (p[:, 1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (p[:, 0] - u[:, 0])
+    def edge(ux, uy, vx, vy):  # 2D cross product of (v - u) and (p - u)
+        return (vx - ux) * (py - uy) - (vy - uy) * (px - ux)
 
-    w0, w1, w2 = edge(b, c), edge(c, a), edge(a, b)
+    w0, w1, w2 = edge(bx, by, cx, cy), edge(cx, cy, ax, ay), edge(ax, ay, bx, by)
     area = w0 + w1 + w2
     hit = (np.abs(area) > 1e-18) & (((w0 >= 0) & (w1 >= 0) & (w2 >= 0)) | ((w0 <= 0) & (w1 <= 0) & (w2 <= 0)))
     t, ix, iy = t[hit], ix[hit], iy[hit]
     w = np.stack([w0[hit], w1[hit], w2[hit]], axis=1) / area[hit, None]
-    z = (np.einsum("ij,ij->i", w, tri[t, :, 2]) - origin[2]) / pitch
-    k = np.clip(np.ceil(z), 0, nz).astype(np.int64)  # the crossing toggles voxels k, k+1, …
-    flips = np.bincount((ix * ny + iy) * (nz + 1) + k, weights=np.sign(area[hit]) if nonzero else None,
-                        minlength=nx * ny * (nz + 1))
-    crossed = np.cumsum(flips.reshape(nx, ny, nz + 1), axis=2)[:, :, :nz]
-    return np.rint(crossed).astype(np.int64) != 0 if nonzero else (crossed % 2).astype(bool)
+    k = np.clip(np.ceil((np.einsum("ij,ij->i", w, z[t]) - origin_z) / pitch), 0, nz).astype(np.int64)
+    # the crossing toggles voxels k, k+1, … of its column: count it at k, sum along the ray
+    flips = np.bincount((k * nx + ix) * ny + iy, weights=np.sign(area[hit]) if nonzero else None,
+                        minlength=(nz + 1) * nx * ny).reshape(nz + 1, nx, ny)[:nz]
+    if nonzero:
+        return np.cumsum(flips, axis=0) != 0  # sums of ±1 are exact
+    return (np.cumsum(flips.astype(np.uint8), axis=0, dtype=np.uint8) & 1).view(bool)  # parity survives the wrap
+
+
+def ray_votes(vertices: np.ndarray, faces: np.ndarray, grid: Grid, nonzero: bool = False) -> np.ndarray:
+    """(X, Y, Z) int8: how many of the three rays through each voxel centre, along x, y and z, find it inside.
+
+    ``nonzero`` as ``union`` of :func:`voxelize`. Only the triangles whose box meets the grid's
+    (one voxel beyond) along two axes can cross a ray; the others cost nothing more.
+    """
+    faces = np.asarray(faces)
+    units = (np.asarray(vertices, float) - grid.origin) / grid.pitch  # voxel index coordinates
+    corners = units[faces]  # (T, 3, 3)
+    lo = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (T, 3): each triangle's box
+    hi = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
+    meets = ((hi >= -1) & (lo <= np.array(grid.shape))).sum(axis=1) >= 2
+    if not meets.all():
+        faces, corners, lo, hi = faces[meets], corners[meets], lo[meets], hi[meets]
+    z = np.asarray(vertices, float)[faces]  # scene units, for the crossings along each ray
+    votes = np.zeros(grid.shape, np.int8)
+    for axis in range(3):
+        u, w = (axis + 1) % 3, (axis + 2) % 3  # the columns' axes
+        occ = _along_rays(corners[:, :, u] - _JITTER[0], corners[:, :, w] - _JITTER[1], z[:, :, axis],
+                          lo[:, [u, w]] - _JITTER, hi[:, [u, w]] - _JITTER,  # = min and max of the jittered corners
+                          grid.origin[axis], grid.pitch, (grid.shape[u], grid.shape[w], grid.shape[axis]), nonzero)
+        votes += np.moveaxis(occ, [0, 1, 2], [axis, u, w])
+    return votes
 
 
 def voxelize(vertices: np.ndarray, faces: np.ndarray, grid: Grid, union: bool = False) -> np.ndarray:
@@ -129,10 +157,4 @@ def voxelize(vertices: np.ndarray, faces: np.ndarray, grid: Grid, union: bool = 
     (X, Y, Z) bool
         True where the voxel centre is inside (majority of the rays along x, y and z).
     """
-    tri = np.asarray(vertices, float)[np.asarray(faces)]
-    votes = np.zeros(grid.shape, np.int8)
-    for axis in range(3):
-        order = [(axis + 1) % 3, (axis + 2) % 3, axis]  # ray along `axis`
-        occ = _along_rays(tri[:, :, order], grid.origin[order], grid.pitch, tuple(grid.shape[i] for i in order), union)
-        votes += np.moveaxis(occ, [0, 1, 2], order)
-    return votes >= 2
+    return ray_votes(vertices, faces, grid, union) >= 2

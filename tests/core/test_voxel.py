@@ -3,7 +3,7 @@
 import numpy as np
 import trimesh
 
-from animcollage.voxel import Grid, voxelize
+from animcollage.voxel import Grid, ray_votes, voxelize
 
 
 def test_box_volume_is_exact_on_aligned_grid():
@@ -59,3 +59,22 @@ def test_grid_points_are_the_set_voxel_centres_thinned_evenly():
     thinned = grid.points(mask, most=3)
     assert len(thinned) == 3 and np.array_equal(thinned[[0, -1]], points[[0, -1]])
     assert len(grid.points(mask, most=100)) == 8
+
+
+def test_ray_votes_count_the_rays_that_find_a_voxel_inside():
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    grid = Grid.fitting(sphere.bounds, 24)
+    votes = ray_votes(sphere.vertices, sphere.faces, grid)
+    distance = np.linalg.norm(grid.centers(), axis=-1)
+    assert votes.dtype == np.int8 and votes.min() >= 0 and votes.max() <= 3
+    assert (votes[distance < 0.8] == 3).all() and (votes[distance > 1.1] == 0).all()
+    assert np.array_equal(voxelize(sphere.vertices, sphere.faces, grid), votes >= 2)
+
+
+def test_triangles_beyond_the_grid_change_nothing():
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    far = trimesh.creation.box(extents=[0.5, 0.5, 0.5]).apply_translation([0.0, 5.0, 5.0])  # beyond in y and z
+    vertices = np.concatenate([sphere.vertices, far.vertices])
+    faces = np.concatenate([sphere.faces, far.faces + len(sphere.vertices)])
+    grid = Grid.fitting(sphere.bounds, 24)
+    assert np.array_equal(voxelize(vertices, faces, grid), voxelize(sphere.vertices, sphere.faces, grid))
