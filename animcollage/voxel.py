@@ -121,12 +121,17 @@ def ray_votes(vertices: np.ndarray, faces: np.ndarray, grid: Grid, nonzero: bool
     """
     faces = np.asarray(faces)
     units = (np.asarray(vertices, float) - grid.origin) / grid.pitch  # voxel index coordinates
+    # Per vertex and axis, bit 1: before the grid's box, bit 2: beyond it (2 bits an axis, x lowest);
+    # the bits all three corners share are the axes along which a triangle misses the box.
+    side = (units < -1).astype(np.uint8) | (units > np.array(grid.shape)).astype(np.uint8) << 1
+    code = side[:, 0] | side[:, 1] << 2 | side[:, 2] << 4
+    missed = code[faces[:, 0]] & code[faces[:, 1]] & code[faces[:, 2]]
+    meets = ((missed & 3) == 0).astype(np.int8) + ((missed & 12) == 0) + ((missed & 48) == 0) >= 2
+    if not meets.all():
+        faces = faces[meets]
     corners = units[faces]  # (T, 3, 3)
     lo = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (T, 3): each triangle's box
     hi = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
-    meets = ((hi >= -1) & (lo <= np.array(grid.shape))).sum(axis=1) >= 2
-    if not meets.all():
-        faces, corners, lo, hi = faces[meets], corners[meets], lo[meets], hi[meets]
     z = np.asarray(vertices, float)[faces]  # scene units, for the crossings along each ray
     votes = np.zeros(grid.shape, np.int8)
     for axis in range(3):
