@@ -96,7 +96,7 @@ def representative_frames(positions, r: int, seed: int = 0) -> np.ndarray:
 
 
 def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = DEFAULTS.representatives, seed: int = 0,
-               n_spheres: int = N_SPHERES, bandwidth: int = BANDWIDTH, resolution: int = RESOLUTION):
+               n_spheres: int = N_SPHERES, bandwidth: int = BANDWIDTH, resolution: int = RESOLUTION, frames=None):
     """Rank shapes for a cell by their summed descriptor distance over the representative frames.
 
     Parameters
@@ -109,6 +109,8 @@ def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = DEFAULTS.
         Representative frames (:func:`representative_frames`).
     n_spheres, bandwidth, resolution : int
         Descriptor parameters (:func:`~animcollage.descriptor.shape_descriptor`).
+    frames : (r,) int, optional
+        :func:`representative_frames` of the cell with ``r`` and ``seed``, when the caller has them.
 
     Returns
     -------
@@ -116,7 +118,7 @@ def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = DEFAULTS.
         Best first. ``d_glob`` is the sum of the distances (radians) over the frames; ``t_m``
         the representative frame whose pose matches that shape best.
     """
-    frames = representative_frames(cell_positions, r, seed)
+    frames = representative_frames(cell_positions, r, seed) if frames is None else frames
     dist = np.stack([descriptor_distances(shape_descriptor(cell_positions[t], cell_faces, n_spheres, bandwidth,
                                                            resolution), shape_descriptors) for t in frames])
     d_glob = dist.sum(axis=0)
@@ -299,27 +301,33 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     # The fit is x = rot @ (d * p) + t for p in the shape's principal frame around c_s.
     probes = cell_points[rng.permutation(len(cell_points))[:_PROBES]]
 
-    def score(rot, d, t):
-        local = c_s + (((probes - t) @ rot) / d) @ axes_s.T  # cell voxel centres in shape coordinates
-        coverage = ndimage.map_coordinates(occupancy_s, ((local - grid_s.origin) / grid_s.pitch).T, order=1).mean()
-        precision = coverage * vol_c / (vol_s * np.prod(d))
-        f = weight * coverage * precision / max(fill ** 2 * precision + coverage, 1e-30)
+    def scores(rot, d, t):
+        """(k,) float: the score of each placement ``rot`` (k, 3, 3) or (3, 3), ``d`` (k, 3), ``t`` (3,).
+
+        Each placement's points are computed on their own, as for one placement, so that equal
+        placements (a symmetric shape turned about an axis) score exactly equal and the first wins.
+        """
+        rot = np.broadcast_to(rot, (len(d), 3, 3))
+        local = [c_s + (((probes - t) @ r) / e) @ axes_s.T for r, e in zip(rot, d)]  # cell voxel centres, shape coords
+        index = (np.concatenate(local) - grid_s.origin) / grid_s.pitch
+        coverage = ndimage.map_coordinates(occupancy_s, index.T, order=1).reshape(len(d), -1).mean(axis=1)
+        precision = coverage * vol_c / (vol_s * np.prod(d, axis=1))
+        f = weight * coverage * precision / np.maximum(fill ** 2 * precision + coverage, 1e-30)
         if inside_body is not None:
-            outside = 1.0 - inside_body((interior * d) @ rot.T + t).mean()
-            f -= PROTRUSION_WEIGHT * max(outside - PROTRUSION_TOLERANCE, 0.0)
+            placed = np.concatenate([(interior * e) @ r.T + t for r, e in zip(rot, d)])
+            outside = 1.0 - inside_body(placed).reshape(len(d), -1).mean(axis=1)
+            f -= PROTRUSION_WEIGHT * np.maximum(outside - PROTRUSION_TOLERANCE, 0.0)
         return f
 
-    candidates = []
-    for m in _axis_maps(var_s, var_c):
-        order = np.abs(m).argmax(axis=1)  # cell axis j takes shape axis order[j]
-        if scaling == "axes":
-            d = _limit(np.sqrt(var_c / var_s[order])[np.argsort(order)], max_stretch)  # scale per shape axis
-        else:
-            d = np.full(3, np.cbrt(vol_c / vol_s))
-        rot = axes_c @ m
-        candidates.append((score(rot, d, c_c), rot, d))
-    _, rot, d = max(candidates, key=lambda c: c[0])
-    t = c_c
+    maps = _axis_maps(var_s, var_c)
+    order = np.abs(maps).argmax(axis=2)  # (k, 3): cell axis j takes shape axis order[:, j]
+    if scaling == "axes":  # scale per shape axis
+        d = np.array([_limit(np.sqrt(var_c / var_s[o])[np.argsort(o)], max_stretch) for o in order])
+    else:
+        d = np.full((len(maps), 3), np.cbrt(vol_c / vol_s))
+    rots = axes_c @ maps
+    best = int(np.argmax(scores(rots, d, c_c)))
+    rot, d, t = rots[best], d[best], c_c
 
     p = (_samples(shape_vertices, shape_faces, n_samples, rng) - c_s) @ axes_s
     q = _samples(cell_vertices, cell_faces, n_samples, rng)
@@ -349,12 +357,13 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
             t = dst.mean(0) - (src.mean(0) * d) @ rot.T
 
     # Scale search about the shape's centre (p = 0 sits at t): uniform, then each axis.
-    d = d * max(_UNIFORM_STEPS, key=lambda f: score(rot, d * f, t))
+    d = d * _UNIFORM_STEPS[np.argmax(scores(rot, d * _UNIFORM_STEPS[:, None], t))]
     if scaling == "axes":
         for k in range(3):
             steps = np.ones((len(_AXIS_STEPS), 3))
             steps[:, k] = _AXIS_STEPS
-            d = max((_limit(d * f, max_stretch) for f in steps), key=lambda e: score(rot, e, t))
+            tried = np.array([_limit(d * f, max_stretch) for f in steps])
+            d = tried[np.argmax(scores(rot, tried, t))]
     linear = rot @ np.diag(d) @ axes_s.T
     matrix = np.eye(4)
     matrix[:3, :3] = linear
@@ -491,9 +500,8 @@ def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: in
 
     The grid covers the cell grown by :data:`_QUALITY_MARGIN` of its size each side, ``resolution``
     voxels along the cell's longest side; shared by all candidates of a cell (:func:`fit_quality`).
-    The body is voxelised on that grid itself (only its triangles that can cross the grid's rays),
-    so thin limbs are resolved as finely as the cell; only at ``body_frames`` if given (it is the
-    costly part), elsewhere the body occupancy is None.
+    The body is voxelised on that grid itself, so thin limbs are resolved as finely as the cell;
+    only at ``body_frames`` if given (it is the costly part), elsewhere the body occupancy is None.
     """
     out = []
     for t in frames:
@@ -503,12 +511,7 @@ def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: in
         grid = Grid.fitting(np.array([lo - grow, hi + grow]), int(round(resolution * (1 + 2 * _QUALITY_MARGIN))))
         in_body = None
         if body is not None and (body_frames is None or t in body_frames):
-            b = np.asarray(body[1][t], float)
-            faces = np.asarray(body[0])
-            tri = b[faces]
-            g_lo, g_hi = grid.origin - grid.pitch, grid.origin + grid.pitch * np.array(grid.shape)
-            near = ((tri.max(axis=1) >= g_lo) & (tri.min(axis=1) <= g_hi)).sum(axis=1) >= 2
-            in_body = voxelize(b, faces[near], grid).ravel()
+            in_body = voxelize(body[1][t], body[0], grid).ravel()
         out.append((t, grid, grid.centers().reshape(-1, 3), voxelize(cur, cell_faces, grid).ravel(), in_body))
     return out
 
@@ -564,8 +567,10 @@ def fit_quality(shape_model, matrix, cell_faces, cell_positions, reference_frame
     ious, outside = [], []
     for t, grid, centres, cell, in_body in grids:
         rot, shift = kabsch(ref, np.asarray(cell_positions[t], float))
-        local = ((centres - shift) @ rot - matrix[:3, 3]) @ inverse.T  # back to the shape's own coordinates
-        inside = ndimage.map_coordinates(occupancy_s, ((local - grid_s.origin) / grid_s.pitch).T, order=1, cval=0.0)
+        # back to the shape's own coordinates, ((centres - shift) @ rot - matrix[:3, 3]) @ inverse.T, in its grid's index units
+        to_grid = rot @ inverse.T / grid_s.pitch
+        index = centres @ to_grid - ((shift @ rot + matrix[:3, 3]) @ inverse.T + grid_s.origin) / grid_s.pitch
+        inside = ndimage.map_coordinates(occupancy_s, index.T, order=1, cval=0.0)
         voxel = grid.voxel_volume
         held = inside.sum() * voxel
         both = inside[cell].sum() * voxel
@@ -699,11 +704,13 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         chosen = names.index(assignments[cell.patch]) if cell.patch in assignments else None
         pool = descriptors if chosen is None else descriptors[chosen:chosen + 1]
         try:
-            ranking = match_cell(cell.faces, cell.positions, pool, r=r, seed=seed)
+            frames = representative_frames(cell.positions, r, seed)
+            ranking = match_cell(cell.faces, cell.positions, pool, frames=frames)
             if chosen is not None:
                 ranking = [(chosen, ranking[0][1], ranking[0][2])]
             ranking = ranking[:max(int(candidates), 1)]
-            frames = representative_frames(cell.positions, r, seed) if len(ranking) > 1 or body is not None else ()
+            if len(ranking) == 1 and body is None:
+                frames = ()  # nothing to score
             # the body where the candidates are fitted (their reference frames), the cell at every frame
             grids = _quality_grids(cell.faces, cell.positions, frames, body, body_frames={t for _, _, t in ranking})
             cell_models, cell_options, cell_scores = {}, [], []
