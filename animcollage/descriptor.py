@@ -16,6 +16,7 @@ the precomputed associated-Legendre part of ``Y_l^m`` (:func:`scipy.special.sph_
 import functools
 import hashlib
 import os
+import threading
 from collections import OrderedDict
 from pathlib import Path
 
@@ -40,20 +41,20 @@ def _sphere_basis(bandwidth: int):
 
     Returns
     -------
-    directions : (n_theta, n_phi, 3) float
+    directions : (3, n_theta, n_phi) float
         Unit vectors of the sample grid: n_theta = 2h Gauss-Legendre nodes in cos(theta),
         n_phi = 2h uniform azimuths (enough for orders |m| < h).
     legendre : (h, h, n_theta) float
-        ``w_i * 2pi / n_phi * Y_l^m(theta_i, 0)`` for m <= l (zero for m > l), so that the
-        coefficient ``c_lm = sum_i legendre[l, m, i] * rfft_phi(f)[i, m]``.
+        ``w_i * 2pi / n_phi * Y_l^m(theta_i, 0)`` for m <= l (zero for m > l) at ``[m, l, i]``, so that
+        the coefficient ``c_lm = sum_i legendre[m, l, i] * rfft_phi(f)[i, m]``.
     """
     n_theta, n_phi = 2 * bandwidth, 2 * bandwidth
     x, w = np.polynomial.legendre.leggauss(n_theta)
     theta = np.arccos(x)
     phi = 2 * np.pi * np.arange(n_phi) / n_phi
     st = np.sin(theta)[:, None]
-    directions = np.stack(np.broadcast_arrays(st * np.cos(phi), st * np.sin(phi), np.cos(theta)[:, None]), axis=-1)
-    l, m = np.meshgrid(np.arange(bandwidth), np.arange(bandwidth), indexing="ij")
+    directions = np.stack(np.broadcast_arrays(st * np.cos(phi), st * np.sin(phi), np.cos(theta)[:, None]))
+    m, l = np.meshgrid(np.arange(bandwidth), np.arange(bandwidth), indexing="ij")
     y = sph_harm_y(l[..., None], np.minimum(m, l)[..., None], theta, 0.0).real
     legendre = np.where((m <= l)[..., None], y * w * (2 * np.pi / n_phi), 0.0)
     directions.setflags(write=False)
@@ -97,12 +98,12 @@ def shape_descriptor(vertices, faces, n_spheres: int = N_SPHERES, bandwidth: int
     reach = _REACH * np.sqrt(((idx - centre) ** 2).sum(axis=1).mean())
     directions, legendre = _sphere_basis(bandwidth)
     radii = reach * (np.arange(n_spheres) + 0.5) / n_spheres
-    points = centre + radii[:, None, None, None] * directions  # (q, n_theta, n_phi, 3)
+    points = centre[:, None, None, None] + radii[:, None, None] * directions[:, None]  # (3, q, n_theta, n_phi)
     field = ndimage.gaussian_filter(occ.astype(float), _SMOOTH)
-    values = ndimage.map_coordinates(field, points.reshape(-1, 3).T, order=1, cval=0.0).reshape(points.shape[:-1])
-    spectrum = np.fft.rfft(values, axis=2)[:, :, :bandwidth]  # (q, n_theta, h): sum over phi of f e^{-i m phi}
-    coeffs = np.einsum("lmi,kim->klm", legendre, spectrum)  # (q, h, h): c_lm for m >= 0
-    power = np.abs(coeffs) ** 2
+    values = ndimage.map_coordinates(field, points.reshape(3, -1), order=1, cval=0.0).reshape(points.shape[1:])
+    spectrum = np.fft.rfft(values, axis=2)[:, :, :bandwidth].transpose(2, 1, 0)  # (h, n_theta, q): sum over phi of f e^{-i m phi}
+    coeffs = legendre @ spectrum.real + 1j * (legendre @ spectrum.imag)  # (h, h, q): c_lm (m, l, sphere) for m >= 0
+    power = np.abs(coeffs.transpose(2, 1, 0)) ** 2  # (q, h, h): sphere, l, m
     power[:, :, 1:] *= 2  # a real function has |c_l,-m| = |c_l,m|
     return np.sqrt(power.sum(axis=2))
 
@@ -133,6 +134,7 @@ def user_cache_dir() -> Path:
 MEMORY_SIZE = 256
 """Descriptors remembered in memory (least recently used dropped first): the built-in library is 31."""
 _MEMORY: OrderedDict = OrderedDict()  # (content key, cache file) -> (q, h) descriptor (read-only)
+_MEMORY_LOCK = threading.Lock()  # threads share the memory (fit_cells computes the library's descriptors in parallel)
 
 
 def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERES, bandwidth: int = BANDWIDTH,
@@ -156,9 +158,10 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
     h.update(faces.tobytes())
     path = Path(cache_dir) / "descriptors" / f"{h.hexdigest()}.npy" if cache_dir is not None else None
     key = (h.hexdigest(), path)
-    if key in _MEMORY:
-        _MEMORY.move_to_end(key)
-        return _MEMORY[key]
+    with _MEMORY_LOCK:
+        if key in _MEMORY:
+            _MEMORY.move_to_end(key)
+            return _MEMORY[key]
     desc = None
     if path is not None and path.is_file():
         try:
@@ -176,7 +179,8 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
             except OSError:
                 pass  # an unwritable cache only costs time
     desc.setflags(write=False)
-    _MEMORY[key] = desc
-    if len(_MEMORY) > MEMORY_SIZE:
-        _MEMORY.popitem(last=False)
+    with _MEMORY_LOCK:
+        _MEMORY[key] = desc
+        if len(_MEMORY) > MEMORY_SIZE:
+            _MEMORY.popitem(last=False)
     return desc

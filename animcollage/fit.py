@@ -421,8 +421,11 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
         _, to_shape = cKDTree(source).query(target)
         where = np.concatenate([source, source[to_shape]])
         pull = np.concatenate([target[to_cell] - source, target - source[to_shape]])
-        _, near = cKDTree(where).query(moved, min(_CONFORM_NEIGHBOURS, len(where)))
-        move = pull[near].mean(axis=1)
+        k = min(_CONFORM_NEIGHBOURS, len(where))
+        _, near = cKDTree(where).query(moved, k)
+        mean_of_near = sp.csr_matrix((np.full(near.size, 1.0 / k), near.ravel(), np.arange(0, near.size + 1, k)),
+                                     shape=(len(moved), len(where)))  # (V, pairs): the mean over each vertex's k nearest
+        move = mean_of_near @ pull
         for _ in range(_CONFORM_SMOOTHING):
             move = 0.5 * (move + mean_of_neighbours @ move)
         moved += step * move
@@ -732,9 +735,10 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         return cell_options, np.array(cell_scores), chosen is not None
 
     with threadpool_limits(1, user_api="blas"):  # the matrices are tiny: BLAS threads only cost time
-        descriptors = np.stack([cached_descriptor(s.vertices, s.faces, cache_dir) for s in shapes])
-        # numpy and the k-d trees release the GIL in their larger operations: one thread per core
+        # numpy, the interpolations and the k-d trees release the GIL in their larger operations: one thread per core
         with ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, len(cells)))) as workers:
+            descriptors = np.stack(list(workers.map(lambda s: cached_descriptor(s.vertices, s.faces, cache_dir),
+                                                    shapes)))
             results = list(workers.map(candidates_of, cells))
             options = [o for o, _, _ in results]
             scores = [sc for _, sc, _ in results]
