@@ -73,23 +73,19 @@ class Grid:
         return self.pitch ** 3
 
 
-def _along_rays(x, y, z, lo, hi, origin_z: float, pitch: float, shape, nonzero: bool) -> np.ndarray:
+def _along_rays(x, y, z, first, span, origin_z: float, pitch: float, shape, nonzero: bool) -> np.ndarray:
     """Occupancy from the crossings of rays along one axis: their parity, or (``nonzero``) their
     count signed by the triangles' facing (a winding number along the ray).
 
-    ``x``, ``y`` (T, 3): the triangle corners' column coordinates (voxel units, jittered), ``lo``,
-    ``hi`` (T, 2) their least and greatest (x, y); ``z`` (T, 3): the corners along the ray, scene
-    units, where ``origin_z`` is the first voxel centre's. ``shape`` (nx, ny, nz): columns and
-    voxels along the ray. Returns (nz, nx, ny) bool: the ray axis first.
+    ``x``, ``y`` (T, 3): the triangle corners' column coordinates (voxel units, jittered);
+    ``first``, ``span`` (T, 2) int: the first column each triangle's box covers along x and y, and
+    how many; ``z`` (T, 3): the corners along the ray, scene units, where ``origin_z`` is the first
+    voxel centre's. ``shape`` (nx, ny, nz): columns and voxels along the ray.
+    Returns (nz, nx, ny) bool: the ray axis first.
     """
     nx, ny, nz = shape
-    first = np.clip(np.ceil(lo), 0, None).astype(np.int64)
-    last = np.minimum(np.floor(hi), [nx - 1, ny - 1]).astype(np.int64)
-    span = np.maximum(last - first + 1, 0)
     count = span[:, 0] * span[:, 1]
-    t = np.repeat(np.arange(len(x)), count)
-    if len(t) == 0:
-        return np.zeros((nz, nx, ny), bool)
+    t = np.repeat(np.arange(len(x)), count)  # one entry per (triangle, column)
     r = np.arange(len(t)) - np.repeat(np.cumsum(count) - count, count)
     ix = first[t, 0] + r // span[t, 1]
     iy = first[t, 1] + r % span[t, 1]
@@ -117,10 +113,11 @@ def ray_votes(vertices: np.ndarray, faces: np.ndarray, grid: Grid, nonzero: bool
     """(X, Y, Z) int8: how many of the three rays through each voxel centre, along x, y and z, find it inside.
 
     ``nonzero`` as ``union`` of :func:`voxelize`. Only the triangles whose box meets the grid's
-    (one voxel beyond) along two axes can cross a ray; the others cost nothing more.
+    (one voxel beyond) along two axes can cross a ray, and along each axis only those whose box
+    covers a column centre: the others cost little (a fine mesh on a coarse grid has many).
     """
-    faces = np.asarray(faces)
-    units = (np.asarray(vertices, float) - grid.origin) / grid.pitch  # voxel index coordinates
+    vertices, faces = np.asarray(vertices, float), np.asarray(faces)
+    units = (vertices - grid.origin) / grid.pitch  # voxel index coordinates
     # Per vertex and axis, bit 1: before the grid's box, bit 2: beyond it (2 bits an axis, x lowest);
     # the bits all three corners share are the axes along which a triangle misses the box.
     side = (units < -1).astype(np.uint8) | (units > np.array(grid.shape)).astype(np.uint8) << 1
@@ -129,17 +126,23 @@ def ray_votes(vertices: np.ndarray, faces: np.ndarray, grid: Grid, nonzero: bool
     meets = ((missed & 3) == 0).astype(np.int8) + ((missed & 12) == 0) + ((missed & 48) == 0) >= 2
     if not meets.all():
         faces = faces[meets]
-    corners = units[faces]  # (T, 3, 3)
+    corners = units[faces]  # (T, 3 corners, 3)
     lo = np.minimum(np.minimum(corners[:, 0], corners[:, 1]), corners[:, 2])  # (T, 3): each triangle's box
     hi = np.maximum(np.maximum(corners[:, 0], corners[:, 1]), corners[:, 2])
-    z = np.asarray(vertices, float)[faces]  # scene units, for the crossings along each ray
     votes = np.zeros(grid.shape, np.int8)
     for axis in range(3):
         u, w = (axis + 1) % 3, (axis + 2) % 3  # the columns' axes
-        occ = _along_rays(corners[:, :, u] - _JITTER[0], corners[:, :, w] - _JITTER[1], z[:, :, axis],
-                          lo[:, [u, w]] - _JITTER, hi[:, [u, w]] - _JITTER,  # = min and max of the jittered corners
-                          grid.origin[axis], grid.pitch, (grid.shape[u], grid.shape[w], grid.shape[axis]), nonzero)
-        votes += np.moveaxis(occ, [0, 1, 2], [axis, u, w])
+        shape = (grid.shape[u], grid.shape[w], grid.shape[axis])
+        # the columns each box covers (min and max of the jittered corners: the jitter keeps their order)
+        first = np.clip(np.ceil(lo[:, [u, w]] - _JITTER), 0, None).astype(np.int64)
+        last = np.minimum(np.floor(hi[:, [u, w]] - _JITTER), [shape[0] - 1, shape[1] - 1]).astype(np.int64)
+        span = np.maximum(last - first + 1, 0)
+        live = np.flatnonzero(span[:, 0] * span[:, 1])
+        if len(live):
+            near = corners[live]
+            occ = _along_rays(near[:, :, u] - _JITTER[0], near[:, :, w] - _JITTER[1], vertices[faces[live], axis],
+                              first[live], span[live], grid.origin[axis], grid.pitch, shape, nonzero)
+            votes += np.moveaxis(occ, [0, 1, 2], [axis, u, w])
     return votes
 
 
