@@ -307,14 +307,18 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         Each placement's points are computed on their own, as for one placement, so that equal
         placements (a symmetric shape turned about an axis) score exactly equal and the first wins.
         """
-        rot = np.broadcast_to(rot, (len(d), 3, 3))
-        local = [c_s + (((probes - t) @ r) / e) @ axes_s.T for r, e in zip(rot, d)]  # cell voxel centres, shape coords
+        centred = probes - t
+        if rot.ndim == 2:  # one rotation: turn the probes once
+            turned = centred @ rot
+            local = [c_s + (turned / e) @ axes_s.T for e in d]  # cell voxel centres in shape coordinates
+        else:
+            local = [c_s + ((centred @ r) / e) @ axes_s.T for r, e in zip(rot, d)]
         index = (np.concatenate(local) - grid_s.origin) / grid_s.pitch
         coverage = ndimage.map_coordinates(occupancy_s, index.T, order=1).reshape(len(d), -1).mean(axis=1)
         precision = coverage * vol_c / (vol_s * np.prod(d, axis=1))
         f = weight * coverage * precision / np.maximum(fill ** 2 * precision + coverage, 1e-30)
         if inside_body is not None:
-            placed = np.concatenate([(interior * e) @ r.T + t for r, e in zip(rot, d)])
+            placed = np.concatenate([(interior * e) @ r.T + t for r, e in zip(np.broadcast_to(rot, (len(d), 3, 3)), d)])
             outside = 1.0 - inside_body(placed).reshape(len(d), -1).mean(axis=1)
             f -= PROTRUSION_WEIGHT * np.maximum(outside - PROTRUSION_TOLERANCE, 0.0)
         return f
