@@ -101,7 +101,8 @@ def shape_descriptor(vertices, faces, n_spheres: int = N_SPHERES, bandwidth: int
     points = centre[:, None, None, None] + radii[:, None, None] * directions[:, None]  # (3, q, n_theta, n_phi)
     field = ndimage.gaussian_filter(occ.astype(float), _SMOOTH)
     values = ndimage.map_coordinates(field, points.reshape(3, -1), order=1, cval=0.0).reshape(points.shape[1:])
-    spectrum = np.fft.rfft(values, axis=2)[:, :, :bandwidth].transpose(2, 1, 0)  # (h, n_theta, q): sum over phi of f e^{-i m phi}
+    # (h, n_theta, q): sum over phi of f e^{-i m phi}, at [m, theta, sphere]
+    spectrum = np.fft.rfft(values, axis=2)[:, :, :bandwidth].transpose(2, 1, 0)
     coeffs = legendre @ spectrum.real + 1j * (legendre @ spectrum.imag)  # (h, h, q): c_lm (m, l, sphere) for m >= 0
     power = np.abs(coeffs.transpose(2, 1, 0)) ** 2  # (q, h, h): sphere, l, m
     power[:, :, 1:] *= 2  # a real function has |c_l,-m| = |c_l,m|

@@ -118,7 +118,7 @@ def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = DEFAULTS.
         Best first. ``d_glob`` is the sum of the distances (radians) over the frames; ``t_m``
         the representative frame whose pose matches that shape best.
     """
-    frames = representative_frames(cell_positions, r, seed) if frames is None else frames
+    frames = representative_frames(cell_positions, r, seed) if frames is None else np.asarray(frames)
     dist = np.stack([descriptor_distances(shape_descriptor(cell_positions[t], cell_faces, n_spheres, bandwidth,
                                                            resolution), shape_descriptors) for t in frames])
     d_glob = dist.sum(axis=0)
@@ -318,7 +318,8 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         precision = coverage * vol_c / (vol_s * np.prod(d, axis=1))
         f = weight * coverage * precision / np.maximum(fill ** 2 * precision + coverage, 1e-30)
         if inside_body is not None:
-            placed = np.concatenate([(interior * e) @ r.T + t for r, e in zip(np.broadcast_to(rot, (len(d), 3, 3)), d)])
+            rots = np.broadcast_to(rot, (len(d), 3, 3))
+            placed = np.concatenate([(interior * e) @ r.T + t for r, e in zip(rots, d)])
             outside = 1.0 - inside_body(placed).reshape(len(d), -1).mean(axis=1)
             f -= PROTRUSION_WEIGHT * np.maximum(outside - PROTRUSION_TOLERANCE, 0.0)
         return f
@@ -427,8 +428,9 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
         pull = np.concatenate([target[to_cell] - source, target - source[to_shape]])
         k = min(_CONFORM_NEIGHBOURS, len(where))
         _, near = cKDTree(where).query(moved, k)
+        # (V, pairs): the mean over each vertex's k nearest pairs
         mean_of_near = sp.csr_matrix((np.full(near.size, 1.0 / k), near.ravel(), np.arange(0, near.size + 1, k)),
-                                     shape=(len(moved), len(where)))  # (V, pairs): the mean over each vertex's k nearest
+                                     shape=(len(moved), len(where)))
         move = mean_of_near @ pull
         for _ in range(_CONFORM_SMOOTHING):
             move = 0.5 * (move + mean_of_neighbours @ move)
@@ -574,7 +576,8 @@ def fit_quality(shape_model, matrix, cell_faces, cell_positions, reference_frame
     ious, outside = [], []
     for t, grid, centres, cell, in_body in grids:
         rot, shift = kabsch(ref, np.asarray(cell_positions[t], float))
-        # back to the shape's own coordinates, ((centres - shift) @ rot - matrix[:3, 3]) @ inverse.T, in its grid's index units
+        # back to the shape's own coordinates, ((centres - shift) @ rot - matrix[:3, 3]) @ inverse.T,
+        # in its grid's index units
         to_grid = rot @ inverse.T / grid_s.pitch
         index = centres @ to_grid - ((shift @ rot + matrix[:3, 3]) @ inverse.T + grid_s.origin) / grid_s.pitch
         inside = ndimage.map_coordinates(occupancy_s, index.T, order=1, cval=0.0)

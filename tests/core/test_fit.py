@@ -61,6 +61,16 @@ def test_match_cell_picks_the_right_primitive():
         assert all(0 <= t < 6 for _, _, t in ranking)
 
 
+def test_match_cell_with_the_frames_given_ranks_as_it_would_choose_them():
+    capsule = trimesh.creation.capsule(height=2.0, radius=0.4)
+    positions = _animated(capsule, n_frames=6, bend=0.5, seed=3)
+    library = np.stack([shape_descriptor(m.vertices, m.faces) for m in (capsule, trimesh.creation.icosphere(2))])
+    frames = representative_frames(positions, 3, seed=1)
+    assert match_cell(capsule.faces, positions, library, frames=frames) == match_cell(capsule.faces, positions, library,
+                                                                                       r=3, seed=1)
+    assert {t for _, _, t in match_cell(capsule.faces, positions, library, frames=[2])} == {2}
+
+
 @pytest.mark.parametrize("scaling", ["axes", "uniform"])
 def test_fit_into_a_moved_scaled_copy_recovers_the_shape(scaling):
     shapes = {s.name: s for s in builtin_shapes()}
