@@ -509,8 +509,9 @@ def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: in
 
     The grid covers the cell grown by :data:`_QUALITY_MARGIN` of its size each side, ``resolution``
     voxels along the cell's longest side; shared by all candidates of a cell (:func:`fit_quality`).
-    The body is voxelised on that grid itself, so thin limbs are resolved as finely as the cell;
-    only at ``body_frames`` if given (it is the costly part), elsewhere the body occupancy is None.
+    The body is voxelised on that grid itself, so thin limbs are resolved as finely as the cell,
+    by signed crossings (a body posed into itself stays solid where it overlaps itself); only at
+    ``body_frames`` if given (it is the costly part), elsewhere the body occupancy is None.
     """
     out = []
     for t in frames:
@@ -520,7 +521,7 @@ def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: in
         grid = Grid.fitting(np.array([lo - grow, hi + grow]), int(round(resolution * (1 + 2 * _QUALITY_MARGIN))))
         in_body = None
         if body is not None and (body_frames is None or t in body_frames):
-            in_body = voxelize(body[1][t], body[0], grid).ravel()
+            in_body = voxelize(body[1][t], body[0], grid, union=True).ravel()
         out.append((t, grid, grid.centers().reshape(-1, 3), voxelize(cur, cell_faces, grid).ravel(), in_body))
     return out
 

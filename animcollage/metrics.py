@@ -40,9 +40,12 @@ def solid_occupancy(vertices, faces, grid) -> np.ndarray:
     """Inside-ness of voxel centres for real meshes: open, in many pieces, not quite manifold.
 
     Every edge-connected piece counts on its own (pieces that overlap, such as a leg pushed into
-    a body, stay solid where they overlap) and the union is returned. Per piece: ray parity along
-    x, y and z; where the three disagree (a ray through a hole) the generalised winding number
-    decides (inside where its magnitude is at least 1/2, so inward-oriented pieces count too).
+    a body, stay solid where they overlap) and the union is returned. Per piece: the signed ray
+    crossings along x, y and z (inside where they do not cancel, so a piece that passes through
+    itself, such as a limb posed into the body, stays solid where it overlaps itself: ray parity
+    would call that outside); where the three disagree (a ray through a hole, a flipped patch) the
+    generalised winding number decides (inside where its magnitude is at least 1/2, so
+    inward-oriented pieces count too).
 
     Parameters
     ----------
@@ -64,7 +67,7 @@ def solid_occupancy(vertices, faces, grid) -> np.ndarray:
 
 def _piece_occupancy(vertices, faces, grid) -> np.ndarray:
     """:func:`solid_occupancy` of one piece."""
-    votes = ray_votes(vertices, faces, grid)
+    votes = ray_votes(vertices, faces, grid, nonzero=True)
     inside = votes >= 2
     unsure = np.argwhere((votes == 1) | (votes == 2))
     if len(unsure):

@@ -78,3 +78,19 @@ def test_triangles_beyond_the_grid_change_nothing():
     faces = np.concatenate([sphere.faces, far.faces + len(sphere.vertices)])
     grid = Grid.fitting(sphere.bounds, 24)
     assert np.array_equal(voxelize(vertices, faces, grid), voxelize(sphere.vertices, sphere.faces, grid))
+
+
+def test_a_surface_that_passes_through_itself_stays_solid_where_it_overlaps():
+    from animcollage.metrics import _piece_occupancy
+
+    a, b = trimesh.creation.box(extents=[1, 1, 1]), trimesh.creation.box(extents=[1, 1, 1])
+    b.apply_translation([0.5, 0.3, 0.2])
+    vertices = np.concatenate([a.vertices, b.vertices])
+    faces = np.concatenate([a.faces, b.faces + len(a.vertices)])  # one surface, wound twice round the overlap
+    grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), 24)
+    centres = grid.centers()
+    inside = _piece_occupancy(vertices, faces, grid)
+    c = centres.reshape(-1, 3)
+    union = (np.abs(c) < 0.5).all(axis=1) | (np.abs(c - [0.5, 0.3, 0.2]) < 0.5).all(axis=1)
+    assert np.array_equal(inside.ravel(), union)
+    assert not np.array_equal(voxelize(vertices, faces, grid).ravel(), union)  # ray parity loses the overlap
