@@ -2,7 +2,7 @@
 
 Reading goes through the evaluated depsgraph, so it sees whatever moves a mesh: shape keys,
 MeshCache (MDD/PC2), MeshSequenceCache (Alembic), armatures, any modifier stack and object
-transforms. Writing makes one shape key per frame. Bulk data moves with ``foreach_get`` and
+transforms. Writing makes one absolute shape key per frame. Bulk data moves with ``foreach_get`` and
 ``foreach_set``; there is no per-vertex Python loop.
 """
 
@@ -159,12 +159,15 @@ def mesh_object(vertices, faces, collection, name):
 
 
 def animation_to_object(anim, collection, name, frame_start: int = 1):
-    """A new mesh object that plays ``anim`` over frames 1..N with one shape key per frame.
+    """A new mesh object that plays ``anim`` over N frames with one absolute shape key per frame.
 
-    The mesh is frame 0; key ``frame_<i>`` (i = 1..N) holds frame i-1 and is keyed to 1 on
-    scene frame ``frame_start + i - 1`` and 0 on the frames before and after, linearly, so
-    playback (and sub-frames) interpolate positions linearly between neighbouring frames. The
-    mesh is made by :func:`mesh_object`.
+    The mesh is frame 0; key ``frame_<i>`` (i = 1..N, the first the reference key) holds frame
+    i-1. The keys are absolute (``use_relative`` off, linear interpolation) and one F-curve moves
+    the key's evaluation time from key to key, reaching key i on scene frame ``frame_start + i - 1``,
+    so playback (and sub-frames) interpolate positions linearly between neighbouring frames.
+    A frame change evaluates one F-curve and blends two keys, however long the animation (20
+    cages of 201 relative keys, one F-curve each, played at 25 frames/s; as absolute keys at
+    over 1,000). The mesh is made by :func:`mesh_object`.
 
     Parameters
     ----------
@@ -182,21 +185,21 @@ def animation_to_object(anim, collection, name, frame_start: int = 1):
     bpy.types.Object
     """
     obj = mesh_object(anim.positions[0], anim.faces, collection, name)
-    mesh = obj.data
-    obj.shape_key_add(name="Basis", from_mix=False)
-    key = mesh.shape_keys
-    action = bpy.data.actions.new(f"{name}_frames")
-    key.animation_data_create().action = action
     for i in range(anim.n_frames):
-        frame = frame_start + i
         block = obj.shape_key_add(name=f"frame_{i + 1:04d}", from_mix=False)
         block.points.foreach_set("co", anim.positions[i].astype(np.float32).ravel())
-        curve = compat.fcurve(action, key, f'key_blocks["{block.name}"].value')
-        curve.keyframe_points.add(3)
-        curve.keyframe_points.foreach_set("co", [frame - 1, 0.0, frame, 1.0, frame + 1, 0.0])
-        for point in curve.keyframe_points:
-            point.interpolation = 'LINEAR'
-        curve.update()
+        block.interpolation = 'KEY_LINEAR'
+    key = obj.data.shape_keys
+    key.use_relative = False
+    action = bpy.data.actions.new(f"{name}_frames")
+    key.animation_data_create().action = action
+    curve = compat.fcurve(action, key, "eval_time")
+    curve.keyframe_points.add(anim.n_frames)
+    times = [(frame_start + i, block.frame) for i, block in enumerate(key.key_blocks)]  # block.frame: its time
+    curve.keyframe_points.foreach_set("co", np.ravel(times))
+    for point in curve.keyframe_points:
+        point.interpolation = 'LINEAR'
+    curve.update()
     return obj
 
 

@@ -49,7 +49,7 @@ def test_bake_writes_a_playing_collage(baked):
         modifier = obj.modifiers["MeshDeform"]
         assert modifier.is_bound and modifier.object in cages and obj.material_slots[0].material is not None
     source = bpy.data.collections["Source Animation"].objects[0]
-    assert source.data.shape_keys is not None and len(source.data.shape_keys.key_blocks) == 49
+    assert source.data.shape_keys is not None and len(source.data.shape_keys.key_blocks) == 48
 
     # the parts follow the source: the collage fills the creature at frames far apart, and moves
     centres = []

@@ -45,7 +45,7 @@ def test_object_of_a_blend_is_baked_beside_it(inputs, capsys):
     parts = bpy.data.collections[bake.COLLECTION].objects
     assert len(parts) >= 8 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
     source = bpy.data.objects["Critter"]
-    assert not source.modifiers and len(source.data.shape_keys.key_blocks) == 13  # untouched
+    assert not source.modifiers and len(source.data.shape_keys.key_blocks) == 12  # untouched
     scene = bpy.context.scene
     scene.frame_set(6)
     dg = bpy.context.evaluated_depsgraph_get()

@@ -167,7 +167,7 @@ def test_round_trip_through_a_shape_keyed_object(scene):
     positions = vertices + rng.normal(scale=0.2, size=(6, len(vertices), 3))
     anim = MeshAnimation(faces, positions, name="trip")
     obj = animation_to_object(anim, scene.collection, "trip")
-    assert len(obj.data.shape_keys.key_blocks) == anim.n_frames + 1
+    assert len(obj.data.shape_keys.key_blocks) == anim.n_frames and not obj.data.shape_keys.use_relative
     scene.frame_start, scene.frame_end = 1, anim.n_frames
     back = read_object_animation(scene, obj)
     np.testing.assert_allclose(back.positions, positions, atol=1e-5)
@@ -224,7 +224,7 @@ def test_import_operator_makes_a_playing_object(scene, tmp_path):
     assert bpy.ops.animcollage.import_obj_sequence(directory=str(tmp_path / "wave")) == {'FINISHED'}
     obj = bpy.context.active_object
     assert obj.name == "wave" and obj.select_get()
-    assert [k.name for k in obj.data.shape_keys.key_blocks] == ["Basis", "frame_0001", "frame_0002", "frame_0003"]
+    assert [k.name for k in obj.data.shape_keys.key_blocks] == ["frame_0001", "frame_0002", "frame_0003"]
     assert (scene.frame_start, scene.frame_end) == (1, 3)
     np.testing.assert_allclose(read_object_animation(bpy.context, obj).positions, frames, atol=1e-5)
 

@@ -83,7 +83,7 @@ def test_fbx_bake_plays_the_rig_on_the_actions_frames(baked):
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, 8)
     source = bpy.data.collections["Source Animation"].objects[0]
-    assert source.name == "Tube" and len(source.data.shape_keys.key_blocks) == 9
+    assert source.name == "Tube" and len(source.data.shape_keys.key_blocks) == 8
     first, last = _parts_at((1, 8))
     top = [name for name in first if first[name][:, 2].mean() > 1.1]
     assert top and len(top) < len(first)  # a part on the upper half, which bends 60° about x
