@@ -2,22 +2,31 @@
 
 Per part: a shape object (the library shape placed at its fit, with its material) driven by a
 MeshDeform modifier bound to an offset cage; the cage plays its animation through one shape
-key per frame, so the .blend plays on its own. Everything lives in the "Collage" collection,
-cages in its child "Collage Cages" (hidden in renders and in the viewport). Re-baking
-replaces the previous collage; no other object is touched.
+key per frame, so the .blend plays on its own. A shape of more than
+``Settings.viewport_vertices`` vertices plays in the viewport as a decimated copy, its
+*viewport mesh*, bound to the same cage (MeshDeform costs per vertex); renders show the whole
+shape. Everything lives in the "Collage" collection, cages and viewport meshes in its child
+"Collage Cages" (hidden in renders and in the viewport). Re-baking replaces the previous
+collage; no other object is touched.
 """
+
+import contextlib
 
 import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import materials, render, scene_io
+from . import compat, materials, render, scene_io
 from .. import animcollage
 
 COLLECTION = "Collage"
 CAGES = "Collage Cages"
 DEFAULT_PRECISION = animcollage.settings.DEFAULTS.precision
 """MeshDeform precision of new parts (the core's ``Settings.precision``)."""
+VIEWPORT_VERTICES = animcollage.settings.DEFAULTS.viewport_vertices
+"""Vertex budget of a part in the viewport (the core's ``Settings.viewport_vertices``)."""
+VIEWPORT_MESH = "Viewport Mesh"
+"""Name of a part's geometry-nodes modifier that shows its viewport mesh, and of its node group."""
 
 
 def remove_objects(objects):
@@ -49,18 +58,94 @@ def remove_collage(scene):
         remove_tree(root)
 
 
+def viewport_mesh(obj):
+    """The viewport mesh of part ``obj`` (see the module docstring), None when it plays whole."""
+    modifier = obj.modifiers.get(VIEWPORT_MESH)
+    return compat.modifier_input(modifier, "Object") if modifier else None
+
+
+def helpers(obj):
+    """The objects part ``obj`` needs, those it has: its cage and its viewport mesh."""
+    deform = obj.modifiers.get("MeshDeform")
+    return [o for o in (deform.object if deform else None, viewport_mesh(obj)) if o is not None]
+
+
 def bind(obj):
-    """(Re)bind the MeshDeform modifier of part ``obj`` to its cage as the cage is now (call at its reference frame)."""
-    modifier = obj.modifiers["MeshDeform"]
-    with bpy.context.temp_override(object=obj, active_object=obj, selected_objects=[obj]):
-        if modifier.is_bound:  # the operator toggles: a bound modifier is unbound first
+    """(Re)bind the MeshDeform modifiers of part ``obj`` and its viewport mesh to its cage as the cage is now (call
+    at its reference frame)."""
+    for target in filter(None, (obj, viewport_mesh(obj))):
+        modifier = target.modifiers["MeshDeform"]
+        shown, modifier.show_viewport = modifier.show_viewport, True  # binding happens in the viewport's evaluation
+        with bpy.context.temp_override(object=target, active_object=target, selected_objects=[target]):
+            if modifier.is_bound:  # the operator toggles: a bound modifier is unbound first
+                bpy.ops.object.meshdeform_bind(modifier=modifier.name)
             bpy.ops.object.meshdeform_bind(modifier=modifier.name)
-        bpy.ops.object.meshdeform_bind(modifier=modifier.name)
-    if not modifier.is_bound:
-        raise animcollage.InputError(f"{obj.name}: MeshDeform could not bind to its cage")
+        modifier.show_viewport = shown
+        if not modifier.is_bound:
+            raise animcollage.InputError(f"{target.name}: MeshDeform could not bind to its cage")
 
 
-def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None, frame_start: int = 1):
+def _viewport_group():
+    """The geometry-nodes group :data:`VIEWPORT_MESH` (made once): its geometry is that of its input "Object"
+    as evaluated, placed relative to the modified object."""
+    group = bpy.data.node_groups.get(VIEWPORT_MESH)
+    if group is None:
+        group = bpy.data.node_groups.new(VIEWPORT_MESH, 'GeometryNodeTree')
+        group.interface.new_socket("Object", in_out='INPUT', socket_type='NodeSocketObject')
+        group.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+        given, info, output = (group.nodes.new(kind) for kind in
+                               ("NodeGroupInput", "GeometryNodeObjectInfo", "NodeGroupOutput"))
+        info.transform_space = 'RELATIVE'
+        group.links.new(given.outputs["Object"], info.inputs["Object"])
+        group.links.new(info.outputs["Geometry"], output.inputs["Geometry"])
+    return group
+
+
+def _viewport_copy(obj, budget, collection):
+    """A copy of part ``obj`` (its mesh and looks) decimated by edge collapse to about ``budget`` vertices, in
+    ``collection``, as a child of ``obj`` in its place."""
+    light = bpy.data.objects.new(f"{obj.name}_viewport", obj.data.copy())
+    light.data.name = light.name
+    collection.objects.link(light)
+    light.parent = obj  # it follows the part when the artist moves it
+    decimate = light.modifiers.new("Decimate", 'DECIMATE')
+    decimate.ratio = budget / len(obj.data.vertices)
+    decimate.use_collapse_triangulate = True
+    with bpy.context.temp_override(object=light, active_object=light, selected_objects=[light]):
+        bpy.ops.object.modifier_apply(modifier=decimate.name)
+    light.data.set_sharp_from_angle(angle=materials.SHARP_ANGLE)
+    return light
+
+
+def _show_in_viewport(obj, light):
+    """Make the viewport show ``light`` in place of part ``obj``: ``obj``'s MeshDeform works in renders only, its
+    modifier :data:`VIEWPORT_MESH` (after it) in the viewport only."""
+    modifier = obj.modifiers.new(VIEWPORT_MESH, 'NODES')
+    modifier.node_group = _viewport_group()
+    compat.set_modifier_input(modifier, "Object", light)
+    modifier.show_render = False
+    obj.modifiers["MeshDeform"].show_viewport = False
+
+
+@contextlib.contextmanager
+def whole_in_viewport(parts):
+    """Meanwhile the viewport evaluates ``parts`` as renders do: whole shapes, not viewport meshes (for readers of
+    the viewport's evaluated meshes, such as the POV-Ray export)."""
+    light = [obj for obj in parts if VIEWPORT_MESH in obj.modifiers]
+
+    def show(whole):
+        for obj in light:
+            obj.modifiers["MeshDeform"].show_viewport, obj.modifiers[VIEWPORT_MESH].show_viewport = whole, not whole
+
+    show(True)
+    try:
+        yield
+    finally:
+        show(False)
+
+
+def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None, frame_start: int = 1,
+             viewport_vertices: int = VIEWPORT_VERTICES):
     """The objects of one part, named ``<cell>_<shape>``: returns its shape object (in ``root``), not yet bound.
 
     The shape object holds ``part.vertices`` (the shape at its reference frame), the looks of ``shape``
@@ -68,7 +153,9 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     ``animcollage_reference_frame`` (0-based in the animation), ``animcollage_frame_start`` and
     :data:`BOUNDS`; its MeshDeform modifier targets the new cage object ``<name>_cage`` (in ``cages``), which
     plays ``part.cage_positions`` on scene frames ``frame_start`` … ``frame_start + N - 1``.
-    ``matrix`` (4, 4), optional, is the world matrix of both.
+    ``matrix`` (4, 4), optional, is the world matrix of both. A shape of more than
+    ``viewport_vertices`` vertices gets a viewport mesh ``<name>_viewport`` (in ``cages``) of about
+    that many (:func:`_viewport_copy`), which the viewport shows instead (:func:`_show_in_viewport`).
     """
     name = f"{part.cell:02d}_{part.shape}"
     cage = scene_io.animation_to_object(
@@ -79,6 +166,7 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     if matrix is not None:
         cage.matrix_world = obj.matrix_world = Matrix(np.asarray(matrix).tolist())
     materials.assign(obj, shape)
+    light = _viewport_copy(obj, viewport_vertices, cages) if len(part.vertices) > viewport_vertices else None
     obj["animcollage_cell"] = part.cell
     obj["animcollage_shape"] = part.shape
     obj["animcollage_reference_frame"] = part.reference_frame
@@ -86,9 +174,14 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     obj[BOUNDS] = part.bounds().ravel().tolist()
     if part.iou is not None:
         obj["animcollage_iou"] = [float(v) for v in part.iou]  # IoU with its cell at every frame
-    modifier = obj.modifiers.new("MeshDeform", 'MESH_DEFORM')
-    modifier.object = cage
-    modifier.precision = precision
+    for target in filter(None, (obj, light)):
+        modifier = target.modifiers.new("MeshDeform", 'MESH_DEFORM')
+        modifier.object = cage
+        modifier.precision = precision
+        # rendering only, the whole shape binds dynamically: slower to evaluate, but a third the bind data
+        modifier.use_dynamic_bind = target is obj and light is not None
+    if light is not None:
+        _show_in_viewport(obj, light)
     return obj
 
 

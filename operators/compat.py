@@ -50,3 +50,27 @@ def usd_texture_export():
     if bpy.app.version >= (4, 5, 0):
         return {"export_textures_mode": 'NEW'}
     return {"export_textures": True}
+
+
+def _inputs(modifier):
+    """Where a geometry-nodes modifier keeps its input values: 5.2 moved them from ID properties of the modifier
+    (keyed by socket identifier) to ``modifier.properties.inputs`` (an attribute per identifier, each with a
+    ``value``)."""
+    return modifier.properties.inputs if hasattr(modifier, "properties") else None
+
+
+def modifier_input(modifier, name):
+    """The value of input ``name`` of a geometry-nodes ``modifier``."""
+    identifier = modifier.node_group.interface.items_tree[name].identifier
+    inputs = _inputs(modifier)
+    return modifier[identifier] if inputs is None else getattr(inputs, identifier).value
+
+
+def set_modifier_input(modifier, name, value):
+    """Set input ``name`` of a geometry-nodes ``modifier`` to ``value``."""
+    identifier = modifier.node_group.interface.items_tree[name].identifier
+    inputs = _inputs(modifier)
+    if inputs is None:
+        modifier[identifier] = value
+    else:
+        getattr(inputs, identifier).value = value

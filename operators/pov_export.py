@@ -14,7 +14,7 @@ from bpy_extras.io_utils import ExportHelper
 
 from . import materials, scene_io
 from .. import animcollage
-from .bake import collage_parts
+from .bake import collage_parts, whole_in_viewport
 
 SCENES = "frame_####.pov"
 """File names of the per-frame scenes, ``#`` standing for the zero-padded frame number."""
@@ -121,8 +121,9 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     """Write the baked collage of ``scene`` as POV-Ray 3.7 scenes, one per frame, and ``NAME.ini``.
 
     Each ``frame_NNNN.pov`` holds every render-visible part of the "Collage" collection as a
-    ``mesh2`` (its evaluated mesh with Blender's shading normals and the colours of its first
-    material: library texture, or an image map written beside as PNG through its UV map), the
+    ``mesh2`` (its evaluated mesh as renders see it, the whole shape, with Blender's shading
+    normals and the colours of its first material: library texture, or an image map written
+    beside as PNG through its UV map), the
     scene camera (perspective; lens shift is ignored) and the render-visible lights. The parts are
     written compactly: faces and UVs once per part in ``part_<name>.inc``, the vertex positions
     per frame; POV-Ray computes the normals (see :mod:`animcollage.pov`). Render
@@ -150,21 +151,22 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     animcollage.pov.write_pov_ini(ini, SCENES, frames, *_size(scene))  # checks the frames
     current = scene.frame_current
     first, includes = None, []
-    try:
-        for frame in frames:
-            scene.frame_set(frame)
-            _, depsgraph = scene_io._depsgraph(scene, parts[0])
-            if first is None:
-                first = [_part(obj, depsgraph, ini.parent) for obj in parts]
-                for mesh, _ in first:
-                    includes.append(f"part_{bpy.path.clean_name(mesh.name)}.inc")
-                    animcollage.pov.write_pov_include(ini.parent / includes[-1], mesh)
-            meshes = [mesh._replace(vertices=scene_io.evaluated_mesh(obj, depsgraph)[0][index])
-                      for obj, (mesh, index) in zip(parts, first)]
-            animcollage.pov.write_pov_scene(ini.parent / SCENES.replace("####", f"{frame:04d}"), meshes,
-                                            _camera(scene, depsgraph), _lights(scene), _background(scene), includes)
-    finally:
-        scene.frame_set(current)
+    with whole_in_viewport(parts):  # the shapes as renders show them
+        try:
+            for frame in frames:
+                scene.frame_set(frame)
+                _, depsgraph = scene_io._depsgraph(scene, parts[0])
+                if first is None:
+                    first = [_part(obj, depsgraph, ini.parent) for obj in parts]
+                    for mesh, _ in first:
+                        includes.append(f"part_{bpy.path.clean_name(mesh.name)}.inc")
+                        animcollage.pov.write_pov_include(ini.parent / includes[-1], mesh)
+                meshes = [mesh._replace(vertices=scene_io.evaluated_mesh(obj, depsgraph)[0][index])
+                          for obj, (mesh, index) in zip(parts, first)]
+                animcollage.pov.write_pov_scene(ini.parent / SCENES.replace("####", f"{frame:04d}"), meshes,
+                                                _camera(scene, depsgraph), _lights(scene), _background(scene), includes)
+        finally:
+            scene.frame_set(current)
     return ini
 
 

@@ -452,14 +452,14 @@ def swap(job, cell_label, shape_name, rebake_all=False):
         raise animcollage.InputError("the collage has no cages collection: bake it again")
     parts = yield from _animate(job, [cell], 0.3, 0.8)
     for old in part_objects({cell_label}):
-        cage = old.modifiers["MeshDeform"].object if "MeshDeform" in old.modifiers else None
+        helpers = baking.helpers(old)
         job.backup.set_aside(old)
-        if cage is not None:
-            job.backup.set_aside(cage)
+        for helper in helpers:
+            job.backup.set_aside(helper)
     obj = baking.add_part(parts[0], library[shape_name], root, cages, job.pipeline().settings.precision,
                           frame_start=job.scene.frame_start)
-    job.backup.track(obj)
-    job.backup.track(obj.modifiers["MeshDeform"].object)
+    for made in (obj, *baking.helpers(obj)):
+        job.backup.track(made)
     yield from _bind(job, [obj], 0.8, 1.0)
     _write_ious(s, parts)
     if was_current:

@@ -42,23 +42,37 @@ def test_bake_writes_a_playing_collage(baked):
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, 48)
     parts = list(bpy.data.collections[bake.COLLECTION].objects)
-    cages = list(bpy.data.collections[bake.CAGES].objects)
-    assert len(parts) >= 10 and len(cages) == len(parts)
+    helpers = list(bpy.data.collections[bake.CAGES].objects)
+    assert len(parts) >= 10
+    assert sorted(o.name for p in parts for o in bake.helpers(p)) == sorted(o.name for o in helpers)
     assert bpy.data.collections[bake.CAGES].hide_render
+    light = [obj for obj in parts if bake.viewport_mesh(obj) is not None]
+    assert light and all(len(obj.data.vertices) > bake.VIEWPORT_VERTICES for obj in light)
     for obj in parts:
-        modifier = obj.modifiers["MeshDeform"]
-        assert modifier.is_bound and modifier.object in cages and obj.material_slots[0].material is not None
+        deform = obj.modifiers["MeshDeform"]
+        assert deform.is_bound and deform.object.name.endswith("_cage") and obj.material_slots[0].material is not None
+        viewport = bake.viewport_mesh(obj)
+        if viewport is not None:  # a light copy bound to the same cage, the whole shape in renders only
+            light_deform = viewport.modifiers["MeshDeform"]
+            assert light_deform.is_bound and light_deform.object == deform.object and not light_deform.use_dynamic_bind
+            assert len(viewport.data.vertices) <= 1.1 * bake.VIEWPORT_VERTICES and viewport.parent == obj
+            assert (deform.show_viewport, deform.show_render) == (False, True)
     source = bpy.data.collections["Source Animation"].objects[0]
     assert source.data.shape_keys is not None and len(source.data.shape_keys.key_blocks) == 48
 
-    # the parts follow the source: the collage fills the creature at frames far apart, and moves
+    # the parts follow the source: the collage fills the creature at frames far apart, and moves, in the
+    # viewport (light copies) as in renders (whole shapes)
     centres = []
     for frame in (1, 13, 30):
         scene.frame_set(frame)
         v, t = evaluated(source)
         meshes = [evaluated(o) for o in parts]
-        coverage, precision = coverage_precision(v, t, meshes, resolution=64)
-        assert coverage > 0.7 and precision > 0.6, (frame, coverage, precision)
+        with bake.whole_in_viewport(parts):
+            whole = [evaluated(o) for o in parts]
+        assert sum(len(m[0]) for m in meshes) < sum(len(m[0]) for m in whole)
+        for shown in (meshes, whole):
+            coverage, precision = coverage_precision(v, t, shown, resolution=64)
+            assert coverage > 0.7 and precision > 0.6, (frame, coverage, precision)
         centres.append(np.concatenate([m[0] for m in meshes]).mean(axis=0))
     assert np.linalg.norm(centres[1] - centres[0]) > 1e-3
 
@@ -136,7 +150,9 @@ def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):
     others = {o.name for o in bpy.data.objects} - {o.name for o in bpy.data.collections[bake.COLLECTION].all_objects}
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
     assert len(bpy.data.collections[bake.COLLECTION].objects) == 1
-    assert {o.name for o in bpy.data.objects} - set(others) == {f"00_{shape.name}", f"00_{shape.name}_cage"}
+    assert len(shape.vertices) > bake.VIEWPORT_VERTICES  # so it has a viewport mesh
+    assert {o.name for o in bpy.data.objects} - set(others) == {f"00_{shape.name}{end}" for end in ("", "_cage",
+                                                                                                   "_viewport")}
 
 
 def test_bake_errors(tmp_path, capsys):

@@ -261,7 +261,8 @@ def test_swap_changes_the_picked_part_only(baked):
     assert bpy.context.view_layer.objects.active == part[0]
     now = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects() if o is not part[0]}
     assert now.keys() == others.keys() and all(np.array_equal(now[n], others[n]) for n in now)
-    assert len(bpy.data.collections[bake.CAGES].objects) == s.patches
+    helpers = sorted(o.name for p in stages.part_objects() for o in bake.helpers(p))  # no cage left over
+    assert helpers == sorted(o.name for o in bpy.data.collections[bake.CAGES].objects) and len(helpers) >= s.patches
     assert stages.stage_states(s)["bake"][0] == stages.DONE
     s.active_cell = 4  # picking a row of the cell list picks the part in the viewport
     assert bpy.context.view_layer.objects.active["animcollage_cell"] == 4
@@ -298,9 +299,13 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
     assert bpy.ops.animcollage.rebind() == {'FINISHED'}
     np.testing.assert_allclose(stages.matrix_of(s.cells[3].offset), moved, atol=1e-6)
     scene.frame_set(s.cells[3].reference_frame + 1)  # at t_m the bound part sits exactly where it was put
-    v, _ = scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())
-    rest = np.array([p.co[:] for p in obj.data.vertices]) @ moved[:3, :3].T + moved[:3, 3]
-    assert np.abs(v - rest).max() < 1e-4
+    light = bake.viewport_mesh(obj)
+    with bake.whole_in_viewport([obj]):
+        v, _ = scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())
+    shown, _ = scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())  # its viewport mesh
+    for mesh, now in ((obj.data, v), (light.data, shown)):
+        rest = np.array([p.co[:] for p in mesh.vertices]) @ moved[:3, :3].T + moved[:3, 3]
+        assert np.abs(now - rest).max() < 1e-4
 
     bpy.ops.animcollage.lock_cell(cell=4)
     bpy.ops.animcollage.toggle_tag(tag="fruit")
