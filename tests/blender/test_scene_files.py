@@ -68,13 +68,16 @@ def baked(files):
 
 
 def _parts_at(frames):
-    """{part name: (V, 3) world positions} of the open file's collage at each scene frame of ``frames``."""
+    """{part name: (V, 3) world positions} of the open file's collage (whole shapes, as rendered) at each scene
+    frame of ``frames``."""
     scene = bpy.context.scene
+    parts = bake.collage_parts(scene)
     out = []
-    for frame in frames:
-        scene.frame_set(frame)
-        dg = bpy.context.evaluated_depsgraph_get()
-        out.append({o.name: scene_io.evaluated_mesh(o, dg)[0] for o in bake.collage_parts(scene)})
+    with bake.whole_in_viewport(parts):
+        for frame in frames:
+            scene.frame_set(frame)
+            dg = bpy.context.evaluated_depsgraph_get()
+            out.append({o.name: scene_io.evaluated_mesh(o, dg)[0] for o in parts})
     return out
 
 
