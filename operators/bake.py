@@ -178,8 +178,6 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
         modifier = target.modifiers.new("MeshDeform", 'MESH_DEFORM')
         modifier.object = cage
         modifier.precision = precision
-        # rendering only, the whole shape binds dynamically: slower to evaluate, but a third the bind data
-        modifier.use_dynamic_bind = target is obj and light is not None
     if light is not None:
         _show_in_viewport(obj, light)
     return obj
