@@ -1,12 +1,12 @@
 """Bake a core :class:`animcollage.collage.Collage` into the scene (design card, paper Sect. 7).
 
 Per part: a shape object (the library shape placed at its fit, with its material) driven by a
-MeshDeform modifier bound to an offset cage; the cage plays its animation through one shape
-key per frame, so the .blend plays on its own. A shape of more than
-``Settings.viewport_vertices`` vertices plays in the viewport as a decimated copy, its
-*viewport mesh*, bound to the same cage (MeshDeform costs per vertex); renders show the whole
-shape. Everything lives in the "Collage" collection, cages and viewport meshes in its child
-"Collage Cages" (hidden in renders and in the viewport). Re-baking replaces the previous
+MeshDeform modifier bound to an offset cage; the cage plays its animation through one absolute
+shape key per frame, so the .blend plays on its own. MeshDeform costs per vertex and per cage
+vertex, so a shape of more than ``Settings.viewport_vertices`` vertices plays in the viewport
+as its *viewport mesh*, a decimated copy bound to the same cage; renders (and the exports) show
+the whole shape. Everything lives in the "Collage" collection, cages and viewport meshes in its
+child "Collage Cages" (hidden in renders and in the viewport). Re-baking replaces the previous
 collage; no other object is touched.
 """
 

@@ -53,9 +53,9 @@ def usd_texture_export():
 
 
 def _inputs(modifier):
-    """Where a geometry-nodes modifier keeps its input values: 5.2 moved them from ID properties of the modifier
-    (keyed by socket identifier) to ``modifier.properties.inputs`` (an attribute per identifier, each with a
-    ``value``)."""
+    """Where a geometry-nodes modifier keeps its input values: ID properties of the modifier keyed by socket
+    identifier up to 5.0 (None is returned); from 5.2 on ``modifier.properties.inputs``, an attribute per
+    identifier with a ``value``."""
     return modifier.properties.inputs if hasattr(modifier, "properties") else None
 
 
