@@ -113,3 +113,10 @@ def smooth_min(a, b, k: float):
         return np.minimum(a, b)
     h = np.clip(0.5 + 0.5 * (b - a) / k, 0.0, 1.0)
     return b + (a - b) * h - k * h * (1.0 - h)
+
+
+def inflate(faces: np.ndarray, points: np.ndarray, normals: np.ndarray, volume: float) -> np.ndarray:
+    """(V, 3) float: ``points`` moved by one distance along their unit ``normals`` (V, 3) so that the closed
+    surface ``faces`` encloses ``volume`` (to first order: the volume grows by the area times the distance)."""
+    gap = (volume - signed_volume(faces, points)) / triangle_areas(faces, points).sum()
+    return points + gap * normals

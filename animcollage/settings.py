@@ -58,7 +58,7 @@ class Settings:
                                    "voxels", 8, 512)
     cage_vertices: int = _option(300, "vertex budget of an offset cage (weights and binding cost grow with it)",
                                  "vertices", 20, None)
-    viewport_vertices: int = _option(600, "vertex budget of a baked part in the viewport: a larger shape plays "
+    viewport_vertices: int = _option(400, "vertex budget of a baked part in the viewport: a larger shape plays "
                                           "as a decimated copy there, renders show it whole (playback cost "
                                           "grows with it)", "vertices", 20, None)
 

@@ -113,7 +113,16 @@ def _viewport_copy(obj, budget, collection):
     decimate.use_collapse_triangulate = True
     with bpy.context.temp_override(object=light, active_object=light, selected_objects=[light]):
         bpy.ops.object.modifier_apply(modifier=decimate.name)
-    light.data.set_sharp_from_angle(angle=materials.SHARP_ANGLE)
+    # the collapsed edges cut inside curved surfaces: the copy is pushed out to the shape's volume
+    mesh = light.data
+    normals = np.empty(3 * len(mesh.vertices), np.float32)
+    mesh.vertices.foreach_get("normal", normals)
+    volume = animcollage.geometry.signed_volume(scene_io.loop_triangles(obj.data), scene_io.vertex_positions(obj.data))
+    moved = animcollage.geometry.inflate(scene_io.loop_triangles(mesh), scene_io.vertex_positions(mesh),
+                                         normals.reshape(-1, 3), volume)
+    mesh.vertices.foreach_set("co", moved.astype(np.float32).ravel())
+    mesh.update()
+    mesh.set_sharp_from_angle(angle=materials.SHARP_ANGLE)
     return light
 
 

@@ -3,8 +3,8 @@
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from animcollage.geometry import (best_rotation, cross, kabsch, norm, signed_volume, smooth_min, tetra_volumes,
-                                  triangle_areas, triangle_normals)
+from animcollage.geometry import (best_rotation, cross, inflate, kabsch, norm, signed_volume, smooth_min,
+                                  tetra_volumes, triangle_areas, triangle_normals)
 
 CUBE_V = np.array([(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
 CUBE_F = np.array([(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
@@ -57,3 +57,13 @@ def test_smooth_min_is_the_minimum_away_from_the_blend_and_below_it_near():
     assert out[0] == 0.0  # |a - b| >= k: plain minimum
     assert -0.05 <= out[2] < out[1] < 0.0  # within the blend: below both, by at most k / 4
     assert np.array_equal(smooth_min(a, b, 0.0), np.minimum(a, b))
+
+
+def test_inflate_reaches_the_volume_along_the_normals():
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    volume = 1.1 ** 3 * signed_volume(sphere.faces, sphere.vertices)  # of the sphere scaled to radius 1.1
+    grown = inflate(sphere.faces, sphere.vertices, sphere.vertex_normals, volume)
+    np.testing.assert_allclose(np.linalg.norm(grown, axis=1), 1.1, rtol=0.01)
+    assert volume < signed_volume(sphere.faces, grown) < 1.03 * volume  # to first order: the area grows as it moves
