@@ -5,8 +5,6 @@ Each fitted shape follows its cell through an offset cage (:func:`animate_part`)
 its animation that the Blender bake binds a MeshDeform modifier to; :mod:`.pipeline` makes it.
 """
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,6 +17,7 @@ from .fit import place
 from .geometry import kabsch, signed_volume, triangle_normals
 from .io import atomic_output, read_arrays
 from .mvc import deform, mean_value_coordinates, surface_following
+from .parallel import map_cells
 from .settings import DEFAULTS, Settings
 from .voxel import Grid, voxelize
 
@@ -227,7 +226,7 @@ def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, referenc
 
 
 def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAULTS) -> list:
-    """Place each fit's shape in its cell and animate it (:func:`animate_part`), one thread per core.
+    """Place each fit's shape in its cell and animate it (:func:`animate_part`), on every core (:func:`.parallel.map_cells`).
 
     Parameters
     ----------
@@ -253,11 +252,11 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
         placed = fit.vertices if fit.vertices is not None else place(shape, fit, cell, settings.conform, settings.seed)
         return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, fit.shape, settings)
 
-    # numpy releases the GIL in the large array operations of cages and weights; BLAS threads on top only cost
-    # time. The largest cells go first, so that no thread is left alone with one at the end.
+    # BLAS threads on top of the workers only cost time. The largest cells go first, so that no worker is
+    # left alone with one at the end.
     order = sorted(range(len(cells)), key=lambda i: -len(cells[i].faces))
-    with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(max_workers=os.cpu_count()) as pool:
-        parts = dict(zip(order, pool.map(animate, [cells[i] for i in order], [fits[i] for i in order])))
+    with threadpool_limits(1, user_api="blas"):
+        parts = dict(zip(order, map_cells(animate, [cells[i] for i in order], [fits[i] for i in order])))
     return [parts[i] for i in range(len(cells))]
 
 

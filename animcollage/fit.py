@@ -26,8 +26,6 @@ same precision. The scale search weighs coverage against precision with ``fill``
 horse, the lion and the dancer: the inflated shape is then pulled back onto its cell).
 """
 
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import permutations, product
 
@@ -42,6 +40,7 @@ from .descriptor import BANDWIDTH, N_SPHERES, RESOLUTION, cached_descriptor, des
 from .errors import InputError
 from .geometry import cross, kabsch, triangle_areas
 from .mesh import vertex_adjacency
+from .parallel import map_cells
 from .settings import DEFAULTS
 from .voxel import Grid, voxelize
 
@@ -742,23 +741,19 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
             raise InputError(f"cell {cell.patch}: {e}") from None
         return cell_options, np.array(cell_scores), chosen is not None
 
+    def placed(cell, pick):
+        best, d_glob, t_m, matrix = pick
+        fit = Fit(cell.patch, shapes[best].name, t_m, matrix, d_glob, 0.0)
+        fit.vertices = place(shapes[best], fit, cell, conform, seed)
+        fit.iou = volume_iou(fit.vertices, shapes[best].faces, cell.positions[t_m], cell.faces, iou_resolution)
+        return fit
+
     with threadpool_limits(1, user_api="blas"):  # the matrices are tiny: BLAS threads only cost time
-        # numpy, the interpolations and the k-d trees release the GIL in their larger operations: one thread per core
-        with ThreadPoolExecutor(max_workers=max(1, min(os.cpu_count() or 1, len(cells)))) as workers:
-            descriptors = np.stack(list(workers.map(lambda s: cached_descriptor(s.vertices, s.faces, cache_dir),
-                                                    shapes)))
-            results = list(workers.map(candidates_of, cells))
-            options = [o for o, _, _ in results]
-            scores = [sc for _, sc, _ in results]
-            shape_of = [[o[0] for o in opts] for opts in options]
-            locked = {i for i, (_, _, lock) in enumerate(results) if lock}
-            picks = assign_with_variety(scores, shape_of, locked, repetition)
-
-            def placed(cell, pick):
-                best, d_glob, t_m, matrix = pick
-                fit = Fit(cell.patch, shapes[best].name, t_m, matrix, d_glob, 0.0)
-                fit.vertices = place(shapes[best], fit, cell, conform, seed)
-                fit.iou = volume_iou(fit.vertices, shapes[best].faces, cell.positions[t_m], cell.faces, iou_resolution)
-                return fit
-
-            return list(workers.map(placed, cells, [o[p] for o, p in zip(options, picks)]))
+        descriptors = np.stack(map_cells(lambda s: cached_descriptor(s.vertices, s.faces, cache_dir), shapes))
+        results = map_cells(candidates_of, cells)
+        options = [o for o, _, _ in results]
+        scores = [sc for _, sc, _ in results]
+        shape_of = [[o[0] for o in opts] for opts in options]
+        locked = {i for i, (_, _, lock) in enumerate(results) if lock}
+        picks = assign_with_variety(scores, shape_of, locked, repetition)
+        return map_cells(placed, cells, [o[p] for o, p in zip(options, picks)])

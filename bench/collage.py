@@ -7,9 +7,10 @@ Each sequence runs in a fresh process (so that its peak memory is its own): the 
 stage (the paper's Table 1 columns), their sum and the peak memory of the whole run (loading
 included; a subdivided proxy is made beforehand and read from an .npz, like any input). Then, unless --no-blender, the collage is baked in another fresh process with bpy and
 the playback rate is measured as the timeline plays it: frame change plus evaluation of every
-part, every frame; with the coverage (share of the input's volume inside the union of parts)
-and precision (share of the parts' volume inside the input), mean over 12 frames, in the core
-output and in Blender's evaluated meshes, and the .blend's size.
+part, every frame (median and best of 3 playbacks); with the coverage (share of the input's volume
+inside the union of parts) and precision (share of the parts' volume inside the input), mean over
+12 frames, in the core output and in Blender's evaluated meshes, both as the viewport shows them
+(light viewport meshes) and as renders see them (whole shapes), and the .blend's size.
 
 The cases: the galloping horse (k=35); pdance, 201 frames (k=20), the long proxy; the horse
 Loop-subdivided once (67k triangles, k=35), the dense proxy; pdance subdivided once (201
@@ -23,6 +24,7 @@ import argparse
 import importlib
 import importlib.util
 import json
+import os
 import pickle
 import resource
 import subprocess
@@ -53,6 +55,7 @@ CASES = {
 }
 MEMORY_GOAL = 1.5  # GB, the long and dense runs
 MEASURED_FRAMES = 12  # frames (evenly spread) where coverage and precision are measured
+PLAYS = 3  # playbacks of the whole timeline; their median and best rate are printed
 
 
 def subdivided(anim):
@@ -64,7 +67,10 @@ def subdivided(anim):
 
 
 def peak_gb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # kB on Linux
+    """Peak memory of this process plus, at most, one largest worker process per core (forked by the
+    stages: :mod:`animcollage.parallel`; an upper bound, as they share the parent's pages), GB."""
+    own, worker = (resource.getrusage(who).ru_maxrss / 1e6 for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+    return own + (os.cpu_count() or 1) * worker  # kB on Linux
 
 
 def run_pipeline(path, base, k, out):
@@ -108,25 +114,37 @@ def run_bake(pickled):
     scene = bpy.context.scene
     parts = list(bpy.data.collections[bake.COLLECTION].objects)
     source = bpy.data.collections["Source Animation"].objects[0]
-    start = time.perf_counter()
-    for f in range(scene.frame_start, scene.frame_end + 1):
-        scene.frame_set(f)
-        dg = bpy.context.evaluated_depsgraph_get()
-        for o in parts:
-            o.evaluated_get(dg).to_mesh()
-            o.evaluated_get(dg).to_mesh_clear()
-    fps = anim.n_frames / (time.perf_counter() - start)
-    blender = []
-    for f in frames:
-        scene.frame_set(scene.frame_start + int(f))
-        dg = bpy.context.evaluated_depsgraph_get()
-        v, t = evaluated_mesh(source, dg)
-        blender.append(coverage_precision(v, t, [evaluated_mesh(o, dg) for o in parts]))
+    rates = []
+    for _ in range(PLAYS):
+        start = time.perf_counter()
+        for f in range(scene.frame_start, scene.frame_end + 1):
+            scene.frame_set(f)
+            dg = bpy.context.evaluated_depsgraph_get()
+            for o in parts:
+                o.evaluated_get(dg).to_mesh()
+                o.evaluated_get(dg).to_mesh_clear()
+        rates.append(anim.n_frames / (time.perf_counter() - start))
+    dg = bpy.context.evaluated_depsgraph_get()
+    viewport_vertices = sum(len(o.evaluated_get(dg).data.vertices) for o in parts)
+
+    def measured():
+        """Mean coverage and precision of the parts' evaluated meshes over the measured frames."""
+        out = []
+        for f in frames:
+            scene.frame_set(scene.frame_start + int(f))
+            dg = bpy.context.evaluated_depsgraph_get()
+            v, t = evaluated_mesh(source, dg)
+            out.append(coverage_precision(v, t, [evaluated_mesh(o, dg) for o in parts]))
+        return np.mean(out, axis=0).tolist()
+
+    viewport = measured()
+    with bake.whole_in_viewport(parts):  # as renders see them
+        render = measured()
     core = [coverage_precision(anim.positions[f], anim.faces, [(p.positions[f], p.faces) for p in collage.parts])
             for f in frames]
-    print(json.dumps(dict(bake_seconds=bake_seconds, fps=fps, part_vertices=sum(len(o.data.vertices) for o in parts),
-                          blend_mb=blend_mb, core=np.mean(core, axis=0).tolist(),
-                          blender=np.mean(blender, axis=0).tolist())))
+    print(json.dumps(dict(bake_seconds=bake_seconds, fps=float(np.median(rates)), best_fps=max(rates),
+                          part_vertices=sum(len(o.data.vertices) for o in parts), viewport_vertices=viewport_vertices,
+                          blend_mb=blend_mb, core=np.mean(core, axis=0).tolist(), viewport=viewport, render=render)))
 
 
 def child(*args):
@@ -185,13 +203,14 @@ def main():
             if not args.no_blender and (fps_goal is not None or args.input):
                 baked[name] = (out, fps_goal)
         if baked:
-            print(f"\n{'bake':<16} {'seconds':>7} {'fps':>7} {'part verts':>10} {'.blend MB':>9} | "
-                  f"{'core cov':>8} {'prec':>6} | {'blender cov':>11} {'prec':>6}")
+            print(f"\n{'bake':<16} {'seconds':>7} {'fps':>7} {'best':>6} {'verts: parts':>12} {'viewport':>8} "
+                  f"{'.blend MB':>9} | {'cov/prec: core':>14} {'viewport':>11} {'render':>11}")
         for name, (out, fps_goal) in baked.items():
             b = child("--bake", out)
             print(f"{name:<16} {b['bake_seconds']:>7.2f} {mark(b['fps'], fps_goal, at_most=False):>7} "
-                  f"{b['part_vertices']:>10} {b['blend_mb']:>9.1f} | {b['core'][0]:>8.3f} {b['core'][1]:>6.3f} | "
-                  f"{b['blender'][0]:>11.3f} {b['blender'][1]:>6.3f}", flush=True)
+                  f"{b['best_fps']:>6.1f} {b['part_vertices']:>12} {b['viewport_vertices']:>8} {b['blend_mb']:>9.1f} | "
+                  + "".join(f"{'%.3f/%.3f' % tuple(b[key]):>{w}}" for key, w in (("core", 14), ("viewport", 12),
+                                                                                 ("render", 12))), flush=True)
     print(f"\n'!' marks a missed goal: stages <= 6 s (horse), <= 15 s and <= {MEMORY_GOAL} GB (long, dense); "
           "playback >= 48 fps (horse), >= 30 fps (200 frames).")
 
