@@ -252,12 +252,8 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
         placed = fit.vertices if fit.vertices is not None else place(shape, fit, cell, settings.conform, settings.seed)
         return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, fit.shape, settings)
 
-    # BLAS threads on top of the workers only cost time. The largest cells go first, so that no worker is
-    # left alone with one at the end.
-    order = sorted(range(len(cells)), key=lambda i: -len(cells[i].faces))
-    with threadpool_limits(1, user_api="blas"):
-        parts = dict(zip(order, map_cells(animate, [cells[i] for i in order], [fits[i] for i in order])))
-    return [parts[i] for i in range(len(cells))]
+    with threadpool_limits(1, user_api="blas"):  # BLAS threads on top of the workers only cost time
+        return map_cells(animate, cells, fits, cost=lambda cell, fit: len(cell.faces))
 
 
 def save_collage(path, collage: Collage):

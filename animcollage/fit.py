@@ -750,10 +750,10 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
 
     with threadpool_limits(1, user_api="blas"):  # the matrices are tiny: BLAS threads only cost time
         descriptors = np.stack(map_cells(lambda s: cached_descriptor(s.vertices, s.faces, cache_dir), shapes))
-        results = map_cells(candidates_of, cells)
+        results = map_cells(candidates_of, cells, cost=lambda cell: len(cell.faces))
         options = [o for o, _, _ in results]
         scores = [sc for _, sc, _ in results]
         shape_of = [[o[0] for o in opts] for opts in options]
         locked = {i for i, (_, _, lock) in enumerate(results) if lock}
         picks = assign_with_variety(scores, shape_of, locked, repetition)
-        return map_cells(placed, cells, [o[p] for o, p in zip(options, picks)])
+        return map_cells(placed, cells, [o[p] for o, p in zip(options, picks)], cost=lambda cell, pick: len(cell.faces))

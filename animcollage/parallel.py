@@ -27,23 +27,33 @@ def processes_allowed() -> bool:
     return sys.platform.startswith("linux") and "bpy" not in sys.modules
 
 
-def map_cells(function, *iterables, workers: int = None) -> list:
+def map_cells(function, *iterables, cost=None, workers: int = None) -> list:
     """``[function(*args) for args in zip(*iterables)]``, one worker per core (or ``workers``).
 
     ``function`` may be a closure: forked workers inherit it, only its results are pickled back
-    (an exception raised in a worker is raised here). The items are started in order.
+    (an exception raised in a worker is raised here). ``cost(*args)``, optional, estimates an
+    item's work: the costliest items start first, so that no worker is left alone with a large
+    one at the end; the results keep the items' order.
     """
     global _WORK
     arguments = list(zip(*iterables))
     workers = max(1, min(workers or os.cpu_count() or 1, len(arguments)))
     if workers == 1:
         return [function(*a) for a in arguments]
-    if not processes_allowed():
+    order = list(range(len(arguments)))
+    if cost is not None:
+        order.sort(key=lambda i: -cost(*arguments[i]))
+    if processes_allowed():
+        _WORK = (function, arguments)
+        try:
+            with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
+                done = list(pool.map(_run, order))
+        finally:
+            _WORK = None
+    else:
         with ThreadPoolExecutor(workers) as pool:
-            return list(pool.map(lambda a: function(*a), arguments))
-    _WORK = (function, arguments)
-    try:
-        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool:
-            return list(pool.map(_run, range(len(arguments))))
-    finally:
-        _WORK = None
+            done = list(pool.map(lambda i: function(*arguments[i]), order))
+    results = [None] * len(arguments)
+    for i, result in zip(order, done):
+        results[i] = result
+    return results

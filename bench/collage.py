@@ -5,7 +5,8 @@
 
 Each sequence runs in a fresh process (so that its peak memory is its own): the seconds of each
 stage (the paper's Table 1 columns), their sum and the peak memory of the whole run (loading
-included; a subdivided proxy is made beforehand and read from an .npz, like any input). Then, unless --no-blender, the collage is baked in another fresh process with bpy and
+included; a subdivided proxy is made beforehand and read from an .npz, like any input): the
+proportional set size of the process and its forked workers together, sampled every 10 ms. Then, unless --no-blender, the collage is baked in another fresh process with bpy and
 the playback rate is measured as the timeline plays it: frame change plus evaluation of every
 part, every frame (median and best of 3 playbacks); with the coverage (share of the input's volume
 inside the union of parts) and precision (share of the parts' volume inside the input), mean over
@@ -24,12 +25,11 @@ import argparse
 import importlib
 import importlib.util
 import json
-import os
 import pickle
-import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -66,11 +66,21 @@ def subdivided(anim):
     return MeshAnimation(frames[0][1], np.stack([v for v, _ in frames]), name=f"{anim.name}-sub", fps=anim.fps)
 
 
-def peak_gb() -> float:
-    """Peak memory of this process plus, at most, one largest worker process per core (forked by the
-    stages: :mod:`animcollage.parallel`; an upper bound, as they share the parent's pages), GB."""
-    own, worker = (resource.getrusage(who).ru_maxrss / 1e6 for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
-    return own + (os.cpu_count() or 1) * worker  # kB on Linux
+def _memory_kb(pid: int) -> int:
+    """Proportional set size of process ``pid`` and all its descendants, kB (Linux; 0 once they are gone).
+
+    Proportional: a page shared by the processes (forked workers share their parent's) counts once.
+    """
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            total += int(next(line for line in Path(f"/proc/{p}/smaps_rollup").read_text().splitlines()
+                              if line.startswith("Pss:")).split()[1])
+            todo += [int(c) for t in Path(f"/proc/{p}/task").iterdir() for c in (t / "children").read_text().split()]
+        except (OSError, StopIteration, ValueError):
+            pass
+    return total
 
 
 def run_pipeline(path, base, k, out):
@@ -80,10 +90,10 @@ def run_pipeline(path, base, k, out):
     collage = make_collage(anim, builtin_shapes(), Settings(k=k))
     total = time.perf_counter() - start
     result = dict(name=anim.name, frames=anim.n_frames, triangles=anim.n_faces, k=k, parts=len(collage.parts),
-                  timings=collage.timings, total=total, peak_gb=peak_gb())  # before pickling, the bench's own
+                  timings=collage.timings, total=total)
+    print(json.dumps(result), flush=True)  # the parent stops measuring memory here: the pickling is the bench's own
     with open(out, "wb") as f:
         pickle.dump((anim, collage), f)
-    print(json.dumps(result))
 
 
 def blender_module(name):
@@ -148,11 +158,27 @@ def run_bake(pickled):
 
 
 def child(*args):
-    """Run this script with ``args`` in a fresh process; its last JSON line."""
-    run = subprocess.run([sys.executable, __file__, *map(str, args)], capture_output=True, text=True)
-    if run.returncode:
-        sys.exit(f"{' '.join(map(str, args))} failed:\n{run.stderr[-3000:]}")
-    return json.loads(run.stdout.strip().splitlines()[-1])
+    """Run this script with ``args`` in a fresh process: its first JSON line, with ``peak_gb``, the most
+    memory it and its worker processes held together until it printed that line (sampled every 10 ms)."""
+    with tempfile.TemporaryFile("w+") as err:
+        run = subprocess.Popen([sys.executable, __file__, *map(str, args)], stdout=subprocess.PIPE, stderr=err,
+                               text=True)
+        peak, lines = 0, []
+        def read():
+            for line in run.stdout:
+                lines.append(line)
+
+        reader = threading.Thread(target=read)
+        reader.start()
+        while run.poll() is None and not any(line.startswith("{") for line in lines):
+            peak = max(peak, _memory_kb(run.pid))
+            time.sleep(0.01)
+        reader.join()
+        if run.wait():
+            err.seek(0)
+            sys.exit(f"{' '.join(map(str, args))} failed:\n{err.read()[-3000:]}")
+    result = json.loads(next(line for line in lines if line.startswith("{")))
+    return dict(result, peak_gb=peak / 1e6)
 
 
 def mark(value, goal, at_most=True):

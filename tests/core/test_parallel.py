@@ -43,3 +43,15 @@ def test_processes_only_on_linux_and_outside_blender(monkeypatch):
     monkeypatch.delitem(sys.modules, "bpy")
     monkeypatch.setattr(sys, "platform", "darwin")
     assert not parallel.processes_allowed()
+
+
+def test_the_costliest_start_first_and_the_results_keep_their_order(monkeypatch):
+    monkeypatch.setattr(parallel, "processes_allowed", lambda: False)
+    started = []
+
+    def work(i):
+        started.append(i)
+        return 10 * i
+
+    assert parallel.map_cells(work, range(6), cost=lambda i: i % 3, workers=2) == [0, 10, 20, 30, 40, 50]
+    assert set(started[:2]) == {2, 5}  # the items of cost 2
