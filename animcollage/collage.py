@@ -1,8 +1,9 @@
 """Animation of the fitted shapes (paper Sect. 7) and the collage it makes.
 
 Each fitted shape follows its cell through an offset cage (:func:`animate_part`). A
-:class:`Collage` holds, per cell, the shape animated over every frame, plus the offset cage and
-its animation that the Blender bake binds a MeshDeform modifier to; :mod:`.pipeline` makes it.
+:class:`Collage` holds, per cell, the shape placed at its reference frame and the offset cage's
+animation, which the Blender bake binds a MeshDeform modifier to; the shape's own frames
+(:attr:`Part.positions`) are computed from the cage when asked for. :mod:`.pipeline` makes it.
 """
 
 from dataclasses import dataclass, field
