@@ -16,7 +16,6 @@ the precomputed associated-Legendre part of ``Y_l^m`` (:func:`scipy.special.sph_
 import functools
 import hashlib
 import os
-import threading
 from collections import OrderedDict
 from pathlib import Path
 
@@ -133,9 +132,8 @@ def user_cache_dir() -> Path:
 
 
 MEMORY_SIZE = 256
-"""Descriptors remembered in memory (least recently used dropped first): the built-in library is 31."""
+"""Descriptors remembered in memory (least recently used dropped first): the built-in library is 34."""
 _MEMORY: OrderedDict = OrderedDict()  # (content key, cache file) -> (q, h) descriptor (read-only)
-_MEMORY_LOCK = threading.Lock()  # threads share the memory (fit_cells computes the library's descriptors in parallel)
 
 
 def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERES, bandwidth: int = BANDWIDTH,
@@ -159,10 +157,9 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
     h.update(faces.tobytes())
     path = Path(cache_dir) / "descriptors" / f"{h.hexdigest()}.npy" if cache_dir is not None else None
     key = (h.hexdigest(), path)
-    with _MEMORY_LOCK:
-        if key in _MEMORY:
-            _MEMORY.move_to_end(key)
-            return _MEMORY[key]
+    if key in _MEMORY:
+        _MEMORY.move_to_end(key)
+        return _MEMORY[key]
     desc = None
     if path is not None and path.is_file():
         try:
@@ -180,8 +177,7 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
             except OSError:
                 pass  # an unwritable cache only costs time
     desc.setflags(write=False)
-    with _MEMORY_LOCK:
-        _MEMORY[key] = desc
-        if len(_MEMORY) > MEMORY_SIZE:
-            _MEMORY.popitem(last=False)
+    _MEMORY[key] = desc
+    if len(_MEMORY) > MEMORY_SIZE:
+        _MEMORY.popitem(last=False)
     return desc

@@ -749,7 +749,8 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         return fit
 
     with threadpool_limits(1, user_api="blas"):  # the matrices are tiny: BLAS threads only cost time
-        descriptors = np.stack(map_cells(lambda s: cached_descriptor(s.vertices, s.faces, cache_dir), shapes))
+        # here, not in worker processes: the memory cache keeps them for the next fit
+        descriptors = np.stack([cached_descriptor(s.vertices, s.faces, cache_dir) for s in shapes])
         results = map_cells(candidates_of, cells, cost=lambda cell: len(cell.faces))
         options = [o for o, _, _ in results]
         scores = [sc for _, sc, _ in results]
