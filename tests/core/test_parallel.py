@@ -46,7 +46,21 @@ def test_processes_only_on_linux_and_outside_blender(monkeypatch):
 
 
 def test_the_costliest_start_first_and_the_results_keep_their_order(monkeypatch):
+    class InOrder:  # a pool of one worker that runs the items as they are handed out
+        def __init__(self, workers):
+            pass
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *error):
+            return False
+
+        def map(self, function, items):
+            return [function(i) for i in items]
+
     monkeypatch.setattr(parallel, "processes_allowed", lambda: False)
+    monkeypatch.setattr(parallel, "ThreadPoolExecutor", InOrder)
     started = []
 
     def work(i):
@@ -54,4 +68,4 @@ def test_the_costliest_start_first_and_the_results_keep_their_order(monkeypatch)
         return 10 * i
 
     assert parallel.map_cells(work, range(6), cost=lambda i: i % 3, workers=2) == [0, 10, 20, 30, 40, 50]
-    assert set(started[:2]) == {2, 5}  # the items of cost 2
+    assert started == [2, 5, 1, 4, 0, 3]  # by cost, the ties in order
