@@ -6,7 +6,8 @@
 Each sequence runs in a fresh process (so that its peak memory is its own): the seconds of each
 stage (the paper's Table 1 columns), their sum and the peak memory of the whole run (loading
 included; a subdivided proxy is made beforehand and read from an .npz, like any input): the
-proportional set size of the process and its forked workers together, sampled every 10 ms. Then, unless --no-blender, the collage is baked in another fresh process with bpy and
+proportional set size of the process and its forked workers together, sampled every 0.1 s.
+Then, unless --no-blender, the collage is baked in another fresh process with bpy and
 the playback rate is measured as the timeline plays it: frame change plus evaluation of every
 part, every frame (median and best of 3 playbacks); with the coverage (share of the input's volume
 inside the union of parts) and precision (share of the parts' volume inside the input), mean over
@@ -40,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
 from animcollage.animation import MeshAnimation  # noqa: E402
+from animcollage.descriptor import user_cache_dir  # noqa: E402
 from animcollage.io import load_animation, write_npz  # noqa: E402
 from animcollage.library import builtin_shapes  # noqa: E402
 from animcollage.metrics import coverage_precision  # noqa: E402
@@ -87,7 +89,8 @@ def run_pipeline(path, base, k, out):
     """One run: load, the four stages; prints a JSON line, pickles (anim, collage) to ``out``."""
     anim = load_animation(path, base=base)
     start = time.perf_counter()
-    collage = make_collage(anim, builtin_shapes(), Settings(k=k))
+    # the library's descriptors from the user's cache, as the collage command reads them
+    collage = make_collage(anim, builtin_shapes(), Settings(k=k), cache_dir=user_cache_dir())
     total = time.perf_counter() - start
     result = dict(name=anim.name, frames=anim.n_frames, triangles=anim.n_faces, k=k, parts=len(collage.parts),
                   timings=collage.timings, total=total)
@@ -159,7 +162,7 @@ def run_bake(pickled):
 
 def child(*args):
     """Run this script with ``args`` in a fresh process: its first JSON line, with ``peak_gb``, the most
-    memory it and its worker processes held together until it printed that line (sampled every 10 ms)."""
+    memory it and its worker processes held together until it printed that line (sampled every 0.1 s)."""
     with tempfile.TemporaryFile("w+") as err:
         run = subprocess.Popen([sys.executable, __file__, *map(str, args)], stdout=subprocess.PIPE, stderr=err,
                                text=True)
@@ -172,7 +175,7 @@ def child(*args):
         reader.start()
         while run.poll() is None and not any(line.startswith("{") for line in lines):
             peak = max(peak, _memory_kb(run.pid))
-            time.sleep(0.01)
+            time.sleep(0.1)  # reading the page tables costs: more often would slow the run measured
         reader.join()
         if run.wait():
             err.seek(0)
