@@ -101,7 +101,6 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
                 signed = False
             if not signed and coarse > level - 2 * h:  # cubes then reach into the cell
                 box, _ = _box(grid, occupied, margin=1)  # the margin is empty: depths inside the box are exact
-                distance = distance.copy()
                 distance[box] = np.where(occupied[box], (1 - ndimage.distance_transform_edt(occupied[box])) * h,
                                          distance[box])
                 signed = True

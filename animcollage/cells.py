@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError, InputWarning
 from .io import atomic_output, read_arrays
-from .geometry import cross, norm, signed_volume, triangle_areas
+from .geometry import cross, norm, signed_volume, tetra_volumes, triangle_areas
 from .mesh import face_edges, unique_edges
 from .skeleton import MedialSkeleton, frame_block, outward_faces, vertex_normals
 
@@ -160,10 +160,7 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
                             shape=(len(faces), n_patches))
     for start in range(0, n_frames, block):
         x = positions[start:start + block]
-        # geometry.tetra_volumes, gathered vertex-major: the same values, 1.8x faster on (n, V, 3)
-        xv = np.ascontiguousarray(np.moveaxis(x, 1, 0))
-        cones = np.einsum("tni,tni->tn", xv[faces[:, 0]], cross(xv[faces[:, 1]], xv[faces[:, 2]])) / 6.0
-        volumes[start:start + block] = membership.T.dot(cones).T
+        volumes[start:start + block] = membership.T.dot(tetra_volumes(faces, x).T).T
         if not loops:
             continue
         c = np.add.reduceat(skeleton_frames(start, start + block)[:, point], firsts, axis=1) / sizes[None, :, None]
