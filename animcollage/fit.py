@@ -52,8 +52,10 @@ _INTERIOR = 256  # points inside a shape that measure its protrusion out of the 
 _UNIFORM_STEPS = np.linspace(0.8, 1.6, 9)  # factors tried on all scales at once
 _AXIS_STEPS = np.array([0.95, 1.0, 1.05])  # then on each principal axis
 _CONFORM_STEPS = 3  # steps of conform_shape; each closes the same share of the remaining gap
-_CONFORM_SAMPLES = 1500  # surface samples of the shape and of the cell per step
-_CONFORM_NEIGHBOURS = 32  # samples whose pulls a vertex averages: the bend is smooth at that scale
+_CONFORM_SAMPLES = 750  # surface samples of the shape and of the cell per step
+_CONFORM_NEIGHBOURS = 16  # samples whose pulls a vertex averages: the bend is smooth at that scale
+# (16 of 2 x 750 pairs cover the same share of the surface as 32 of 2 x 1500 did, at 0.57x the time;
+# bench/quality gave the same rows to 0.002)
 _CONFORM_SMOOTHING = 10  # then this many times, each vertex's move is averaged with its neighbours' (halves)
 
 
