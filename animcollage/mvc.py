@@ -37,9 +37,10 @@ _PLANE = 1e-8
 _EDGE = 1e-9
 # A point closer than this fraction of the mesh size to a vertex takes that vertex's weight.
 _VERTEX = 1e-12
-# Point-triangle pairs per batch (about 50 float64 numbers each are alive at once); larger
-# batches were slower here (cache).
-_PAIRS = 1 << 15
+# Point-triangle pairs per batch (about 50 float64 numbers each are alive at once, 6.5 MB): the
+# horse's cages and probes took 0.87x the time of 1 << 15 here (2 cores, both busy: the cache is shared);
+# smaller batches were no faster.
+_PAIRS = 1 << 14
 
 
 def _chunks(n_points: int, n_faces: int, chunk):
@@ -79,7 +80,7 @@ def mean_value_coordinates(cage_vertices, cage_faces, points, chunk: int = None)
         Where to evaluate, inside or outside the mesh, or on it.
     chunk : int, optional
         Points per batch (memory is about 0.4 kB per point-triangle pair in a batch);
-        by default batches hold about 33 000 pairs.
+        by default batches hold about 16 000 pairs.
 
     Returns
     -------
@@ -160,7 +161,7 @@ def winding_numbers(vertices, faces, points, chunk: int = None) -> np.ndarray:
         Outward-oriented triangles.
     points : (p, 3) float
     chunk : int, optional
-        Points per batch; by default batches hold about 33 000 point-triangle pairs.
+        Points per batch; by default batches hold about 16 000 point-triangle pairs.
 
     Returns
     -------
