@@ -7,6 +7,13 @@ positions in each frame, so it moves with the animation; the connectivity is the
 every frame. A patch whose fan closure has (nearly) no volume in some frame, e.g. a flat or
 single-triangle patch, is instead closed as a shell: the patch, a copy pushed inward along
 its normals, and side walls along its loops; a warning says so.
+
+A patch without boundary loops is a closed piece of the input (a feather, an eye, a button):
+its cell is the piece itself, however thin, even in frames where it passes through itself
+(a folding feather). A shell would push a copy of a thin piece inward by more than its
+thickness, through its far side: on the chicken-crossing, four thin closed feathers (mean
+thickness 2 V / A about 1/100 of their length) were shelled so, and their cells lay mostly
+outside the body (0 to 43 % of the cell inside it, against 100 % for the feathers kept whole).
 """
 
 import warnings
@@ -198,7 +205,8 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         Frame for the skeleton and for sizes.
     min_volume_ratio : float
         A fan closure whose volume in some frame is at most this times (patch area at the
-        reference frame)^1.5 is degenerate and replaced by a shell (with a warning).
+        reference frame)^1.5 is degenerate and replaced by a shell (with a warning); a patch
+        with no boundary loop (a closed piece) never is: its cell is the piece.
     shell_thickness : float
         Least shell thickness as a fraction of sqrt(patch area); it is otherwise half the
         vertex's skeleton depth.
@@ -206,7 +214,8 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
     Returns
     -------
     list of Cell
-        One per label present, ordered by label; consistently oriented, positive volume.
+        One per label present, ordered by label; consistently oriented, positive volume (a closed
+        piece of the input is its own cell, and keeps its volume where it passes through itself).
         Every edge is in exactly two triangles, except where the patch itself has a
         non-manifold edge or a shell's loops touch at a vertex: there the cell is still
         closed in the sense that every edge is used equally often in both directions.
@@ -254,7 +263,7 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         source = np.concatenate([vertices, np.full(n_fans, -1)])
         area = float(triangle_areas(local, anim.positions[reference_frame, vertices]).sum())
         volume = volumes[:, i]
-        if volume.min() <= min_volume_ratio * area ** 1.5:
+        if patch_loops and volume.min() <= min_volume_ratio * area ** 1.5:
             depth = norm(reference_skeleton()[vertices] - anim.positions[reference_frame, vertices])
             floor = shell_thickness * np.sqrt(area)
             cell_faces, shell_positions = _shell(local, patch_loops, anim.positions[:, vertices],

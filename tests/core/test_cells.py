@@ -5,6 +5,7 @@ import warnings
 
 import numpy as np
 import pytest
+import trimesh
 
 from animcollage import cli, geometry, mesh
 from animcollage.animation import MeshAnimation
@@ -182,6 +183,34 @@ def test_degenerate_flat_patch_warns_and_is_closed_as_a_shell():
         cells = build_cells(anim, labels, skeleton=anim.positions)  # skeleton in the plane: fans are flat
     for c in cells:
         assert_closed_cell(c)
+
+
+def test_a_thin_closed_piece_is_its_own_cell_even_where_it_folds_flat():
+    """A closed slab 1/100 as thick as long (a feather), squashed to no volume in one frame and
+    passing through itself in another, next to a thick box: both patches have no boundary loop,
+    so each cell is its piece exactly (no shell, which would push a copy of the slab inward by
+    more than its thickness, out through its far side)."""
+    slab = trimesh.creation.box(extents=[1.0, 0.5, 0.01])
+    box = trimesh.creation.box(extents=[0.5, 0.5, 0.5])
+    faces = np.concatenate([slab.faces, box.faces + len(slab.vertices)])
+    rest = np.concatenate([slab.vertices, box.vertices + [0, 0, 1]])
+    flat, through = rest.copy(), rest.copy()
+    flat[:len(slab.vertices), 2] = 0.0  # no volume
+    through[:len(slab.vertices), 2] *= -1  # inside out: negative volume
+    anim = MeshAnimation(faces, np.stack([rest, flat, through]), name="feather")
+    labels = np.repeat([0, 1], [len(slab.faces), len(box.faces)])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no shell warning
+        cells = build_cells(anim, labels)
+    for cell, piece in zip(cells, (slice(0, len(slab.vertices)), slice(len(slab.vertices), None))):
+        assert (cell.source_vertex >= 0).all()
+        np.testing.assert_allclose(cell.positions, anim.positions[:, cell.source_vertex], atol=1e-6)
+        np.testing.assert_array_equal(np.sort(cell.source_vertex), np.arange(len(rest))[piece])
+        # the same triangles as the piece's, in the cell's own numbering
+        np.testing.assert_array_equal(np.sort(np.sort(cell.source_vertex[cell.faces], axis=1), axis=0),
+                                      np.sort(np.sort(faces[labels == cell.patch], axis=1), axis=0))
+    volume = geometry.signed_volume(cells[0].faces, cells[0].positions.astype(float))
+    np.testing.assert_allclose(volume, [0.005, 0.0, -0.005], atol=1e-6)
 
 
 def test_shells_from_the_computed_skeleton_are_closed(cylinder):
