@@ -175,7 +175,7 @@ def main():
         name, _, value = item.partition("=")
         changes[name] = float(value) if "." in value else int(value)
     base = Settings().replace(**changes)
-    warnings.simplefilter("ignore", UserWarning)  # InputWarnings: cells closed as shells (the chicken's feathers)
+    warnings.simplefilter("ignore", UserWarning)  # InputWarnings: e.g. flat open patches closed as shells
     only = None if args.only is None else set(args.only.split(","))
     library = library_shapes()
     runs = [(name, None) for name in SEQUENCES] + [("horse", s) for s in STYLES]
