@@ -110,8 +110,8 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     rigidly, but coordinates reproduce every affine motion exactly, so a far cage still
     stretches and shears with its cell (on the horse a tenfold radius lowered the parts'
     non-rigidity only 1.5x). The cage therefore moves by the cell's best rigid motion plus the
-    :func:`bend_share` of the rest of the cell's motion: a cage as thick as its cell keeps half
-    of the cell's bending.
+    :func:`bend_share` of the rest of the cell's motion: a cage as far out as its cell is broad
+    keeps half of the cell's bending.
 
     Parameters
     ----------
@@ -139,7 +139,7 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
     cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=settings.cage_resolution,
                                             max_vertices=settings.cage_vertices, holds=(shape_vertices, faces))
-    following = deform(surface_following(cage_vertices, cage_faces, rest, cell.faces), positions)
+    following = surface_following(cage_vertices, rest, cell.faces, positions)
     rot, shift = kabsch(rest, positions)  # the cell's best rigid motion to every frame
     rigid = cage_vertices @ np.swapaxes(rot, -1, -2) + shift[:, None]
     cage_positions = rigid + bend_share(rest, radius) * (following - rigid)
@@ -156,12 +156,16 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
 def bend_share(cell_vertices, radius: float) -> float:
     """Share of its cell's non-rigid motion that an offset cage of ``radius`` keeps, in (0, 1].
 
-    ``size / (size + radius)``, with ``size`` the cell's thickness: twice the RMS spread of its
-    vertices (n, 3) along their least principal axis (scene units, like ``radius``). A cage as
-    thick as its cell keeps half of the cell's bending; a thin one nearly all of it.
+    ``size / (size + radius)``, with ``size`` twice the RMS spread of the cell's vertices (n, 3)
+    along their middle principal axis (scene units, like ``radius``): the breadth across which a
+    cage of that radius averages the cell's bending. A limb's is its thickness; a sheet's (an
+    ear, a wing, a feather, 1/100 as thick as long) is its width, so a sheet is as floppy as a
+    limb as wide, not stiffer than its thickness would make it (which kept 12-33 % of a
+    feather's bending at the default offset). A cage as far out as that breadth keeps half of
+    the cell's bending; a close one nearly all of it.
     """
     v = np.asarray(cell_vertices, float)
-    size = 2 * np.sqrt(max(np.linalg.eigvalsh(np.cov(v.T, bias=True))[0], 0.0))
+    size = 2 * np.sqrt(max(np.linalg.eigvalsh(np.cov(v.T, bias=True))[1], 0.0))
     return size / (size + radius) if size > 0 else 1.0
 
 

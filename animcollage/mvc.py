@@ -24,10 +24,10 @@ are still reproduced, but ``W @ vertices`` misses the points by about the holes'
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import splu
+from scipy.spatial import cKDTree
 
 from .geometry import triangle_normals
-from .mesh import unique_edges, vertex_adjacency
+from .mesh import unique_edges
 
 # x lies in a triangle's plane when its height over the plane is below this fraction of its
 # distance to the nearest corner: near the triangle the general formula's relative error is
@@ -191,47 +191,44 @@ def winding_numbers(vertices, faces, points, chunk: int = None) -> np.ndarray:
 ILL_CONDITIONED = 5.0
 
 
-def surface_following(vertices, faces, surface_vertices, surface_faces) -> np.ndarray:
-    """Coordinates that make a closed mesh (a cage) follow another closed mesh (its cell) from outside.
+def surface_following(vertices, surface_vertices, surface_faces, surface_positions) -> np.ndarray:
+    """A closed mesh (a cage) following another closed mesh (its cell) from outside.
 
     Mean value coordinates of the mesh's vertices with respect to the surface, except where they
     are ill-conditioned: outside a non-convex surface (a cell's concave fans, a bent limb) the
     signed weights of a point can nearly cancel, so their normalised sum of absolute values
     exceeds :data:`ILL_CONDITIONED` and the point is flung far off when the surface moves. Those
-    rows are replaced by the harmonic interpolation of the other rows over the mesh's edges,
-    then corrected by the least change that restores linear precision (rows sum to 1 and
-    reproduce their point), so rigid and affine motions are still followed exactly.
+    vertices ride the surface by local frames instead (:func:`surface_attachment`: the nearest
+    points of the nearest triangles plus the offsets in their frames), which follow rigid motion
+    exactly however thin the surface. Around a thin cell (a sheet, a fin, a feather 1/100 as
+    thick as long) nearly every row is ill-conditioned (89-100 % of a feather's cage, weights
+    summing up to 3862 in absolute value): the harmonic interpolation of the good rows used before
+    had nothing to interpolate from there, and the raw coordinates shrank the feathers' cages to
+    3-36 % of their volume.
 
     Parameters
     ----------
     vertices : (k, 3) float
-    faces : (c, 3) int
-        The following mesh (its edges carry the interpolation).
+        The following mesh's vertices.
     surface_vertices : (n, 3) float
     surface_faces : (m, 3) int
         The closed surface it follows, in the same pose.
+    surface_positions : (n, 3) or (N, n, 3) float
+        The surface at one frame or at N frames.
 
     Returns
     -------
-    (k, n) float
-        Weights for :func:`deform` with the surface's positions.
+    (k, 3) or (N, k, 3) float
+        The following mesh's vertices there.
     """
     x = np.asarray(vertices, float)
     p = np.asarray(surface_vertices, float)
     w = mean_value_coordinates(p, surface_faces, x)
     bad = np.abs(w).sum(axis=1) > ILL_CONDITIONED
-    if not bad.any() or bad.all():
-        return w
-    graph = vertex_adjacency(np.asarray(faces), len(x)).astype(float)
-    laplacian = (sp.diags(np.asarray(graph.sum(axis=1)).ravel()) - graph).tocsc()
-    good = ~bad
-    inner = laplacian[bad][:, bad] + sp.identity(int(bad.sum())) * 1e-9  # a cut-off bad patch stays solvable
-    w[bad] = splu(inner.tocsc()).solve(-(laplacian[bad][:, good] @ w[good]))
-    # least-norm change of each row so that [p, 1]^T w = [x, 1]
-    a = np.column_stack([p - p.mean(axis=0), np.ones(len(p))]).T  # (4, n), centred for conditioning
-    target = np.column_stack([x[bad] - p.mean(axis=0), np.ones(int(bad.sum()))])  # (b, 4)
-    w[bad] += (target - w[bad] @ a.T) @ np.linalg.solve(a @ a.T, a)
-    return w
+    out = deform(w, surface_positions)
+    if bad.any():
+        out[..., bad, :] = attached(surface_attachment(x[bad], p, surface_faces), surface_positions)
+    return out
 
 
 def deform(weights, cage_positions) -> np.ndarray:
@@ -250,7 +247,7 @@ def deform(weights, cage_positions) -> np.ndarray:
         ``weights @ cage_positions`` per frame, computed for all frames as one (p, m) by (m, 3N)
         product (several times faster than N thin ones).
     """
-    w = np.asarray(weights, float)
+    w = weights if sp.issparse(weights) else np.asarray(weights, float)
     c = np.asarray(cage_positions, float)
     if w.ndim != 2 or c.ndim not in (2, 3) or c.shape[-2:] != (w.shape[1], 3):
         raise ValueError(f"need weights (p,m) and cage positions (m,3) or (N,m,3); got {w.shape}, {c.shape}")
@@ -258,4 +255,127 @@ def deform(weights, cage_positions) -> np.ndarray:
         return w @ c
     n, m = c.shape[:2]
     out = w @ np.moveaxis(c, 0, 1).reshape(m, 3 * n)
-    return np.moveaxis(out.reshape(len(w), n, 3), 1, 0)
+    return np.moveaxis(out.reshape(w.shape[0], n, 3), 1, 0)
+
+
+def _closest_on_triangles(x, a, b, c):
+    """(p, 3) barycentric coordinates of the point of each triangle (a, b, c) (p, 3) nearest to x (p, 3)."""
+    ab, ac, ax = b - a, c - a, x - a
+    n = np.cross(ab, ac)
+    nn = np.einsum("pk,pk->p", n, n)
+    ok = nn > 0
+    inv = np.where(ok, 1 / np.where(ok, nn, 1.0), 0.0)
+    # the projection into the plane
+    v = np.einsum("pk,pk->p", np.cross(ax, ac), n) * inv
+    w = np.einsum("pk,pk->p", np.cross(ab, ax), n) * inv
+    bary = np.stack([1 - v - w, v, w], axis=1)
+    inside = ok & (bary.min(axis=1) >= 0)
+    best = np.where(inside, 0.0, np.inf)
+    out = np.where(inside[:, None], bary, 0.0)
+    corners = (a, b, c)
+    for i, j in ((0, 1), (1, 2), (2, 0)):  # else the nearest point on an edge (or a corner)
+        p, q = corners[i], corners[j]
+        pq = q - p
+        t = np.clip(np.einsum("pk,pk->p", x - p, pq) / np.maximum(np.einsum("pk,pk->p", pq, pq), 1e-300), 0, 1)
+        gap = x - (p + t[:, None] * pq)
+        d = np.einsum("pk,pk->p", gap, gap)
+        take = ~inside & (d < best)
+        best = np.where(take, d, best)
+        edge = np.zeros_like(out)
+        edge[:, i], edge[:, j] = 1 - t, t
+        out = np.where(take[:, None], edge, out)
+    return out
+
+
+def _cross(u, w):
+    return np.stack([u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]])
+
+
+def _frames(tri):
+    """Orthonormal frames (..., 3 axes, 3) of triangles (..., 3 corners, 3): first edge, in-plane normal, normal,
+    and their perimeters (...)."""
+    a, b, c = (np.moveaxis(tri[..., i, :], -1, 0) for i in range(3))  # (3, ...) coordinate-major
+    e0, e1, e2 = b - a, c - b, a - c
+    l0, l1, l2 = (np.sqrt((e * e).sum(axis=0)) for e in (e0, e1, e2))
+    t1 = e0 / np.maximum(l0, 1e-300)
+    n = -_cross(e0, e2)
+    n /= np.maximum(np.sqrt((n * n).sum(axis=0)), 1e-300)
+    return np.stack([np.moveaxis(t1, 0, -1), np.moveaxis(_cross(n, t1), 0, -1), np.moveaxis(n, 0, -1)],
+                    axis=-2), l0 + l1 + l2
+
+
+#: Triangles of the surface each attached point blends (:func:`surface_attachment`).
+ATTACH_TRIANGLES = 8
+
+
+def surface_attachment(vertices, surface_vertices, surface_faces, near: int = ATTACH_TRIANGLES):
+    """How points (a cage's vertices) ride a closed surface by local frames instead of coordinates.
+
+    Each point is tied to the ``near`` surface triangles nearest to it: to the point of each nearest
+    to it (barycentric) plus its offset in that triangle's orthonormal frame (first edge, normal),
+    scaled with the triangle's perimeter; the triangles' predictions are blended with weights
+    ``(d_min / d)^4`` of their distances. Every prediction moves rigidly with its triangle, so a
+    rigid motion of the surface moves the points rigidly, and a uniform scaling scales them; unlike
+    mean value coordinates this stays well-conditioned however thin the surface (a sheet, a fin).
+    An anisotropic affine motion is not reproduced exactly: the offsets stay normal to the surface.
+
+    Returns
+    -------
+    dict
+        Pass it to :func:`attached` with the surface's positions.
+    """
+    x = np.asarray(vertices, float)
+    p = np.asarray(surface_vertices, float)
+    f = np.asarray(surface_faces, np.int64)
+    tri = p[f]
+    # candidates: triangles of the nearest surface samples (corners and centre of every triangle)
+    samples = np.concatenate([tri, tri.mean(axis=1, keepdims=True)], axis=1).reshape(-1, 3)
+    k = min(4 * near, len(samples))
+    _, idx = cKDTree(samples).query(x, k=k)
+    cand = (np.asarray(idx).reshape(len(x), k) // 4)
+    cand = np.sort(cand, axis=1)
+    # the first occurrences of each triangle per row, padded with the nearest one
+    dup = np.zeros_like(cand, bool)
+    dup[:, 1:] = cand[:, 1:] == cand[:, :-1]
+    pairs_x, pairs_t = np.repeat(np.arange(len(x)), k), cand.ravel()
+    bary = _closest_on_triangles(x[pairs_x], *np.moveaxis(tri[pairs_t], 1, 0))
+    foot = np.einsum("pk,pkd->pd", bary, tri[pairs_t])
+    d = np.linalg.norm(x[pairs_x] - foot, axis=1).reshape(len(x), k)
+    d[dup] = np.inf
+    order = np.argsort(d, axis=1)[:, :near]
+    rows = np.arange(len(x))[:, None]
+    pick = rows * k + order  # into the pairs
+    dist = d[rows, order]
+    scale = float(np.ptp(p, axis=0).max())
+    dist = np.maximum(dist, 1e-9 * scale)
+    weight = np.where(np.isfinite(dist), (dist[:, :1] / dist) ** 4, 0.0)
+    weight /= weight.sum(axis=1, keepdims=True)
+    faces = pairs_t[pick]  # (p, near)
+    frame, perimeter = _frames(tri[faces])
+    gap = (x[:, None] - foot[pick])  # (p, near, 3)
+    local = np.einsum("pnad,pnd->pna", frame, gap) / np.maximum(perimeter, 1e-300)[..., None]
+    return {"faces": f[faces], "bary": bary[pick], "local": local, "weight": weight}
+
+
+def attached(attachment, surface_positions) -> np.ndarray:
+    """(N, p, 3) float: the points of :func:`surface_attachment` on the surface at each of its positions (N, n, 3)
+    (or (p, 3) for one (n, 3) position)."""
+    s = np.asarray(surface_positions, float)
+    frames = s.reshape(-1, *s.shape[-2:])
+    n_points, near = attachment["weight"].shape
+    faces = attachment["faces"].reshape(-1, 3)
+    used, which = np.unique(faces, axis=0, return_inverse=True)
+    which = which.reshape(-1)
+    weight = attachment["weight"].reshape(-1)
+    point = np.repeat(np.arange(n_points), near)
+    # the blended feet are linear in the surface's vertices
+    foot = sp.csr_matrix(((attachment["bary"].reshape(-1, 3) * weight[:, None]).ravel(),
+                          (np.repeat(point, 3), faces.ravel())), shape=(n_points, frames.shape[1]))
+    # the offsets are linear in each used triangle's frame axes, scaled by its perimeter
+    axes, perimeter = _frames(frames[:, used])  # (N, u, 3, 3), (N, u)
+    scaled = (axes * perimeter[..., None, None]).reshape(len(frames), 3 * len(used), 3)
+    offset = sp.csr_matrix(((attachment["local"].reshape(-1, 3) * weight[:, None]).ravel(),
+                            (np.repeat(point, 3), (3 * which[:, None] + np.arange(3)).ravel())),
+                           shape=(n_points, 3 * len(used)))
+    out = deform(foot, frames) + deform(offset, scaled)
+    return out if s.ndim == 3 else out[0]

@@ -256,3 +256,31 @@ def test_part_iou_follows_the_part_over_every_frame(tmp_path):
 
     save_collage(tmp_path / "c.npz", Collage([part], np.zeros(3, np.int32)))
     np.testing.assert_allclose(load_collage(tmp_path / "c.npz").parts[0].iou, part.iou, rtol=1e-6)
+
+
+def test_a_bending_thin_sheet_keeps_its_motion_and_its_cage():
+    """A sheet 1/100 as thick as long (an ear, a fin, a feather) bent by up to 70 degrees, the cell itself
+    as its shape: it keeps most of its bending (its breadth, not its thickness, is compared to the
+    offset) and its cage follows it, so the shape stays on the cell: its vertices miss the cell's by
+    0.10x what the cell's best rigid motion misses (1.24-1.28x with the thickness and the harmonic fill)."""
+    from animcollage.collage import bend_share
+    from animcollage.geometry import signed_volume
+
+    sheet = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
+    x, y, z = sheet.vertices.T
+    frames = [sheet.vertices.copy()]
+    for a in (0.4, 0.8, 1.2):
+        r = 2.0 / a
+        frames.append(np.stack([(r - y) * np.sin(x / r), r - (r - y) * np.cos(x / r), z], axis=1))
+    frames = np.stack(frames)
+    cell = Cell(0, sheet.faces.astype(np.int32), frames.astype(np.float32),
+                np.arange(len(sheet.vertices), dtype=np.int32))
+    radius = 0.015 * np.linalg.norm(np.ptp(sheet.vertices, axis=0))
+    assert bend_share(sheet.vertices, radius) > 0.85
+    part = animate_part(cell, sheet.vertices, sheet.faces, 0, radius)
+    miss = np.sqrt(((part.positions - frames) ** 2).sum(axis=-1).mean(axis=-1))[1:]
+    r, shift = kabsch(frames[0], frames[1:])
+    rigid = np.sqrt(((frames[0] @ np.swapaxes(r, -1, -2) + shift[:, None] - frames[1:]) ** 2).sum(-1).mean(-1))
+    assert np.all(miss < 0.2 * rigid), miss / rigid
+    volume = np.abs(signed_volume(part.cage_faces, part.cage_positions.astype(float)))
+    assert np.all(np.abs(volume / volume[0] - 1) < 0.02), volume / volume[0]

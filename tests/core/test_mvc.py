@@ -192,17 +192,71 @@ def test_zero_area_triangles_are_ignored():
 
 def test_surface_following_tames_ill_conditioned_rows():
     """Points on the axis of a thick pipe (outside it, in its hole) get mean value coordinates whose
-    signed weights nearly cancel: a small wobble of the pipe flings them. surface_following keeps
-    linear precision and follows the wobble no more than it moves."""
+    signed weights nearly cancel: a small wobble of the pipe flings them. surface_following puts them
+    back where they are and follows the wobble no more than about it moves."""
     pipe = trimesh.creation.annulus(r_min=0.9, r_max=1.0, height=3.0, sections=32)
     around = trimesh.creation.icosphere(2)
     around.vertices *= [1.2, 1.2, 1.8]  # its poles lie on the pipe's axis, the rest outside the pipe
     plain = mean_value_coordinates(pipe.vertices, pipe.faces, around.vertices)
     assert (np.abs(plain).sum(axis=1) > ILL_CONDITIONED).sum() > 10
-    w = surface_following(around.vertices, around.faces, pipe.vertices, pipe.faces)
-    np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=1e-12)
-    np.testing.assert_allclose(w @ pipe.vertices, around.vertices, atol=1e-9)
+    np.testing.assert_allclose(surface_following(around.vertices, pipe.vertices, pipe.faces, pipe.vertices),
+                               around.vertices, atol=1e-9)
     wobble = np.random.default_rng(0).normal(0.0, 0.01, pipe.vertices.shape)
     largest = np.linalg.norm(wobble, axis=1).max()
     assert np.linalg.norm(plain @ wobble, axis=1).max() > 2 * largest
-    assert np.linalg.norm(w @ wobble, axis=1).max() < 1.5 * largest
+    moved = surface_following(around.vertices, pipe.vertices, pipe.faces, pipe.vertices + wobble)
+    # local frames tilt with the noise of the triangles they ride (the harmonic fill used before stayed
+    # under 1.5x on this wobble, but had nothing to fill from around thin cells, where every row is bad)
+    assert np.linalg.norm(moved - around.vertices, axis=1).max() < 2 * largest
+
+
+def _thin_slab(n_frames=5, bend=1.2):
+    """A slab 1/100 as thick as long (2 x 0.5 x 0.02), bent about the z axis by up to ``bend`` radians."""
+    slab = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
+    x, y, z = slab.vertices.T
+    frames = []
+    for t in range(n_frames):
+        a = bend * t / max(n_frames - 1, 1)
+        if a == 0:
+            frames.append(slab.vertices.copy())
+            continue
+        r = 2.0 / a  # the slab's mid-line becomes an arc of its own length
+        angle = x / r
+        frames.append(np.stack([(r - y) * np.sin(angle), r - (r - y) * np.cos(angle), z], axis=1))
+    return slab, np.stack(frames)
+
+
+def test_a_thin_cell_moved_rigidly_moves_its_cage_rigidly():
+    """Nearly every mean value coordinate row of a cage around a thin slab is ill-conditioned: those
+    vertices ride the slab by local frames, which follow a rigid motion (and a uniform scaling) exactly."""
+    slab, _ = _thin_slab()
+    cage = trimesh.creation.icosphere(3)
+    cage.vertices *= [1.1, 0.06, 0.3]
+    plain = mean_value_coordinates(slab.vertices, slab.faces, cage.vertices)
+    assert (np.abs(plain).sum(axis=1) > ILL_CONDITIONED).mean() > 0.1  # the ends of the slab, beyond its edges
+    r = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))[0]
+    moved = [slab.vertices @ r.T * s + shift for s, shift in ((1.0, [0.3, -2, 1]), (1.7, [0, 0, 0]))]
+    got = surface_following(cage.vertices, slab.vertices, slab.faces, np.stack(moved))
+    np.testing.assert_allclose(got[0], cage.vertices @ r.T + [0.3, -2, 1], atol=1e-9)
+    np.testing.assert_allclose(got[1], 1.7 * cage.vertices @ r.T, atol=1e-9)
+
+
+def test_a_cage_follows_a_bending_thin_cell_and_keeps_its_volume():
+    """A slab 1/100 as thick as long, bent by 70 degrees: raw mean value coordinates (all rows bad)
+    shrank such cages to a few tens of percent of their volume; attached by local frames the cage
+    keeps its volume within 10 % and stays about its offset from the slab."""
+    from animcollage.cage import offset_cage
+    from animcollage.geometry import signed_volume
+
+    slab, frames = _thin_slab()
+    cage_v, cage_f = offset_cage(slab.vertices, slab.faces, 0.05, resolution=48, max_vertices=300)
+    moved = surface_following(cage_v, slab.vertices, slab.faces, frames)
+    volume = np.abs(signed_volume(cage_f, moved)) / abs(signed_volume(cage_f, cage_v))
+    assert np.all(np.abs(volume - 1) < 0.10), volume
+    # every cage vertex stays about the offset from the bent slab
+    from scipy.spatial import cKDTree
+
+    dense = trimesh.Trimesh(frames[-1], slab.faces).sample(20000, seed=0) if hasattr(trimesh.Trimesh, "sample") else None
+    rest = cKDTree(trimesh.Trimesh(slab.vertices, slab.faces).sample(20000, seed=0)).query(cage_v)[0]
+    bent = cKDTree(dense).query(moved[-1])[0]
+    assert np.abs(bent - rest).max() < 0.5 * 0.05 + 0.02, np.abs(bent - rest).max()
