@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .geometry import triangle_normals
+from .geometry import cross, norm, triangle_normals
 from .mesh import unique_edges
 
 # x lies in a triangle's plane when its height over the plane is below this fraction of its
@@ -261,13 +261,13 @@ def deform(weights, cage_positions) -> np.ndarray:
 def _closest_on_triangles(x, a, b, c):
     """(p, 3) barycentric coordinates of the point of each triangle (a, b, c) (p, 3) nearest to x (p, 3)."""
     ab, ac, ax = b - a, c - a, x - a
-    n = np.cross(ab, ac)
+    n = cross(ab, ac)
     nn = np.einsum("pk,pk->p", n, n)
     ok = nn > 0
     inv = np.where(ok, 1 / np.where(ok, nn, 1.0), 0.0)
     # the projection into the plane
-    v = np.einsum("pk,pk->p", np.cross(ax, ac), n) * inv
-    w = np.einsum("pk,pk->p", np.cross(ab, ax), n) * inv
+    v = np.einsum("pk,pk->p", cross(ax, ac), n) * inv
+    w = np.einsum("pk,pk->p", cross(ab, ax), n) * inv
     bary = np.stack([1 - v - w, v, w], axis=1)
     inside = ok & (bary.min(axis=1) >= 0)
     best = np.where(inside, 0.0, np.inf)
@@ -287,21 +287,15 @@ def _closest_on_triangles(x, a, b, c):
     return out
 
 
-def _cross(u, w):
-    return np.stack([u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]])
-
-
 def _frames(tri):
     """Orthonormal frames (..., 3 axes, 3) of triangles (..., 3 corners, 3): first edge, in-plane normal, normal,
     and their perimeters (...)."""
-    a, b, c = (np.moveaxis(tri[..., i, :], -1, 0) for i in range(3))  # (3, ...) coordinate-major
+    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
     e0, e1, e2 = b - a, c - b, a - c
-    l0, l1, l2 = (np.sqrt((e * e).sum(axis=0)) for e in (e0, e1, e2))
-    t1 = e0 / np.maximum(l0, 1e-300)
-    n = -_cross(e0, e2)
-    n /= np.maximum(np.sqrt((n * n).sum(axis=0)), 1e-300)
-    return np.stack([np.moveaxis(t1, 0, -1), np.moveaxis(_cross(n, t1), 0, -1), np.moveaxis(n, 0, -1)],
-                    axis=-2), l0 + l1 + l2
+    t1 = e0 / np.maximum(norm(e0), 1e-300)[..., None]
+    n = -cross(e0, e2)
+    n /= np.maximum(norm(n), 1e-300)[..., None]
+    return np.stack([t1, cross(n, t1), n], axis=-2), norm(e0) + norm(e1) + norm(e2)
 
 
 #: Triangles of the surface each attached point blends (:func:`surface_attachment`).
