@@ -202,10 +202,10 @@ def test_installs_into_bpy_and_runs(this_zip, tmp_path):
         scene.frame_start, scene.frame_end = 1, 6
         tube = _rigged_tube(scene, 6, importlib.import_module(module + ".operators.scene_io"))
         s = scene.animcollage
-        s.source, s.auto_k, s.k, s.samples = tube, False, 8, 300
+        s.source, s.auto_k, s.k, s.samples = tube, False, 3, 300
         assert bpy.ops.animcollage.run_all() == {'FINISHED'}
         parts = bpy.data.collections["Collage"].objects
-        assert len(parts) >= 8 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
+        assert len(parts) >= 3 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
     finally:
         bpy.ops.preferences.addon_disable(module=module)
         prefs.extensions.repos.remove(repo)

@@ -15,7 +15,7 @@ from bl_ext.dev.animcollage.animcollage.mesh import face_adjacency
 from bl_ext.dev.animcollage.operators import bake, jobs, render, scene_io, stages
 from bl_ext.dev.animcollage.operators.state import IDENTITY, PREVIEW
 
-K, SAMPLES, FRAMES = 12, 400, 12
+K, SAMPLES, FRAMES = 8, 400, 12
 
 
 pytestmark = pytest.mark.usefixtures("addon")

@@ -1,22 +1,19 @@
 """User shapes keep their looks: a textured OBJ+MTL from a shapes folder, and a User Shapes object's own materials,
 in the baked .blend, in its render, in their thumbnails and in the POV-Ray export."""
 
-import subprocess
-import sys
-from pathlib import Path
-
 import bpy
 import numpy as np
 import pytest
 from PIL import Image
 
 from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
+from bl_ext.dev.animcollage.animcollage.creature import make_creature
+from bl_ext.dev.animcollage.animcollage.io import write_npz
 from bl_ext.dev.animcollage.animcollage.library import load_shapes_dir
 from bl_ext.dev.animcollage.operators import bake, compat, materials, render, shapes, thumbnails
+from bl_ext.dev.animcollage.operators.commands import main
 from bl_ext.dev.animcollage.operators.pov_export import export_pov
 from test_pov import povray, render_pov  # noqa: F401 (povray: fixture)
-
-ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.usefixtures("addon")  # the thumbnails' preview collection
 
 
@@ -37,10 +34,9 @@ def one_part(shape, frames=3):
 def test_textured_obj_keeps_its_image_in_the_blend_its_renders_and_thumbnail(textured_shapes, povray, tmp_path):
     folder, image, _ = textured_shapes
     out = tmp_path / "textured.blend"
-    run = subprocess.run([sys.executable, "-m", "animcollage", "bake", "demo", "-k", "6", "--samples", "300",
-                          "--shapes-dir", str(folder), "--shapes", "Checker", "-o", str(out)], cwd=ROOT,
-                         capture_output=True, text=True, timeout=300)
-    assert run.returncode == 0, run.stderr[-2000:]
+    write_npz(tmp_path / "short.npz", make_creature(n_frames=6).animation)
+    assert main(["bake", str(tmp_path / "short.npz"), "-k", "6", "--samples", "300", "--shapes-dir", str(folder),
+                 "--shapes", "Checker", "-o", str(out), "--quiet"]) == 0
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
     parts = list(bpy.data.collections[bake.COLLECTION].objects)
