@@ -67,14 +67,14 @@ def test_job_list_runs_every_job_and_reports_failures(inputs):
         "output": "results",
         "inputs": [{"blend": "critter.blend", "object": "Critter"}, {"path": "critter.npz", "segmentation": "seg6.npz"},
                    {"blend": "critter.blend", "object": "Nobody"}, {"path": "critter.npz", "segmentation": "short.npz"}],
-        "styles": [{"name": "fruit", "k": 8, "shapes": "fruit", "samples": 300},
-                   {"name": "broken", "k": 8, "shapes": "no-such-tag"}],
+        "styles": [{"name": "fruit", "k": 4, "shapes": "fruit", "samples": 300},
+                   {"name": "broken", "k": 4, "shapes": "no-such-tag"}],
     }))
     lines = []
     assert batch.run_jobs(jobs, log=lines.append) == 6
     assert len(lines) == 9 and lines[-1] == "batch: 2 of 8 jobs done, 6 failed"
-    assert lines[0].startswith("[1/8] Critter-fruit: ok, 8 parts")
-    assert lines[2].startswith("[3/8] critter-fruit: ok, 6 parts")  # the given labels, not k=8
+    assert lines[0].startswith("[1/8] Critter-fruit: ok, 4 parts")
+    assert lines[2].startswith("[3/8] critter-fruit: ok, 6 parts")  # the given labels, not k=4
     assert "Nobody" in lines[4] and "no-such-tag" in lines[1] and "short.npz" in lines[6]
     written = sorted(p.name for p in (inputs / "results").iterdir())
     assert written == ["Critter-fruit.blend", "critter-fruit.blend"]

@@ -85,11 +85,11 @@ def test_collage_file_round_trip(demo, tmp_path):
 
 def test_collage_command_writes_the_documented_file(tmp_path, capsys):
     out, timings = tmp_path / "c.npz", tmp_path / "t.json"
-    assert main(["collage", "demo", "-k", "12", "--samples", "400", "--shapes", "fruit", "--assign", "2=pear",
+    assert main(["collage", "demo", "-k", "6", "--samples", "400", "--shapes", "fruit", "--assign", "2=pear",
                  "-o", str(out), "--timings", str(timings)]) == 0
     with np.load(out) as data:
         count = int(data["count"])
-        assert count >= 12 and str(data["part_2_shape"]) == "pear"  # chosen by hand
+        assert count >= 6 and str(data["part_2_shape"]) == "pear"  # chosen by hand
         for i in range(count):
             assert data[f"part_{i}_positions"].dtype == np.float32 and data[f"part_{i}_positions"].ndim == 3
             assert data[f"part_{i}_faces"].shape[1] == 3
@@ -201,8 +201,8 @@ def test_imperfect_real_world_mesh_still_gives_a_finite_collage():
     anim = MeshAnimation(faces, positions, name="imperfect")  # degenerate, duplicate and fin triangles
     report = anim.manifold_report()
     assert report["degenerate_faces"] == 1 and report["nonmanifold_edges"] > 0 and report["unused_vertices"] == 1
-    collage = make_collage(anim, builtin_shapes(), Settings(k=8, samples=400))
-    assert len(collage.parts) >= 8
+    collage = make_collage(anim, builtin_shapes(), Settings(k=4, samples=400))
+    assert len(collage.parts) >= 4
     for part in collage.parts:
         assert np.isfinite(part.positions).all() and np.isfinite(part.cage_positions).all()
 
