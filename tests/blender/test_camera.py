@@ -4,6 +4,7 @@ followed when it travels, lights with it, and a camera the artist changed kept o
 import bpy
 import numpy as np
 import pytest
+import trimesh
 from PIL import Image
 
 from bl_ext.dev.animcollage.animcollage import framing
@@ -17,21 +18,22 @@ FRAMES = 40
 
 def walker_collage(lengths=20.0):
     """Two parts, a body (a barrel 1 long, lying along y) and a leg (a can), walking ``lengths`` body lengths
-    along +y over :data:`FRAMES` frames, bobbing; Z-up. Cages are the shapes grown by 10 %."""
+    along +y over :data:`FRAMES` frames, bobbing; Z-up. Each cage is an icosphere (162 vertices) around its
+    shape's centre, 10 % beyond the shape's farthest vertex."""
     shapes = {s.name: s for s in builtin_shapes() if s.name in ("barrel", "can")}
     t = np.arange(FRAMES) / 24
     walk = np.stack([np.zeros_like(t), lengths * t / t[-1], 0.05 * np.sin(4 * np.pi * t)], axis=1)
     lie = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])  # the barrel's axis along y
+    sphere = trimesh.creation.icosphere(subdivisions=2)
     parts = []
     for i, (name, turn, offset, scale) in enumerate((("barrel", lie, (0, 0, 0.6), 1.0),
                                                     ("can", np.eye(3), (0, 0.2, 0.15), 0.3))):
         rest = shapes[name].vertices @ turn.T * scale + offset
-
-        def move(v):
-            return (v[None] + walk[:, None]).astype(np.float32)
-
+        centre = rest.mean(axis=0)
+        cage = sphere.vertices * 1.1 * np.linalg.norm(rest - centre, axis=1).max() + centre
         faces = shapes[name].faces.astype(np.int32)
-        parts.append(Part(i, name, 0, faces, rest.astype(np.float32), faces, move((rest - offset) * 1.1 + offset)))
+        parts.append(Part(i, name, 0, faces, rest.astype(np.float32), sphere.faces.astype(np.int32),
+                          (cage[None] + walk[:, None]).astype(np.float32)))
     return Collage(parts, np.zeros(0, np.int64)), shapes
 
 
