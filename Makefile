@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test test-pinned test-core test-blender test-releases povray extension clean
+.PHONY: demo test test-core test-blender test-releases povray extension clean
 
 $(VENV)/.installed: requirements.txt
 	$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed for bpy 5.0.1, found " + sys.version' 
@@ -20,23 +20,22 @@ demo: $(VENV)/.installed
 # `make test`: the whole suite on the pinned Blender (bpy 5.0.1), and on every other supported
 # release (RELEASES) the core, the bad-input cases and the extension's install with Run All, two
 # at a time. `make test-core`: the Blender-free core only (tests/core, quick); `make test-blender`:
-# the Blender layer (tests/blender, the extension linked into bpy). The extension zips are built
-# once (`make extension`) and every Blender installs the same zip.
+# the Blender layer (tests/blender, the extension linked into bpy). The pinned suite is those two,
+# run as two processes so that both cores stay busy. The extension zips are built once
+# (`make extension`) and every Blender installs the same zip.
 test:
-	$(MAKE) --no-print-directory -j2 -Otarget test-pinned test-releases
-
-test-pinned: $(VENV)/.installed povray extension
-	ANIMCOLLAGE_DIST=$(DIST) $(PY) -m pytest -q -p no:cacheprovider tests
+	$(MAKE) --no-print-directory -j2 -Otarget test-blender test-core test-releases
 
 test-core: $(VENV)/.installed
-	$(PY) -m pytest -q tests/core
+	$(PY) -m pytest -q -p no:cacheprovider tests/core
 
-test-blender: $(VENV)/.installed povray
-	$(PY) -m pytest -q tests/blender
+test-blender: $(VENV)/.installed povray extension
+	ANIMCOLLAGE_DIST=$(DIST) $(PY) -m pytest -q -p no:cacheprovider tests/blender
 
 # The other supported Blenders, each its bpy release from PyPI in a venv of its own, .venv-bpy-<release>
 # (made once, reused): the pinned requirements with that bpy, and the numpy the Blender ships.
-RELEASES := 4.2 4.5 5.2
+# 5.2 first: its run is the longest (the core too), so that make -j2 ends the shorter ones beside the pinned run.
+RELEASES := 5.2 4.2 4.5
 BPY_4.2 := bpy==4.2.23 numpy==1.26.4
 BPY_4.5 := bpy==4.5.17 numpy==1.26.4
 BPY_5.2 := bpy==5.2.3
