@@ -332,7 +332,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_pipeline(p, scene_files=True)
     p.add_argument("--object", metavar="NAME",
                    help="the animated mesh of a scene file (default: its only animated mesh)")
-    options.add_arguments(p, ("precision",))
+    options.add_arguments(p, ("precision", "viewport_vertices"))
     p.add_argument("--z-up", action="store_true", help="the input is Z-up already (default: Y-up, as OBJ files)")
     p.add_argument("-o", "--output", required=True, help=".blend file to write")
     p.add_argument("--render", help="also render one frame with Cycles to this PNG")

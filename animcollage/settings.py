@@ -60,7 +60,7 @@ class Settings:
                                  "vertices", 20, None)
     viewport_vertices: int = _option(400, "vertex budget of a baked part in the viewport: a larger shape plays "
                                           "as a decimated copy there, renders show it whole (playback cost "
-                                          "grows with it)", "vertices", 20, None)
+                                          "grows with it)", "vertices", 20, None, "--viewport-vertices")
 
     def replace(self, **changes) -> "Settings":
         """A copy with ``changes`` applied (unknown names raise InputError)."""

@@ -213,7 +213,8 @@ def bind_parts(scene, objects):
         scene.frame_set(frame)
 
 
-def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None):
+def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None,
+              viewport_vertices: int = VIEWPORT_VERTICES):
     """:func:`bake_collage` as a generator yielding the fraction of parts bound; see there."""
     if not 2 <= precision <= 10:
         raise animcollage.InputError(f"MeshDeform precision must be 2..10, got {precision}")
@@ -225,13 +226,15 @@ def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix
     cages.hide_render = True
     start = scene.frame_start  # the animation's first frame, as it was read from the scene
     scene.frame_end = start + collage.parts[0].cage_positions.shape[0] - 1
-    objects = [add_part(part, shapes[part.shape], root, cages, precision, matrix, start) for part in collage.parts]
+    objects = [add_part(part, shapes[part.shape], root, cages, precision, matrix, start, viewport_vertices)
+               for part in collage.parts]
     yield from bind_parts(scene, objects)
     for layer in scene.view_layers:
         layer.layer_collection.children[COLLECTION].children[CAGES].hide_viewport = True
 
 
-def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None, progress=None):
+def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None, progress=None,
+                 viewport_vertices: int = VIEWPORT_VERTICES):
     """Build the collage's objects in ``scene`` and bind them; returns the "Collage" collection.
 
     Parameters
@@ -246,12 +249,15 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     matrix : (4, 4) float, optional
         World matrix of every new object (e.g. Y-up data turned Z-up); identity by default.
     progress : callable(fraction: float), optional
+    viewport_vertices : int
+        A part of more vertices plays in the viewport as a decimated copy of about that many; see
+        :data:`VIEWPORT_VERTICES`.
 
     The collage plays from the scene's start frame (where the source animation was read from)
     for N frames, and the scene's end frame is set to match; its current frame is kept. Each part is made by
     :func:`add_part` and bound by :func:`bind_parts`.
     """
-    for fraction in iter_bake(scene, collage, shapes, precision, matrix):
+    for fraction in iter_bake(scene, collage, shapes, precision, matrix, viewport_vertices):
         if progress:
             progress(fraction)
     return bpy.data.collections[COLLECTION]
@@ -302,9 +308,9 @@ Y_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], float
 """Turns Y-up data (OBJ files, the horse, the demo creature) Z-up, as Blender's OBJ importer does."""
 
 
-def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISION, y_up: bool = True,
-                  render_png=None, render_frame: int = 1, render_folder=None, pov_folder=None, alembic=None, usd=None,
-                  progress=None):
+def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISION,
+                  viewport_vertices: int = VIEWPORT_VERTICES, y_up: bool = True, render_png=None,
+                  render_frame: int = 1, render_folder=None, pov_folder=None, alembic=None, usd=None, progress=None):
     """Write a new .blend holding the collage and the input animation; optionally render and export it.
 
     The file starts from an empty scene: the input plays as a shape-keyed object (collection
@@ -324,6 +330,8 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
         The .blend to write.
     precision : int
         MeshDeform precision.
+    viewport_vertices : int
+        The viewport's vertex budget of a part (see :func:`bake_collage`).
     y_up : bool
     render_png : str or Path, optional
         Render ``render_frame`` (1-based in the animation: scene frame ``frame_start + render_frame - 1``)
@@ -349,7 +357,7 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     obj = scene_io.animation_to_object(anim, source, anim.name, anim.frame_start)
     obj.matrix_world = Matrix(matrix.tolist())
     source.hide_render = True
-    bake_collage(scene, collage, shapes, precision=precision, matrix=matrix,
+    bake_collage(scene, collage, shapes, precision=precision, matrix=matrix, viewport_vertices=viewport_vertices,
                  progress=lambda fraction: report("bake", fraction))
     for layer in scene.view_layers:  # shown with its eye icon, to compare with the collage
         layer.layer_collection.children[source.name].hide_viewport = True

@@ -31,7 +31,7 @@ def bake_job(source, style, output, render_png=None):
         (``k`` is then unused).
     style : dict
         Settings by name (``k``, ``shapes``, ``shapes_dir``, ``offset``, ``samples``, ``seed``,
-        ``precision``, …; see :class:`animcollage.Settings`), and ``render_frame``.
+        ``precision``, ``viewport_vertices``, …; see :class:`animcollage.Settings`), and ``render_frame``.
     output : Path
         The .blend to write; with ``render_png`` also a still of ``render_frame`` (default 1).
 
@@ -65,7 +65,8 @@ def bake_job(source, style, output, render_png=None):
         collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache,
                                                     face_labels=_labels(source, anim))
         start = time.perf_counter()
-        bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=settings.precision)
+        bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=settings.precision,
+                          viewport_vertices=settings.viewport_vertices)
         render.frame_subject(scene, bake.collage_points(scene))
         scene.frame_set(frame)
         bake.save_blend(output, copy=True)
@@ -82,7 +83,8 @@ def bake_job(source, style, output, render_png=None):
                                                     face_labels=_labels(source, anim))
         start = time.perf_counter()
         bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, output, precision=settings.precision,
-                           y_up=not scene_file, render_png=render_png, render_frame=frame)
+                           viewport_vertices=settings.viewport_vertices, y_up=not scene_file, render_png=render_png,
+                           render_frame=frame)
     return dict(collage.timings, bake=time.perf_counter() - start, parts=len(collage.parts))
 
 
@@ -147,7 +149,7 @@ def main(argv):
     parser.add_argument("--blend", help="the .blend holding the object (default: the file Blender opened)")
     parser.add_argument("--object", help="name of the animated mesh object to bake")
     animcollage.settings.add_arguments(parser, ("k", "shapes", "shapes_dir", "offset", "conform", "samples", "seed",
-                                                "representatives", "precision"))
+                                                "representatives", "precision", "viewport_vertices"))
     parser.add_argument("--segmentation", metavar="SEG.npz",
                         help="use these patch labels (face_labels, k) instead of segmenting")
     parser.add_argument("-o", "--output", help="the .blend to write (never the input file)")

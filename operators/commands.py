@@ -30,9 +30,9 @@ def cmd_bake(args):
         scene_file = Path(args.input).suffix.lower() in animcollage.io.SCENE_FILES  # read in world space, Z-up
         start = time.perf_counter()
         bake.bake_to_blend(anim, collage, shapes, args.output, precision=settings.precision,
-                           y_up=not (args.z_up or scene_file), render_png=args.render, render_frame=frame,
-                           render_folder=args.render_animation, pov_folder=args.pov, alembic=args.alembic,
-                           usd=args.usd, progress=progress)
+                           viewport_vertices=settings.viewport_vertices, y_up=not (args.z_up or scene_file),
+                           render_png=args.render, render_frame=frame, render_folder=args.render_animation,
+                           pov_folder=args.pov, alembic=args.alembic, usd=args.usd, progress=progress)
     collage.timings["bake"] = time.perf_counter() - start
     if args.timings:
         cli.write_json(args.timings, collage.timings)

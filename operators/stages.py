@@ -150,7 +150,8 @@ def core_settings(settings):
     return animcollage.Settings(k="auto" if settings.auto_k else settings.k, samples=settings.samples,
                                 seed=settings.seed, representatives=settings.frames,
                                 offset=settings.offset_radius or None, conform=settings.conform,
-                                precision=settings.precision or preferences.get().precision)
+                                precision=settings.precision or preferences.get().precision,
+                                viewport_vertices=settings.viewport_vertices)
 
 
 def stored_labels(settings, n_faces=None):
@@ -392,7 +393,9 @@ def bake(job):
     if old is not None:
         job.backup.set_aside(old)
     collage = animcollage.collage.Collage(parts, job.face_labels())
-    steps = baking.iter_bake(job.scene, collage, job.library(), job.pipeline().settings.precision)
+    core = job.pipeline().settings
+    steps = baking.iter_bake(job.scene, collage, job.library(), core.precision,
+                             viewport_vertices=core.viewport_vertices)
     try:
         for fraction in steps:
             yield job.progress(0.75 + 0.2 * fraction, f"binding parts ({round(fraction * len(parts))}/{len(parts)})")
@@ -456,8 +459,9 @@ def swap(job, cell_label, shape_name, rebake_all=False):
         job.backup.set_aside(old)
         for helper in helpers:
             job.backup.set_aside(helper)
-    obj = baking.add_part(parts[0], library[shape_name], root, cages, job.pipeline().settings.precision,
-                          frame_start=job.scene.frame_start)
+    core = job.pipeline().settings
+    obj = baking.add_part(parts[0], library[shape_name], root, cages, core.precision,
+                          frame_start=job.scene.frame_start, viewport_vertices=core.viewport_vertices)
     for made in (obj, *baking.helpers(obj)):
         job.backup.track(made)
     yield from _bind(job, [obj], 0.8, 1.0)

@@ -112,6 +112,7 @@ class ANIMCOLLAGE_PG_settings(bpy.types.PropertyGroup):
     precision: IntProperty(**_core("precision", name="Precision", default=0, min=0,
                                    description="MeshDeform precision; 0: the add-on preferences' default"))
     frames: IntProperty(**_core("representatives", name="Representative Frames", soft_max=12))
+    viewport_vertices: IntProperty(**_core("viewport_vertices", name="Viewport Vertices", soft_max=5000))
     excluded_shapes: CollectionProperty(type=ANIMCOLLAGE_PG_name)
     user_collection: PointerProperty(name="User Shapes", type=bpy.types.Collection,
                                      description="Closed meshes in this collection join the library")

@@ -45,6 +45,7 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         col.prop(s, "precision")
         if not s.precision:
             col.label(text=f"Precision: default {preferences.get().precision}")
+        col.prop(s, "viewport_vertices")
 
         states = stages.stage_states(s)
         col = layout.column(align=True)

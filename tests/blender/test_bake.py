@@ -158,8 +158,10 @@ def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):
 def test_bake_errors(tmp_path, capsys):
     assert main(["bake", "demo", "-k", "10", "-o", str(tmp_path / "x.txt")]) == 2
     assert main(["bake", "demo", "-k", "10", "--frame", "3", "-o", str(tmp_path / "x.blend")]) == 2
+    assert main(["bake", "demo", "-k", "10", "--viewport-vertices", "5", "-o", str(tmp_path / "x.blend")]) == 2
     err = capsys.readouterr().err.splitlines()
-    assert len(err) == 2 and all(line.startswith("error: ") for line in err)
+    assert len(err) == 3 and all(line.startswith("error: ") for line in err)
+    assert "viewport_vertices must be >= 20" in err[2]
     assert list(tmp_path.iterdir()) == []
 
 
@@ -172,7 +174,7 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
     write_npz(tmp_path / "short.npz", make_creature(n_frames=6).animation)
     png, pov = tmp_path / "still.png", tmp_path / "pov"
     assert main(["bake", str(tmp_path / "short.npz"), "-k", "8", "--samples", "300", "-o", str(tmp_path / "s.blend"),
-                 "--render", str(png), "--frame", "3", "--pov", str(pov)]) == 0
+                 "--render", str(png), "--frame", "3", "--pov", str(pov), "--viewport-vertices", "150"]) == 0
     pixels = np.asarray(Image.open(png).convert("RGB"), float)
     background = np.median(pixels.reshape(-1, 3), axis=0)
     covered = np.abs(pixels - background).sum(axis=2) > 30
@@ -181,6 +183,33 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
     parts = sorted(pov.glob("part_*.inc"))  # faces once per part; each frame includes them after its positions
     assert parts and all("mesh2" in p.read_text() for p in parts) and (pov / "collage.ini").is_file()
     assert (pov / "frame_0003.pov").read_text().count("#include") == len(parts)
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "s.blend"))  # --viewport-vertices: the viewport's budget
+    for obj in bpy.data.collections[bake.COLLECTION].objects:
+        assert len(obj.data.vertices) > 150 and len(bake.viewport_mesh(obj).data.vertices) <= 1.1 * 150
+
+
+def test_the_viewport_budget_decides_which_parts_play_as_light_copies():
+    """A part of more than ``viewport_vertices`` vertices gets a viewport mesh of about that many; none above every shape."""
+    import trimesh
+
+    from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
+    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
+
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    shapes = {s.name: s for s in builtin_shapes()[:2]}
+    cage = trimesh.creation.icosphere(subdivisions=2)  # radius 1 about a shape of unit extent
+    rise = np.array([0, 0, 0.1])[None, None] * np.arange(2)[:, None, None]  # two frames
+    parts = [Part(i, s.name, 0, s.faces.astype(np.int32), (s.vertices + [2.0 * i, 0, 0]).astype(np.float32),
+                  cage.faces.astype(np.int32), (cage.vertices[None] + rise + [2.0 * i, 0, 0]).astype(np.float32))
+             for i, s in enumerate(shapes.values())]
+    largest = max(len(s.vertices) for s in shapes.values())
+    for budget, light in ((100, True), (largest, False)):
+        bake.bake_collage(scene, Collage(parts, np.zeros(0, np.int64)), shapes, viewport_vertices=budget)
+        objects = list(bpy.data.collections[bake.COLLECTION].objects)
+        assert len(objects) == 2 and all((bake.viewport_mesh(obj) is not None) == light for obj in objects)
+        if light:
+            assert all(len(bake.viewport_mesh(obj).data.vertices) <= 1.1 * budget for obj in objects)
 
 
 def test_collage_plays_on_the_frames_the_source_was_read_from():

@@ -67,7 +67,7 @@ def test_job_list_runs_every_job_and_reports_failures(inputs):
         "output": "results",
         "inputs": [{"blend": "critter.blend", "object": "Critter"}, {"path": "critter.npz", "segmentation": "seg6.npz"},
                    {"blend": "critter.blend", "object": "Nobody"}, {"path": "critter.npz", "segmentation": "short.npz"}],
-        "styles": [{"name": "fruit", "k": 4, "shapes": "fruit", "samples": 300},
+        "styles": [{"name": "fruit", "k": 4, "shapes": "fruit", "samples": 300, "viewport_vertices": 100000},
                    {"name": "broken", "k": 4, "shapes": "no-such-tag"}],
     }))
     lines = []
@@ -78,6 +78,10 @@ def test_job_list_runs_every_job_and_reports_failures(inputs):
     assert "Nobody" in lines[4] and "no-such-tag" in lines[1] and "short.npz" in lines[6]
     written = sorted(p.name for p in (inputs / "results").iterdir())
     assert written == ["Critter-fruit.blend", "critter-fruit.blend"]
+    for name in written:  # a viewport budget above every shape: no part plays as a light copy
+        bpy.ops.wm.open_mainfile(filepath=str(inputs / "results" / name))
+        parts = bpy.data.collections[bake.COLLECTION].objects
+        assert parts and not any(bake.viewport_mesh(p) for p in parts)
 
 
 def test_bad_job_list_is_one_error(inputs, capsys):

@@ -112,6 +112,8 @@ def test_panel_properties_take_defaults_ranges_and_help_from_the_core_settings()
     assert props["auto_k"].default == (animcollage.settings.DEFAULTS.k == "auto")
     assert props["k"].hard_min == options["k"].metadata["low"]
     assert props["precision"].hard_max == options["precision"].metadata["high"]
+    assert props["viewport_vertices"].default == options["viewport_vertices"].default
+    assert props["viewport_vertices"].hard_min == options["viewport_vertices"].metadata["low"]
     conform = options["conform"]
     assert props["conform"].default == pytest.approx(conform.default)
     assert (props["conform"].hard_min, props["conform"].hard_max) == (conform.metadata["low"], conform.metadata["high"])
@@ -122,8 +124,9 @@ def test_panel_properties_take_defaults_ranges_and_help_from_the_core_settings()
 def test_the_panel_settings_reach_the_core(scene):
     s = scene.animcollage
     s.k, s.auto_k, s.samples, s.seed, s.frames, s.offset_radius, s.conform = 9, False, 700, 3, 5, 0.02, 0.25
+    s.viewport_vertices = 250
     core = stages.core_settings(s)
-    assert (core.k, core.samples, core.seed, core.representatives) == (9, 700, 3, 5)
+    assert (core.k, core.samples, core.seed, core.representatives, core.viewport_vertices) == (9, 700, 3, 5, 250)
     assert core.offset == pytest.approx(0.02) and core.conform == pytest.approx(0.25)
     s.offset_radius = 0.0  # unset: the core's share of the diagonal
     assert stages.core_settings(s).offset is None
@@ -139,7 +142,7 @@ def test_every_panel_draws_before_anything_ran(scene):
         "animcollage.export_pov", "animcollage.export_alembic", "animcollage.export_usd"]
     props = [b["property"] for n, b in main if n == "prop"]
     assert {"source", "k", "auto_k", "samples", "offset_radius", "conform", "precision",
-            "frames"} <= set(props)
+            "frames", "viewport_vertices"} <= set(props)
 
     picker = draw(panels.ANIMCOLLAGE_PT_shapes, context)
     toggles = [b for n, b in picker if n == "operator" and b["operator"] == "animcollage.toggle_shape"]

@@ -309,10 +309,12 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
 
     bpy.ops.animcollage.lock_cell(cell=4)
     bpy.ops.animcollage.toggle_tag(tag="fruit")
+    s.viewport_vertices = 100000  # above every shape: the bake makes no light copies
     assert bpy.ops.animcollage.bake() == {'FINISHED'}  # re-running the bake keeps the move
     again = stages.part_objects({3})[0]
     np.testing.assert_allclose(np.array(again.matrix_world), moved, atol=1e-6)
     assert again.modifiers["MeshDeform"].is_bound
+    assert not any(bake.viewport_mesh(obj) for obj in stages.part_objects())
 
     state = snapshot(scene)
     path = tmp_path / "edited.blend"

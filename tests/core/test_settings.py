@@ -4,7 +4,7 @@ import pytest
 
 from animcollage import cli
 from animcollage.errors import InputError
-from animcollage.settings import DEFAULTS, OPTIONS, Settings
+from animcollage.settings import DEFAULTS, OPTIONS, Settings, from_arguments
 
 
 def _parser(command):
@@ -44,3 +44,14 @@ def test_values_are_checked_and_named():
 def test_the_offset_is_relative_to_the_data_unless_given():
     assert DEFAULTS.offset_radius(2.0) == 2.0 * DEFAULTS.offset_share
     assert DEFAULTS.replace(offset=0.3).offset_radius(2.0) == 0.3
+
+
+def test_the_viewport_vertices_flag_reaches_the_settings():
+    parser = cli.build_parser()
+    bake = ["bake", "demo", "-k", "8", "-o", "x.blend"]
+    assert from_arguments(parser.parse_args(bake)).viewport_vertices == DEFAULTS.viewport_vertices
+    assert from_arguments(parser.parse_args([*bake, "--viewport-vertices", "150"])).viewport_vertices == 150
+    with pytest.raises(InputError, match="viewport_vertices must be >= 20, got 5"):
+        from_arguments(parser.parse_args([*bake, "--viewport-vertices", "5"]))
+    with pytest.raises(InputError, match="--viewport-vertices: invalid int value"):
+        parser.parse_args([*bake, "--viewport-vertices", "many"])
