@@ -138,7 +138,7 @@ def add_arguments(parser, names, required=()):
     for name in names:
         f = OPTIONS[name]
         flags = [f.metadata["cli"]] + (["-r"] if name == "representatives" else [])
-        kind = float if name == "offset" else int if isinstance(f.default, int) else str
+        kind = float if name == "offset" or isinstance(f.default, float) else int if isinstance(f.default, int) else str
         extra = dict(default=f.default) if name not in required else (
             dict(required=True) if isinstance(parser, argparse.ArgumentParser) else {})
         parser.add_argument(*sorted(flags, key=len), dest=name, type=kind,

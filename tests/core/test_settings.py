@@ -55,3 +55,8 @@ def test_the_viewport_vertices_flag_reaches_the_settings():
         from_arguments(parser.parse_args([*bake, "--viewport-vertices", "5"]))
     with pytest.raises(InputError, match="--viewport-vertices: invalid int value"):
         parser.parse_args([*bake, "--viewport-vertices", "many"])
+
+
+def test_a_fractional_flag_is_read_as_a_number():
+    args = cli.build_parser().parse_args(["collage", "demo", "-k", "8", "--conform", "0.3", "-o", "x.npz"])
+    assert from_arguments(args).conform == 0.3
