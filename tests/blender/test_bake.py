@@ -9,6 +9,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 import pytest
+import trimesh
 
 from bl_ext.dev.animcollage.operators.commands import main
 from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
@@ -143,10 +144,10 @@ def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):
     from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
 
     shape = builtin_shapes()[0]
-    n = 3
-    positions = np.stack([shape.vertices + [0, 0, 0.1 * f] for f in range(n)]).astype(np.float32)
-    cage = np.stack([shape.vertices * 1.3 + [0, 0, 0.1 * f] for f in range(n)]).astype(np.float32)
-    part = Part(0, shape.name, 0, shape.faces.astype(np.int32), positions[0], shape.faces.astype(np.int32), cage)
+    sphere = trimesh.creation.icosphere(subdivisions=2)  # the cage: radius 1 about a shape of unit extent
+    cage = np.stack([sphere.vertices + [0, 0, 0.1 * f] for f in range(3)]).astype(np.float32)
+    part = Part(0, shape.name, 0, shape.faces.astype(np.int32), shape.vertices.astype(np.float32),
+                sphere.faces.astype(np.int32), cage)
     others = {o.name for o in bpy.data.objects} - {o.name for o in bpy.data.collections[bake.COLLECTION].all_objects}
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
     assert len(bpy.data.collections[bake.COLLECTION].objects) == 1
@@ -189,9 +190,8 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
 
 
 def test_the_viewport_budget_decides_which_parts_play_as_light_copies():
-    """A part of more than ``viewport_vertices`` vertices gets a viewport mesh of about that many; none above every shape."""
-    import trimesh
-
+    """A part of more than ``viewport_vertices`` vertices gets a viewport mesh of about that many; a budget of the
+    largest shape's size or more makes none."""
     from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
     from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
 
@@ -220,9 +220,10 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
     scene = bpy.context.scene
     scene.frame_start = 10
     shape = builtin_shapes()[0]
-    positions = np.stack([shape.vertices + [0, 0, 0.5 * f] for f in range(4)]).astype(np.float32)
-    cage = np.stack([shape.vertices * 1.3 + [0, 0, 0.5 * f] for f in range(4)]).astype(np.float32)
-    part = Part(0, shape.name, 2, shape.faces.astype(np.int32), positions[2], shape.faces.astype(np.int32), cage)
+    sphere = trimesh.creation.icosphere(subdivisions=2)  # the cage: radius 1 about a shape of unit extent
+    cage = np.stack([sphere.vertices + [0, 0, 0.5 * f] for f in range(4)]).astype(np.float32)
+    part = Part(0, shape.name, 2, shape.faces.astype(np.int32), (shape.vertices + [0, 0, 1.0]).astype(np.float32),
+                sphere.faces.astype(np.int32), cage)
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
     assert (scene.frame_start, scene.frame_end) == (10, 13)
     obj = bpy.data.collections[bake.COLLECTION].objects[0]
