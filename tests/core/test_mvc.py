@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
 from animcollage.cage import offset_cage
+from animcollage.geometry import signed_volume
 from animcollage.mvc import ILL_CONDITIONED, deform, mean_value_coordinates, surface_following, winding_numbers
 
 
@@ -245,18 +247,12 @@ def test_a_cage_follows_a_bending_thin_cell_and_keeps_its_volume():
     """A slab 1/100 as thick as long, bent by 70 degrees: raw mean value coordinates (all rows bad)
     shrank such cages to a few tens of percent of their volume; attached by local frames the cage
     keeps its volume within 10 % and stays about its offset from the slab."""
-    from animcollage.cage import offset_cage
-    from animcollage.geometry import signed_volume
-
     slab, frames = _thin_slab()
     cage_v, cage_f = offset_cage(slab.vertices, slab.faces, 0.05, resolution=48, max_vertices=300)
     moved = surface_following(cage_v, slab.vertices, slab.faces, frames)
     volume = np.abs(signed_volume(cage_f, moved)) / abs(signed_volume(cage_f, cage_v))
     assert np.all(np.abs(volume - 1) < 0.10), volume
     # every cage vertex stays about the offset from the bent slab
-    from scipy.spatial import cKDTree
-
-    dense = trimesh.Trimesh(frames[-1], slab.faces).sample(20000, seed=0) if hasattr(trimesh.Trimesh, "sample") else None
     rest = cKDTree(trimesh.Trimesh(slab.vertices, slab.faces).sample(20000, seed=0)).query(cage_v)[0]
-    bent = cKDTree(dense).query(moved[-1])[0]
+    bent = cKDTree(trimesh.Trimesh(frames[-1], slab.faces).sample(20000, seed=0)).query(moved[-1])[0]
     assert np.abs(bent - rest).max() < 0.5 * 0.05 + 0.02, np.abs(bent - rest).max()
