@@ -175,10 +175,20 @@ _SAMPLE_WEIGHTS = np.array([[1, 1, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4]]) / np.ar
 # barycentric weights of the four surface samples per cell triangle that tell a probe's side
 
 
-def _interior_points(vertices, faces, resolution: int = 16, most: int = IOU_PROBES):
-    """Up to ``most`` voxel centres inside a closed mesh, on its own grid (``resolution`` voxels across)."""
-    grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), resolution)
-    return grid.points(voxelize(vertices, faces, grid), most)
+def _interior_points(vertices, faces, resolution: int = 16, most: int = IOU_PROBES, finer: int = 3):
+    """Up to ``most`` voxel centres inside a closed mesh, on its own grid.
+
+    ``resolution`` voxels along the longest side, doubled up to ``finer`` times while fewer than
+    ``most`` centres fall inside: a thin shape (a leaf on a feather, 1/30 as thick as long) has
+    none at 16 voxels, and its part's IoU would read 0 at every frame.
+    """
+    bounds = np.array([vertices.min(0), vertices.max(0)])
+    for level in range(finer + 1):
+        grid = Grid.fitting(bounds, resolution * 2 ** level)
+        inside = voxelize(vertices, faces, grid)
+        if np.count_nonzero(inside) >= most:
+            break
+    return grid.points(inside, most)
 
 
 def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, reference_frame: int = 0, near: int = 8):

@@ -284,3 +284,5 @@ def test_a_bending_thin_sheet_keeps_its_motion_and_its_cage():
     assert np.all(miss < 0.2 * rigid), miss / rigid
     volume = np.abs(signed_volume(part.cage_faces, part.cage_positions.astype(float)))
     assert np.all(np.abs(volume / volume[0] - 1) < 0.02), volume / volume[0]
+    # the sheet has no voxel centre inside at 16 voxels along it: its IoU probes come from a finer grid
+    assert part.iou[0] > 0.95 and part.iou.min() > 0.2, part.iou
