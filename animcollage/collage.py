@@ -101,8 +101,8 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     """Make a fitted shape follow its cell through an offset cage.
 
     The offset cage is built around the cell and the shape at ``reference_frame``; its vertices
-    get coordinates with respect to the cell there (:func:`~.mvc.surface_following`), so the cage
-    follows the cell at every frame; the shape's vertices get mean value coordinates with
+    follow the cell from there (:func:`~.mvc.surface_following`: mean value coordinates, local
+    frames where those are ill-conditioned), so the cage follows the cell at every frame; the shape's vertices get mean value coordinates with
     respect to the cage, so the shape follows the cage. A rigid motion of the cell therefore
     moves the shape rigidly.
 
