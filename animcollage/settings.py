@@ -37,8 +37,9 @@ class Settings:
                                    "bounding-box diagonal)", "scene units", 0.0, None, "--offset")
     offset_share: float = _option(0.015, "cage offset when none is given, as a share of the bounding-box "
                                          "diagonal of frame 0", "of the diagonal", 0.0, 1.0)
+    # 3 at least: at 2, Blender 5.0.1 crashed re-binding and removing parts in the panel's stages
     precision: int = _option(4, "MeshDeform bind precision (binding time grows steeply with it)", "",
-                             2, 10, "--precision")
+                             3, 10, "--precision")
     shapes: object = _option(None, "comma-separated shape names or tags to match from (default: all)", "", None, None,
                              "--shapes")
     shapes_dir: object = _option(None, "folder of user shapes (OBJ, glTF, PLY, STL or OFF files) added to the "

@@ -216,8 +216,9 @@ def bind_parts(scene, objects):
 def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None,
               viewport_vertices: int = VIEWPORT_VERTICES):
     """:func:`bake_collage` as a generator yielding the fraction of parts bound; see there."""
-    if not 2 <= precision <= 10:
-        raise animcollage.InputError(f"MeshDeform precision must be 2..10, got {precision}")
+    low, high = (animcollage.settings.OPTIONS["precision"].metadata[k] for k in ("low", "high"))
+    if not low <= precision <= high:
+        raise animcollage.InputError(f"MeshDeform precision must be {low}..{high}, got {precision}")
     remove_collage(scene)
     root = bpy.data.collections.new(COLLECTION)
     scene.collection.children.link(root)
@@ -245,7 +246,7 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     shapes : dict[str, animcollage.library.Shape]
         The library shapes by name, for materials and pattern coordinates.
     precision : int
-        MeshDeform precision (2..10); see :data:`DEFAULT_PRECISION`.
+        MeshDeform precision (the range of ``Settings.precision``); see :data:`DEFAULT_PRECISION`.
     matrix : (4, 4) float, optional
         World matrix of every new object (e.g. Y-up data turned Z-up); identity by default.
     progress : callable(fraction: float), optional

@@ -33,7 +33,8 @@ def test_command_line_options_take_the_settings_defaults_and_help(command):
 
 def test_values_are_checked_and_named():
     assert Settings.from_mapping({"k": "12", "samples": 300.0}) == DEFAULTS.replace(k=12, samples=300)
-    for values, message in (({"samples": 1}, "samples must be >= 2, got 1"), ({"precision": 11}, "2..10"),
+    for values, message in (({"samples": 1}, "samples must be >= 2, got 1"), ({"precision": 11}, "3..10"),
+                            ({"precision": 2}, "3..10"),
                             ({"k": "many"}, "-k must be an integer or 'auto'"), ({"k": 0}, "k must be >= 1"),
                             ({"offset": 0}, "offset must be positive"), ({"seed": 1.5}, "seed must be a whole"),
                             ({"shapes": 3}, "shapes must be text"), ({"kk": 3}, "unknown option")):
