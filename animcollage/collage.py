@@ -42,7 +42,7 @@ class Part:
     cage_faces : (c, 3) int32
         Triangles of the offset cage.
     cage_positions : (N, k, 3) float32
-        The offset cage at every frame (it follows the cell by mean value coordinates).
+        The offset cage at every frame (it follows the cell: :func:`~.mvc.surface_following`).
     iou : (N,) float32 or None
         Volumetric IoU of the shape and its cell at every frame (:func:`part_iou`); None when unknown.
 
@@ -102,9 +102,9 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
 
     The offset cage is built around the cell and the shape at ``reference_frame``; its vertices
     follow the cell from there (:func:`~.mvc.surface_following`: mean value coordinates, local
-    frames where those are ill-conditioned), so the cage follows the cell at every frame; the shape's vertices get mean value coordinates with
-    respect to the cage, so the shape follows the cage. A rigid motion of the cell therefore
-    moves the shape rigidly.
+    frames where those are ill-conditioned), so the cage follows the cell at every frame; the
+    shape's vertices get mean value coordinates with respect to the cage, so the shape follows
+    the cage. A rigid motion of the cell therefore moves the shape rigidly.
 
     Stiffness (paper Sect. 7, Fig. 6): a larger ``radius`` should make the part move more
     rigidly, but coordinates reproduce every affine motion exactly, so a far cage still
@@ -241,7 +241,8 @@ def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, referenc
 
 
 def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAULTS) -> list:
-    """Place each fit's shape in its cell and animate it (:func:`animate_part`), on every core (:func:`.parallel.map_cells`).
+    """Place each fit's shape in its cell and animate it (:func:`animate_part`), on every core
+    (:func:`.parallel.map_cells`).
 
     Parameters
     ----------
