@@ -1,10 +1,15 @@
 """Animation cells (paper Sect. 5): one closed, outward-oriented volume mesh per patch, every frame.
 
-A cell is its patch's triangles plus, for every boundary loop of the patch (cuts to the
-neighbouring patches and holes of the input surface alike), a fan of triangles around one
-added vertex. The fan vertex sits at the centroid of the loop vertices' medial-skeleton
-positions in each frame, so it moves with the animation; the connectivity is the same in
-every frame. A patch whose fan closure has (nearly) no volume in some frame, e.g. a flat or
+A cell is its patch's triangles plus a closure of every boundary loop of the patch. The
+paper closes each loop by a fan of triangles around one added vertex, the centroid of the
+loop vertices' medial-skeleton points. That suits a band around a limb, but a patch on a
+flank or a torso becomes a shallow cone, and the cones of neighbouring patches leave the
+inside of the body to no cell: on the horse at k=35 the cells held 86 % of its volume. So a
+loop that cuts the patch off a neighbour is closed by a ribbon from the loop down to its
+vertices' skeleton points, then a fan from those points to their centroid; the neighbour has
+the very same ribbon, so the cells meet inside the body (the horse's then hold 95 %). A loop on
+holes of the input only keeps the paper's fan. The added vertices move with the skeleton in
+every frame; the connectivity is the same in every frame. A patch whose fan closure has (nearly) no volume in some frame, e.g. a flat or
 single-triangle patch, is instead closed as a shell: the patch, a copy pushed inward along
 its normals, and side walls along its loops; a warning says so.
 
@@ -120,15 +125,37 @@ def boundary_loops(faces: np.ndarray) -> list:
     return loops
 
 
-def _fan_cell(patch_faces, loops, n_vertices):
-    """(m, 3) int: the patch faces plus one fan per loop around added vertices n_vertices, n_vertices + 1, …"""
-    fans = [np.stack([np.roll(loop, -1), loop, np.full(len(loop), n_vertices + j)], axis=1)
-            for j, loop in enumerate(loops)]
-    return np.vstack([patch_faces] + fans)
+def _closed_cell(patch_faces, loops, ribbons, n_vertices):
+    """(m, 3) int: the patch faces, and every loop closed by a ribbon and a fan, or by a fan alone.
+
+    The added vertices follow the patch's ``n_vertices``, loop after loop. A loop with a ribbon
+    (``ribbons[j]``, a cut to a neighbouring patch) adds its skeleton points in loop order, then
+    its centre: a loop side ``a -> b`` with skeleton points ``sa``, ``sb`` and centre ``c`` gives
+    the quad ``(b, a, sa, sb)`` and the triangle ``(sb, sa, c)``. The quad's diagonal joins the
+    larger of ``a``, ``b`` to the smaller one's skeleton point, so the neighbour across the cut,
+    whose loop runs the other way, has the very same ribbon. Any other loop (a hole of the input)
+    adds its centre only, and its sides the triangles ``(b, a, c)``.
+    """
+    out, start = [patch_faces], n_vertices
+    for loop, ribbon in zip(loops, ribbons):
+        a, b = loop, np.roll(loop, -1)
+        if ribbon:
+            sa = start + np.arange(len(loop))
+            sb, c = np.roll(sa, -1), np.full(len(loop), start + len(loop))
+            first = a < b  # the quad's diagonal joins the larger vertex to the smaller one's skeleton point
+            out += [np.where(first[:, None], np.stack([b, a, sa], axis=1), np.stack([b, a, sb], axis=1)),
+                    np.where(first[:, None], np.stack([b, sa, sb], axis=1), np.stack([a, sa, sb], axis=1)),
+                    np.stack([sb, sa, c], axis=1)]
+            start += len(loop) + 1
+        else:
+            out.append(np.stack([b, a, np.full(len(loop), start)], axis=1))
+            start += 1
+    return np.vstack(out)
 
 
-def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, skeleton_frames, block, n_patches):
-    """Fan centres and fan-closed volumes of all patches, a block of frames at a time.
+def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, positions, skeleton_frames, block,
+                          n_patches):
+    """Skeleton points, centres and closed volumes of all patches, a block of frames at a time.
 
     Parameters
     ----------
@@ -140,6 +167,8 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
         Boundary loops of all patches (mesh vertex indices, in the patch triangles' direction).
     patch_of_loop : (loops,) int
         Patch each loop bounds.
+    ribbons : (loops,) bool
+        Loops closed with a ribbon (:func:`_closed_cell`).
     positions : (N, V, 3) float
         Mesh positions, scene units.
     skeleton_frames : callable
@@ -150,19 +179,23 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
 
     Returns
     -------
+    skeleton : (N, S, 3) float
+        The skeleton point of every loop vertex, the loops end to end (S = total loop length).
     centres : (N, loops, 3) float
-        Fan vertex of every loop: the centroid of its vertices' skeleton points.
+        Every loop's centre: the centroid of its skeleton points.
     volumes : (N, n_patches) float
-        Signed volume of every patch closed by the fans of its loops, cubic scene units.
+        Signed volume of every patch closed as :func:`_closed_cell` closes it, cubic scene units.
     """
     n_frames = len(positions)
-    centres, volumes = np.zeros((n_frames, len(loops), 3)), np.zeros((n_frames, n_patches))
     stacked = np.concatenate(loops) if loops else np.zeros(0, int)  # all loops end to end
+    skeleton = np.zeros((n_frames, len(stacked), 3))
+    centres, volumes = np.zeros((n_frames, len(loops), 3)), np.zeros((n_frames, n_patches))
     point = np.unique(stacked, return_inverse=True)[1]  # index of each among skeleton_frames' M vertices
-    successor = np.concatenate([np.roll(loop, -1) for loop in loops]) if loops else stacked
     sizes = np.array([len(loop) for loop in loops], int)
     firsts = np.cumsum(sizes) - sizes
-    # volumes as sums of cones from the origin: a fan (loop[j+1], loop[j], c) adds c . (loop[j+1] x loop[j]) / 6
+    successor = np.concatenate([np.roll(np.arange(f, f + n), -1) for f, n in zip(firsts, sizes)]) if loops \
+        else stacked  # position of the next vertex of the same loop
+    # volumes as sums of cones from the origin: a triangle (p, q, r) adds p . (q x r) / 6
     membership = csr_matrix((np.ones(len(faces)), (np.arange(len(faces)), patch_of_face)),
                             shape=(len(faces), n_patches))
     for start in range(0, n_frames, block):
@@ -170,11 +203,19 @@ def _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, positions, ske
         volumes[start:start + block] = membership.T.dot(tetra_volumes(faces, x).T).T
         if not loops:
             continue
-        c = np.add.reduceat(skeleton_frames(start, start + block)[:, point], firsts, axis=1) / sizes[None, :, None]
-        centres[start:start + block] = c
-        fan = np.einsum("nli,nli->nl", c, np.add.reduceat(cross(x[:, successor], x[:, stacked]), firsts, axis=1)) / 6.0
-        np.add.at(volumes[start:start + block], (slice(None), patch_of_loop), fan)
-    return centres, volumes
+        s = skeleton_frames(start, start + block)[:, point]
+        c = np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None]
+        skeleton[start:start + block], centres[start:start + block] = s, c
+        a, b, sb, cs = x[:, stacked], x[:, stacked[successor]], s[:, successor], np.repeat(c, sizes, axis=1)
+        first = stacked < stacked[successor]  # which diagonal each ribbon quad has (_closed_cell)
+        per_side = np.where(np.repeat(ribbons, sizes)[None, :],
+                            np.where(first[None], np.einsum("nli,nli->nl", b, cross(a, s) + cross(s, sb)),
+                                     np.einsum("nli,nli->nl", b, cross(a, sb)) + np.einsum("nli,nli->nl", a, cross(s, sb)))
+                            + np.einsum("nli,nli->nl", sb, cross(s, cs)),
+                            np.einsum("nli,nli->nl", b, cross(a, cs)))
+        np.add.at(volumes[start:start + block], (slice(None), patch_of_loop),
+                  np.add.reduceat(per_side, firsts, axis=1) / 6.0)
+    return skeleton, centres, volumes
 
 
 def _shell(patch_faces, loops, outer, depth):
@@ -251,16 +292,30 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
 
         def reference_skeleton():
             return skeleton[reference_frame]
-    centres, volumes = _fans_and_volumes(faces, patch_of_face, loops, patch_of_loop, anim.positions,
-                                         skeleton_frames, frame_block(anim.n_faces), len(patches))
+    # a loop with a side that its patch shares with another cuts a neighbour off: a ribbon down to the
+    # skeleton closes it, the same ribbon on both sides; a loop on holes of the input only, a fan
+    edges, side_edge = unique_edges(faces)
+    low = np.full(len(edges), len(patches))
+    high = np.full(len(edges), -1)
+    np.minimum.at(low, side_edge.ravel(), np.repeat(patch_of_face, 3))
+    np.maximum.at(high, side_edge.ravel(), np.repeat(patch_of_face, 3))
+    key = edges[:, 0].astype(np.int64) * anim.n_vertices + edges[:, 1]  # sorted, as unique_edges gives them
+    cut = low < high
+    ribbons = np.array([cut[np.searchsorted(key, np.minimum(loop, np.roll(loop, -1)).astype(np.int64) * anim.n_vertices
+                                            + np.maximum(loop, np.roll(loop, -1)))].any() for loop in loops], bool)
+    skeleton_points, centres, volumes = _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons,
+                                                              anim.positions, skeleton_frames,
+                                                              frame_block(anim.n_faces), len(patches))
+    ends = np.cumsum([0] + [len(loop) for loop in loops])
+    # every loop's added vertices: its skeleton points if it has a ribbon, then its centre (see _closed_cell)
+    closures = [np.concatenate([skeleton_points[:, ends[j]:ends[j + 1]]] * int(ribbons[j]) + [centres[:, j, None]], axis=1)
+                for j in range(len(loops))]
     cells = []
     for i, (patch, (vertices, local, patch_loops)) in enumerate(zip(patches, parts)):
-        n_fans = len(patch_loops)
-        positions = np.empty((anim.n_frames, len(vertices) + n_fans, 3), np.float32)
-        positions[:, :len(vertices)] = anim.positions[:, vertices]
-        positions[:, len(vertices):] = centres[:, patch_of_loop == i]
-        cell_faces = _fan_cell(local, patch_loops, len(vertices))
-        source = np.concatenate([vertices, np.full(n_fans, -1)])
+        added = [closures[j] for j in np.flatnonzero(patch_of_loop == i)]
+        positions = np.concatenate([anim.positions[:, vertices]] + added, axis=1).astype(np.float32)
+        cell_faces = _closed_cell(local, patch_loops, ribbons[patch_of_loop == i], len(vertices))
+        source = np.concatenate([vertices, np.full(positions.shape[1] - len(vertices), -1)])
         area = float(triangle_areas(local, anim.positions[reference_frame, vertices]).sum())
         volume = volumes[:, i]
         if patch_loops and volume.min() <= min_volume_ratio * area ** 1.5:

@@ -48,10 +48,10 @@ class Settings:
     conform: float = _option(0.7, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
                                   "library shape as it is (the paper), 1 wraps it onto the cell",
                              "share of the gap", 0.0, 1.0, "--conform")
-    fill: float = _option(4.0, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
+    fill: float = _option(3.0, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",
                                  "", 1.0, None)
-    candidates: int = _option(3, "best descriptor matches per cell that are fitted and ranked by how well they fit",
+    candidates: int = _option(4, "best descriptor matches per cell that are fitted and ranked by how well they fit",
                               "shapes", 1, None)
     repetition: float = _option(0.5, "cost of reusing a shape, times the share of cells already using it "
                                       "(variety; 0: none)", "", 0.0, None)

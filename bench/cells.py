@@ -2,8 +2,8 @@
 
 Prints: the cells stage time for all 48 frames (goal <= 3 s), whether every cell is closed,
 consistently oriented and of positive volume in every frame (goal: all), how many skeleton
-points and fan centres fall outside the surface, and how the cells' volumes add up to the
-horse's. ``--compare`` also measures the design alternative, the inner Voronoi pole depth.
+points and added cell vertices (the ribbons' skeleton points and the loops' centres) fall
+outside the surface, and how the cells' volumes add up to the horse's. ``--compare`` also measures the design alternative, the inner Voronoi pole depth.
 
     .venv/bin/python bench/cells.py [--k 35] [--compare]
 """
@@ -122,7 +122,7 @@ def main():
         print(f"  warning: {w.message}")
 
     closed = oriented = positive = 0
-    fans = []
+    added = []
     volumes = np.zeros(anim.n_frames)
     for c in cells:
         directed = mesh.face_edges(c.faces)
@@ -131,24 +131,24 @@ def main():
         v = geometry.signed_volume(c.faces, c.positions.astype(float))
         positive += bool((v > 0).all())
         volumes += v
-        fans.append(c.positions[:, c.source_vertex == -1])
+        added.append(c.positions[:, c.source_vertex == -1])
     n = len(cells)
     print(f"cells: {n}; closed {closed}/{n}, consistently oriented {oriented}/{n}, "
           f"positive volume in all frames {positive}/{n}  [goal: all]")
-    print(f"fan centres per cell: {np.bincount([(c.source_vertex == -1).sum() for c in cells]).tolist()} "
-          f"(index = centres, value = cells)")
+    print(f"added vertices per cell: median {int(np.median([(c.source_vertex == -1).sum() for c in cells]))}, "
+          f"most {max((c.source_vertex == -1).sum() for c in cells)}")
     horse = geometry.signed_volume(anim.faces, anim.positions)
     ratio = volumes / horse
     print(f"sum of cell volumes / horse volume: min {ratio.min():.3f}, max {ratio.max():.3f} over frames")
 
-    fans = np.concatenate(fans, axis=1)
-    out_skel, out_fan = [], []
+    added = np.concatenate(added, axis=1)
+    out_skel, out_added = [], []
     for f in range(anim.n_frames):
         out_skel.append(int((~inside(skeleton[f], anim.positions[f], anim.faces)).sum()))
-        out_fan.append(int((~inside(fans[f], anim.positions[f], anim.faces)).sum()))
+        out_added.append(int((~inside(added[f], anim.positions[f], anim.faces)).sum()))
     print(f"skeleton points outside the surface per frame (of {anim.n_vertices}): "
           f"min {min(out_skel)}, median {int(np.median(out_skel))}, max {max(out_skel)}")
-    print(f"fan centres outside the surface: {sum(out_fan)} of {fans.shape[1] * anim.n_frames} (all frames)")
+    print(f"added vertices outside the surface: {sum(out_added)} of {added.shape[1] * anim.n_frames} (all frames)")
 
     if args.compare:
         p = anim.positions[0]

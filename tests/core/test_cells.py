@@ -122,7 +122,7 @@ def test_band_has_two_ordered_loops(cylinder):
         assert all((a, b) in sides for a, b in zip(loop, np.roll(loop, -1)))
     labels = (np.abs(centre_x) < 1.0).astype(int)
     cells = build_cells(anim, labels)
-    assert (cells[1].source_vertex == -1).sum() == 2  # one fan centre per loop
+    assert (cells[1].source_vertex == -1).sum() == 2 * (20 + 1)  # per cut: its 20 skeleton points and a centre
     for c in cells:
         assert_closed_cell(c)
 
@@ -168,6 +168,14 @@ def test_horse_cells_are_closed_including_its_holes(horse):
         assert_closed_cell(c)
     # the horse's own holes (a 16-gon and a triangle) are loops too; closedness above covers them
     assert sorted(len(loop) for loop in boundary_loops(horse.faces)) == [3, 16]
+    # neighbours share the ribbon of their cut, down to the skeleton, so the cells nearly add up to
+    # the whole body (its holes fanned) in every frame, though these patches are not bands around
+    # limbs; only the fans between the skeleton points leave a little out (fans from the loops
+    # themselves left 17 % of the body out here, ribbons 3 %)
+    (whole,) = build_cells(horse, np.zeros(horse.n_faces, int))
+    total = sum(geometry.signed_volume(c.faces, c.positions.astype(float)) for c in cells)
+    share = total / geometry.signed_volume(whole.faces, whole.positions.astype(float))
+    assert share.min() > 0.95 and share.max() < 1.0
 
 
 def test_degenerate_flat_patch_warns_and_is_closed_as_a_shell():
