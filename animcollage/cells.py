@@ -9,9 +9,10 @@ loop that cuts the patch off a neighbour is closed by a ribbon from the loop dow
 vertices' skeleton points, then a fan from those points to their centroid; the neighbour has
 the very same ribbon, so the cells meet inside the body (the horse's then hold 95 %). A loop on
 holes of the input only keeps the paper's fan. The added vertices move with the skeleton in
-every frame; the connectivity is the same in every frame. A patch whose fan closure has (nearly) no volume in some frame, e.g. a flat or
-single-triangle patch, is instead closed as a shell: the patch, a copy pushed inward along
-its normals, and side walls along its loops; a warning says so.
+every frame; the connectivity is the same in every frame. A patch whose closure has (nearly)
+no volume in some frame, e.g. a flat or single-triangle patch, is instead closed as a shell:
+the patch, a copy pushed inward along its normals, and side walls along its loops; a warning
+says so.
 
 A patch without boundary loops is a closed piece of the input (a feather, an eye, a button):
 its cell is the piece itself, however thin, even in frames where it passes through itself
@@ -153,6 +154,26 @@ def _closed_cell(patch_faces, loops, ribbons, n_vertices):
     return np.vstack(out)
 
 
+def _cuts(faces, patch_of_face, loops, n_patches):
+    """(loops,) bool: loops with a side that the patch shares with another patch (not only holes of the input).
+
+    ``faces`` (T, 3) int are the mesh's triangles, ``patch_of_face`` (T,) int their patches,
+    ``loops`` the patches' boundary loops (mesh vertex indices).
+    """
+    edges, side_edge = unique_edges(faces)
+    low, high = np.full(len(edges), n_patches), np.full(len(edges), -1)
+    np.minimum.at(low, side_edge.ravel(), np.repeat(patch_of_face, 3))
+    np.maximum.at(high, side_edge.ravel(), np.repeat(patch_of_face, 3))
+    shared = low < high
+    n = int(faces.max()) + 1
+    key = edges[:, 0].astype(np.int64) * n + edges[:, 1]  # sorted, as unique_edges gives the edges
+    out = []
+    for loop in loops:
+        a, b = np.asarray(loop, np.int64), np.roll(loop, -1).astype(np.int64)
+        out.append(shared[np.searchsorted(key, np.minimum(a, b) * n + np.maximum(a, b))].any())
+    return np.array(out, bool)
+
+
 def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, positions, skeleton_frames, block,
                           n_patches):
     """Skeleton points, centres and closed volumes of all patches, a block of frames at a time.
@@ -208,11 +229,11 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, p
         skeleton[start:start + block], centres[start:start + block] = s, c
         a, b, sb, cs = x[:, stacked], x[:, stacked[successor]], s[:, successor], np.repeat(c, sizes, axis=1)
         first = stacked < stacked[successor]  # which diagonal each ribbon quad has (_closed_cell)
-        per_side = np.where(np.repeat(ribbons, sizes)[None, :],
-                            np.where(first[None], np.einsum("nli,nli->nl", b, cross(a, s) + cross(s, sb)),
-                                     np.einsum("nli,nli->nl", b, cross(a, sb)) + np.einsum("nli,nli->nl", a, cross(s, sb)))
-                            + np.einsum("nli,nli->nl", sb, cross(s, cs)),
-                            np.einsum("nli,nli->nl", b, cross(a, cs)))
+        def dot(p, q):
+            return np.einsum("nli,nli->nl", p, q)
+
+        quad = np.where(first[None], dot(b, cross(a, s) + cross(s, sb)), dot(b, cross(a, sb)) + dot(a, cross(s, sb)))
+        per_side = np.where(np.repeat(ribbons, sizes)[None, :], quad + dot(sb, cross(s, cs)), dot(b, cross(a, cs)))
         np.add.at(volumes[start:start + block], (slice(None), patch_of_loop),
                   np.add.reduceat(per_side, firsts, axis=1) / 6.0)
     return skeleton, centres, volumes
@@ -245,7 +266,7 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
     reference_frame : int
         Frame for the skeleton and for sizes.
     min_volume_ratio : float
-        A fan closure whose volume in some frame is at most this times (patch area at the
+        A closure whose volume in some frame is at most this times (patch area at the
         reference frame)^1.5 is degenerate and replaced by a shell (with a warning); a patch
         with no boundary loop (a closed piece) never is: its cell is the piece.
     shell_thickness : float
@@ -292,24 +313,14 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
 
         def reference_skeleton():
             return skeleton[reference_frame]
-    # a loop with a side that its patch shares with another cuts a neighbour off: a ribbon down to the
-    # skeleton closes it, the same ribbon on both sides; a loop on holes of the input only, a fan
-    edges, side_edge = unique_edges(faces)
-    low = np.full(len(edges), len(patches))
-    high = np.full(len(edges), -1)
-    np.minimum.at(low, side_edge.ravel(), np.repeat(patch_of_face, 3))
-    np.maximum.at(high, side_edge.ravel(), np.repeat(patch_of_face, 3))
-    key = edges[:, 0].astype(np.int64) * anim.n_vertices + edges[:, 1]  # sorted, as unique_edges gives them
-    cut = low < high
-    ribbons = np.array([cut[np.searchsorted(key, np.minimum(loop, np.roll(loop, -1)).astype(np.int64) * anim.n_vertices
-                                            + np.maximum(loop, np.roll(loop, -1)))].any() for loop in loops], bool)
+    ribbons = _cuts(faces, patch_of_face, loops, len(patches))
     skeleton_points, centres, volumes = _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons,
                                                               anim.positions, skeleton_frames,
                                                               frame_block(anim.n_faces), len(patches))
     ends = np.cumsum([0] + [len(loop) for loop in loops])
     # every loop's added vertices: its skeleton points if it has a ribbon, then its centre (see _closed_cell)
-    closures = [np.concatenate([skeleton_points[:, ends[j]:ends[j + 1]]] * int(ribbons[j]) + [centres[:, j, None]], axis=1)
-                for j in range(len(loops))]
+    closures = [np.concatenate(([skeleton_points[:, ends[j]:ends[j + 1]]] if ribbons[j] else [])
+                               + [centres[:, j, None]], axis=1) for j in range(len(loops))]
     cells = []
     for i, (patch, (vertices, local, patch_loops)) in enumerate(zip(patches, parts)):
         added = [closures[j] for j in np.flatnonzero(patch_of_loop == i)]

@@ -3,7 +3,8 @@
 Prints: the cells stage time for all 48 frames (goal <= 3 s), whether every cell is closed,
 consistently oriented and of positive volume in every frame (goal: all), how many skeleton
 points and added cell vertices (the ribbons' skeleton points and the loops' centres) fall
-outside the surface, and how the cells' volumes add up to the horse's. ``--compare`` also measures the design alternative, the inner Voronoi pole depth.
+outside the surface, and how the cells' volumes add up to the horse's. ``--compare`` also
+measures the design alternative, the inner Voronoi pole depth.
 
     .venv/bin/python bench/cells.py [--k 35] [--compare]
 """
