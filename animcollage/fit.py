@@ -235,7 +235,7 @@ def _cell_model(vertices, faces, resolution: int = 40) -> dict:
 
 def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: str = "axes",
               fill: float = DEFAULTS.fill,
-              iterations: int = 10, n_samples: int = 400, resolution: int = 40, seed: int = 0,
+              iterations: int = 8, n_samples: int = 400, resolution: int = 40, seed: int = 0,
               max_stretch: float = DEFAULTS.max_stretch, shape_model=None, cell_model=None,
               inside_body=None) -> np.ndarray:
     """Affine placement of a shape into a cell: PCA alignment, ICP, then a volumetric scale search.
@@ -264,7 +264,9 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
         Weight of coverage against precision in the score; 1 is the Dice overlap (IoU order),
         larger values inflate the shape to cover more of its cell.
     iterations : int
-        Most ICP iterations (it stops earlier once converged).
+        Most ICP iterations (it stops earlier once converged). 8: on the horse two thirds of the
+        fits were still lowering the gap by 0.4-1 % per iteration at 10; bench/quality keeps every
+        goal at 8 (at 6, horse/vegetable's coverage fell below its goal).
     n_samples : int
         Surface samples of each mesh for ICP (400: 0.6x the k-d tree work of 600, the same
         bench/quality rows to about 0.01, every goal kept).
