@@ -36,7 +36,10 @@ diagonal (same segmentation, cells and fits; only the cages change).
 k per sequence: horse 35 (the paper's Table 1), lion 25 (the same body plan, fewer triangles),
 pdance 20 (a human: head, torso, two segments per limb plus hands and feet), cylinder 4 (its
 four bones), the chicken 45 (more than its 41 separate pieces: with fewer, patches must gather
-pieces), the demo creature 'auto'.
+pieces), the demo creature 'auto'. Two more rows are the horse sampled otherwise, k=35:
+horse-half with every second frame (24), horse-sub Loop-subdivided once (67k triangles); a
+constant tied to the frame count or the mesh density shows there (with the paper's fan
+closure of the cells, their coverage fell to 0.799 and 0.838).
 """
 
 import argparse
@@ -61,6 +64,7 @@ from animcollage.metrics import non_rigidity, solid_occupancy  # noqa: E402
 from animcollage.pipeline import make_collage  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402
 from animcollage.voxel import Grid, voxelize  # noqa: E402
+from bench.collage import subdivided  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
 GOALS = {"coverage": (">=", 0.85), "precision": (">=", 0.80), "protrude": ("<=", 0.10),
@@ -76,6 +80,10 @@ def _cylinder():
     return MeshAnimation(frames[0][1], np.stack([v for v, _ in frames]), name="cylinder")
 
 
+def _every_second_frame(anim):
+    return MeshAnimation(anim.faces, anim.positions[::2], name=f"{anim.name}-half", fps=anim.fps / 2)
+
+
 SEQUENCES = {  # name: (loader, k)
     "horse": (lambda: load_animation(DATA / "horse-gallop"), 35),
     "lion": (lambda: load_animation(DATA / "lion-poses"), 25),
@@ -84,6 +92,9 @@ SEQUENCES = {  # name: (loader, k)
     "pdance": (lambda: load_animation(DATA / "pdance" / "pdance.mdd", base=DATA / "pdance" / "base.obj"), 20),
     "cylinder": (_cylinder, 4),
     "creature": (lambda: make_creature().animation, "auto"),
+    # the horse sampled otherwise: a constant tied to the frame count or the mesh density shows here
+    "horse-half": (lambda: _every_second_frame(load_animation(DATA / "horse-gallop")), 35),
+    "horse-sub": (lambda: subdivided(load_animation(DATA / "horse-gallop")), 35),
 }
 
 
