@@ -48,6 +48,8 @@ class Settings:
     conform: float = _option(0.7, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
                                   "library shape as it is (the paper), 1 wraps it onto the cell",
                              "share of the gap", 0.0, 1.0, "--conform")
+    # fill and candidates chosen on every bench/quality row once the cells held 95 % of the body
+    # (ribbon closure): fill 4 with 3 candidates left horse/fruit to 4 of its 11 fruits, one on 31 % of the parts
     fill: float = _option(3.0, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",
                                  "", 1.0, None)
