@@ -31,7 +31,7 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError, InputWarning
 from .io import atomic_output, read_arrays
-from .geometry import cross, norm, signed_volume, tetra_volumes, triangle_areas
+from .geometry import norm, signed_volume, tetra_volumes, triangle_areas
 from .mesh import face_edges, unique_edges
 from .skeleton import MedialSkeleton, frame_block, outward_faces, vertex_normals
 
@@ -176,7 +176,7 @@ def _cuts(faces, patch_of_face, loops, n_patches):
 
 def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, positions, skeleton_frames, block,
                           n_patches):
-    """Skeleton points, centres and closed volumes of all patches, a block of frames at a time.
+    """The vertices the loops' closures add, and the closed volumes of all patches, a block of frames at a time.
 
     Parameters
     ----------
@@ -200,43 +200,41 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, p
 
     Returns
     -------
-    skeleton : (N, S, 3) float
-        The skeleton point of every loop vertex, the loops end to end (S = total loop length).
-    centres : (N, loops, 3) float
-        Every loop's centre: the centroid of its skeleton points.
+    added : (N, A, 3) float
+        The vertices :func:`_closed_cell` adds, loop after loop: a ribbon's skeleton points, then
+        the loop's centre (the centroid of its vertices' skeleton points).
+    owner : (A,) int
+        The patch of each added vertex.
     volumes : (N, n_patches) float
         Signed volume of every patch closed as :func:`_closed_cell` closes it, cubic scene units.
     """
-    n_frames = len(positions)
+    n_frames, n_vertices = positions.shape[:2]
     stacked = np.concatenate(loops) if loops else np.zeros(0, int)  # all loops end to end
-    skeleton = np.zeros((n_frames, len(stacked), 3))
-    centres, volumes = np.zeros((n_frames, len(loops), 3)), np.zeros((n_frames, n_patches))
     point = np.unique(stacked, return_inverse=True)[1]  # index of each among skeleton_frames' M vertices
     sizes = np.array([len(loop) for loop in loops], int)
     firsts = np.cumsum(sizes) - sizes
-    successor = np.concatenate([np.roll(np.arange(f, f + n), -1) for f, n in zip(firsts, sizes)]) if loops \
-        else stacked  # position of the next vertex of the same loop
-    # volumes as sums of cones from the origin: a triangle (p, q, r) adds p . (q x r) / 6
-    membership = csr_matrix((np.ones(len(faces)), (np.arange(len(faces)), patch_of_face)),
-                            shape=(len(faces), n_patches))
+    # where each loop's skeleton points (ribbons only) and centre go among the added vertices
+    count = np.where(ribbons, sizes + 1, 1)
+    starts = np.cumsum(count) - count
+    on_ribbon = np.repeat(ribbons, sizes)
+    skeleton_slot = (np.repeat(starts - firsts, sizes) + np.arange(len(stacked)))[on_ribbon]
+    centre_slot = starts + np.where(ribbons, sizes, 0)
+    # every closure triangle, indexing the mesh's vertices and then the added ones
+    closing = _closed_cell(np.zeros((0, 3), np.int64), loops, ribbons, n_vertices)
+    all_faces = np.vstack([faces, closing])
+    patch_of = np.concatenate([patch_of_face, np.repeat(patch_of_loop, np.where(ribbons, 3, 1) * sizes)])
+    membership = csr_matrix((np.ones(len(all_faces)), (np.arange(len(all_faces)), patch_of)),
+                            shape=(len(all_faces), n_patches))
+    added = np.zeros((n_frames, int(count.sum()), 3))
+    volumes = np.zeros((n_frames, n_patches))
     for start in range(0, n_frames, block):
-        x = positions[start:start + block]
-        volumes[start:start + block] = membership.T.dot(tetra_volumes(faces, x).T).T
-        if not loops:
-            continue
-        s = skeleton_frames(start, start + block)[:, point]
-        c = np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None]
-        skeleton[start:start + block], centres[start:start + block] = s, c
-        a, b, sb, cs = x[:, stacked], x[:, stacked[successor]], s[:, successor], np.repeat(c, sizes, axis=1)
-        first = stacked < stacked[successor]  # which diagonal each ribbon quad has (_closed_cell)
-        def dot(p, q):
-            return np.einsum("nli,nli->nl", p, q)
-
-        quad = np.where(first[None], dot(b, cross(a, s) + cross(s, sb)), dot(b, cross(a, sb)) + dot(a, cross(s, sb)))
-        per_side = np.where(np.repeat(ribbons, sizes)[None, :], quad + dot(sb, cross(s, cs)), dot(b, cross(a, cs)))
-        np.add.at(volumes[start:start + block], (slice(None), patch_of_loop),
-                  np.add.reduceat(per_side, firsts, axis=1) / 6.0)
-    return skeleton, centres, volumes
+        if loops:
+            s = skeleton_frames(start, start + block)[:, point]
+            added[start:start + block, skeleton_slot] = s[:, on_ribbon]
+            added[start:start + block, centre_slot] = np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None]
+        x = np.concatenate([positions[start:start + block], added[start:start + block]], axis=1)
+        volumes[start:start + block] = membership.T.dot(tetra_volumes(all_faces, x).T).T
+    return added, np.repeat(patch_of_loop, count), volumes
 
 
 def _shell(patch_faces, loops, outer, depth):
@@ -314,17 +312,11 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         def reference_skeleton():
             return skeleton[reference_frame]
     ribbons = _cuts(faces, patch_of_face, loops, len(patches))
-    skeleton_points, centres, volumes = _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons,
-                                                              anim.positions, skeleton_frames,
-                                                              frame_block(anim.n_faces), len(patches))
-    ends = np.cumsum([0] + [len(loop) for loop in loops])
-    # every loop's added vertices: its skeleton points if it has a ribbon, then its centre (see _closed_cell)
-    closures = [np.concatenate(([skeleton_points[:, ends[j]:ends[j + 1]]] if ribbons[j] else [])
-                               + [centres[:, j, None]], axis=1) for j in range(len(loops))]
+    added, owner, volumes = _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, anim.positions,
+                                                  skeleton_frames, frame_block(anim.n_faces), len(patches))
     cells = []
     for i, (patch, (vertices, local, patch_loops)) in enumerate(zip(patches, parts)):
-        added = [closures[j] for j in np.flatnonzero(patch_of_loop == i)]
-        positions = np.concatenate([anim.positions[:, vertices]] + added, axis=1).astype(np.float32)
+        positions = np.concatenate([anim.positions[:, vertices], added[:, owner == i]], axis=1).astype(np.float32)
         cell_faces = _closed_cell(local, patch_loops, ribbons[patch_of_loop == i], len(vertices))
         source = np.concatenate([vertices, np.full(positions.shape[1] - len(vertices), -1)])
         area = float(triangle_areas(local, anim.positions[reference_frame, vertices]).sum())

@@ -259,7 +259,11 @@ def deform(weights, cage_positions) -> np.ndarray:
 
 
 def _closest_on_triangles(x, a, b, c):
-    """(p, 3) barycentric coordinates of the point of each triangle (a, b, c) (p, 3) nearest to x (p, 3)."""
+    """(p, 3) barycentric coordinates of the point of each triangle (a, b, c) (p, 3) nearest to x (p, 3).
+
+    Not trimesh's ``closest_point`` and ``points_to_barycentric``: those coordinates are NaN on a
+    zero-area triangle, and a cell's ribbon has them where neighbouring skeleton points meet.
+    """
     ab, ac, ax = b - a, c - a, x - a
     n = cross(ab, ac)
     nn = np.einsum("pk,pk->p", n, n)
