@@ -240,7 +240,7 @@ def part_iou(shape_volume, probe_positions, cell_faces, cell_positions, referenc
     return both / np.maximum(shape_volume + cell_volume - both, 1e-30)
 
 
-def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAULTS) -> list:
+def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAULTS, body=None) -> list:
     """Place each fit's shape in its cell and animate it (:func:`animate_part`), on every core
     (:func:`.parallel.map_cells`).
 
@@ -256,6 +256,9 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
         Cage offset, scene units.
     settings : Settings
         Cage constants (see :func:`animate_part`); ``conform`` and ``seed`` place fits without vertices.
+    body : ((T, 3) int, (N, V, 3) float), optional
+        The animated surface, with which fits without vertices are placed (as
+        :func:`~.fit.fit_cells` placed them: :func:`~.fit.place`).
 
     Returns
     -------
@@ -265,7 +268,9 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
 
     def animate(cell, fit):
         shape = by_name[fit.shape]
-        placed = fit.vertices if fit.vertices is not None else place(shape, fit, cell, settings.conform, settings.seed)
+        placed = fit.vertices
+        if placed is None:
+            placed = place(shape, fit, cell, settings.conform, settings.seed, body)
         return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, fit.shape, settings)
 
     with threadpool_limits(1, user_api="blas"):  # BLAS threads on top of the workers only cost time

@@ -381,7 +381,7 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
 
 
 def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = DEFAULTS.conform,
-                  seed: int = DEFAULTS.seed) -> np.ndarray:
+                  seed: int = DEFAULTS.seed, inside_body=None) -> np.ndarray:
     """Bend a placed shape toward its cell's surface, keeping the shape's own detail.
 
     Beyond the paper, whose shapes keep their form up to an affine map: a library shape rarely
@@ -393,7 +393,10 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
     smooth at the scale of those neighbours, so bumps, grooves and threads ride along: the
     shape's outline moves toward the cell, its detail stays. The moves are then smoothed over the
     shape's edges (:data:`_CONFORM_SMOOTHING` times half its own, half its neighbours' mean),
-    which takes out the ripples of the random pairing.
+    which takes out the ripples of the random pairing. Where the shape sticks out of the body
+    (``inside_body``), it closes the whole gap instead: a shape may keep its form inside the
+    body, not beyond it (on pdance the two parts that stuck out went from 69 and 74 % inside
+    to 85 and 82 %).
 
     Parameters
     ----------
@@ -409,6 +412,11 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
         the shape as it is, 1 wraps it onto the cell.
     seed : int
         Seeds the surface samples.
+    inside_body : callable, optional
+        ``inside_body(points (P, 3)) -> (P,)`` occupancy (0..1) of the body at that frame. Each
+        vertex's share of the gap is ``strength + (1 - strength) * outside``, with ``outside`` its
+        share outside the body smoothed over the shape's edges as the moves are (so no crease
+        runs along the body's surface).
 
     Returns
     -------
@@ -418,12 +426,18 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
     moved = np.asarray(vertices, float).copy()
     if strength <= 0:
         return moved
-    step = 1.0 - (1.0 - min(strength, 1.0)) ** (1.0 / _CONFORM_STEPS)
     rng = np.random.default_rng(seed)
     target = _samples(cell_vertices, cell_faces, _CONFORM_SAMPLES, rng)
     target_tree = cKDTree(target)
     neighbours = vertex_adjacency(np.asarray(faces), len(moved)).astype(float)
     mean_of_neighbours = sp.diags(1.0 / np.maximum(np.asarray(neighbours.sum(axis=1)).ravel(), 1.0)) @ neighbours
+    share = np.full(len(moved), min(strength, 1.0))
+    if inside_body is not None:  # outside the body, the whole gap
+        outside = 1.0 - np.clip(inside_body(moved), 0.0, 1.0)
+        for _ in range(_CONFORM_SMOOTHING):
+            outside = 0.5 * (outside + mean_of_neighbours @ outside)
+        share += (1.0 - share) * outside
+    step = (1.0 - (1.0 - share) ** (1.0 / _CONFORM_STEPS))[:, None]
     for _ in range(_CONFORM_STEPS):
         source = _samples(moved, faces, _CONFORM_SAMPLES, rng)
         _, to_cell = target_tree.query(source)
@@ -442,14 +456,19 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
     return moved
 
 
-def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFAULTS.seed) -> np.ndarray:
+def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFAULTS.seed, body=None) -> np.ndarray:
     """(V, 3) float: ``shape``'s vertices as ``fit`` places them in ``cell``: the affine fit, then :func:`conform_shape`.
 
     ``shape`` has ``vertices`` (V, 3) and ``faces``; ``cell`` has ``faces`` and ``positions``
-    (N, n, 3); the cell is taken at ``fit.reference_frame``.
+    (N, n, 3); the cell is taken at ``fit.reference_frame``. ``body`` ((T, 3) int, (N, V, 3)
+    float), optional, is the animated surface: where the shape sticks out of it, it is bent
+    fully onto the cell (:func:`conform_shape`).
     """
     placed = np.asarray(shape.vertices, float) @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
-    return conform_shape(placed, shape.faces, cell.positions[fit.reference_frame], cell.faces, strength, seed)
+    t, inside = fit.reference_frame, None
+    if body is not None:
+        inside = _body_lookup(_quality_grids(cell.faces, cell.positions, [t], body), t)
+    return conform_shape(placed, shape.faces, cell.positions[t], cell.faces, strength, seed, inside)
 
 
 def volume_iou(vertices_a, faces_a, vertices_b, faces_b, resolution: int = 64) -> float:
@@ -689,8 +708,8 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
     repetition : float
         Cost of reusing a shape (:func:`assign_with_variety`); 0 for none.
     conform : float
-        How far the chosen shape is bent toward its cell (:func:`conform_shape`); the candidates
-        are ranked as the library made them.
+        How far the chosen shape is bent toward its cell (:func:`conform_shape`; fully where it
+        sticks out of ``body``); the candidates are ranked as the library made them.
 
     Returns
     -------
@@ -749,7 +768,7 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
     def placed(cell, pick):
         best, d_glob, t_m, matrix = pick
         fit = Fit(cell.patch, shapes[best].name, t_m, matrix, d_glob, 0.0)
-        fit.vertices = place(shapes[best], fit, cell, conform, seed)
+        fit.vertices = place(shapes[best], fit, cell, conform, seed, body)
         fit.iou = volume_iou(fit.vertices, shapes[best].faces, cell.positions[t_m], cell.faces, iou_resolution)
         return fit
 

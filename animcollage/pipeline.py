@@ -226,7 +226,7 @@ class Pipeline:
             raise InputError(f"shapes {', '.join(gone)} are not in the library any more: run Match or swap them")
         radius = self.settings.offset_radius(self.anim.diagonal(0))
         parts = self._timed("animate", animate_parts, cells, [fits[c.patch] for c in cells],
-                            list(self.library.values()), radius, self.settings)
+                            list(self.library.values()), radius, self.settings, (self.anim.faces, self.anim.positions))
         if every:
             self.parts = parts
         return parts

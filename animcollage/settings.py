@@ -46,7 +46,8 @@ class Settings:
                                        "built-in library", "", None, None,
                                  "--shapes-dir")
     conform: float = _option(0.7, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
-                                  "library shape as it is (the paper), 1 wraps it onto the cell",
+                                  "library shape as it is (the paper), 1 wraps it onto the cell; above 0, "
+                                  "fully where the shape sticks out of the body",
                              "share of the gap", 0.0, 1.0, "--conform")
     # fill and candidates chosen on every bench/quality row once the cells held 95 % of the body
     # (ribbon closure): fill 4 with 3 candidates left horse/fruit to 4 of its 11 fruits, one on 31 % of the parts

@@ -12,6 +12,7 @@ from animcollage.fit import (Fit, assign_with_variety, fit_cells, fit_shape, mat
                              volume_iou)
 from animcollage.library import builtin_shapes, select_shapes
 from animcollage.settings import DEFAULTS
+from animcollage.voxel import Grid, voxelize
 
 
 def _bend(vertices, angle):
@@ -165,6 +166,28 @@ def test_conform_bends_a_shape_into_its_cell_and_keeps_its_detail():
     before, after = affine[edges[:, 1]] - affine[edges[:, 0]], bent[edges[:, 1]] - bent[edges[:, 0]]
     change = np.linalg.norm(after - before, axis=1) / np.linalg.norm(before, axis=1)
     assert np.median(change) < 0.15
+
+
+def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
+    """Where the body is the cell itself, the parts of an apple outside it are bent fully onto it; inside a
+    body far larger than the apple, the body changes nothing."""
+    apple = select_shapes(builtin_shapes(), "apple")[0]
+    box = trimesh.creation.box((3.0, 1.0, 1.0))
+    cell = Cell(0, box.faces.astype(np.int32), box.vertices[None].astype(np.float32), np.arange(8, dtype=np.int32))
+    fit = Fit(0, "apple", 0, fit_shape(apple.vertices, apple.faces, box.vertices, box.faces), 0.0, 0.0)
+
+    def inside(vertices):  # share of the placed apple's volume inside the box
+        grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), 48)
+        points = grid.points(voxelize(vertices, apple.faces, grid))
+        return np.mean(np.all(np.abs(points) <= [1.5, 0.5, 0.5], axis=1))
+
+    plain = place(apple, fit, cell, 0.5)
+    pulled = place(apple, fit, cell, 0.5, body=(box.faces, box.vertices[None]))
+    assert inside(plain) < 0.7 and inside(pulled) > 0.85
+    big = trimesh.creation.box((30.0, 10.0, 10.0))
+    np.testing.assert_allclose(place(apple, fit, cell, 0.5, body=(big.faces, big.vertices[None])), plain)
+    np.testing.assert_allclose(place(apple, fit, cell, 0.0, body=(box.faces, box.vertices[None])),
+                               place(apple, fit, cell, 0.0))  # strength 0 keeps the library shape (the paper)
 
 
 def test_assignments_override_matching(two_cells, tmp_path):

@@ -1,5 +1,7 @@
 """The core pipeline: one run, re-runs from a stage, and the rules for what survives them (no bpy)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -90,3 +92,13 @@ def test_bad_choices_and_missing_stages_are_input_errors(fitted, creature, shape
     p = Pipeline(creature, shapes, SETTINGS, face_labels=fitted.face_labels)
     with pytest.raises(InputError, match="have no shape yet"):
         p.animate()
+
+
+def test_fits_read_back_without_their_vertices_animate_the_same(fitted, creature, shapes):
+    """A fit from a file or a scene has no placed vertices: animate remakes them as the fit stage made them
+    (bent onto the cell where they stick out of the body too)."""
+    bare = {c: Choice(fit=dataclasses.replace(f, vertices=None), locked=True) for c, f in fitted.fits.items()}
+    p = Pipeline(creature, shapes, SETTINGS, face_labels=fitted.face_labels, choices=bare)
+    again = {part.cell: part for part in p.animate()}
+    for part in fitted.animate():
+        np.testing.assert_allclose(again[part.cell].positions, part.positions, atol=1e-6)
