@@ -1,7 +1,7 @@
 """Collage quality on every sequence of ../shared/data and the demo creature (issue 12).
 
     .venv/bin/python bench/quality.py [--frames 8] [--resolution 96] [--only NAME,...] [--no-stiffness]
-                                      [--set SETTING=VALUE ...]
+                                      [--set SETTING=VALUE ...] [--k K,...]
 
 Runs :func:`animcollage.pipeline.make_collage` (whole library, default settings but k) on each sequence,
 and on the horse once more per style, then prints one table, a row per run:
@@ -39,7 +39,10 @@ four bones), the chicken 45 (more than its 41 separate pieces: with fewer, patch
 pieces), the demo creature 'auto'. Two more rows are the horse sampled otherwise, k=35:
 horse-half with every second frame (24), horse-sub Loop-subdivided once (67k triangles); a
 constant tied to the frame count or the mesh density shows there (with the paper's fan
-closure of the cells, their coverage fell to 0.799 and 0.838).
+closure of the cells, their coverage fell to 0.799 and 0.838). ``--k 10,45`` runs every selected
+sequence at each of those patch counts instead of its own (an artist may choose any): on the lion
+and the creature the part IoU falls below its goal at k=45 (0.661, 0.658: small cells that no
+library shape fits well).
 """
 
 import argparse
@@ -180,6 +183,7 @@ def main():
     ap.add_argument("--no-stiffness", action="store_true")
     ap.add_argument("--set", action="append", default=[], metavar="SETTING=VALUE",
                     help="a pipeline setting other than its default, e.g. --set fill=1.5 (repeatable)")
+    ap.add_argument("--k", help="comma-separated patch counts (or auto) to run each sequence at, instead of its own")
     args = ap.parse_args()
     changes = {}
     for item in args.set:
@@ -196,19 +200,20 @@ def main():
         if only is not None and label not in only and not (style is None and name == "horse" and not
                                                           args.no_stiffness and "horse" in only):
             continue
-        loader, k = SEQUENCES[name]
+        loader, own_k = SEQUENCES[name]
         anim = loader()
         shapes = library if style is None else select_shapes(library, style)
-        start = time.perf_counter()
-        collage = make_collage(anim, shapes, base.replace(k=k))
-        wall = time.perf_counter() - start
-        cells = build_cells(anim, collage.face_labels)
-        m = measure(anim, collage, cells, args.frames, args.resolution)
-        rows.append((label, k, m))
-        print(f"  {label}: {m['parts']} parts, pipeline {wall:.1f} s "
-              f"({', '.join(f'{s} {t:.1f}' for s, t in collage.timings.items())})", file=sys.stderr, flush=True)
-        if label == "horse":
-            horse = (anim, collage, cells)
+        for k in [own_k] if args.k is None else [v if v == "auto" else int(v) for v in args.k.split(",")]:
+            start = time.perf_counter()
+            collage = make_collage(anim, shapes, base.replace(k=k))
+            wall = time.perf_counter() - start
+            cells = build_cells(anim, collage.face_labels)
+            m = measure(anim, collage, cells, args.frames, args.resolution)
+            rows.append((label, k, m))
+            print(f"  {label} k={k}: {m['parts']} parts, pipeline {wall:.1f} s "
+                  f"({', '.join(f'{s} {t:.1f}' for s, t in collage.timings.items())})", file=sys.stderr, flush=True)
+            if label == "horse" and k == own_k:
+                horse = (anim, collage, cells)
     print_table(rows)
     if horse is not None and not args.no_stiffness:
         values = stiffness(*horse)
