@@ -462,7 +462,9 @@ def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFA
     ``shape`` has ``vertices`` (V, 3) and ``faces``; ``cell`` has ``faces`` and ``positions``
     (N, n, 3); the cell is taken at ``fit.reference_frame``. ``body`` ((T, 3) int, (N, V, 3)
     float), optional, is the animated surface: where the shape sticks out of it, it is bent
-    fully onto the cell (:func:`conform_shape`).
+    fully onto the cell (:func:`conform_shape`). The body is voxelised on the candidates' scoring
+    grid (:func:`_quality_grids`: the cell and a quarter of its size around it); beyond that grid a
+    shape counts as outside.
     """
     placed = np.asarray(shape.vertices, float) @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
     t, inside = fit.reference_frame, None
