@@ -1,15 +1,16 @@
 """Fit stage on the galloping horse: time (goal <= 3 s at k=35 with the whole library) and fit quality.
 
 Segments the horse (k=35), builds its cells, then times :func:`animcollage.fit.fit_cells`
-against every built-in shape, once per scaling mode. Prints, per cell, the matched shape, its
-reference frame t_m, d_glob and the volumetric IoU of the fitted shape and the cell at t_m
+against every built-in shape and with the body, as the pipeline runs it, once per scaling mode.
+Prints, per cell, the matched shape, its reference frame t_m, d_glob and the volumetric IoU of
+the fitted shape (its affine placement, before it is bent toward the cell) and the cell at t_m
 (64 voxels across), then summaries. "coverage/precision (rigid)" estimates the collage
-without cages: every fitted part is carried from t_m to each sampled frame by the best rigid
-motion of its cell, and the union is compared with the horse there
-(:func:`animcollage.metrics.coverage_precision`, 128 voxels). Last, every library shape is
+without cages: every placed part (bent toward its cell, as the collage has it) is carried from
+t_m to each sampled frame by the best rigid motion of its cell, and the union is compared with
+the horse there (:func:`animcollage.metrics.coverage_precision`, 128 voxels). Last, every library shape is
 fitted into a randomly rotated, scaled and moved copy of itself (fill=1).
 
-    .venv/bin/python bench/fit.py [--k 35] [--r 4] [--frame-step 8] [--fill 1.8]
+    .venv/bin/python bench/fit.py [--k 35] [--r 4] [--frame-step 8] [--fill F]
 """
 
 import argparse
@@ -37,14 +38,12 @@ HORSE = Path(__file__).resolve().parents[2] / "shared" / "data" / "horse-gallop"
 
 
 def carried_parts(cells, fits, shapes, frame):
-    """Every fitted shape moved rigidly with its cell from t_m to ``frame``: list of (vertices, faces)."""
+    """Every placed shape moved rigidly with its cell from t_m to ``frame``: list of (vertices, faces)."""
     by_name = {s.name: s for s in shapes}
     parts = []
     for cell, fit in zip(cells, fits):
-        shape = by_name[fit.shape]
-        placed = shape.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
         rotation, translation = kabsch(cell.positions[fit.reference_frame], cell.positions[frame])
-        parts.append((placed @ rotation.T + translation, shape.faces))
+        parts.append((fit.vertices @ rotation.T + translation, by_name[fit.shape].faces))
     return parts
 
 
@@ -76,7 +75,7 @@ def main():
     frames = range(0, anim.n_frames, args.frame_step)
     for scaling in ("axes", "uniform"):
         t0, c0 = time.perf_counter(), time.process_time()
-        fits = fit_cells(cells, shapes, r=args.r, scaling=scaling, fill=args.fill)
+        fits = fit_cells(cells, shapes, r=args.r, scaling=scaling, fill=args.fill, body=(anim.faces, anim.positions))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         by_name = {s.name: s for s in shapes}
         iou = []
@@ -95,7 +94,7 @@ def main():
         print(f"\nscaling={scaling}: fit stage {wall:.2f} s wall, {cpu:.2f} s CPU (goal <= 3 s); "
               f"IoU at t_m mean {iou.mean():.3f}, median {np.median(iou):.3f}, min {iou.min():.3f}; "
               f"coverage/precision (rigid) {cp[:, 0].mean():.3f}/{cp[:, 1].mean():.3f} "
-              f"over frames {list(frames)} (collage goals 0.85/0.75)")
+              f"over frames {list(frames)} (collage goals 0.85/0.80)")
 
     rng = np.random.default_rng(0)
     for scaling in ("axes", "uniform"):
