@@ -142,16 +142,22 @@ def main():
         if truth is not None:
             per_vertex = (adjusted_rand_score(bones, vertex_labels(anim.faces, seg.face_labels, anim.n_vertices))
                           if anim is cylinder else None)
-            ari = f"{adjusted_rand_score(truth, seg.face_labels):.3f}" + (f"/{per_vertex:.3f}" if per_vertex else "")
+            per_triangle = adjusted_rand_score(truth, seg.face_labels)
+            ari = (f"{per_triangle:.3f}" + ("!" if anim is cylinder and per_triangle < 0.95 else "")
+                   + (f"/{per_vertex:.3f}" if per_vertex else ""))
         shown = f"{seg.k}" + (f" (eigengap {seg.eigengap_k})" if seg.eigengap_k else "")
         row = (f"{name:<18} {shown:>7} {rigid_residual(anim, seg.face_labels):>9.5f} "
-               f"{disconnected_patches(anim.faces, seg.face_labels):>7} {ari:>12} {seconds:>8.2f} {live:>8.3f}")
+               f"{disconnected_patches(anim.faces, seg.face_labels):>7} {ari:>12} {seconds:>8.2f} {live:>8.3f}"
+               + ("!" if anim is horse and live > 0.3 else ""))
         if compare and not args.no_dem_bones:
             labels, dem_seconds = dem_bones(args.dem_bones_venv, anim, seg.k)
             readme = f" (README {DEM_BONES_README[seg.k]})" if anim is horse else ""
+            ratio, ratio_goal = seconds / dem_seconds, 0.25 if anim is horse else 0.5
             row += (f" | {rigid_residual(anim, labels):>10.5f}{readme:>9} {disconnected_patches(anim.faces, labels):>7} "
-                    f"{dem_seconds:>8.2f} {seconds / dem_seconds:>7.2f}")
+                    f"{dem_seconds:>8.2f} {ratio:>7.2f}" + ("!" if ratio > ratio_goal else ""))
         print(row, flush=True)
+    print("'!' marks a missed goal: cylinder ARI per triangle >= 0.95, live k <= 0.3 s (horse), "
+          "ours/DB <= 0.25 (horse), <= 0.5 (pdance)")
 
 
 if __name__ == "__main__":
