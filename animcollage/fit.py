@@ -463,13 +463,14 @@ def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFA
     (N, n, 3); the cell is taken at ``fit.reference_frame``. ``body`` ((T, 3) int, (N, V, 3)
     float), optional, is the animated surface: where the shape sticks out of it, it is bent
     fully onto the cell (:func:`conform_shape`). The body is voxelised on the candidates' scoring
-    grid (:func:`_quality_grids`: the cell and a quarter of its size around it); beyond that grid a
+    grid (:func:`_scoring_grid`: the cell and a quarter of its size around it); beyond that grid a
     shape counts as outside.
     """
     placed = np.asarray(shape.vertices, float) @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
     t, inside = fit.reference_frame, None
-    if body is not None:
-        inside = _body_lookup(_quality_grids(cell.faces, cell.positions, [t], body), t)
+    if body is not None:  # the body alone on the scoring grid (the cell's own occupancy is not needed)
+        grid = _scoring_grid(np.asarray(cell.positions[t], float))
+        inside = _occupancy_lookup(grid, voxelize(body[1][t], body[0], grid, union=True))
     return conform_shape(placed, shape.faces, cell.positions[t], cell.faces, strength, seed, inside)
 
 
@@ -541,9 +542,7 @@ def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: in
     out = []
     for t in frames:
         cur = np.asarray(cell_positions[t], float)
-        lo, hi = cur.min(0), cur.max(0)
-        grow = _QUALITY_MARGIN * (hi - lo).max()
-        grid = Grid.fitting(np.array([lo - grow, hi + grow]), int(round(resolution * (1 + 2 * _QUALITY_MARGIN))))
+        grid = _scoring_grid(cur, resolution)
         in_body = None
         if body is not None and (body_frames is None or t in body_frames):
             in_body = voxelize(body[1][t], body[0], grid, union=True).ravel()
@@ -551,13 +550,24 @@ def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: in
     return out
 
 
+def _scoring_grid(cell_vertices, resolution: int = _QUALITY_RESOLUTION) -> Grid:
+    """The grid of :func:`_quality_grids` around a cell at one frame (its vertices (n, 3))."""
+    lo, hi = cell_vertices.min(0), cell_vertices.max(0)
+    grow = _QUALITY_MARGIN * (hi - lo).max()
+    return Grid.fitting(np.array([lo - grow, hi + grow]), int(round(resolution * (1 + 2 * _QUALITY_MARGIN))))
+
+
+def _occupancy_lookup(grid, occupancy):
+    """``inside(points (P, 3)) -> (P,) float``: ``occupancy`` (grid.shape) bool, trilinear, 0 beyond the grid."""
+    values = occupancy.reshape(grid.shape).astype(float)
+    return lambda x: ndimage.map_coordinates(values, ((x - grid.origin) / grid.pitch).T, order=1, cval=0.0)
+
+
 def _body_lookup(grids, frame):
-    """``inside(points) -> (P,) float``: the body's occupancy at ``frame`` from :func:`_quality_grids`, or None."""
+    """The body's :func:`_occupancy_lookup` at ``frame`` from :func:`_quality_grids`, or None."""
     for t, grid, _, _, in_body in grids:
         if t == frame and in_body is not None:
-            occupancy = in_body.reshape(grid.shape).astype(float)
-            return lambda x: ndimage.map_coordinates(occupancy, ((x - grid.origin) / grid.pitch).T, order=1,
-                                                     cval=0.0)
+            return _occupancy_lookup(grid, in_body)
     return None
 
 
