@@ -328,7 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, help="collage .npz to write")
     p.set_defaults(run=cmd_collage)
 
-    p = sub.add_parser("bake", help="the whole pipeline baked into a .blend (MeshDeform on offset cages); needs bpy")
+    p = sub.add_parser("bake", help="the whole pipeline baked into a .blend (MeshDeform on offset cages, "
+                                    "Surface Deform on sheets); needs bpy")
     _add_pipeline(p, scene_files=True)
     p.add_argument("--object", metavar="NAME",
                    help="the animated mesh of a scene file (default: its only animated mesh)")

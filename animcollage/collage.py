@@ -1,8 +1,9 @@
 """Animation of the fitted shapes (paper Sect. 7) and the collage it makes.
 
-Each fitted shape follows its cell through an offset cage (:func:`animate_part`). A
-:class:`Collage` holds, per cell, the shape placed at its reference frame and the offset cage's
-animation, which the Blender bake binds a MeshDeform modifier to; the shape's own frames
+Each fitted shape follows its cell through an offset cage, or, on a sheet, the cell's own surface
+(:func:`animate_part`). A :class:`Collage` holds, per cell, the shape placed at its reference frame
+and the cage's animation, which the Blender bake binds a MeshDeform (or Surface Deform) modifier to;
+the shape's own frames
 (:attr:`Part.positions`) are computed from the cage when asked for. :mod:`.pipeline` makes it.
 """
 
@@ -15,12 +16,16 @@ from threadpoolctl import threadpool_limits
 from .cage import offset_cage
 from .errors import InputError
 from .fit import place
-from .geometry import kabsch, signed_volume, triangle_normals
+from .geometry import breadth, is_sheet, kabsch, signed_volume, thickness, triangle_normals
 from .io import atomic_output, read_arrays
-from .mvc import deform, mean_value_coordinates, surface_following
+from .mvc import attached, deform, mean_value_coordinates, surface_attachment, surface_following
 from .parallel import map_cells
 from .settings import DEFAULTS, Settings
 from .voxel import Grid, voxelize
+
+
+BINDINGS = ("cage", "surface")
+"""The values of :attr:`Part.binding`."""
 
 
 @dataclass
@@ -40,15 +45,20 @@ class Part:
     vertices : (n, 3) float32
         The shape's vertices at ``reference_frame``, scene units.
     cage_faces : (c, 3) int32
-        Triangles of the offset cage.
+        Triangles of the offset cage (of the cell, for a "surface" ``binding``).
     cage_positions : (N, k, 3) float32
-        The offset cage at every frame (it follows the cell: :func:`~.mvc.surface_following`).
+        The offset cage at every frame (it follows the cell: :func:`~.mvc.surface_following`; the
+        cell's own positions for a "surface" ``binding``).
     iou : (N,) float32 or None
         Volumetric IoU of the shape and its cell at every frame (:func:`part_iou`); None when unknown.
+    binding : str
+        How the shape follows its cage: ``"cage"``, by mean value coordinates from inside an offset
+        cage (Blender: MeshDeform); ``"surface"``, for a sheet, riding the cage's surface by local
+        frames (:func:`~.mvc.surface_attachment`; Blender: Surface Deform), the cage then being the
+        cell itself.
 
-    The shape follows its cage by mean value coordinates (:meth:`follow`); :attr:`positions`, the
-    shape at every frame, is computed on first use only: Blender's MeshDeform does that job in a
-    bake.
+    :attr:`positions`, the shape at every frame (:meth:`follow`), is computed on first use only:
+    Blender's modifier does that job in a bake.
     """
 
     cell: int
@@ -59,12 +69,16 @@ class Part:
     cage_faces: np.ndarray
     cage_positions: np.ndarray
     iou: np.ndarray = None
+    binding: str = "cage"
     _positions: np.ndarray = field(default=None, repr=False, compare=False)
 
     def follow(self, points) -> np.ndarray:
         """(N, p, 3) float: ``points`` (p, 3), given at the reference frame, carried by the cage to every frame."""
         rest = self.cage_positions[self.reference_frame].astype(float)  # the cage at rest there
-        return deform(mean_value_coordinates(rest, self.cage_faces, np.asarray(points, float)), self.cage_positions)
+        points = np.asarray(points, float)
+        if self.binding == "surface":
+            return attached(surface_attachment(points, rest, self.cage_faces), self.cage_positions)
+        return deform(mean_value_coordinates(rest, self.cage_faces, points), self.cage_positions)
 
     @property
     def positions(self) -> np.ndarray:
@@ -110,8 +124,13 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     rigidly, but coordinates reproduce every affine motion exactly, so a far cage still
     stretches and shears with its cell (on the horse a tenfold radius lowered the parts'
     non-rigidity only 1.5x). The cage therefore moves by the cell's best rigid motion plus the
-    :func:`bend_share` of the rest of the cell's motion: a cage as far out as its cell is broad
-    keeps half of the cell's bending.
+    :func:`kept_share` of the rest of the cell's motion: a cage as far out as its cell is broad
+    keeps half of the cell's bending, but a part does not leave a thin cell that squashes.
+
+    A sheet (:func:`~.geometry.is_sheet`: a feather, 1/100 as thick as long, bending by tens of
+    thicknesses) holds no cage and no shape with volume: its shape was pressed onto it
+    (:func:`~.fit.place`) and rides the cell's own surface by local frames (binding "surface",
+    the cell as the part's cage; ``radius`` does not stiffen it).
 
     Parameters
     ----------
@@ -136,19 +155,23 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     positions = cell.positions.astype(float)
     rest = positions[reference_frame]
     shape_vertices = np.asarray(shape_vertices, float)
-    # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
-    cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=settings.cage_resolution,
-                                            max_vertices=settings.cage_vertices, holds=(shape_vertices, faces))
-    following = surface_following(cage_vertices, rest, cell.faces, positions)
-    rot, shift = kabsch(rest, positions)  # the cell's best rigid motion to every frame
-    rigid = cage_vertices @ np.swapaxes(rot, -1, -2) + shift[:, None]
-    cage_positions = rigid + bend_share(rest, radius) * (following - rigid)
+    if is_sheet(cell.faces, positions):  # its shape lies on it (fit.place): it rides the cell's own surface
+        cage_faces, cage_positions, binding = cell.faces, positions, "surface"
+    else:
+        # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.
+        cage_vertices, cage_faces = offset_cage(rest, cell.faces, radius, resolution=settings.cage_resolution,
+                                                max_vertices=settings.cage_vertices, holds=(shape_vertices, faces))
+        following = surface_following(cage_vertices, rest, cell.faces, positions)
+        rot, shift = kabsch(rest, positions)  # the cell's best rigid motion to every frame
+        rigid = cage_vertices @ np.swapaxes(rot, -1, -2) + shift[:, None]
+        share = kept_share(rest, cell.faces, positions, rot, shift, radius)
+        cage_positions, binding = rigid + share[:, None, None] * (following - rigid), "cage"
     part = Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_vertices.astype(np.float32),
-                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32))
+                np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), binding=binding)
     probes = _interior_points(shape_vertices, faces)  # ride with the shape: they measure its overlap with the cell
     # the shape's volume follows its cage's (exact at the reference frame, where the cage is at rest)
-    shape_volume = abs(signed_volume(faces, shape_vertices)) * (np.abs(signed_volume(cage_faces, cage_positions))
-                                                                / abs(signed_volume(cage_faces, cage_vertices)))
+    cage_volume = np.abs(signed_volume(cage_faces, cage_positions))
+    shape_volume = abs(signed_volume(faces, shape_vertices)) * cage_volume / cage_volume[reference_frame]
     part.iou = part_iou(shape_volume, part.follow(probes), cell.faces, positions, reference_frame).astype(np.float32)
     return part
 
@@ -164,9 +187,32 @@ def bend_share(cell_vertices, radius: float) -> float:
     feather's bending at the default offset). A cage as far out as that breadth keeps half of
     the cell's bending; a close one nearly all of it.
     """
-    v = np.asarray(cell_vertices, float)
-    size = 2 * np.sqrt(max(np.linalg.eigvalsh(np.cov(v.T, bias=True))[1], 0.0))
+    size = breadth(cell_vertices)
     return size / (size + radius) if size > 0 else 1.0
+
+
+STRAY = 0.1
+"""How far a part may stray from its cell's non-rigid motion (:func:`kept_share`), a share of the cell's
+thickness plus the cage offset. With 0.25 the horse's stiffness line fell 2.32x and 7 of the chicken's 45
+parts stuck out of its body; with 0.1, 2.06x and 5 (bench/quality.py). A share of the thickness alone
+(no offset term) stiffened the horse only 1.31x from 0.5 % to 5 % offset."""
+
+
+def kept_share(rest, faces, positions, rot, shift, radius: float) -> np.ndarray:
+    """(N,) float: share of its cell's non-rigid motion an offset cage of ``radius`` keeps at each frame.
+
+    :func:`bend_share`, raised at the frames where the motion it leaves out would carry the part away
+    from its cell by more than :data:`STRAY` times the cell's :func:`~.geometry.thickness` plus
+    ``radius`` (RMS over the cell's vertices of their gap to its best rigid motion ``rot`` (N, 3, 3),
+    ``shift`` (N, 3)): a stiff part does not leave a thin body that bends or squashes under it, and a
+    larger offset still makes a stiffer part. ``rest`` (n, 3) and ``positions`` (N, n, 3) are the cell
+    with ``faces``.
+    """
+    rigid = rest @ np.swapaxes(rot, -1, -2) + shift[:, None]
+    stray = np.sqrt(((positions - rigid) ** 2).sum(axis=-1).mean(axis=-1))  # (N,)
+    limit = STRAY * (float(thickness(faces, rest)) + radius)
+    floor = 1.0 - limit / np.maximum(stray, 1e-300)
+    return np.clip(np.maximum(bend_share(rest, radius), floor), 0.0, 1.0)
 
 
 IOU_PROBES = 256
@@ -281,13 +327,15 @@ def save_collage(path, collage: Collage):
     """Write ``COLLAGE.npz`` atomically: ``count``; per part i ``part_{i}_faces``, ``part_{i}_positions``
     (N,n,3) float32, ``part_{i}_shape`` (str), ``part_{i}_reference_frame`` (int), plus the cage
     (``part_{i}_cage_faces``, ``part_{i}_cage_positions``), ``part_{i}_cell``, ``part_{i}_iou`` (N,) float32
-    (the part's IoU with its cell at every frame, when known) and ``face_labels``."""
+    (the part's IoU with its cell at every frame, when known), ``part_{i}_binding`` (str, :attr:`Part.binding`;
+    a file without it reads as "cage") and ``face_labels``."""
     arrays = {"count": len(collage.parts), "face_labels": collage.face_labels.astype(np.int32)}
     for i, p in enumerate(collage.parts):
         arrays.update({
             f"part_{i}_faces": p.faces, f"part_{i}_positions": p.positions, f"part_{i}_shape": p.shape,
             f"part_{i}_reference_frame": p.reference_frame, f"part_{i}_cell": p.cell,
             f"part_{i}_cage_faces": p.cage_faces, f"part_{i}_cage_positions": p.cage_positions,
+            f"part_{i}_binding": p.binding,
         })
         if p.iou is not None:
             arrays[f"part_{i}_iou"] = np.asarray(p.iou, np.float32)
@@ -302,9 +350,13 @@ def load_collage(path) -> Collage:
         parts = []
         for i in range(int(d["count"])):
             reference_frame, positions = int(d[f"part_{i}_reference_frame"]), d[f"part_{i}_positions"]
+            binding = str(d.get(f"part_{i}_binding", "cage"))
+            if binding not in BINDINGS:
+                raise InputError(f"{path}: part {i} has binding {binding!r}, not one of {', '.join(BINDINGS)}")
             parts.append(Part(int(d[f"part_{i}_cell"]), str(d[f"part_{i}_shape"]), reference_frame,
                               d[f"part_{i}_faces"], positions[reference_frame], d[f"part_{i}_cage_faces"],
-                              d[f"part_{i}_cage_positions"], d.get(f"part_{i}_iou"), positions))
+                              d[f"part_{i}_cage_positions"], d.get(f"part_{i}_iou"),
+                              binding, _positions=positions))
     except KeyError as e:
         raise InputError(f"{path}: missing array {e} (not a collage file)") from None
     return Collage(parts, d["face_labels"])

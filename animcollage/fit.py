@@ -38,8 +38,9 @@ from threadpoolctl import threadpool_limits
 
 from .descriptor import BANDWIDTH, N_SPHERES, RESOLUTION, cached_descriptor, descriptor_distances, shape_descriptor
 from .errors import InputError
-from .geometry import cross, kabsch, triangle_areas
+from .geometry import cross, is_sheet, kabsch, thickness, triangle_areas
 from .mesh import vertex_adjacency
+from .mvc import closest_points
 from .parallel import map_cells
 from .settings import DEFAULTS
 from .voxel import Grid, voxelize
@@ -436,7 +437,7 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
         outside = 1.0 - np.clip(inside_body(moved), 0.0, 1.0)
         for _ in range(_CONFORM_SMOOTHING):
             outside = 0.5 * (outside + mean_of_neighbours @ outside)
-        share += (1.0 - share) * outside
+        share += (1.0 - share) * np.clip(outside, 0.0, 1.0)  # (the smoothing's rounding may pass 1)
     step = (1.0 - (1.0 - share) ** (1.0 / _CONFORM_STEPS))[:, None]
     for _ in range(_CONFORM_STEPS):
         source = _samples(moved, faces, _CONFORM_SAMPLES, rng)
@@ -462,16 +463,34 @@ def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFA
     ``shape`` has ``vertices`` (V, 3) and ``faces``; ``cell`` has ``faces`` and ``positions``
     (N, n, 3); the cell is taken at ``fit.reference_frame``. ``body`` ((T, 3) int, (N, V, 3)
     float), optional, is the animated surface: where the shape sticks out of it, it is bent
-    fully onto the cell (:func:`conform_shape`). The body is voxelised on the candidates' scoring
-    grid (:func:`_scoring_grid`: the cell and a quarter of its size around it); beyond that grid a
-    shape counts as outside.
+    fully onto the cell (:func:`conform_shape`), and the vertices still outside are pressed onto
+    the cell's surface (:func:`~.mvc.closest_points`; not at ``strength`` 0, which keeps the
+    library shape as the paper does). The body is
+    voxelised around the cell as the candidates' scoring grid is (:func:`_scoring_grid`: the cell
+    and a quarter of its size around it), with at least :data:`_BODY_VOXELS` voxels across the
+    cell's :func:`~.geometry.thickness` (a strap, a flap) up to :data:`_BODY_RESOLUTION`; beyond
+    that grid a shape counts as outside. The shape of a sheet (:func:`~.geometry.is_sheet`: a
+    feather) is pressed onto it whole, :data:`PRESS_INSET` beneath its surface: nothing with
+    volume fits in it.
     """
     placed = np.asarray(shape.vertices, float) @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
     t, inside = fit.reference_frame, None
-    if body is not None:  # the body alone on the scoring grid (the cell's own occupancy is not needed)
-        grid = _scoring_grid(np.asarray(cell.positions[t], float))
+    cell_vertices = np.asarray(cell.positions[t], float)
+    thick = float(thickness(cell.faces, cell_vertices))
+    if is_sheet(cell.faces, cell.positions):
+        return closest_points(placed, cell_vertices, cell.faces, PRESS_INSET * thick)
+    if body is not None:  # the body alone, on a grid fine enough to hold the cell's thickness
+        longest = np.ptp(cell_vertices, axis=0).max()
+        resolution = int(np.clip(np.ceil(_BODY_VOXELS * longest / max(thick, 1e-300)),
+                                 _QUALITY_RESOLUTION, _BODY_RESOLUTION))
+        grid = _scoring_grid(cell_vertices, resolution)
         inside = _occupancy_lookup(grid, voxelize(body[1][t], body[0], grid, union=True))
-    return conform_shape(placed, shape.faces, cell.positions[t], cell.faces, strength, seed, inside)
+    moved = conform_shape(placed, shape.faces, cell.positions[t], cell.faces, strength, seed, inside)
+    if inside is not None and strength > 0:  # what the bending left outside the body is pressed onto the cell
+        out = inside(moved) < 0.5
+        if out.any():
+            moved[out] = closest_points(moved[out], cell_vertices, cell.faces)
+    return moved
 
 
 def volume_iou(vertices_a, faces_a, vertices_b, faces_b, resolution: int = 64) -> float:
@@ -527,6 +546,12 @@ PROTRUSION_TOLERANCE = 0.15
 STRETCH_WEIGHT = 0.05
 _QUALITY_RESOLUTION = 16  # voxels along a cell's longest side when candidates are scored
 _QUALITY_MARGIN = 0.25  # the scoring grid reaches this fraction of the cell's size beyond it
+#: Depth beneath a sheet's surface of the shape pressed onto it (:func:`place`), a share of the sheet's
+#: thickness: the shape lies in the sheet, not on its surface (pressing the parts of other shapes that stick
+#: out of the body this deep, not onto the surface, lowered the coverage 0.015 on the horse and the lion).
+PRESS_INSET = 0.15
+_BODY_VOXELS = 4  # place() looks the body up on a grid with this many voxels across the cell's thickness
+_BODY_RESOLUTION = 64  # ... but at most this many along the cell's longest side (as the scoring grid counts)
 
 
 def _quality_grids(cell_faces, cell_positions, frames, body=None, resolution: int = _QUALITY_RESOLUTION,

@@ -26,7 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .geometry import cross, norm, triangle_normals
+from .geometry import cross, norm, signed_volume, triangle_normals
 from .mesh import unique_edges
 
 # x lies in a triangle's plane when its height over the plane is below this fraction of its
@@ -353,6 +353,20 @@ def surface_attachment(vertices, surface_vertices, surface_faces, near: int = AT
     gap = (x[:, None] - foot[pick])  # (p, near, 3)
     local = np.einsum("pnad,pnd->pna", frame, gap) / np.maximum(perimeter, 1e-300)[..., None]
     return {"faces": f[faces], "bary": bary[pick], "local": local, "weight": weight}
+
+
+def closest_points(points, surface_vertices, surface_faces, inset: float = 0.0) -> np.ndarray:
+    """(p, 3) float: for each of ``points`` (p, 3), the nearest point of the closed surface (on its nearest
+    triangle among those of its nearest corners and centres: :func:`surface_attachment`), moved ``inset``
+    (scene units) inward, along the normals of its nearest triangles blended by the attachment's weights
+    (beside an edge or a corner, into the solid, not along the edge)."""
+    v = np.asarray(surface_vertices, float)
+    a = surface_attachment(points, v, surface_faces)
+    normals = triangle_normals(a["faces"].reshape(-1, 3), v).reshape(*a["faces"].shape[:2], 3)
+    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-300)
+    inward = -np.einsum("pn,pnd->pd", a["weight"], normals) * (np.sign(signed_volume(surface_faces, v)) or 1.0)
+    inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-300)
+    return np.einsum("pk,pkd->pd", a["bary"][:, 0], v[a["faces"][:, 0]]) + inset * inward
 
 
 def attached(attachment, surface_positions) -> np.ndarray:

@@ -25,8 +25,9 @@ Occupancy is measured on ``--frames`` frames spread over each sequence, on a vox
 pitch is the frame-0 bounding-box diagonal / ``--resolution``; the body's inside-ness is ray
 parity, with the generalised winding number where the three axes disagree (open, many-piece
 meshes such as the chicken: :func:`animcollage.metrics.solid_occupancy`). A part's own share
-inside the body is taken on a grid of the part's own size (16 voxels across), so thin and small
-parts are measured as finely as large ones. A value that misses its goal is marked ``!``.
+inside the body is taken on a grid of the part's own size (16 voxels across, finer for a part
+too thin to fill 512 of them), so thin and small parts are measured as finely as large ones.
+A value that misses its goal is marked ``!``.
 
 Last, the stiffness line: on the horse, the mean non-rigidity of the parts (RMS residual of the
 best rigid fit of each part's vertices from frame 0 to every frame, over the part's size;
@@ -101,11 +102,19 @@ SEQUENCES = {  # name: (loader, k)
 }
 
 
-def _inside_share(body_v, body_f, part_v, part_f, resolution=16):
-    """Share of a part's volume inside the body, on a grid of the part's own size (``resolution`` voxels across)."""
+def _inside_share(body_v, body_f, part_v, part_f, resolution=16, least=512, finer=3):
+    """Share of a part's volume inside the body, on a grid of the part's own size.
+
+    ``resolution`` voxels along its longest side, doubled up to ``finer`` times while fewer than
+    ``least`` voxels fall inside the part: a leaf pressed on a feather is a voxel thick at 16, and
+    one voxel's aliasing would read it all outside (as :func:`animcollage.collage._interior_points`).
+    """
     v = np.asarray(part_v, float)
-    grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution)
-    part = voxelize(v, part_f, grid)
+    for level in range(finer + 1):
+        grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution * 2 ** level)
+        part = voxelize(v, part_f, grid)
+        if np.count_nonzero(part) >= least:
+            break
     if not part.any():
         return 1.0
     return np.count_nonzero(part & solid_occupancy(body_v, body_f, grid)) / np.count_nonzero(part)

@@ -1,8 +1,10 @@
 """Bake a core :class:`animcollage.collage.Collage` into the scene (design card, paper Sect. 7).
 
 Per part: a shape object (the library shape placed at its fit, with its material) driven by a
-MeshDeform modifier bound to an offset cage; the cage plays its animation through one absolute
-shape key per frame, so the .blend plays on its own. MeshDeform costs per vertex and per cage
+MeshDeform modifier bound to an offset cage, or, for a sheet (a feather: ``Part.binding``
+"surface"), by a Surface Deform modifier bound to the cell itself, which then stands as its cage;
+the cage plays its animation through one absolute shape key per frame, so the .blend plays on its
+own. MeshDeform costs per vertex and per cage
 vertex, so a shape of more than ``Settings.viewport_vertices`` vertices plays in the viewport
 as its *viewport mesh*, a decimated copy bound to the same cage; renders (and the exports) show
 the whole shape. Everything lives in the "Collage" collection, cages and viewport meshes in its
@@ -25,6 +27,9 @@ DEFAULT_PRECISION = animcollage.settings.DEFAULTS.precision
 """MeshDeform precision of new parts (the core's ``Settings.precision``)."""
 VIEWPORT_VERTICES = animcollage.settings.DEFAULTS.viewport_vertices
 """Vertex budget of a part in the viewport (the core's ``Settings.viewport_vertices``)."""
+DEFORMS = {"cage": ("MeshDeform", 'MESH_DEFORM', "meshdeform_bind"),
+           "surface": ("SurfaceDeform", 'SURFACE_DEFORM', "surfacedeform_bind")}
+"""Per ``Part.binding``: the name and type of the modifier that moves a part with its cage, and its bind operator."""
 VIEWPORT_MESH = "Viewport Mesh"
 """Name of a part's geometry-nodes modifier that shows its viewport mesh, and of its node group."""
 
@@ -64,25 +69,36 @@ def viewport_mesh(obj):
     return compat.modifier_input(modifier, "Object") if modifier else None
 
 
+def deform_modifier(obj):
+    """The modifier of :data:`DEFORMS` that moves part ``obj`` (or its viewport mesh) with its cage, None if none."""
+    kinds = {kind for _, kind, _ in DEFORMS.values()}
+    return next((m for m in obj.modifiers if m.type in kinds), None)
+
+
+def _cage(modifier):
+    return modifier.object if modifier.type == 'MESH_DEFORM' else modifier.target
+
+
 def helpers(obj):
     """The objects part ``obj`` needs, those it has: its cage and its viewport mesh."""
-    deform = obj.modifiers.get("MeshDeform")
-    return [o for o in (deform.object if deform else None, viewport_mesh(obj)) if o is not None]
+    deform = deform_modifier(obj)
+    return [o for o in (_cage(deform) if deform else None, viewport_mesh(obj)) if o is not None]
 
 
 def bind(obj):
-    """(Re)bind the MeshDeform modifiers of part ``obj`` and its viewport mesh to its cage as the cage is now (call
-    at its reference frame)."""
+    """(Re)bind the :func:`deform_modifier` of part ``obj`` and of its viewport mesh to its cage as the cage is now
+    (call at its reference frame)."""
     for target in filter(None, (obj, viewport_mesh(obj))):
-        modifier = target.modifiers["MeshDeform"]
+        modifier = deform_modifier(target)
+        operator = next(getattr(bpy.ops.object, op) for _, kind, op in DEFORMS.values() if kind == modifier.type)
         shown, modifier.show_viewport = modifier.show_viewport, True  # binding happens in the viewport's evaluation
         with bpy.context.temp_override(object=target, active_object=target, selected_objects=[target]):
             if modifier.is_bound:  # the operator toggles: a bound modifier is unbound first
-                bpy.ops.object.meshdeform_bind(modifier=modifier.name)
-            bpy.ops.object.meshdeform_bind(modifier=modifier.name)
+                operator(modifier=modifier.name)
+            operator(modifier=modifier.name)
         modifier.show_viewport = shown
         if not modifier.is_bound:
-            raise animcollage.InputError(f"{target.name}: MeshDeform could not bind to its cage")
+            raise animcollage.InputError(f"{target.name}: {modifier.name} could not bind to its cage")
 
 
 def _viewport_group():
@@ -127,13 +143,13 @@ def _viewport_copy(obj, budget, collection):
 
 
 def _show_in_viewport(obj, light):
-    """Make the viewport show ``light`` in place of part ``obj``: ``obj``'s MeshDeform works in renders only, its
-    modifier :data:`VIEWPORT_MESH` (after it) in the viewport only."""
+    """Make the viewport show ``light`` in place of part ``obj``: ``obj``'s :func:`deform_modifier` works in renders
+    only, its modifier :data:`VIEWPORT_MESH` (after it) in the viewport only."""
     modifier = obj.modifiers.new(VIEWPORT_MESH, 'NODES')
     modifier.node_group = _viewport_group()
     compat.set_modifier_input(modifier, "Object", light)
     modifier.show_render = False
-    obj.modifiers["MeshDeform"].show_viewport = False
+    deform_modifier(obj).show_viewport = False
 
 
 @contextlib.contextmanager
@@ -144,7 +160,7 @@ def whole_in_viewport(parts):
 
     def show(whole):
         for obj in light:
-            obj.modifiers["MeshDeform"].show_viewport, obj.modifiers[VIEWPORT_MESH].show_viewport = whole, not whole
+            deform_modifier(obj).show_viewport, obj.modifiers[VIEWPORT_MESH].show_viewport = whole, not whole
 
     show(True)
     try:
@@ -160,7 +176,8 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     The shape object holds ``part.vertices`` (the shape at its reference frame), the looks of ``shape``
     (:func:`materials.assign`) and custom properties ``animcollage_cell``, ``animcollage_shape``,
     ``animcollage_reference_frame`` (0-based in the animation), ``animcollage_frame_start`` and
-    :data:`BOUNDS`; its MeshDeform modifier targets the new cage object ``<name>_cage`` (in ``cages``), which
+    :data:`BOUNDS`; its modifier of :data:`DEFORMS` for ``part.binding`` targets the new cage object
+    ``<name>_cage`` (in ``cages``; for a "surface" binding, the cell), which
     plays ``part.cage_positions`` on scene frames ``frame_start`` … ``frame_start + N - 1``.
     ``matrix`` (4, 4), optional, is the world matrix of both. A shape of more than
     ``viewport_vertices`` vertices gets a viewport mesh ``<name>_viewport`` (in ``cages``) of about
@@ -183,10 +200,13 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     obj[BOUNDS] = part.bounds().ravel().tolist()
     if part.iou is not None:
         obj["animcollage_iou"] = [float(v) for v in part.iou]  # IoU with its cell at every frame
+    modifier_name, kind, _ = DEFORMS[part.binding]
     for target in filter(None, (obj, light)):
-        modifier = target.modifiers.new("MeshDeform", 'MESH_DEFORM')
-        modifier.object = cage
-        modifier.precision = precision
+        modifier = target.modifiers.new(modifier_name, kind)
+        if kind == 'MESH_DEFORM':
+            modifier.object, modifier.precision = cage, precision
+        else:
+            modifier.target = cage
     if light is not None:
         _show_in_viewport(obj, light)
     return obj

@@ -70,7 +70,7 @@ class ANIMCOLLAGE_OT_match(_Stage, bpy.types.Operator):
 
 
 class ANIMCOLLAGE_OT_bake(_Stage, bpy.types.Operator):
-    """Animate the matched shapes and bake the collage with MeshDeform, replacing the previous one"""
+    """Animate the matched shapes and bake the collage with MeshDeform (Surface Deform on sheets), replacing the last"""
 
     bl_idname = "animcollage.bake"
     bl_label = "Bake"
@@ -127,7 +127,7 @@ class ANIMCOLLAGE_OT_swap_shape(_Stage, bpy.types.Operator):
 
 
 class ANIMCOLLAGE_OT_rebind(_Stage, bpy.types.Operator):
-    """Keep where you moved, turned or scaled the selected parts: store it and rebind their MeshDeform there"""
+    """Keep where you moved, turned or scaled the selected parts: store it and rebind them to their cages there"""
 
     bl_idname = "animcollage.rebind"
     bl_label = "Rebind"

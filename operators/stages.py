@@ -10,7 +10,7 @@ hand-picked shapes) is the pipeline's rule, not this module's:
   keeps the labels), with entries of cells that did not change kept;
 - :func:`cells_preview`: the closed cells at the current frame as one object;
 - :func:`match`: a shape and fit per cell;
-- :func:`bake`: the animated parts, bound with MeshDeform, the artist's moves re-applied, and
+- :func:`bake`: the animated parts, bound with MeshDeform (Surface Deform on sheets), the artist's moves re-applied, and
   the extension's camera framing them (a camera the artist made or changed is kept);
 - :func:`swap` and :func:`rebind`: the per-part edits.
 """

@@ -233,3 +233,43 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
         centres.append(evaluated(obj)[0].mean(axis=0))
     rise = np.array(centres)[:, 2] - centres[2][2]  # bound at frame 12 (reference frame 2)
     np.testing.assert_allclose(rise, [-1.0, -0.5, 0.0, 0.5], atol=0.05)
+
+
+def test_a_sheet_part_rides_its_cell_by_surface_deform():
+    """A shape pressed onto a bending sheet (a feather: the core's "surface" binding) gets a Surface Deform
+    modifier bound to the cell, not a MeshDeform cage, and stays inside the sheet as it bends: its played
+    vertices lie within a fifth of the sheet's thickness of the core's."""
+    from bl_ext.dev.animcollage.animcollage.cells import Cell
+    from bl_ext.dev.animcollage.animcollage.collage import Collage, animate_part
+    from bl_ext.dev.animcollage.animcollage.fit import Fit, fit_shape, place
+    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes, select_shapes
+    from bl_ext.dev.animcollage.animcollage.mvc import winding_numbers
+
+    sheet = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
+    x, y, z = sheet.vertices.T
+    frames = [sheet.vertices]
+    for a in (0.4, 0.8, 1.2):
+        r = 2.0 / a
+        frames.append(np.stack([(r - y) * np.sin(x / r), r - (r - y) * np.cos(x / r), z], axis=1))
+    frames = np.stack(frames)
+    cell = Cell(0, sheet.faces.astype(np.int32), frames.astype(np.float32), np.arange(len(x), dtype=np.int32))
+    apple = select_shapes(builtin_shapes(), "apple")[0]
+    fit = Fit(0, "apple", 1, fit_shape(apple.vertices, apple.faces, frames[1], sheet.faces), 0.0, 0.0)
+    part = animate_part(cell, place(apple, fit, cell), apple.faces, 1, 0.05, shape="apple")
+    assert part.binding == "surface"
+
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    bake.bake_collage(scene, Collage([part], np.zeros(len(sheet.faces), np.int32)), {apple.name: apple})
+    obj = bpy.data.collections[bake.COLLECTION].objects[0]
+    deform = bake.deform_modifier(obj)
+    assert deform.type == 'SURFACE_DEFORM' and deform.is_bound and deform.target.name == f"{obj.name}_cage"
+    light = bake.deform_modifier(bake.viewport_mesh(obj))  # its light copy rides the same cell
+    assert light.type == 'SURFACE_DEFORM' and light.is_bound and light.target == deform.target
+    assert "MeshDeform" not in obj.modifiers and bake.helpers(obj)[0] == deform.target
+    for f in range(4):
+        scene.frame_set(1 + f)
+        with bake.whole_in_viewport([obj]):
+            played = evaluated(obj)[0]
+        assert np.abs(played - part.positions[f]).max() < 0.2 * 0.02, f
+        assert np.all(winding_numbers(frames[f], sheet.faces, played) > 0.5), f

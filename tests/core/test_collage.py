@@ -258,13 +258,14 @@ def test_part_iou_follows_the_part_over_every_frame(tmp_path):
     np.testing.assert_allclose(load_collage(tmp_path / "c.npz").parts[0].iou, part.iou, rtol=1e-6)
 
 
-def test_a_bending_thin_sheet_keeps_its_motion_and_its_cage():
-    """A sheet 1/100 as thick as long (an ear, a fin, a feather) bent by up to 70 degrees, the cell itself
-    as its shape: it keeps most of its bending (its breadth, not its thickness, is compared to the
-    offset) and its cage follows it, so the shape stays on the cell: its vertices miss the cell's by
-    0.10x what the cell's best rigid motion misses (1.24-1.28x with the thickness and the harmonic fill)."""
-    from animcollage.collage import bend_share
-    from animcollage.geometry import signed_volume
+def test_a_shape_on_a_bending_sheet_is_pressed_onto_it_and_rides_it():
+    """A sheet 1/100 as thick as long (an ear, a fin, a feather) bent by up to 70 degrees: no cage keeps a
+    shape with volume inside it, so a fitted apple is pressed onto it (fit.place) and rides the cell's own
+    surface ("surface" binding, the cell as its cage): it stays inside the sheet at every frame. The cell
+    itself as its shape misses the cell's vertices by < 0.02x what the cell's best rigid motion misses."""
+    from animcollage.fit import Fit, fit_shape, place
+    from animcollage.library import select_shapes
+    from animcollage.mvc import winding_numbers
 
     sheet = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
     x, y, z = sheet.vertices.T
@@ -276,13 +277,60 @@ def test_a_bending_thin_sheet_keeps_its_motion_and_its_cage():
     cell = Cell(0, sheet.faces.astype(np.int32), frames.astype(np.float32),
                 np.arange(len(sheet.vertices), dtype=np.int32))
     radius = 0.015 * np.linalg.norm(np.ptp(sheet.vertices, axis=0))
-    assert bend_share(sheet.vertices, radius) > 0.85
-    part = animate_part(cell, sheet.vertices, sheet.faces, 0, radius)
-    miss = np.sqrt(((part.positions - frames) ** 2).sum(axis=-1).mean(axis=-1))[1:]
+    apple = select_shapes(builtin_shapes(), "apple")[0]
+    fit = Fit(0, "apple", 1, fit_shape(apple.vertices, apple.faces, frames[1], sheet.faces), 0.0, 0.0)
+    part = animate_part(cell, place(apple, fit, cell), apple.faces, 1, radius)
+    assert part.binding == "surface" and np.array_equal(part.cage_faces, cell.faces)
+    for t in range(len(frames)):
+        assert np.mean(winding_numbers(frames[t], sheet.faces, part.positions[t]) > 0.5) > 0.99, t
+
+    itself = animate_part(cell, sheet.vertices, sheet.faces, 0, radius)
+    miss = np.sqrt(((itself.positions - frames) ** 2).sum(axis=-1).mean(axis=-1))[1:]
     r, shift = kabsch(frames[0], frames[1:])
     rigid = np.sqrt(((frames[0] @ np.swapaxes(r, -1, -2) + shift[:, None] - frames[1:]) ** 2).sum(-1).mean(-1))
-    assert np.all(miss < 0.2 * rigid), miss / rigid
-    volume = np.abs(signed_volume(part.cage_faces, part.cage_positions.astype(float)))
-    assert np.all(np.abs(volume / volume[0] - 1) < 0.02), volume / volume[0]
+    assert np.all(miss < 0.02 * rigid), miss / rigid
     # the sheet has no voxel centre inside at 16 voxels along it: its IoU probes come from a finer grid
-    assert part.iou[0] > 0.95 and part.iou.min() > 0.2, part.iou
+    assert itself.iou.min() > 0.9, itself.iou
+
+
+def test_a_stiff_part_still_follows_a_thin_cell_that_squashes():
+    """A bar squashed to half its thickness (and widened to keep its volume) keeps only the cage's share of
+    that motion far from rest (kept_share = bend_share), but where the part would leave the bar by more than
+    STRAY (thickness + offset), it keeps more; a larger offset never keeps more."""
+    from animcollage.collage import STRAY, bend_share, kept_share
+    from animcollage.geometry import thickness
+
+    bar = trimesh.creation.box(extents=[2.0, 0.3, 0.3]).subdivide_to_size(0.1)
+    squash = np.array([1.0, 0.95, 0.75, 0.5])
+    frames = np.stack([bar.vertices * [1.0, s, 1 / s] for s in squash])
+    rot, shift = kabsch(frames[0], frames)
+    radii = (0.1, 0.3, 0.6)  # 0.4x to 1.7x the bar's breadth
+    shares = [kept_share(frames[0], bar.faces, frames, rot, shift, radius) for radius in radii]
+    for radius, share in zip(radii, shares):
+        assert share[0] == bend_share(frames[0], radius)  # nothing to stray from at rest
+        stray = np.sqrt(((frames - frames[0] @ np.swapaxes(rot, -1, -2) - shift[:, None]) ** 2).sum(-1).mean(-1))
+        kept = (1 - share) * stray  # what the part leaves out of the cell's motion
+        assert np.all(kept <= STRAY * (thickness(bar.faces, frames[0]) + radius) + 1e-12)
+        assert share[-1] > bend_share(frames[0], radius)
+    assert np.all(np.diff(np.stack(shares), axis=0) <= 0)
+
+
+def test_a_collage_file_keeps_each_parts_binding(tmp_path):
+    from animcollage.collage import Collage
+    from animcollage.errors import InputError
+
+    cell, shape = _bending_bar()
+    part = animate_part(cell, shape.vertices, shape.faces, 0, 0.05)
+    sheet = dataclasses.replace(part, binding="surface")
+    save_collage(tmp_path / "c.npz", Collage([part, sheet], np.zeros(3, np.int32)))
+    assert [p.binding for p in load_collage(tmp_path / "c.npz").parts] == ["cage", "surface"]
+    with np.load(tmp_path / "c.npz") as d:
+        arrays = dict(d)
+    del arrays["part_0_binding"]  # a file from before bindings: its parts sit in cages
+    arrays["part_1_binding"] = np.array("glue")
+    np.savez(tmp_path / "old.npz", **arrays)
+    with pytest.raises(InputError, match="part 1 has binding 'glue'"):
+        load_collage(tmp_path / "old.npz")
+    arrays["part_1_binding"] = np.array("surface")
+    np.savez(tmp_path / "old.npz", **arrays)
+    assert [p.binding for p in load_collage(tmp_path / "old.npz").parts] == ["cage", "surface"]

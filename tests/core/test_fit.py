@@ -169,8 +169,9 @@ def test_conform_bends_a_shape_into_its_cell_and_keeps_its_detail():
 
 
 def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
-    """Where the body is the cell itself, the parts of an apple outside it are bent fully onto it; inside a
-    body far larger than the apple, the body changes nothing."""
+    """Where the body is the cell itself, the parts of an apple outside it are bent fully onto it, and what
+    the bending leaves outside is pressed onto its surface: no vertex ends outside; inside a body far larger
+    than the apple, the body changes nothing."""
     apple = select_shapes(builtin_shapes(), "apple")[0]
     box = trimesh.creation.box((3.0, 1.0, 1.0))
     cell = Cell(0, box.faces.astype(np.int32), box.vertices[None].astype(np.float32), np.arange(8, dtype=np.int32))
@@ -183,7 +184,7 @@ def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
 
     plain = place(apple, fit, cell, 0.5)
     pulled = place(apple, fit, cell, 0.5, body=(box.faces, box.vertices[None]))
-    assert inside(plain) < 0.7 and inside(pulled) > 0.85
+    assert inside(plain) < 0.7 and inside(pulled) > 0.99 and np.all(np.abs(pulled) <= np.array([1.5, 0.5, 0.5]) + 1e-9)
     big = trimesh.creation.box((30.0, 10.0, 10.0))
     np.testing.assert_allclose(place(apple, fit, cell, 0.5, body=(big.faces, big.vertices[None])), plain)
     np.testing.assert_allclose(place(apple, fit, cell, 0.0, body=(box.faces, box.vertices[None])),

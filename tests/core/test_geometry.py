@@ -1,10 +1,11 @@
 """The shared geometry helpers (animcollage.geometry), one known answer or invariant each."""
 
 import numpy as np
+import trimesh
 from scipy.spatial.transform import Rotation
 
-from animcollage.geometry import (best_rotation, cross, inflate, kabsch, norm, signed_volume, smooth_min,
-                                  tetra_volumes, triangle_areas, triangle_normals)
+from animcollage.geometry import (best_rotation, breadth, cross, inflate, is_sheet, kabsch, norm, signed_volume,
+                                  smooth_min, tetra_volumes, thickness, triangle_areas, triangle_normals)
 
 CUBE_V = np.array([(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
 CUBE_F = np.array([(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
@@ -67,3 +68,29 @@ def test_inflate_reaches_the_volume_along_the_normals():
     grown = inflate(sphere.faces, sphere.vertices, sphere.vertex_normals, volume)
     np.testing.assert_allclose(np.linalg.norm(grown, axis=1), 1.1, rtol=0.01)
     assert volume < signed_volume(sphere.faces, grown) < 1.03 * volume  # to first order: the area grows as it moves
+
+
+def test_thickness_and_breadth_of_boxes():
+    """Thickness is 2 volume / area (a slab's own thickness, nearly); breadth twice the RMS spread along the
+    middle axis (a box's side over sqrt(3)), per frame for a sequence, and not changed by a rigid motion."""
+    slab = trimesh.creation.box(extents=[2.0, 0.02, 0.5])
+    assert np.isclose(thickness(slab.faces, slab.vertices), 2 * 0.02 / (2 * (0.04 + 0.01 + 1.0)))
+    points = np.random.default_rng(0).uniform(-0.5, 0.5, size=(20000, 3)) * [2.0, 0.02, 0.5]
+    assert abs(breadth(points) - 0.5 / np.sqrt(3)) < 0.01
+    moved = np.stack([points, points @ Rotation.from_rotvec([0.3, 1.0, -0.5]).as_matrix().T + 4.0])
+    assert np.allclose(breadth(moved), breadth(points))
+    assert np.allclose(thickness(slab.faces, np.stack([slab.vertices, 3 * slab.vertices])),
+                       np.array([1, 3]) * thickness(slab.faces, slab.vertices))
+
+
+def test_a_slab_is_a_sheet_bent_or_rolled_and_a_bar_is_not():
+    slab = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
+    bar = trimesh.creation.box(extents=[2.0, 0.3, 0.3])
+    assert is_sheet(slab.faces, slab.vertices) and not is_sheet(bar.faces, bar.vertices)
+    x, y, z = slab.vertices.T
+    frames = [slab.vertices]
+    for a in (0.5, 1.5, 5.5):  # bent more and more, rolled into a near-closed tube at the last
+        r = 2.0 / a
+        frames.append(np.stack([(r - y) * np.sin(x / r), r - (r - y) * np.cos(x / r), z], axis=1))
+    assert is_sheet(slab.faces, np.stack(frames)) and is_sheet(slab.faces, frames[-1])
+    assert not is_sheet(slab.faces, slab.vertices * [1, 10, 1])  # a board 1/2.5 as thick as wide

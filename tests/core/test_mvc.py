@@ -7,7 +7,8 @@ from scipy.spatial import cKDTree
 
 from animcollage.cage import offset_cage
 from animcollage.geometry import signed_volume
-from animcollage.mvc import ILL_CONDITIONED, deform, mean_value_coordinates, surface_following, winding_numbers
+from animcollage.mvc import (ILL_CONDITIONED, closest_points, deform, mean_value_coordinates, surface_following,
+                             winding_numbers)
 
 
 def ju_reference(v, f, x):
@@ -256,3 +257,19 @@ def test_a_cage_follows_a_bending_thin_cell_and_keeps_its_volume():
     rest = cKDTree(trimesh.Trimesh(slab.vertices, slab.faces).sample(20000, seed=0)).query(cage_v)[0]
     bent = cKDTree(trimesh.Trimesh(frames[-1], slab.faces).sample(20000, seed=0)).query(moved[-1])[0]
     assert np.abs(bent - rest).max() < 0.5 * 0.05 + 0.02, np.abs(bent - rest).max()
+
+
+def test_closest_points_land_on_a_box_and_an_inset_beneath_it():
+    """Points outside and inside a 2 x 1 x 1 box go to its nearest face; with an inset they lie that far within,
+    whichever way the box's triangles turn, and beside an edge they go into the box, not along its faces."""
+    box = trimesh.creation.box(extents=[2.0, 1.0, 1.0]).subdivide_to_size(0.1)
+    points = np.array([[3.0, 0.1, 0.0], [0.0, 0.2, 5.0], [0.9, 0.0, 0.1], [-0.2, -0.45, 0.0]])
+    on = np.array([[1.0, 0.1, 0.0], [0.0, 0.2, 0.5], [1.0, 0.0, 0.1], [-0.2, -0.5, 0.0]])
+    np.testing.assert_allclose(closest_points(points, box.vertices, box.faces), on, atol=1e-12)
+    inward = np.array([[-1, 0, 0], [0, 0, -1], [-1, 0, 0], [0, 1, 0]])
+    edge = np.array([[3.0, 3.0, 0.05]])  # its nearest point is on the edge x = 1, y = 0.5
+    for faces in (box.faces, box.faces[:, ::-1]):
+        np.testing.assert_allclose(closest_points(points, box.vertices, faces, inset=0.1), on + 0.1 * inward,
+                                   atol=1e-12)
+        x, y, _ = closest_points(edge, box.vertices, faces, inset=0.1)[0]
+        assert 0.9 < x < 1.0 - 0.03 and 0.4 < y < 0.5 - 0.03, (x, y)
