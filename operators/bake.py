@@ -4,9 +4,9 @@ Per part: a shape object (the library shape placed at its fit, with its material
 MeshDeform modifier bound to an offset cage, or, for a sheet (a feather: ``Part.binding``
 "surface"), by a Surface Deform modifier bound to the cell itself, which then stands as its cage;
 the cage plays its animation through one absolute shape key per frame, so the .blend plays on its
-own. MeshDeform costs per vertex and per cage
-vertex, so a shape of more than ``Settings.viewport_vertices`` vertices plays in the viewport
-as its *viewport mesh*, a decimated copy bound to the same cage; renders (and the exports) show
+own. The modifier costs per vertex and per cage vertex, so a shape of more than
+``Settings.viewport_vertices`` vertices plays in the viewport as its *viewport mesh*, a
+decimated copy bound to the same cage; renders (and the exports) show
 the whole shape. Everything lives in the "Collage" collection, cages and viewport meshes in its
 child "Collage Cages" (hidden in renders and in the viewport). Re-baking replaces the previous
 collage; no other object is touched.
@@ -76,6 +76,7 @@ def deform_modifier(obj):
 
 
 def _cage(modifier):
+    """The object a :func:`deform_modifier` follows."""
     return modifier.object if modifier.type == 'MESH_DEFORM' else modifier.target
 
 
