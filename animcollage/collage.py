@@ -3,8 +3,8 @@
 Each fitted shape follows its cell through an offset cage, or, on a sheet, the cell's own surface
 (:func:`animate_part`). A :class:`Collage` holds, per cell, the shape placed at its reference frame
 and the cage's animation, which the Blender bake binds a MeshDeform (or Surface Deform) modifier to;
-the shape's own frames
-(:attr:`Part.positions`) are computed from the cage when asked for. :mod:`.pipeline` makes it.
+the shape's own frames (:attr:`Part.positions`) are computed from the cage when asked for.
+:mod:`.pipeline` makes it.
 """
 
 from dataclasses import dataclass, field
@@ -21,7 +21,7 @@ from .io import atomic_output, read_arrays
 from .mvc import attached, deform, mean_value_coordinates, surface_attachment, surface_following
 from .parallel import map_cells
 from .settings import DEFAULTS, Settings
-from .voxel import Grid, voxelize
+from .voxel import voxelize_fine
 
 
 BINDINGS = ("cage", "surface")
@@ -194,8 +194,9 @@ def bend_share(cell_vertices, radius: float) -> float:
 STRAY = 0.1
 """How far a part may stray from its cell's non-rigid motion (:func:`kept_share`), a share of the cell's
 thickness plus the cage offset. With 0.25 the horse's stiffness line fell 2.32x and 7 of the chicken's 45
-parts stuck out of its body; with 0.1, 2.06x and 5 (bench/quality.py). A share of the thickness alone
-(no offset term) stiffened the horse only 1.31x from 0.5 % to 5 % offset."""
+parts stuck out of its body; with 0.1, 5 (bench/quality.py's measures, with sheets then pressed 0.15 of
+their thickness deep); the horse's line falls 2.06x with 0.1 today. A share of the thickness alone (no
+offset term) stiffened the horse only 1.31x from 0.5 % to 5 % offset."""
 
 
 def kept_share(rest, faces, positions, rot, shift, radius: float) -> np.ndarray:
@@ -221,19 +222,10 @@ _SAMPLE_WEIGHTS = np.array([[1, 1, 1], [4, 1, 1], [1, 4, 1], [1, 1, 4]]) / np.ar
 # barycentric weights of the four surface samples per cell triangle that tell a probe's side
 
 
-def _interior_points(vertices, faces, resolution: int = 16, most: int = IOU_PROBES, finer: int = 3):
-    """Up to ``most`` voxel centres inside a closed mesh, on its own grid.
-
-    ``resolution`` voxels along the longest side, doubled up to ``finer`` times while fewer than
-    ``most`` centres fall inside: a thin shape (a leaf on a feather, 1/30 as thick as long) has
-    none at 16 voxels, and its part's IoU would read 0 at every frame.
-    """
-    bounds = np.array([vertices.min(0), vertices.max(0)])
-    for level in range(finer + 1):
-        grid = Grid.fitting(bounds, resolution * 2 ** level)
-        inside = voxelize(vertices, faces, grid)
-        if np.count_nonzero(inside) >= most:
-            break
+def _interior_points(vertices, faces, most: int = IOU_PROBES):
+    """Up to ``most`` voxel centres inside a closed mesh, on its own grid (:func:`~.voxel.voxelize_fine`: a
+    thin shape has none at 16 voxels, and its part's IoU would read 0 at every frame)."""
+    grid, inside = voxelize_fine(vertices, faces, most)
     return grid.points(inside, most)
 
 

@@ -472,8 +472,8 @@ def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFA
     that grid a shape counts as outside. The shape of a sheet (:func:`~.geometry.is_sheet`: a
     feather) is bent all the way onto it and pressed onto it whole, :data:`PRESS_INSET` beneath
     its surface, whatever ``strength``: nothing with volume fits in a sheet, and the shape's
-    outline then covers the sheet's (on the chicken's 18 sheets, part IoU 0.75; bent as other
-    shapes are, 0.72).
+    outline then covers the sheet's (on the chicken's 18 sheets, mean :attr:`~.collage.Part.iou`
+    0.75; bent as other shapes are, 0.72).
     """
     placed = np.asarray(shape.vertices, float) @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
     t, inside = fit.reference_frame, None
@@ -550,10 +550,10 @@ STRETCH_WEIGHT = 0.05
 _QUALITY_RESOLUTION = 16  # voxels along a cell's longest side when candidates are scored
 _QUALITY_MARGIN = 0.25  # the scoring grid reaches this fraction of the cell's size beyond it
 #: Depth beneath a sheet's surface of the shape pressed onto it (:func:`place`), a share of the sheet's
-#: thickness: the shape lies in the sheet, not on its surface. On the chicken's 18 sheets the parts' mean IoU
-#: was 0.72, with 4 of its 45 parts sticking out; at 0.15, 0.62 and 5 (bench/quality.py). Pressing the parts of other
-#: shapes that stick out of the body 0.05 deep, not onto the surface, lowered the coverage 0.015 on the
-#: horse and the lion.
+#: thickness: the shape lies in the sheet, not on its surface. With the shapes bent as other shapes are before
+#: they were pressed, the chicken's 18 sheet parts had a mean Part.iou of 0.72 and 4 of its 45 parts stuck out
+#: (bench/quality.py); at 0.15, 0.62 and 5. Pressing the parts of other shapes that stick out of the body
+#: 0.05 deep, not onto the surface, lowered the coverage 0.015 on the horse and the lion.
 PRESS_INSET = 0.05
 _BODY_VOXELS = 4  # place() looks the body up on a grid with this many voxels across the cell's thickness
 _BODY_RESOLUTION = 64  # ... but at most this many along the cell's longest side (as the scoring grid counts)

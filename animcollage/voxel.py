@@ -166,3 +166,20 @@ def voxelize(vertices: np.ndarray, faces: np.ndarray, grid: Grid, union: bool = 
         True where the voxel centre is inside (majority of the rays along x, y and z).
     """
     return ray_votes(vertices, faces, grid, union) >= 2
+
+
+def voxelize_fine(vertices: np.ndarray, faces: np.ndarray, least: int, resolution: int = 16, finer: int = 3):
+    """:func:`voxelize` a closed mesh on a grid of its own size, fine enough to hold it.
+
+    ``resolution`` voxels along the mesh's longest side, doubled up to ``finer`` times while fewer
+    than ``least`` voxel centres fall inside: a thin shape (a leaf pressed on a feather, 1/30 as
+    thick as long) has none at 16 voxels. Returns the ``(grid, occupancy)`` of the last try.
+    """
+    v = np.asarray(vertices, float)
+    bounds = np.array([v.min(0), v.max(0)])
+    for level in range(finer + 1):
+        grid = Grid.fitting(bounds, resolution * 2 ** level)
+        inside = voxelize(v, faces, grid)
+        if np.count_nonzero(inside) >= least:
+            break
+    return grid, inside

@@ -67,7 +67,7 @@ from animcollage.library import library_shapes, select_shapes  # noqa: E402
 from animcollage.metrics import non_rigidity, solid_occupancy  # noqa: E402
 from animcollage.pipeline import make_collage  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402
-from animcollage.voxel import Grid, voxelize  # noqa: E402
+from animcollage.voxel import Grid, voxelize, voxelize_fine  # noqa: E402
 from bench.collage import subdivided  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
@@ -102,19 +102,11 @@ SEQUENCES = {  # name: (loader, k)
 }
 
 
-def _inside_share(body_v, body_f, part_v, part_f, resolution=16, least=512, finer=3):
-    """Share of a part's volume inside the body, on a grid of the part's own size.
-
-    ``resolution`` voxels along its longest side, doubled up to ``finer`` times while fewer than
-    ``least`` voxels fall inside the part: a leaf pressed on a feather is a voxel thick at 16, and
-    one voxel's aliasing would read it all outside (as :func:`animcollage.collage._interior_points`).
-    """
-    v = np.asarray(part_v, float)
-    for level in range(finer + 1):
-        grid = Grid.fitting(np.array([v.min(0), v.max(0)]), resolution * 2 ** level)
-        part = voxelize(v, part_f, grid)
-        if np.count_nonzero(part) >= least:
-            break
+def _inside_share(body_v, body_f, part_v, part_f):
+    """Share of a part's volume inside the body, on a grid of the part's own size: 16 voxels along its longest
+    side, finer while fewer than 512 fall inside (:func:`animcollage.voxel.voxelize_fine`: a leaf pressed on a
+    feather is a voxel thick at 16, and one voxel's aliasing would read it all outside)."""
+    grid, part = voxelize_fine(part_v, part_f, 512)
     if not part.any():
         return 1.0
     return np.count_nonzero(part & solid_occupancy(body_v, body_f, grid)) / np.count_nonzero(part)

@@ -30,6 +30,7 @@ VIEWPORT_VERTICES = animcollage.settings.DEFAULTS.viewport_vertices
 DEFORMS = {"cage": ("MeshDeform", 'MESH_DEFORM', "meshdeform_bind"),
            "surface": ("SurfaceDeform", 'SURFACE_DEFORM', "surfacedeform_bind")}
 """Per ``Part.binding``: the name and type of the modifier that moves a part with its cage, and its bind operator."""
+_BIND_OPERATORS = {kind: operator for _, kind, operator in DEFORMS.values()}
 VIEWPORT_MESH = "Viewport Mesh"
 """Name of a part's geometry-nodes modifier that shows its viewport mesh, and of its node group."""
 
@@ -71,8 +72,7 @@ def viewport_mesh(obj):
 
 def deform_modifier(obj):
     """The modifier of :data:`DEFORMS` that moves part ``obj`` (or its viewport mesh) with its cage, None if none."""
-    kinds = {kind for _, kind, _ in DEFORMS.values()}
-    return next((m for m in obj.modifiers if m.type in kinds), None)
+    return next((m for m in obj.modifiers if m.type in _BIND_OPERATORS), None)
 
 
 def _cage(modifier):
@@ -91,7 +91,7 @@ def bind(obj):
     (call at its reference frame)."""
     for target in filter(None, (obj, viewport_mesh(obj))):
         modifier = deform_modifier(target)
-        operator = next(getattr(bpy.ops.object, op) for _, kind, op in DEFORMS.values() if kind == modifier.type)
+        operator = getattr(bpy.ops.object, _BIND_OPERATORS[modifier.type])
         shown, modifier.show_viewport = modifier.show_viewport, True  # binding happens in the viewport's evaluation
         with bpy.context.temp_override(object=target, active_object=target, selected_objects=[target]):
             if modifier.is_bound:  # the operator toggles: a bound modifier is unbound first

@@ -3,7 +3,7 @@
 import numpy as np
 import trimesh
 
-from animcollage.voxel import Grid, ray_votes, voxelize
+from animcollage.voxel import Grid, ray_votes, voxelize, voxelize_fine
 
 
 def test_box_volume_is_exact_on_aligned_grid():
@@ -94,3 +94,17 @@ def test_a_surface_that_passes_through_itself_stays_solid_where_it_overlaps():
     union = (np.abs(c) < 0.5).all(axis=1) | (np.abs(c - [0.5, 0.3, 0.2]) < 0.5).all(axis=1)
     assert np.array_equal(inside.ravel(), union)
     assert not np.array_equal(voxelize(vertices, faces, grid).ravel(), union)  # ray parity loses the overlap
+
+
+def test_voxelize_fine_refines_only_what_is_too_thin():
+    """A cube fills 512 voxels at 16 along it; a slab 1/30 as thick as long fills 256 there and 1024 at 32; one
+    too thin for the last grid comes back from it, empty."""
+    cube = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    grid, inside = voxelize_fine(cube.vertices, cube.faces, 512)
+    assert max(grid.shape) == 16 + 4 and np.count_nonzero(inside) >= 512  # (two voxels of padding each side)
+    slab = trimesh.creation.box(extents=[1.0, 1 / 30, 1.0])
+    grid, inside = voxelize_fine(slab.vertices, slab.faces, 512)
+    assert max(grid.shape) == 32 + 4 and np.count_nonzero(inside) == 1024
+    sliver = trimesh.creation.box(extents=[1.0, 1e-4, 1.0])
+    grid, inside = voxelize_fine(sliver.vertices, sliver.faces, 512, finer=2)
+    assert max(grid.shape) == 64 + 4 and not inside.any()
