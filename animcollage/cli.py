@@ -15,11 +15,10 @@ through the Blender-side entry script ``animcollage_cli.py`` beside this package
 import argparse
 import json
 import sys
-import warnings
 from pathlib import Path
 
 from . import settings as options
-from .errors import InputError, InputWarning
+from .errors import InputError, input_warnings
 from .io import SCENE_FILES
 
 ENTRY_SCRIPT = Path(__file__).resolve().parents[1] / "animcollage_cli.py"
@@ -358,12 +357,7 @@ def main(argv=None, commands=None) -> int:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        with warnings.catch_warnings():
-            shown = warnings.showwarning
-            warnings.simplefilter("always", InputWarning)
-            warnings.showwarning = lambda message, category, *rest: (
-                print(f"warning: {message}", file=sys.stderr) if issubclass(category, InputWarning)
-                else shown(message, category, *rest))
+        with input_warnings(lambda message: print(f"warning: {message}", file=sys.stderr)):
             args = build_parser().parse_args(argv)
             args.argv = argv
             code = (commands or {}).get(args.command, args.run)(args)

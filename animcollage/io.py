@@ -145,11 +145,13 @@ def write_obj(path, vertices: np.ndarray, faces: np.ndarray):
         np.savetxt(fh, np.asarray(faces) + 1, fmt="f %d %d %d")
 
 
-def read_obj_sequence(folder, fps: float = 24.0) -> MeshAnimation:
+def read_obj_sequence(folder, fps: float = 24.0, progress=None) -> MeshAnimation:
     """Read a folder of OBJ files, one per frame, in natural order (``2.obj`` before ``10.obj``).
 
     Every frame must have the connectivity of the first; the animation is named after the folder.
+    ``progress(fraction)``, optional, is told the share of the frames read after each.
     """
+    report = progress or (lambda fraction: None)
     folder = Path(folder)
     files = sorted((p for p in folder.iterdir() if p.suffix.lower() == ".obj"), key=_natural_key)
     if len(files) < 2:
@@ -158,6 +160,7 @@ def read_obj_sequence(folder, fps: float = 24.0) -> MeshAnimation:
     face_text = [ln for ln in _read_bytes(files[0]).splitlines() if ln.startswith(b"f ")]
     positions = np.empty((len(files), len(vertices), 3))
     positions[0] = vertices
+    report(1 / len(files))
     for i, path in enumerate(files[1:], 1):
         lines = _read_bytes(path).splitlines()
         v = _obj_vertices(lines, path)
@@ -167,6 +170,7 @@ def read_obj_sequence(folder, fps: float = 24.0) -> MeshAnimation:
             if not np.array_equal(_obj_faces(lines, path, len(v)), faces):
                 raise InputError(f"{path}: frame {i} has other faces than the first frame {files[0].name}")
         positions[i] = v
+        report((i + 1) / len(files))
     return MeshAnimation(faces, positions, name=folder.name, fps=fps)
 
 

@@ -886,6 +886,11 @@ def library_shapes(shapes_dir=None) -> list[Shape]:
     return shapes
 
 
+STYLES = {"fruit": "fruit", "vegetable": "vegetable", "industrial": "industrial", "fruit+vegetable": "fruit,vegetable"}
+"""Named styles: a name for a choice of shapes (a :func:`select_shapes` spec), as the Blender panel's Shapes offers
+them and batch job lists take them."""
+
+
 def select_shapes(shapes, spec: str | None) -> list[Shape]:
     """The shapes whose name or one of whose tags is listed in ``spec``, in library order.
 

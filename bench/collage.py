@@ -125,7 +125,7 @@ def run_bake(pickled):
         bake_seconds = time.perf_counter() - start
         blend_mb = path.stat().st_size / 1e6
     scene = bpy.context.scene
-    parts = list(bpy.data.collections[bake.COLLECTION].objects)
+    parts = list(bake.collage_root(bpy.context.scene).objects)
     source = bpy.data.collections["Source Animation"].objects[0]
     rates = []
     for _ in range(PLAYS):

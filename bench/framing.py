@@ -78,7 +78,7 @@ def measure(name, out):
     scene = bpy.context.scene
     camera = scene.camera
     points = np.concatenate([p.positions for p in collage.parts], axis=1) @ bake.Y_UP[:3, :3].T
-    parts = [o for o in bpy.data.collections[bake.COLLECTION].objects]
+    parts = [o for o in bake.collage_root(bpy.context.scene).objects]
     for obj in parts:  # the camera alone is evaluated per frame: the parts' exact positions are the core's
         obj.modifiers["MeshDeform"].show_viewport = False
     fill, margin = framing.fill_and_margin(render.picture_coordinates(scene, points))

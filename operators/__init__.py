@@ -1,4 +1,5 @@
-"""All Blender operators of the extension (ids ``animcollage.*``) and their menu entries.
+"""All Blender operators of the extension (ids ``animcollage.*``), their menu entries, and the command
+``blender -c animcollage …`` (:func:`commands.command`).
 
 Modules reach the core by relative import (``from .. import animcollage``). To add an operator: put its class in
 ``classes`` (and a menu entry in ``register``/``unregister`` if it has one).
@@ -6,7 +7,12 @@ Modules reach the core by relative import (``from .. import animcollage``). To a
 
 import bpy
 
-from . import collage_export, import_obj_sequence, pov_export, preferences, stage_operators, state, thumbnails
+from . import (collage_export, commands, import_obj_sequence, pov_export, preferences, shapes, stage_operators,
+               state, thumbnails)
+
+COMMAND = "animcollage"
+"""The extension's command line in Blender: ``blender -c animcollage COMMAND …``."""
+_command = []  # its handle, between register() and unregister()
 
 classes = (
     import_obj_sequence.ANIMCOLLAGE_OT_import_obj_sequence,
@@ -23,12 +29,18 @@ def register():
         bpy.utils.register_class(cls)
     state.register()
     thumbnails.register()
+    shapes.register()
     bpy.types.TOPBAR_MT_file_import.append(import_obj_sequence.menu_func_import)
     bpy.types.TOPBAR_MT_file_export.append(pov_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_export.append(collage_export.menu_func_export)
+    _command.append(bpy.utils.register_cli_command(COMMAND, commands.command))
 
 
 def unregister():
+    for handle in _command:
+        bpy.utils.unregister_cli_command(handle)
+    _command.clear()
+    shapes.unregister()
     bpy.types.TOPBAR_MT_file_export.remove(collage_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_export.remove(pov_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_import.remove(import_obj_sequence.menu_func_import)

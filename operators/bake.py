@@ -7,9 +7,10 @@ the cage plays its animation through one absolute shape key per frame, so the .b
 own. The modifier costs per vertex and per cage vertex, so a shape of more than
 ``Settings.viewport_vertices`` vertices plays in the viewport as its *viewport mesh*, a
 decimated copy bound to the same cage; renders (and the exports) show
-the whole shape. Everything lives in the "Collage" collection, cages and viewport meshes in its
-child "Collage Cages" (hidden in renders and in the viewport). Re-baking replaces the previous
-collage; no other object is touched.
+the whole shape. A collage belongs to its source object: everything lives in its own collection
+("<source> Collage", found by :data:`SOURCE`, never by its name), cages and viewport meshes in its
+child "<source> Cages" (hidden in renders and in the viewport). A file holds a collage per source;
+re-baking replaces only that source's, and nothing the artist made is touched (:data:`OWNER`).
 """
 
 import contextlib
@@ -21,8 +22,13 @@ from mathutils import Matrix
 from . import compat, materials, render, scene_io
 from .. import animcollage
 
-COLLECTION = "Collage"
-CAGES = "Collage Cages"
+OWNER = "animcollage"
+"""Custom property of every collection, material and node group the extension makes: its kind (:data:`COLLAGE`,
+:data:`CAGES`, …). The extension finds its own data by it (:func:`owned`), never by a name an artist may also use."""
+COLLAGE, CAGES = "collage", "cages"
+"""The kinds of a collage's collection and of its child collection of cages and viewport meshes."""
+SOURCE = "animcollage_source"
+"""Custom property of a collage's collection: the object whose animation it rebuilds (none for a collage of none)."""
 DEFAULT_PRECISION = animcollage.settings.DEFAULTS.precision
 """MeshDeform precision of new parts (the core's ``Settings.precision``)."""
 VIEWPORT_VERTICES = animcollage.settings.DEFAULTS.viewport_vertices
@@ -32,7 +38,44 @@ DEFORMS = {"cage": ("MeshDeform", 'MESH_DEFORM', "meshdeform_bind"),
 """Per ``Part.binding``: the name and type of the modifier that moves a part with its cage, and its bind operator."""
 _BIND_OPERATORS = {kind: operator for _, kind, operator in DEFORMS.values()}
 VIEWPORT_MESH = "Viewport Mesh"
-"""Name of a part's geometry-nodes modifier that shows its viewport mesh, and of its node group."""
+"""Name of a part's geometry-nodes modifier that shows its viewport mesh, and of its node group (kind "viewport")."""
+
+
+def owned(datablocks, kind):
+    """The first of ``datablocks`` (e.g. ``bpy.data.node_groups``) the extension made as ``kind`` (:data:`OWNER`)."""
+    return next((d for d in datablocks if d.get(OWNER) == kind), None)
+
+
+def new_collection(name, kind, parent):
+    """A new collection of ``kind`` (:data:`OWNER`), linked into the collection ``parent``."""
+    collection = bpy.data.collections.new(name)
+    collection[OWNER] = kind
+    parent.children.link(collection)
+    return collection
+
+
+def collages(scene):
+    """The collages' collections in ``scene``."""
+    return [c for c in scene.collection.children_recursive if c.get(OWNER) == COLLAGE]
+
+
+def collage_of(scene, source):
+    """The collage of object ``source`` in ``scene`` (``source`` None: the collage of no object), or None."""
+    return next((c for c in collages(scene) if c.get(SOURCE) == source), None)
+
+
+def collage_root(scene, source=None):
+    """The collage to show, pick parts of or export: ``source``'s, or with no ``source`` the scene's only one; None
+    when there is none (or, with no ``source``, several)."""
+    if source is not None:
+        return collage_of(scene, source)
+    found = collages(scene)
+    return found[0] if len(found) == 1 else None
+
+
+def cages_of(root):
+    """The child collection of cages and viewport meshes of the collage ``root``."""
+    return owned(root.children, CAGES)
 
 
 def remove_objects(objects):
@@ -57,9 +100,10 @@ def remove_tree(root):
         bpy.data.collections.remove(col)
 
 
-def remove_collage(scene):
-    """Delete the "Collage" collection of ``scene`` with its objects, meshes and shape-key actions."""
-    root = bpy.data.collections.get(COLLECTION)
+def remove_collage(scene, source=None):
+    """Delete the collage of ``source`` in ``scene`` (:func:`collage_of`) with its objects, meshes and shape-key
+    actions."""
+    root = collage_of(scene, source)
     if root is not None:
         remove_tree(root)
 
@@ -105,9 +149,10 @@ def bind(obj):
 def _viewport_group():
     """The geometry-nodes group :data:`VIEWPORT_MESH` (made once): its geometry is that of its input "Object"
     as evaluated, placed relative to the modified object."""
-    group = bpy.data.node_groups.get(VIEWPORT_MESH)
+    group = owned(bpy.data.node_groups, "viewport")
     if group is None:
         group = bpy.data.node_groups.new(VIEWPORT_MESH, 'GeometryNodeTree')
+        group[OWNER] = "viewport"
         group.interface.new_socket("Object", in_out='INPUT', socket_type='NodeSocketObject')
         group.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
         given, info, output = (group.nodes.new(kind) for kind in
@@ -235,16 +280,17 @@ def bind_parts(scene, objects):
 
 
 def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None,
-              viewport_vertices: int = VIEWPORT_VERTICES):
+              viewport_vertices: int = VIEWPORT_VERTICES, source=None):
     """:func:`bake_collage` as a generator yielding the fraction of parts bound; see there."""
     low, high = (animcollage.settings.OPTIONS["precision"].metadata[k] for k in ("low", "high"))
     if not low <= precision <= high:
         raise animcollage.InputError(f"MeshDeform precision must be {low}..{high}, got {precision}")
-    remove_collage(scene)
-    root = bpy.data.collections.new(COLLECTION)
-    scene.collection.children.link(root)
-    cages = bpy.data.collections.new(CAGES)
-    root.children.link(cages)
+    remove_collage(scene, source)
+    name = "Collage" if source is None else f"{source.name} Collage"
+    root = new_collection(name, COLLAGE, scene.collection)
+    if source is not None:
+        root[SOURCE] = source
+    cages = new_collection(f"{name} Cages", CAGES, root)
     cages.hide_render = True
     start = scene.frame_start  # the animation's first frame, as it was read from the scene
     scene.frame_end = start + collage.parts[0].cage_positions.shape[0] - 1
@@ -252,12 +298,12 @@ def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix
                for part in collage.parts]
     yield from bind_parts(scene, objects)
     for layer in scene.view_layers:
-        layer.layer_collection.children[COLLECTION].children[CAGES].hide_viewport = True
+        layer.layer_collection.children[root.name].children[cages.name].hide_viewport = True
 
 
 def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None, progress=None,
-                 viewport_vertices: int = VIEWPORT_VERTICES):
-    """Build the collage's objects in ``scene`` and bind them; returns the "Collage" collection.
+                 viewport_vertices: int = VIEWPORT_VERTICES, source=None):
+    """Build the collage's objects in ``scene`` and bind them; returns the collage's collection.
 
     Parameters
     ----------
@@ -274,20 +320,24 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     viewport_vertices : int
         A part of more vertices plays in the viewport as a decimated copy of about that many; see
         :data:`VIEWPORT_VERTICES`.
+    source : bpy.types.Object, optional
+        The object the collage rebuilds: it owns the collage (its collection "<source> Collage"), and
+        only its previous collage is replaced (without one, the collage of no object is).
 
     The collage plays from the scene's start frame (where the source animation was read from)
     for N frames, and the scene's end frame is set to match; its current frame is kept. Each part is made by
     :func:`add_part` and bound by :func:`bind_parts`.
     """
-    for fraction in iter_bake(scene, collage, shapes, precision, matrix, viewport_vertices):
+    for fraction in iter_bake(scene, collage, shapes, precision, matrix, viewport_vertices, source):
         if progress:
             progress(fraction)
-    return bpy.data.collections[COLLECTION]
+    return collage_of(scene, source)
 
 
-def collage_parts(scene):
-    """The render-visible part objects of the baked "Collage" of ``scene``; InputError when there are none."""
-    root = next((c for c in scene.collection.children_recursive if c.name == COLLECTION), None)
+def collage_parts(scene, source=None):
+    """The render-visible part objects of the collage of ``source`` in ``scene`` (:func:`collage_root`); InputError
+    when there are none."""
+    root = collage_root(scene, source)
     parts = [o for o in root.objects if o.type == 'MESH' and not o.hide_render] if root else []
     if not parts:
         raise animcollage.InputError(f"scene {scene.name!r} has no collage parts: bake a collage first")
@@ -299,14 +349,14 @@ BOUNDS = "animcollage_bounds"
 coordinates, flattened (what :func:`collage_points` frames the collage by)."""
 
 
-def collage_points(scene):
+def collage_points(scene, source=None):
     """(N, 8 P, 3) float: the corners of each of the P parts' bounding boxes at each of the N frames, world space.
 
-    The boxes are those :func:`add_part` stored (:data:`BOUNDS`), through each part's world
-    matrix, so they bound what the collage shows (for framing it). Raises InputError when
-    ``scene`` has no baked collage.
+    The boxes are those :func:`add_part` stored (:data:`BOUNDS`) on the parts of the collage of
+    ``source`` (:func:`collage_root`), through each part's world matrix, so they bound what the
+    collage shows (for framing it). Raises InputError when there is no such collage.
     """
-    root = next((c for c in scene.collection.children_recursive if c.name == COLLECTION), None)
+    root = collage_root(scene, source)
     parts = [o for o in root.objects if BOUNDS in o] if root is not None else []
     if not parts:
         raise animcollage.InputError(f"scene {scene.name!r} has no baked collage: bake it first")
@@ -337,7 +387,7 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
 
     The file starts from an empty scene: the input plays as a shape-keyed object (collection
     "Source Animation", hidden in renders and the viewport) in its original size and place,
-    beside the baked "Collage". The frame range is the input's, ``anim.frame_start`` … ``frame_start + N - 1``,
+    beside its baked collage ("<input> Collage"). The frame range is the input's, ``anim.frame_start`` … ``frame_start + N - 1``,
     at its fps. With ``y_up`` every
     object is turned so that the data's +Y is Blender's +Z. A camera and lights frame the
     collage on every frame (:func:`render.frame_subject`), and the scene is saved ready to
@@ -374,16 +424,16 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     scene.render.fps, scene.render.fps_base = max(1, round(anim.fps)), max(1, round(anim.fps)) / anim.fps
     scene.frame_start = anim.frame_start
     matrix = Y_UP if y_up else np.eye(4)
-    source = bpy.data.collections.new("Source Animation")
-    scene.collection.children.link(source)
-    obj = scene_io.animation_to_object(anim, source, anim.name, anim.frame_start)
+    inputs = bpy.data.collections.new("Source Animation")
+    scene.collection.children.link(inputs)
+    obj = scene_io.animation_to_object(anim, inputs, anim.name, anim.frame_start)
     obj.matrix_world = Matrix(matrix.tolist())
-    source.hide_render = True
+    inputs.hide_render = True
     bake_collage(scene, collage, shapes, precision=precision, matrix=matrix, viewport_vertices=viewport_vertices,
-                 progress=lambda fraction: report("bake", fraction))
+                 progress=lambda fraction: report("bake", fraction), source=obj)
     for layer in scene.view_layers:  # shown with its eye icon, to compare with the collage
-        layer.layer_collection.children[source.name].hide_viewport = True
-    render.frame_subject(scene, collage_points(scene))
+        layer.layer_collection.children[inputs.name].hide_viewport = True
+    render.frame_subject(scene, collage_points(scene, obj))
     render.ready_to_render(scene, path)
     frame = anim.frame_start + render_frame - 1
     scene.frame_set(frame)
@@ -399,10 +449,10 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
         from .pov_export import export_pov
 
         report("pov", 0.0)
-        export_pov(scene, pov_folder)
+        export_pov(scene, pov_folder, source=obj)
     for stage, out in (("alembic", alembic), ("usd", usd)):
         if out is not None:
             from .collage_export import export_collage
 
             report(stage, 0.0)
-            export_collage(scene, out)
+            export_collage(scene, out, obj)

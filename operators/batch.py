@@ -1,6 +1,7 @@
 """Headless batch bakes: one object of a .blend, or a JSON job list of inputs × styles.
 
-Run through ``animcollage_batch.py`` (see its docstring for the command lines). A job is an
+Run as ``blender -c animcollage batch JOBS.json`` with the extension installed, or through
+``animcollage_batch.py`` (see its docstring for the command lines). A job is an
 input (an object in a .blend, or an animation file or folder the core reads) and a style (the
 pipeline's options); each job writes ``<output>/<input>-<style>.blend`` (and a PNG when the style
 asks to render). A failing job is reported with one ``error:`` line and the others still run.
@@ -40,8 +41,9 @@ def bake_job(source, style, output, render_png=None):
     dict
         Seconds per stage (``segment``, ``cells``, ``fit``, ``animate``, ``bake``) and ``parts``.
 
-    A .blend input is opened, the collage is added beside the object (which is not changed) and
-    the result is saved as ``output``; the input file is never written.
+    A .blend input is opened, the object's collage is added beside it (the object, and every other
+    collage of the file, are not changed) and the result is saved as ``output``; the input file is
+    never written.
     """
     style = dict(style)
     frame = style.pop("render_frame", 1)
@@ -66,8 +68,8 @@ def bake_job(source, style, output, render_png=None):
                                                     face_labels=_labels(source, anim))
         start = time.perf_counter()
         bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=settings.precision,
-                          viewport_vertices=settings.viewport_vertices)
-        render.frame_subject(scene, bake.collage_points(scene))
+                          viewport_vertices=settings.viewport_vertices, source=obj)
+        render.frame_subject(scene, bake.collage_points(scene, obj))
         scene.frame_set(frame)
         bake.save_blend(output, copy=True)
         if render_png is not None:
@@ -102,9 +104,10 @@ def run_jobs(jobs_path, log=print):
     """Run every input × style of a JSON job list; returns the number of failed jobs.
 
     The file holds ``{"output": FOLDER, "inputs": [source, …], "styles": [style, …]}`` (see
-    :func:`bake_job`; each style has a ``name``, and ``"render": true`` to also write a PNG).
-    Relative paths are taken from the job file's folder. Prints one progress line per job and
-    a summary.
+    :func:`bake_job`; each style has a ``name``, and ``"render": true`` to also write a PNG; a
+    style may also be just the name of a named style, ``"fruit+vegetable"``: its choice of
+    shapes, :data:`animcollage.library.STYLES`). Relative paths are taken from the job file's
+    folder. Prints one progress line per job and a summary.
     """
     jobs_path = Path(jobs_path)
     try:
@@ -115,6 +118,12 @@ def run_jobs(jobs_path, log=print):
         raise animcollage.InputError(f"{jobs_path}: not a job list ({e})") from None
     if not inputs or not styles:
         raise animcollage.InputError(f"{jobs_path}: needs at least one input and one style")
+    named = animcollage.library.STYLES
+    for i, style in enumerate(styles):
+        if isinstance(style, str):
+            if style not in named:
+                raise animcollage.InputError(f"{jobs_path}: no style named {style!r} (named styles: {', '.join(named)})")
+            styles[i] = {"name": style, "shapes": named[style]}
     for source in inputs:
         for key in ("blend", "path", "base", "segmentation"):
             if key in source:
@@ -140,12 +149,14 @@ def run_jobs(jobs_path, log=print):
     return failed
 
 
-def main(argv):
-    """Command line of ``animcollage_batch.py``; returns the exit code (0, or 2 on bad input / a failed job)."""
+def main(argv, prog="animcollage_batch.py"):
+    """Command line of ``animcollage_batch.py`` (and ``blender -c animcollage batch``, as ``prog``); returns the exit
+    code (0, or 2 on bad input / a failed job)."""
     import sys
 
-    parser = animcollage.cli.Parser(prog="animcollage_batch.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--jobs", help="JSON job list (inputs × styles)")
+    parser = animcollage.cli.Parser(prog=prog, description=__doc__.splitlines()[0])
+    parser.add_argument("jobs_file", nargs="?", metavar="JOBS.json", help="JSON job list (inputs × styles)")
+    parser.add_argument("--jobs", help="the same as JOBS.json")
     parser.add_argument("--blend", help="the .blend holding the object (default: the file Blender opened)")
     parser.add_argument("--object", help="name of the animated mesh object to bake")
     animcollage.settings.add_arguments(parser, ("k", "shapes", "shapes_dir", "offset", "conform", "samples", "seed",
@@ -157,11 +168,12 @@ def main(argv):
     parser.add_argument("--frame", type=int, default=1, help="frame to render (default 1)")
     try:
         args = parser.parse_args(argv)
-        if args.jobs:
-            return 2 if run_jobs(args.jobs) else 0
+        jobs = args.jobs_file or args.jobs
+        if jobs:
+            return 2 if run_jobs(jobs) else 0
         blend = args.blend or bpy.data.filepath
         if not (args.object and args.output and blend):
-            raise animcollage.InputError("give --jobs FILE, or --object NAME and -o OUT.blend with a .blend "
+            raise animcollage.InputError("give JOBS.json, or --object NAME and -o OUT.blend with a .blend "
                                          "(opened by Blender or --blend FILE)")
         if Path(args.output).resolve() == Path(blend).resolve():
             raise animcollage.InputError(f"{args.output}: would overwrite the input .blend; choose another output")

@@ -15,12 +15,14 @@ from bpy_extras.io_utils import ExportHelper
 from . import compat
 from .. import animcollage
 from .bake import collage_parts
+from .needs import Needs
 
 USD_SUFFIXES = (".usd", ".usdc", ".usda")
 
 
-def export_collage(scene, path):
-    """Write the collage's parts as Alembic (``.abc``) or USD (``.usd``, ``.usdc``, ``.usda``), atomically.
+def export_collage(scene, path, source=None):
+    """Write the parts of the collage of ``source`` (:func:`bake.collage_root`) as Alembic (``.abc``) or USD
+    (``.usd``, ``.usdc``, ``.usda``), atomically.
 
     Every part is written with its mesh as evaluated (render settings) on each frame of the
     scene's range, in world space and scene units, with its UVs and materials (USD: images
@@ -36,7 +38,7 @@ def export_collage(scene, path):
     suffix = path.suffix.lower()
     if suffix != ".abc" and suffix not in USD_SUFFIXES:
         raise animcollage.InputError(f"{path}: the collage exports to .abc (Alembic) or {', '.join(USD_SUFFIXES)} (USD)")
-    parts = collage_parts(scene)
+    parts = collage_parts(scene, source)
     layer = bpy.context.view_layer
     selected, active = [o for o in layer.objects if o.select_get()], layer.objects.active
     try:
@@ -60,10 +62,12 @@ def export_collage(scene, path):
     return path
 
 
-class _ExportCollage(ExportHelper):
+class _ExportCollage(Needs, ExportHelper):
+    needs = ("idle", "collage")
+
     def execute(self, context):
         try:
-            path = export_collage(context.scene, bpy.path.abspath(self.filepath))
+            path = export_collage(context.scene, bpy.path.abspath(self.filepath), context.scene.animcollage.source)
         except (animcollage.InputError, OSError, RuntimeError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}

@@ -1,14 +1,16 @@
 """The command line with Blender: every core command (:mod:`animcollage.cli`) plus ``bake``.
 
-Run by ``animcollage_cli.py`` (``blender -b --python animcollage_cli.py -- bake …``, or
-``python -m animcollage bake …`` with the bpy module, which hands ``bake`` to that script).
+Blender's own command ``blender -c animcollage bake …`` (and ``blender -c animcollage batch
+JOBS.json``, :mod:`.batch`) where the extension is installed and enabled (:func:`command`); from
+the source tree ``animcollage_cli.py`` runs it (``blender -b --python animcollage_cli.py -- bake …``,
+or ``python -m animcollage bake …`` with the bpy module, which hands ``bake`` to that script).
 """
 
 import time
 from pathlib import Path
 
 from .. import animcollage
-from . import bake, scene_io
+from . import bake, batch, scene_io
 
 
 def _read(args):
@@ -42,3 +44,15 @@ def cmd_bake(args):
 def main(argv=None) -> int:
     """:func:`animcollage.cli.main` with ``bake`` run here; returns the exit code."""
     return animcollage.cli.main(argv, commands={"bake": cmd_bake})
+
+
+def command(argv) -> int:
+    """``blender -c animcollage COMMAND …`` on the arguments after ``animcollage``: ``batch …`` is
+    :func:`batch.main`, every other command :func:`main`. Returns the exit code (``--help`` too, instead of
+    leaving Blender at once)."""
+    try:
+        if argv[:1] == ["batch"]:
+            return batch.main(argv[1:], prog="blender -c animcollage batch")
+        return main(argv)
+    except SystemExit as done:  # argparse's --help
+        return done.code or 0

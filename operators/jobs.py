@@ -3,14 +3,21 @@
 A job is a generator. It yields ``(fraction, text)`` to report progress, or a :class:`Work` (a
 Blender-free computation) whose result comes back from the ``yield``. :class:`JobOperator`
 runs it: ``execute`` (scripts, background mode) steps through it synchronously, ``invoke`` (the
-UI) as a modal operator on a timer, with Work in a worker thread so the UI stays live and Esc
-can cancel between steps. Whatever the job changed is recorded in a :class:`Backup`, which is
-discarded on success and restored on an error or a cancel.
+UI) as a modal operator on a timer, with Work in a worker thread so the UI stays live: the view
+can be turned, panned and zoomed meanwhile (:data:`NAVIGATION`), other input waits, and Esc
+stops the job at once, even during a Work (whose thread then ends on its own, its result
+dropped). Whatever the job changed is recorded in a :class:`Backup`, which is discarded on
+success and restored on an error or a cancel. An :class:`animcollage.errors.InputWarning` raised
+meanwhile (in the worker thread too) is reported as a warning of the operator when it ends; an
+internal error is one line in the report and its traceback on stderr.
 """
 
+import contextlib
+import sys
 import threading
 import time
-from concurrent.futures import Future, ThreadPoolExecutor
+import traceback
+from concurrent.futures import Future
 
 import bpy
 
@@ -29,8 +36,26 @@ class Work:
     def __call__(self):
         return self.fn(*self.args, **self.kwargs)
 
+    def start(self) -> Future:
+        """Run in a thread of its own (so that one abandoned by Esc holds up no later job); its Future."""
+        future = Future()
 
-_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="animcollage")
+        def run():
+            try:
+                future.set_result(self())
+            except BaseException as e:
+                future.set_exception(e)
+
+        threading.Thread(target=run, name="animcollage", daemon=True).start()
+        return future
+
+
+NAVIGATION = {'MOUSEMOVE', 'INBETWEEN_MOUSEMOVE', 'MIDDLEMOUSE', 'WHEELUPMOUSE', 'WHEELDOWNMOUSE', 'WHEELINMOUSE',
+              'WHEELOUTMOUSE', 'TRACKPADPAN', 'TRACKPADZOOM', 'MOUSEROTATE', 'MOUSESMARTZOOM', 'NDOF_MOTION',
+              'LEFT_SHIFT', 'RIGHT_SHIFT', 'LEFT_CTRL', 'RIGHT_CTRL', 'LEFT_ALT', 'RIGHT_ALT',
+              *(f"NUMPAD_{key}" for key in ("0", "1", "2", "3", "4", "5", "6", "7", "8", "9", "PERIOD", "PLUSKEY",
+                                             "MINUS", "SLASH"))}
+"""Event types a running job lets through to Blender: turning, panning and zooming the view."""
 _cancel = threading.Event()
 _running = []
 """The operators whose job runs now (from its start to its end, a restore of the scene included)."""
@@ -103,6 +128,7 @@ class Backup:
         self.frames = (scene.frame_start, scene.frame_end, scene.frame_current)
         self._aside = []  # (data-block, [(member, name)], parent collections)
         self._new = []
+        self._changed = []  # (struct, attribute, value before)
 
     def set_aside(self, idblock):
         """Take an object, or a collection with all it holds, out of the scene (renamed with :data:`SUFFIX`)."""
@@ -128,8 +154,15 @@ class Backup:
         """Note a data-block the job made (removed again by :meth:`restore`)."""
         self._new.append(idblock)
 
+    def change(self, struct, attribute, value):
+        """Set ``struct.attribute`` (e.g. an object's ``hide_render``) to ``value``; :meth:`restore` sets it back."""
+        self._changed.append((struct, attribute, getattr(struct, attribute)))
+        setattr(struct, attribute, value)
+
     def restore(self):
-        """Remove what the job made, put back what it set aside, reset the settings and frames."""
+        """Remove what the job made, put back what it set aside and what it changed, reset the settings and frames."""
+        for struct, attribute, value in reversed(self._changed):
+            setattr(struct, attribute, value)
         for idblock in reversed(self._new):
             _remove(idblock)
         for idblock, names, parents in reversed(self._aside):
@@ -141,20 +174,21 @@ class Backup:
         start, end, frame = self.frames
         self.scene.frame_start, self.scene.frame_end = start, end
         self.scene.frame_set(frame)
-        self._new, self._aside = [], []
+        self._new, self._aside, self._changed = [], [], []
 
     def discard(self):
         """Keep the job's changes: delete what it set aside."""
         for idblock, _, _ in self._aside:
             _remove(idblock)
-        self._new, self._aside = [], []
+        self._new, self._aside, self._changed = [], [], []
 
 
 class JobOperator:
     """Mixin for operators whose ``run(self, job)`` is a job generator (see the module docstring).
 
     ``job`` is what :meth:`make_job` returns (by default the :class:`Backup` of the scene). The
-    generator's return value, a short sentence, is reported when it ends.
+    generator's return value, a short sentence, is reported when it ends, after one warning line
+    per distinct warning the job raised.
     """
 
     bl_options = {'REGISTER', 'UNDO'}
@@ -180,9 +214,13 @@ class JobOperator:
         return {'RUNNING_MODAL'}
 
     def modal(self, context, event):
-        if event.type == 'ESC':
+        if event.type == 'ESC' and event.value == 'PRESS':
             request_cancel()
-        elif event.type != 'TIMER':
+            self._status(context, f"{self.bl_label}: cancelling…")
+            return {'RUNNING_MODAL'}  # stopped at the next timer step, once the status shows
+        if event.type in NAVIGATION:
+            return {'PASS_THROUGH'}
+        if event.type != 'TIMER':
             return {'RUNNING_MODAL'}  # the scene stays as the job expects it until it ends
         deadline = time.perf_counter() + 0.05
         while True:
@@ -196,9 +234,12 @@ class JobOperator:
     def _start(self, context, threaded):
         _cancel.clear()
         _running.append(self)
-        self._threaded, self._timer, self._future = threaded, None, None
+        self._threaded, self._timer, self._future, self._printed = threaded, None, None, None
         self._backup = Backup(context.scene)
         self._gen = self.run(self.make_job(context, self._backup))
+        self._warnings = []
+        self._listening = contextlib.ExitStack()
+        self._listening.enter_context(animcollage.errors.input_warnings(self._warnings.append))
         if not bpy.app.background:
             context.window_manager.progress_begin(0.0, 1.0)
 
@@ -217,7 +258,7 @@ class JobOperator:
                 item = self._gen.send(None)
             if isinstance(item, Work):
                 if self._threaded:
-                    self._future = _pool.submit(item)
+                    self._future = item.start()
                 else:
                     self._future = Future()
                     try:
@@ -234,7 +275,8 @@ class JobOperator:
             return self._end(context, {'WARNING'}, "cancelled; the scene is as it was", restore=True)
         except animcollage.InputError as e:
             return self._end(context, {'ERROR'}, str(e), restore=True)
-        except Exception as e:  # a bug: one line for the artist, the scene put back
+        except Exception as e:  # a bug: one line for the artist, the traceback for a bug report, the scene put back
+            traceback.print_exception(type(e), e, e.__traceback__, file=sys.stderr)
             trace = e.__traceback__
             while trace.tb_next is not None:
                 trace = trace.tb_next
@@ -246,12 +288,19 @@ class JobOperator:
         for listener in list(listeners):
             listener(self.bl_idname, fraction, text)
         if bpy.app.background:
-            print(f"{self.bl_label}: {100 * fraction:3.0f}% {text}", flush=True)
+            if text != self._printed:  # a line when the text changes, not one per frame read
+                print(f"{self.bl_label}: {100 * fraction:3.0f}% {text}", flush=True)
+                self._printed = text
             return
         context.window_manager.progress_update(fraction)
-        if context.workspace is not None:
-            context.workspace.status_text_set(f"{self.bl_label}: {text} ({100 * fraction:.0f}%)"
-                                              + (" - Esc to cancel" if self._threaded else ""))
+        self._status(context, f"{self.bl_label}: {text} ({100 * fraction:.0f}%)"
+                     + (" - Esc to cancel" if self._threaded else ""))
+
+    @staticmethod
+    def _status(context, text):
+        """Show ``text`` in the status bar (None: Blender's own again)."""
+        if not bpy.app.background and context.workspace is not None:
+            context.workspace.status_text_set(text)
 
     def _end(self, context, level, message, restore):
         try:
@@ -260,11 +309,16 @@ class JobOperator:
             level, message = {'ERROR'}, f"{message}; the scene could not be fully put back ({e})"
         finally:
             _running.remove(self)
+            self._listening.close()
         if self._timer is not None:
             context.window_manager.event_timer_remove(self._timer)
         if not bpy.app.background:
             context.window_manager.progress_end()
-            if context.workspace is not None:
-                context.workspace.status_text_set(None)
+        self._status(context, None)
+        warned = list(dict.fromkeys(self._warnings))
+        for warning in warned:
+            self.report({'WARNING'}, f"{self.bl_label}: {warning}")
+        if warned and level == {'INFO'}:
+            level, message = {'WARNING'}, f"{message} ({len(warned)} warning{'s' * (len(warned) > 1)})"
         self.report(level, f"{self.bl_label}: {message}")
         return {'CANCELLED'} if restore else {'FINISHED'}

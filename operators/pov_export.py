@@ -15,6 +15,7 @@ from bpy_extras.io_utils import ExportHelper
 from . import materials, scene_io
 from .. import animcollage
 from .bake import collage_parts, whole_in_viewport
+from .needs import Needs
 
 SCENES = "frame_####.pov"
 """File names of the per-frame scenes, ``#`` standing for the zero-padded frame number."""
@@ -117,10 +118,10 @@ def _size(scene):
     return max(1, round(scene.render.resolution_x * percent)), max(1, round(scene.render.resolution_y * percent))
 
 
-def export_pov(scene, folder, frames=None, name: str = "collage"):
-    """Write the baked collage of ``scene`` as POV-Ray 3.7 scenes, one per frame, and ``NAME.ini``.
+def export_pov(scene, folder, frames=None, name: str = "collage", source=None):
+    """Write the baked collage of ``source`` in ``scene`` as POV-Ray 3.7 scenes, one per frame, and ``NAME.ini``.
 
-    Each ``frame_NNNN.pov`` holds every render-visible part of the "Collage" collection as a
+    Each ``frame_NNNN.pov`` holds every render-visible part of the collage (:func:`bake.collage_root`) as a
     ``mesh2`` (its evaluated mesh as renders see it, the whole shape, with Blender's shading
     normals and the colours of its first material: library texture, or an image map written
     beside as PNG through its UV map), the
@@ -138,13 +139,15 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
         Consecutive scene frames; the scene's frame range by default.
     name : str
         Stem of the .ini (and of its driver .pov and of the rendered images).
+    source : bpy.types.Object, optional
+        Whose collage; by default the scene's only one.
 
     Returns
     -------
     Path
         The .ini written. The scene's current frame is kept.
     """
-    parts = collage_parts(scene)
+    parts = collage_parts(scene, source)
     frames = list(range(scene.frame_start, scene.frame_end + 1) if frames is None else frames)
     _camera(scene, scene_io._depsgraph(scene, parts[0])[1])  # a missing or orthographic camera fails first
     ini = Path(folder) / f"{name}.ini"
@@ -170,11 +173,12 @@ def export_pov(scene, folder, frames=None, name: str = "collage"):
     return ini
 
 
-class ANIMCOLLAGE_OT_export_pov(bpy.types.Operator, ExportHelper):
+class ANIMCOLLAGE_OT_export_pov(bpy.types.Operator, Needs, ExportHelper):
     """Export the baked collage as POV-Ray scenes, one per frame, and an .ini that renders the animation"""
 
     bl_idname = "animcollage.export_pov"
     bl_label = "Export Collage to POV-Ray"
+    needs = ("idle", "collage")
 
     filename_ext = ".ini"
     filter_glob: StringProperty(default="*.ini", options={'HIDDEN'})
@@ -191,7 +195,8 @@ class ANIMCOLLAGE_OT_export_pov(bpy.types.Operator, ExportHelper):
             self.report({'ERROR'}, f"frame range {start}..{end} is empty")
             return {'CANCELLED'}
         try:
-            ini = export_pov(scene, path.parent, range(start, end + 1), name=path.stem)
+            ini = export_pov(scene, path.parent, range(start, end + 1), name=path.stem,
+                             source=scene.animcollage.source)
         except (animcollage.InputError, OSError) as e:
             self.report({'ERROR'}, str(e))
             return {'CANCELLED'}

@@ -2,6 +2,8 @@
 
 They are Blender's add-on preferences of the extension's package; where the extension is
 loaded without being enabled (the command-line scripts) :func:`get` gives the defaults.
+The cache (shape descriptors, library thumbnails) is kept, unless the preferences name a
+folder, where Blender keeps the extension's own files (:func:`cache_dir`).
 """
 
 from pathlib import Path
@@ -25,8 +27,8 @@ class ANIMCOLLAGE_AP_preferences(bpy.types.AddonPreferences):
 
     cache_folder: StringProperty(
         name="Cache Folder", subtype='DIR_PATH',
-        description="Where shape descriptors and library thumbnails are kept "
-                    "(empty: $ANIMCOLLAGE_CACHE or ~/.cache/animcollage)")
+        description="Where shape descriptors and library thumbnails are kept (empty: the extension's own "
+                    "folder among Blender's user extensions, removed with it)")
     precision: IntProperty(
         name="Default Precision", default=bake.DEFAULT_PRECISION, min=PRECISION.metadata["low"],
         max=PRECISION.metadata["high"],
@@ -34,6 +36,8 @@ class ANIMCOLLAGE_AP_preferences(bpy.types.AddonPreferences):
 
     def draw(self, context):
         self.layout.prop(self, "cache_folder")
+        if not self.cache_folder:
+            self.layout.label(text=f"In use: {cache_dir()}", icon='FILE_FOLDER')
         self.layout.prop(self, "precision")
 
 
@@ -47,6 +51,13 @@ def get():
 
 
 def cache_dir() -> Path:
-    """The cache folder of the preferences, or the user's (:func:`animcollage.descriptor.user_cache_dir`)."""
+    """The panel's cache folder: the preferences' Cache Folder, else the extension's own user folder
+    (``bpy.utils.extension_path_user``: ``<user extensions>/.user/<repository>/animcollage/cache``, which Blender
+    removes with the extension); where the package is no extension (the command-line scripts), the command line's
+    (:func:`animcollage.descriptor.user_cache_dir`: $ANIMCOLLAGE_CACHE or ~/.cache/animcollage)."""
     folder = get().cache_folder
-    return Path(bpy.path.abspath(folder)) if folder else animcollage.descriptor.user_cache_dir()
+    if folder:
+        return Path(bpy.path.abspath(folder))
+    if ADDON.startswith("bl_ext."):
+        return Path(bpy.utils.extension_path_user(ADDON, path="cache"))
+    return animcollage.descriptor.user_cache_dir()

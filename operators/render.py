@@ -165,14 +165,26 @@ def picture_coordinates(scene, points, frames=None):
     return np.stack(out)
 
 
+def render_defaults(scene):
+    """The bake's render settings, ``[(struct, attribute, value), …]`` of ``scene``: Cycles on the CPU, :data:`SAMPLES`
+    samples denoised with OpenImageDenoise (:func:`ready_to_render`, the panel's first bake)."""
+    return [(scene.render, "engine", 'CYCLES'), (scene.cycles, "device", 'CPU'), (scene.cycles, "samples", SAMPLES),
+            (scene.cycles, "use_denoising", True), (scene.cycles, "denoiser", 'OPENIMAGEDENOISE')]
+
+
+def samples_setting(scene):
+    """``(struct, property name)`` of the render samples of the scene's engine (Cycles or EEVEE), None for another."""
+    engine = scene.render.engine
+    if engine == 'CYCLES':
+        return scene.cycles, "samples"
+    return (scene.eevee, "taa_render_samples") if engine.startswith("BLENDER_EEVEE") else None
+
+
 def ready_to_render(scene, blend_path):
-    """Set ``scene`` to render as saved: Cycles on the CPU, :data:`SAMPLES` samples denoised, PNG frames
-    ``<blend stem>_0001.png`` … beside the .blend ``blend_path`` (a relative ``//`` output path)."""
-    scene.render.engine = 'CYCLES'
-    scene.cycles.device = 'CPU'
-    scene.cycles.samples = SAMPLES
-    scene.cycles.use_denoising = True
-    scene.cycles.denoiser = 'OPENIMAGEDENOISE'
+    """Set ``scene`` to render as saved: :func:`render_defaults`, PNG frames ``<blend stem>_0001.png`` … beside the
+    .blend ``blend_path`` (a relative ``//`` output path)."""
+    for struct, attribute, value in render_defaults(scene):
+        setattr(struct, attribute, value)
     scene.render.image_settings.file_format = 'PNG'
     scene.render.filepath = f"//{Path(blend_path).stem}_"
 

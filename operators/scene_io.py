@@ -91,6 +91,17 @@ def read_object_animation(context_or_scene, obj, frame_start=None, frame_end=Non
         ``obj`` is not a mesh, the range has fewer than 2 frames, or the vertex or face count
         changes between frames. The scene's current frame is restored in every case.
     """
+    steps = read_steps(context_or_scene, obj, frame_start, frame_end)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def read_steps(context_or_scene, obj, frame_start=None, frame_end=None):
+    """:func:`read_object_animation` frame by frame: a generator yielding the fraction of frames read, returning
+    the animation (``anim = yield from read_steps(…)``). Closing it early restores the current frame too."""
     if obj.type != 'MESH':
         raise animcollage.InputError(f"object {obj.name!r} is not a mesh (type {obj.type})")
     scene, depsgraph = _depsgraph(context_or_scene, obj)
@@ -119,6 +130,7 @@ def read_object_animation(context_or_scene, obj, frame_start=None, frame_end=Non
                 positions[i] = vertex_positions(mesh, evaluated.matrix_world)
             finally:
                 evaluated.to_mesh_clear()
+            yield (i + 1) / (end - start + 1)
     finally:
         scene.frame_set(frame, subframe=subframe)
     fps = scene.render.fps / scene.render.fps_base
@@ -185,22 +197,28 @@ def animation_to_object(anim, collection, name, frame_start: int = 1):
     bpy.types.Object
     """
     obj = mesh_object(anim.positions[0], anim.faces, collection, name)
-    for i in range(anim.n_frames):
+    add_frame_keys(obj, anim.positions, frame_start)
+    return obj
+
+
+def add_frame_keys(obj, positions, frame_start: int = 1):
+    """Make mesh object ``obj`` (without shape keys) play ``positions`` (N, V, 3), in its own coordinates, from scene
+    frame ``frame_start``: one absolute shape key per frame, as :func:`animation_to_object` describes."""
+    for i, frame in enumerate(positions):
         block = obj.shape_key_add(name=f"frame_{i + 1:04d}", from_mix=False)
-        block.points.foreach_set("co", anim.positions[i].astype(np.float32).ravel())
+        block.points.foreach_set("co", np.asarray(frame, np.float32).ravel())
         block.interpolation = 'KEY_LINEAR'
     key = obj.data.shape_keys
     key.use_relative = False
-    action = bpy.data.actions.new(f"{name}_frames")
+    action = bpy.data.actions.new(f"{obj.name}_frames")
     key.animation_data_create().action = action
     curve = compat.fcurve(action, key, "eval_time")
-    curve.keyframe_points.add(anim.n_frames)
+    curve.keyframe_points.add(len(positions))
     times = [(frame_start + i, block.frame) for i, block in enumerate(key.key_blocks)]  # block.frame: its time
     curve.keyframe_points.foreach_set("co", np.ravel(times))
     for point in curve.keyframe_points:
         point.interpolation = 'LINEAR'
     curve.update()
-    return obj
 
 
 @contextlib.contextmanager

@@ -3,18 +3,26 @@
 A user shape is a closed mesh object of the scene's user collection (``scene.animcollage.user_collection``),
 named after the object and tagged ``user``; its mesh is taken as it is in world space, without
 modifiers, with its own materials, their colours per triangle and its active UV map. Toggles are stored as the names of the excluded shapes, so a shape is included
-unless switched off; a tag counts as on while none of its shapes is off.
+unless switched off; a tag counts as on while none of its shapes is off. Named styles
+(:data:`animcollage.library.STYLES`) switch on just their shapes.
+
+The library is made once per user collection and remembered (the panel draws it on every
+redraw) until Blender reports a change to a collection, or to an object, mesh, material or
+image of a user collection (:func:`forget`).
 """
 
 import dataclasses
 import hashlib
 
+import bpy
 import numpy as np
 
 from .. import animcollage
 from . import materials, preferences, scene_io, thumbnails
 
-_user_cache = {}  # content digest -> Shape, so redraws do not re-check unchanged meshes
+_user_cache = {}  # content digest -> Shape, so a change elsewhere in the collection does not re-check a mesh
+_libraries = {}  # user collection (its pointer and name; 0: none) -> (shapes, problems)
+_members = set()  # pointers of the objects, meshes and materials the remembered libraries were made from
 _enum_items = []  # Blender needs the items of a dynamic enum kept alive
 
 
@@ -100,11 +108,46 @@ def user_shapes(collection, taken=()):
 def library(settings):
     """All shapes the scene can use, included or not: the built-in ones, then the user shapes.
 
-    Returns ``(shapes, problems)`` as :func:`user_shapes`.
+    Returns ``(shapes, problems)`` as :func:`user_shapes` (new lists of remembered shapes).
     """
-    builtin = animcollage.library.builtin_shapes()
-    user, problems = user_shapes(settings.user_collection, {s.name.lower() for s in builtin})
-    return builtin + user, problems
+    collection = settings.user_collection
+    key = (collection.as_pointer(), collection.name) if collection is not None else 0
+    if key not in _libraries:
+        builtin = animcollage.library.builtin_shapes()
+        user, problems = user_shapes(collection, {s.name.lower() for s in builtin})
+        _libraries[key] = (builtin + user, problems)
+        objects = list(collection.all_objects) if collection is not None else []
+        _members.update(o.as_pointer() for o in objects)
+        _members.update(o.data.as_pointer() for o in objects if o.data is not None)
+        _members.update(m.as_pointer() for o in objects if o.type == 'MESH' for m in o.data.materials if m)
+    shapes, problems = _libraries[key]
+    return list(shapes), list(problems)
+
+
+@bpy.app.handlers.persistent
+def forget(*args):
+    """Forget the remembered libraries (a ``load_post`` and ``depsgraph_update_post`` handler, told the updates in
+    its second argument) when a new file is loaded, or a collection, image, or an object, mesh or material of
+    a user collection changed."""
+    depsgraph = args[1] if len(args) > 1 and isinstance(args[1], bpy.types.Depsgraph) else None
+    if depsgraph is not None:
+        changed = (u.id.original for u in depsgraph.updates)
+        if not any(isinstance(i, (bpy.types.Collection, bpy.types.Image)) or i.as_pointer() in _members
+                   for i in changed):
+            return
+    _libraries.clear()
+    _members.clear()
+
+
+def register():
+    bpy.app.handlers.depsgraph_update_post.append(forget)
+    bpy.app.handlers.load_post.append(forget)
+
+
+def unregister():
+    bpy.app.handlers.load_post.remove(forget)
+    bpy.app.handlers.depsgraph_update_post.remove(forget)
+    forget()
 
 
 def is_included(settings, name) -> bool:
@@ -119,6 +162,11 @@ def included(settings, shapes):
 def tags(shapes):
     """Every tag of ``shapes``, sorted."""
     return sorted({t for s in shapes for t in s.tags})
+
+
+def style_names(shapes, style):
+    """The names of those of ``shapes`` that the named style ``style`` chooses (:data:`animcollage.library.STYLES`)."""
+    return [s.name for s in animcollage.library.select_shapes(shapes, animcollage.library.STYLES[style])]
 
 
 def set_included(settings, names, include: bool):

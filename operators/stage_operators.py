@@ -2,8 +2,11 @@
 
 Stage operators are :class:`.jobs.JobOperator` s over :mod:`.stages`: progress, Esc to cancel,
 the scene put back on failure or cancel, one undo step. A part is picked by selecting its
-object in the viewport (parts carry ``animcollage_cell`` and ``animcollage_shape``).
+object in the viewport (parts carry ``animcollage_cell`` and ``animcollage_shape``). Every
+operator's button is greyed out, its tooltip saying why, until what it needs is there (:mod:`.needs`).
 """
+
+import random
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
@@ -11,6 +14,7 @@ from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 from . import bake, render, shapes, stages
 from .. import animcollage
 from .jobs import JobOperator
+from .needs import Needs
 
 
 def _show_face_colours(context):
@@ -20,7 +24,9 @@ def _show_face_colours(context):
         space.shading.color_type = 'ATTRIBUTE'
 
 
-class _Stage(JobOperator):
+class _Stage(Needs, JobOperator):
+    needs = ("idle", "object_mode", "source")
+
     def make_job(self, context, backup):
         return stages.Job(context, backup)
 
@@ -50,6 +56,7 @@ class ANIMCOLLAGE_OT_cells_preview(_Stage, bpy.types.Operator):
 
     bl_idname = "animcollage.cells_preview"
     bl_label = "Cells"
+    needs = (*_Stage.needs, "segmentation")
 
     def invoke(self, context, event):
         _show_face_colours(context)
@@ -64,6 +71,7 @@ class ANIMCOLLAGE_OT_match(_Stage, bpy.types.Operator):
 
     bl_idname = "animcollage.match"
     bl_label = "Match"
+    needs = (*_Stage.needs, "segmentation")
 
     def run(self, job):
         return (yield from stages.match(job))
@@ -74,6 +82,7 @@ class ANIMCOLLAGE_OT_bake(_Stage, bpy.types.Operator):
 
     bl_idname = "animcollage.bake"
     bl_label = "Bake"
+    needs = (*_Stage.needs, "segmentation", "match")
 
     def run(self, job):
         return (yield from stages.bake(job))
@@ -93,10 +102,7 @@ def _picked(context, cell):
     """Cell labels to act on: ``cell`` if >= 0, else those of the selected (and active) part objects."""
     if cell >= 0:
         return [cell]
-    objects = list(context.selected_objects or ())
-    if context.active_object is not None and context.active_object not in objects:
-        objects.append(context.active_object)
-    cells = sorted({o["animcollage_cell"] for o in objects if "animcollage_cell" in o})
+    cells = sorted({o["animcollage_cell"] for o in stages.picked_parts(context)})
     if not cells:
         raise animcollage.InputError("no part picked: select a part of the collage in the viewport")
     return cells
@@ -107,6 +113,7 @@ class ANIMCOLLAGE_OT_swap_shape(_Stage, bpy.types.Operator):
 
     bl_idname = "animcollage.swap_shape"
     bl_label = "Swap Shape"
+    needs = (*_Stage.needs, "segmentation", "match")
 
     shape: StringProperty(name="Shape", description="Library shape name; empty: the shape picker's choice")
     cell: IntProperty(name="Cell", default=-1, min=-1, description="Cell label; -1: the active part's")
@@ -131,18 +138,20 @@ class ANIMCOLLAGE_OT_rebind(_Stage, bpy.types.Operator):
 
     bl_idname = "animcollage.rebind"
     bl_label = "Rebind"
+    needs = ("idle", "object_mode", "match", "part")
 
     def run(self, job):
         cells = _picked(bpy.context, -1)
-        return (yield from stages.rebind(job, stages.part_objects(set(cells))))
+        return (yield from stages.rebind(job, stages.part_objects(job.scene, set(cells))))
 
 
-class ANIMCOLLAGE_OT_lock_cell(bpy.types.Operator):
+class ANIMCOLLAGE_OT_lock_cell(Needs, bpy.types.Operator):
     """Lock the picked parts' cells against re-matching (or unlock them)"""
 
     bl_idname = "animcollage.lock_cell"
     bl_label = "Lock Cell"
     bl_options = {'REGISTER', 'UNDO'}
+    needs = ("idle", "match")
 
     cell: IntProperty(name="Cell", default=-1, min=-1, description="Cell label; -1: the selected parts'")
     action: EnumProperty(name="Action", default='TOGGLE',
@@ -166,17 +175,19 @@ class ANIMCOLLAGE_OT_lock_cell(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class ANIMCOLLAGE_OT_frame_subject(bpy.types.Operator):
+class ANIMCOLLAGE_OT_frame_subject(Needs, bpy.types.Operator):
     """Make the collage's camera frame the baked collage on every frame (and the scene's camera), following it
     if it travels; your own cameras stay in the scene"""
 
     bl_idname = "animcollage.frame_subject"
     bl_label = "Frame Subject"
     bl_options = {'REGISTER', 'UNDO'}
+    needs = ("idle", "collage")
 
     def execute(self, context):
         try:
-            camera = render.frame_subject(context.scene, bake.collage_points(context.scene), remake=True)
+            scene = context.scene
+            camera = render.frame_subject(scene, bake.collage_points(scene, scene.animcollage.source), remake=True)
         except animcollage.InputError as e:
             self.report({'ERROR'}, f"{self.bl_label}: {e}")
             return {'CANCELLED'}
@@ -185,12 +196,72 @@ class ANIMCOLLAGE_OT_frame_subject(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class ANIMCOLLAGE_OT_toggle_shape(bpy.types.Operator):
+class ANIMCOLLAGE_OT_apply_collage(_Stage, bpy.types.Operator):
+    """Copy the collage's parts as plain meshes (no cages, no modifiers) into a collection of their own, at the
+    current frame or playing by shape keys, and hide the live collage"""
+
+    bl_idname = "animcollage.apply_collage"
+    bl_label = "Apply Collage"
+    needs = ("idle", "object_mode", "collage")
+
+    mode: EnumProperty(name="Mode", default='FRAME',
+                       items=[('FRAME', "Current Frame", "The parts as they are at the current frame"),
+                              ('SHAPE_KEYS', "Shape Keys", "The parts playing over the scene's frames, one shape "
+                                                           "key per frame")])
+
+    def run(self, job):
+        return (yield from stages.apply_collage(job, self.mode == 'SHAPE_KEYS'))
+
+
+SEEDS = 10000
+"""Shuffle Seed picks one of 0 … SEEDS - 1."""
+
+
+class ANIMCOLLAGE_OT_shuffle_seed(Needs, bpy.types.Operator):
+    """Pick another random seed: Segment and Match then draw other samples (run them again to see its collage)"""
+
+    bl_idname = "animcollage.shuffle_seed"
+    bl_label = "Shuffle Seed"
+    bl_options = {'REGISTER', 'UNDO'}
+    needs = ("idle",)
+
+    def execute(self, context):
+        settings = context.scene.animcollage
+        settings.seed = (settings.seed + random.randrange(1, SEEDS)) % SEEDS
+        self.report({'INFO'}, f"{self.bl_label}: seed {settings.seed}")
+        return {'FINISHED'}
+
+
+class ANIMCOLLAGE_OT_use_style(Needs, bpy.types.Operator):
+    """Include just the shapes of this named style"""
+
+    bl_idname = "animcollage.use_style"
+    bl_label = "Use Style"
+    bl_options = {'REGISTER', 'UNDO'}
+    needs = ("idle",)
+
+    style: StringProperty(name="Style", description="A named style: " + ", ".join(animcollage.library.STYLES))
+
+    def execute(self, context):
+        settings = context.scene.animcollage
+        if self.style not in animcollage.library.STYLES:
+            self.report({'ERROR'}, f"{self.bl_label}: no style named {self.style!r}")
+            return {'CANCELLED'}
+        library = shapes.library(settings)[0]
+        chosen = set(shapes.style_names(library, self.style))
+        shapes.set_included(settings, chosen, True)
+        shapes.set_included(settings, [s.name for s in library if s.name not in chosen], False)
+        self.report({'INFO'}, f"{self.bl_label}: {self.style}, {len(chosen)} shapes")
+        return {'FINISHED'}
+
+
+class ANIMCOLLAGE_OT_toggle_shape(Needs, bpy.types.Operator):
     """Include this shape in matching, or leave it out"""
 
     bl_idname = "animcollage.toggle_shape"
     bl_label = "Include Shape"
     bl_options = {'REGISTER', 'UNDO'}
+    needs = ("idle",)
 
     name: StringProperty(name="Shape")
 
@@ -200,12 +271,13 @@ class ANIMCOLLAGE_OT_toggle_shape(bpy.types.Operator):
         return {'FINISHED'}
 
 
-class ANIMCOLLAGE_OT_toggle_tag(bpy.types.Operator):
+class ANIMCOLLAGE_OT_toggle_tag(Needs, bpy.types.Operator):
     """Include every shape with this tag, or leave them all out"""
 
     bl_idname = "animcollage.toggle_tag"
     bl_label = "Include Tag"
     bl_options = {'REGISTER', 'UNDO'}
+    needs = ("idle",)
 
     tag: StringProperty(name="Tag")
 
@@ -222,4 +294,5 @@ class ANIMCOLLAGE_OT_toggle_tag(bpy.types.Operator):
 
 classes = (ANIMCOLLAGE_OT_segment, ANIMCOLLAGE_OT_cells_preview, ANIMCOLLAGE_OT_match, ANIMCOLLAGE_OT_bake,
            ANIMCOLLAGE_OT_run_all, ANIMCOLLAGE_OT_swap_shape, ANIMCOLLAGE_OT_rebind, ANIMCOLLAGE_OT_lock_cell,
-           ANIMCOLLAGE_OT_frame_subject, ANIMCOLLAGE_OT_toggle_shape, ANIMCOLLAGE_OT_toggle_tag)
+           ANIMCOLLAGE_OT_frame_subject, ANIMCOLLAGE_OT_apply_collage, ANIMCOLLAGE_OT_shuffle_seed,
+           ANIMCOLLAGE_OT_use_style, ANIMCOLLAGE_OT_toggle_shape, ANIMCOLLAGE_OT_toggle_tag)

@@ -15,6 +15,7 @@ hand-picked shapes) is the pipeline's rule, not this module's:
 - :func:`swap` and :func:`rebind`: the per-part edits.
 """
 
+import hashlib
 import os
 
 import bpy
@@ -23,9 +24,9 @@ from mathutils import Matrix
 
 from . import bake as baking
 from .. import animcollage
-from . import compat, preferences, render, scene_io, shapes
+from . import compat, jobs, preferences, render, scene_io, shapes
 from .jobs import Work
-from .state import IDENTITY, PREVIEW
+from .state import IDENTITY
 
 LABELS = "animcollage_patch"
 """Int face attribute of the segmentation preview: the patch label of every triangle."""
@@ -36,11 +37,17 @@ COLOURS = "Patches"
 VIEWPORT_COLOURS = "Patches Viewport"
 """The same colours on the face corners: the active colour attribute, shown by solid-mode views."""
 PREVIEW_MATERIAL = "Collage Patches"
+PREVIEW, PREVIEWS = "Collage Preview", "previews"
+"""Name and kind (:data:`bake.OWNER`) of the collection of the segmentation and cells previews."""
+FOLLOW = "Follow Source"
+"""Name of the segmentation preview's geometry-nodes modifier that makes it follow the source, and of its group."""
 
 
 _cache = {}
 """The last Segment's motion analysis: ``key`` (:func:`analysis_key`), ``source`` and ``motion`` (the
 animations read) and ``analysis``. One entry, replaced when what it depends on changes."""
+_cells = {}
+"""The cells built last: ``key`` (a digest of the animation and the labels) and ``cells``."""
 
 
 def analysis_key(scene, settings) -> tuple:
@@ -55,8 +62,43 @@ def live_ready(scene) -> bool:
     return settings.segmentation is not None and _cache.get("key") == analysis_key(scene, settings)
 
 
+SETTLE = 0.3
+"""Seconds the k slider rests before a new k re-segments (a drag re-segments once, at its end)."""
+_waiting = []
+"""The name of the scene whose new k waits to be segmented (:func:`resegment_soon`)."""
+
+
+def resegment_soon(scene):
+    """Re-segment ``scene`` for its new k :data:`SETTLE` seconds from now (from now again if one waits already)."""
+    _waiting[:] = [scene.name]
+    if bpy.app.timers.is_registered(resegment_now):
+        bpy.app.timers.unregister(resegment_now)
+    bpy.app.timers.register(resegment_now, first_interval=SETTLE)
+
+
+def resegment_now():
+    """The waiting re-segmentation (a timer): Segment from the cached analysis as its button does, in the background
+    (modal, the viewport live) in a window showing the scene. Returns None, or :data:`SETTLE` to try again while
+    another job runs."""
+    if jobs.busy():
+        return SETTLE
+    scene = bpy.data.scenes.get(_waiting.pop()) if _waiting else None
+    window = next((w for w in bpy.context.window_manager.windows if w.scene == scene), None)
+    if scene is None or not live_ready(scene) or (window is None and bpy.context.scene != scene):
+        return None
+    with bpy.context.temp_override(**({"window": window} if window is not None else {})):
+        try:
+            bpy.ops.animcollage.segment('INVOKE_DEFAULT', live=True)
+        except RuntimeError:  # the operator has reported why; the slider keeps its value
+            pass
+    return None
+
+
 class Job:
     """What one operator run works on: the scene, and the core pipeline its stages share.
+
+    Every stage starts with ``yield from job.read()``, which reads the animations it needs once
+    (frame by frame, with progress); then :attr:`anim` and :attr:`motion` hold them.
 
     Attributes
     ----------
@@ -67,6 +109,9 @@ class Job:
     live : bool
         Take the animations from the cache of the last Segment when it still fits (a new k on
         the slider), instead of reading the objects again.
+    anim, motion : MeshAnimation or None
+        The source's animation over the scene's frame range; the animation whose motion is
+        segmented (the labels' source's, else the source's). None until :meth:`read`.
     """
 
     def __init__(self, context, backup, live=False):
@@ -74,32 +119,42 @@ class Job:
         self.view_layer = context.view_layer
         self.span = (0.0, 1.0)
         self.live = live and live_ready(self.scene)
-        self._anim = self._motion = self._library = self._pipeline = None
+        self.anim = self.motion = self._library = self._pipeline = None
 
     def progress(self, fraction, text):
         lo, hi = self.span
         return lo + (hi - lo) * fraction, text
 
-    def animation(self):
-        """The source object's animation over the scene's frame range (read once)."""
-        if self._anim is None:
-            source = self.settings.source
-            if source is None:
-                raise animcollage.InputError("no source object: pick the animated mesh in the Collage panel")
-            self._anim = _cache["source"] if self.live else scene_io.read_object_animation(self.scene, source)
-        return self._anim
-
-    def motion(self):
-        """The animation whose motion is segmented: that of the labels' source, else the source's (read once)."""
-        if self._motion is None:
+    def read(self, motion=False):
+        """Job steps reading :attr:`anim` (and with ``motion`` also :attr:`motion`), each once."""
+        if self.anim is None:
+            if self.live:
+                self.anim = _cache["source"]
+            else:
+                self.anim = yield from self._read(self.settings.source)
+        if motion and self.motion is None:
             other = self.settings.segmentation_source
             if self.live:
-                self._motion = _cache["motion"]
+                self.motion = _cache["motion"]
             elif other is None:
-                self._motion = self.animation()
+                self.motion = self.anim
             else:
-                self._motion = scene_io.read_object_animation(self.scene, other)
-        return self._motion
+                self.motion = yield from self._read(other)
+
+    def _read(self, obj):
+        """Job steps reading the animation of object ``obj`` over the scene's frames, in the first 5 % of the span."""
+        if obj is None:
+            raise animcollage.InputError("no source object: pick the animated mesh in the Collage panel")
+        steps = scene_io.read_steps(self.scene, obj)
+        try:
+            while True:
+                try:
+                    fraction = next(steps)
+                except StopIteration as done:
+                    return done.value
+                yield self.progress(0.05 * fraction, f"reading {obj.name}")
+        finally:
+            steps.close()
 
     def library(self):
         """Every shape of the scene's library by name (included or not)."""
@@ -108,13 +163,14 @@ class Job:
         return self._library
 
     def pipeline(self):
-        """The core pipeline of the scene (made once): its settings, the stored labels and the entries as choices.
+        """The core pipeline of the scene (made once, after :meth:`read`): its settings, the stored labels and the
+        entries as choices.
 
         Entries count only with labels that fit the source; hand-picked shapes no longer in the
         library are matched afresh.
         """
         if self._pipeline is None:
-            s, library, anim = self.settings, self.library(), self.animation()
+            s, library, anim = self.settings, self.library(), self.anim
             try:
                 labels = stored_labels(s, anim.n_faces)
             except animcollage.InputError:
@@ -133,16 +189,32 @@ class Job:
         """The current segmentation's labels (T,) int32; InputError if there is none that fits the source."""
         p = self.pipeline()
         if p.face_labels is None:
-            p.use_labels(stored_labels(self.settings, self.animation().n_faces))  # raises the reason
+            p.use_labels(stored_labels(self.settings, self.anim.n_faces))  # raises the reason
         return p.face_labels
 
     def cells(self):
-        """A job step giving the cells of the current segmentation (built once): ``cells = yield from job.cells()``."""
-        self.face_labels()
-        p = self.pipeline()
+        """A job step giving the cells of the current segmentation: ``cells = yield from job.cells()``.
+
+        Built once for an animation and its labels: a later job on the same ones (a Swap after the
+        Bake) takes them from memory (:data:`_cells`).
+        """
+        labels, p = self.face_labels(), self.pipeline()
         if p.cells is None:
-            yield Work(p.build_cells)
+            key = _digest(self.anim.faces, self.anim.positions, labels)
+            if _cells.get("key") == key:
+                p.cells = _cells["cells"]
+            else:
+                yield Work(p.build_cells)
+                _cells.update(key=key, cells=p.cells)
         return p.cells
+
+
+def _digest(*arrays) -> str:
+    """A digest of the bytes of ``arrays``."""
+    h = hashlib.sha1()
+    for array in arrays:
+        h.update(np.ascontiguousarray(array).tobytes())
+    return h.hexdigest()
 
 
 def core_settings(settings):
@@ -188,14 +260,19 @@ def flat(matrix):
 
 # ----------------------------------------------------------------------------- previews
 
+def previews(scene):
+    """The collection of the segmentation and cells previews of ``scene`` (kind :data:`PREVIEWS`), or None."""
+    return baking.owned(scene.collection.children, PREVIEWS)
+
+
 def _preview_collection(job):
-    collection = bpy.data.collections.get(PREVIEW)
+    """:func:`previews`, made if missing (never rendered), and shown in the viewport."""
+    collection = previews(job.scene)
     if collection is None:
-        collection = bpy.data.collections.new(PREVIEW)
+        collection = baking.new_collection(PREVIEW, PREVIEWS, job.scene.collection)
+        collection.hide_render = True
         job.backup.track(collection)
-    if collection.name not in job.scene.collection.children:
-        job.scene.collection.children.link(collection)
-    layer = job.view_layer.layer_collection.children.get(PREVIEW)
+    layer = job.view_layer.layer_collection.children.get(collection.name)
     if layer is not None:
         layer.hide_viewport = False
     return collection
@@ -203,9 +280,10 @@ def _preview_collection(job):
 
 def _preview_material(job):
     """A material showing the face colours of :data:`COLOURS` (in Material Preview and renders)."""
-    mat = bpy.data.materials.get(PREVIEW_MATERIAL)
+    mat = baking.owned(bpy.data.materials, "patches")
     if mat is None:
         mat = bpy.data.materials.new(PREVIEW_MATERIAL)
+        mat[baking.OWNER] = "patches"
         job.backup.track(mat)
         tree = compat.node_tree(mat)
         attribute = tree.nodes.new("ShaderNodeAttribute")
@@ -214,8 +292,40 @@ def _preview_material(job):
     return mat
 
 
+def _enabled(sockets, name):
+    """The socket called ``name`` of a node's ``sockets`` that its data type shows (some nodes keep one per type)."""
+    return next(socket for socket in sockets if socket.name == name and socket.enabled)
+
+
+def _follow_group(job):
+    """The geometry-nodes group :data:`FOLLOW` (made once): it moves each vertex of the geometry to the place of the
+    vertex of the same index of its input "Source" as evaluated, relative to the modified object."""
+    group = baking.owned(bpy.data.node_groups, "follow")
+    if group is None:
+        group = bpy.data.node_groups.new(FOLLOW, 'GeometryNodeTree')
+        group[baking.OWNER] = "follow"
+        job.backup.track(group)
+        group.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+        group.interface.new_socket("Source", in_out='INPUT', socket_type='NodeSocketObject')
+        group.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+        given, info, sample, position, index, move, output = (group.nodes.new(kind) for kind in (
+            "NodeGroupInput", "GeometryNodeObjectInfo", "GeometryNodeSampleIndex", "GeometryNodeInputPosition",
+            "GeometryNodeInputIndex", "GeometryNodeSetPosition", "NodeGroupOutput"))
+        info.transform_space = 'RELATIVE'
+        sample.data_type, sample.domain = 'FLOAT_VECTOR', 'POINT'
+        link = group.links.new
+        link(given.outputs["Source"], info.inputs["Object"])
+        link(info.outputs["Geometry"], sample.inputs["Geometry"])
+        link(position.outputs["Position"], _enabled(sample.inputs, "Value"))
+        link(index.outputs["Index"], sample.inputs["Index"])
+        link(given.outputs["Geometry"], move.inputs["Geometry"])
+        link(_enabled(sample.outputs, "Value"), move.inputs["Position"])
+        link(move.outputs["Geometry"], output.inputs["Geometry"])
+    return group
+
+
 def _preview_object(job, vertices, faces, face_groups, colours, name, kind, attribute):
-    """A preview mesh in :data:`PREVIEW`: face colours ``colours[face_groups]`` and int attribute ``attribute``."""
+    """A preview mesh in :func:`previews`: face colours ``colours[face_groups]`` and int attribute ``attribute``."""
     obj = scene_io.mesh_object(vertices, faces, _preview_collection(job), name)
     job.backup.track(obj)
     mesh = obj.data
@@ -231,16 +341,22 @@ def _preview_object(job, vertices, faces, face_groups, colours, name, kind, attr
     mesh.color_attributes.active_color = corner
     mesh.materials.append(_preview_material(job))
     obj["animcollage_preview"] = kind
+    obj.show_in_front = True  # over the source it shows
     return obj
 
 
 def segment(job):
     """Segment the source (or the motion of the labels' source); show and keep the labels, and the motion analysis.
 
-    The entries of cells that did not change are kept.
+    The labels are shown as face colours on a copy of the source that follows it as it plays
+    (:func:`_follow_group`); the source's own mesh is only read.
+
+    The entries of cells that did not change are kept. Patches that are not edge-connected (a mesh
+    of more separate pieces than patches) are the core's warning, which the operator reports.
     """
     s = job.settings
-    anim, motion, p = job.animation(), job.motion(), job.pipeline()
+    yield from job.read(motion=True)
+    anim, motion, p = job.anim, job.motion, job.pipeline()
     old = p.face_labels
     yield job.progress(0.05, f"segmenting {motion.name} ({motion.n_frames} frames, {motion.n_faces} triangles)")
     yield Work(p.segment, motion)
@@ -261,19 +377,21 @@ def segment(job):
     palette = animcollage.segment.patch_palette(anim.faces, seg.face_labels, s.seed)
     s.segmentation = _preview_object(job, anim.positions[0], anim.faces, seg.face_labels, palette,
                                      f"{anim.name} patches", "segmentation", LABELS)
+    follow = s.segmentation.modifiers.new(FOLLOW, 'NODES')  # the patches play with the source
+    follow.node_group = _follow_group(job)
+    compat.set_modifier_input(follow, "Source", s.source)
     s.patches = seg.k
     if seg.eigengap_k is not None:
         s.eigengap_k = seg.eigengap_k
     chosen = f" (the eigengap chose {seg.eigengap_k})" if seg.eigengap_k is not None else ""
-    split = animcollage.segment.disconnected_patches(anim.faces, seg.face_labels)
-    apart = f"; {split} not edge-connected (the mesh has more separate pieces than patches)" if split else ""
-    return f"{seg.k} patches{chosen}" + (f" from {motion.name}" if motion is not anim else "") + apart
+    return f"{seg.k} patches{chosen}" + (f" from {motion.name}" if motion is not anim else "")
 
 
 def cells_preview(job):
     """Show the cells of the current frame as one object, coloured like the patches."""
     s = job.settings
-    anim = job.animation()
+    yield from job.read()
+    anim = job.anim
     yield job.progress(0.1, "building cells")
     cells = yield from job.cells()
     frame = min(max(job.scene.frame_current - job.scene.frame_start, 0), anim.n_frames - 1)
@@ -308,7 +426,8 @@ def _write_fit(entry, fit):
 def match(job):
     """Give every cell its shape by the pipeline's rules: locked cells kept, hand-picked shapes refitted."""
     s = job.settings
-    yield job.progress(0.02, "building cells")
+    yield from job.read()
+    yield job.progress(0.05, "building cells")
     cells = yield from job.cells()
     p = job.pipeline()
     if not p.candidates:
@@ -384,30 +503,44 @@ def _apply_offsets(job, root):
 
 
 def bake(job):
-    """Animate every cell's shape and bake the collage (replacing the previous one), moves re-applied, framed."""
+    """Animate every cell's shape and bake the source's collage (replacing its previous one), moves re-applied,
+    framed, ready for F12.
+
+    Of what the stages made or read, only the collage renders: the source (and the labels' source)
+    are switched off in renders (the panel's Show Source switches the source back on), the
+    previews and cages never render. The scene's first collage also gets the render settings of
+    :func:`render.render_defaults`.
+    """
     s = job.settings
-    yield job.progress(0.02, "building cells")
+    yield from job.read()
+    yield job.progress(0.05, "building cells")
     cells = yield from job.cells()
-    parts = yield from _animate(job, cells, 0.05, 0.75)
-    old = bpy.data.collections.get(baking.COLLECTION)
+    parts = yield from _animate(job, cells, 0.1, 0.75)
+    first = not baking.collages(job.scene)
+    old = baking.collage_of(job.scene, s.source)
     if old is not None:
         job.backup.set_aside(old)
     collage = animcollage.collage.Collage(parts, job.face_labels())
     core = job.pipeline().settings
     steps = baking.iter_bake(job.scene, collage, job.library(), core.precision,
-                             viewport_vertices=core.viewport_vertices)
+                             viewport_vertices=core.viewport_vertices, source=s.source)
     try:
         for fraction in steps:
             yield job.progress(0.75 + 0.2 * fraction, f"binding parts ({round(fraction * len(parts))}/{len(parts)})")
     finally:
         steps.close()
-        root = bpy.data.collections.get(baking.COLLECTION)
+        root = baking.collage_of(job.scene, s.source)
         if root is not None:
             job.backup.track(root)
     moved = yield from _apply_offsets(job, root)
-    framed = render.frame_subject(job.scene, baking.collage_points(job.scene), track=job.backup.track)
+    framed = render.frame_subject(job.scene, baking.collage_points(job.scene, s.source), track=job.backup.track)
     _write_ious(s, parts)
-    layer = job.view_layer.layer_collection.children.get(PREVIEW)
+    for obj in {s.source, s.segmentation_source} - {None}:
+        job.backup.change(obj, "hide_render", True)
+    for struct, attribute, value in render.render_defaults(job.scene) if first else ():
+        job.backup.change(struct, attribute, value)
+    shown = previews(job.scene)
+    layer = job.view_layer.layer_collection.children.get(shown.name) if shown is not None else None
     if layer is not None:
         layer.hide_viewport = True  # the collage in sight
     s.bake_input = s.match_version
@@ -417,9 +550,10 @@ def bake(job):
 
 # ----------------------------------------------------------------------------- per part
 
-def part_objects(cells=None):
-    """The collage's part objects (all, or those of the given cell labels)."""
-    root = bpy.data.collections.get(baking.COLLECTION)
+def part_objects(scene, cells=None):
+    """The part objects of the collage of the scene's Source (:func:`bake.collage_root`): all, or those of the given
+    cell labels."""
+    root = baking.collage_root(scene, scene.animcollage.source)
     return [o for o in (root.objects if root is not None else ())
             if "animcollage_cell" in o and (cells is None or o["animcollage_cell"] in cells)]
 
@@ -433,6 +567,7 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     library = job.library()
     if shape_name not in library:
         raise animcollage.InputError(f"no shape named {shape_name!r} in the library")
+    yield from job.read()
     yield job.progress(0.05, "building cells")
     cells = yield from job.cells()
     cell = next((c for c in cells if c.patch == cell_label), None)
@@ -444,17 +579,17 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     _write_fit(entry, fit)
     entry.chosen, entry.offset, entry.iou_mean, entry.iou_min = True, IDENTITY, 0.0, 0.0
     s.match_version += 1
-    root = bpy.data.collections.get(baking.COLLECTION)
+    root = baking.collage_of(job.scene, s.source)
     if root is None:
         return f"cell {cell_label}: {shape_name} (not baked yet)"
     if rebake_all:
         job.span = (0.3, 1.0)
         return f"cell {cell_label}: {shape_name}; " + (yield from bake(job))
-    cages = root.children.get(baking.CAGES)
+    cages = baking.cages_of(root)
     if cages is None:
         raise animcollage.InputError("the collage has no cages collection: bake it again")
     parts = yield from _animate(job, [cell], 0.3, 0.8)
-    for old in part_objects({cell_label}):
+    for old in part_objects(job.scene, {cell_label}):
         helpers = baking.helpers(old)
         job.backup.set_aside(old)
         for helper in helpers:
@@ -476,10 +611,18 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     return f"cell {cell_label}: {shape_name}, part rebaked"
 
 
+def picked_parts(context):
+    """The selected part objects of the collage, and the active object if it is one."""
+    objects = list(context.selected_objects or ())
+    if context.active_object is not None and context.active_object not in objects:
+        objects.append(context.active_object)
+    return [o for o in objects if "animcollage_cell" in o]
+
+
 def rebind(job, objects):
     """Keep where the artist moved, turned or scaled part ``objects``: store it and rebind them there."""
     if not objects:
-        raise animcollage.InputError("no part of the collage picked: select parts in the Collage collection")
+        raise animcollage.InputError("no part of the collage picked: select parts of the source's collage")
     known = entries(job.settings)
     for obj in objects:
         if obj["animcollage_cell"] not in known:
@@ -488,6 +631,55 @@ def rebind(job, objects):
     for obj in objects:
         known[obj["animcollage_cell"]].offset = flat(obj.matrix_world)
     return f"{len(objects)} part{'s' * (len(objects) != 1)} rebound where they are"
+
+
+def apply_collage(job, shape_keys=False):
+    """Copy the parts of the collage of the scene's Source (:func:`bake.collage_root`) as plain meshes, whole as
+    renders show them, with their looks, into a new collection "<collage> Applied"; then hide the live collage.
+
+    A copy has no modifiers: it is the part as it is at the current frame, or with ``shape_keys``
+    the part at the scene's first frame playing the scene's frames by one absolute shape key per
+    frame (:func:`scene_io.add_frame_keys`).
+    """
+    scene = job.scene
+    root = baking.collage_root(scene, job.settings.source)
+    parts = [o for o in root.objects if "animcollage_cell" in o]
+    frames = list(range(scene.frame_start, scene.frame_end + 1)) if shape_keys else [scene.frame_current]
+    target = bpy.data.collections.new(f"{root.name} Applied")
+    scene.collection.children.link(target)
+    job.backup.track(target)
+    copies, positions = [], {}
+    current = scene.frame_current
+    with baking.whole_in_viewport(parts):
+        try:
+            for i, frame in enumerate(frames):
+                yield job.progress(i / len(frames), f"applying frame {frame}")
+                scene.frame_set(frame)
+                depsgraph = job.view_layer.depsgraph
+                for obj in parts:
+                    evaluated = obj.evaluated_get(depsgraph)
+                    if i == 0:
+                        copy = bpy.data.objects.new(obj.name, bpy.data.meshes.new_from_object(
+                            evaluated, preserve_all_data_layers=True, depsgraph=depsgraph))
+                        copy.matrix_world = obj.matrix_world
+                        target.objects.link(copy)
+                        job.backup.track(copy)
+                        copies.append(copy)
+                    if shape_keys:
+                        mesh = evaluated.to_mesh()
+                        positions.setdefault(obj.name, []).append(scene_io.vertex_positions(mesh))
+                        evaluated.to_mesh_clear()
+        finally:
+            scene.frame_set(current)
+    if shape_keys:
+        for obj, copy in zip(parts, copies):
+            scene_io.add_frame_keys(copy, positions[obj.name], scene.frame_start)
+    job.backup.change(root, "hide_render", True)
+    layer = job.view_layer.layer_collection.children.get(root.name)
+    if layer is not None:
+        job.backup.change(layer, "hide_viewport", True)
+    how = f"playing frames {frames[0]}..{frames[-1]} by shape keys" if shape_keys else f"at frame {frames[0]}"
+    return f"{len(copies)} parts applied {how} in {target.name}; the live collage hidden"
 
 
 def run_all(job):
@@ -505,29 +697,35 @@ def run_all(job):
 DONE, STALE, TODO = 'CHECKMARK', 'ERROR', 'RADIOBUT_OFF'
 
 
+def segmented(settings) -> bool:
+    """Whether Segment has run: the segmentation preview holds the patch labels."""
+    seg = settings.segmentation
+    return seg is not None and seg.type == 'MESH' and LABELS in seg.data.attributes
+
+
 def stage_states(settings):
     """(icon, text) of each stage button: done, outdated/partial, or not run yet.
 
     Keys ``segment``, ``cells``, ``match``, ``bake``; icons :data:`DONE`, :data:`STALE`, :data:`TODO`.
     """
-    seg = settings.segmentation
-    segmented = seg is not None and seg.type == 'MESH' and LABELS in seg.data.attributes
+    labelled = segmented(settings)
     states = {"segment": (DONE if settings.auto_k or settings.patches == settings.k else STALE,
-                          f"Segment ({settings.patches} patches)") if segmented else (TODO, "Segment")}
+                          f"Segment ({settings.patches} patches)") if labelled else (TODO, "Segment")}
     if settings.cells_preview is None:
         states["cells"] = (TODO, "Cells")
     else:
-        current = segmented and settings.cells_input == settings.segment_version
+        current = labelled and settings.cells_input == settings.segment_version
         frame = settings.cells_preview.get("animcollage_frame", "?")
         states["cells"] = (DONE if current else STALE, f"Cells (frame {frame})")
     cells = {e.cell for e in settings.cells}
     if not cells:
         states["match"] = (TODO, "Match")
     else:
-        complete = segmented and cells == set(range(settings.patches))
+        complete = labelled and cells == set(range(settings.patches))
         states["match"] = (DONE if complete else STALE, f"Match ({len(cells)}/{settings.patches})")
-    parts = part_objects()
-    if bpy.data.collections.get(baking.COLLECTION) is None:
+    scene = settings.id_data
+    parts = part_objects(scene)
+    if baking.collage_root(scene, settings.source) is None:
         states["bake"] = (TODO, "Bake")
     else:
         current = settings.bake_input == settings.match_version

@@ -14,8 +14,6 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 from .. import animcollage
 from . import bake, shapes
 
-PREVIEW = "Collage Preview"
-"""Collection of the segmentation and cells preview objects."""
 IDENTITY = tuple(float(i == j) for i in range(4) for j in range(4))
 
 
@@ -30,30 +28,27 @@ def _core(setting, **changes):
 
 
 def _is_source(self, obj):
-    """A mesh that is not one of the extension's own objects."""
-    own = {bake.COLLECTION, bake.CAGES, PREVIEW}
-    return obj.type == 'MESH' and not own.intersection(c.name for c in obj.users_collection)
+    """A mesh that is not one of the extension's own objects (those of its collections: :data:`bake.OWNER`)."""
+    return obj.type == 'MESH' and not any(c.get(bake.OWNER) for c in obj.users_collection)
 
 
 def _resegment(self, context):
-    """A new k (or Auto) re-segments at once, from the cached motion analysis, once Segment has run.
+    """A new k (or Auto) re-segments from the cached motion analysis once Segment has run, when the slider has
+    rested (:func:`stages.resegment_soon`): the update itself returns at once.
 
     Not while a job runs (a restore of the settings sets k too), nor for the k segmented already.
     """
     from . import jobs, stages
 
     if not jobs.busy() and stages.live_ready(context.scene) and (self.auto_k or self.k != self.patches):
-        try:
-            bpy.ops.animcollage.segment('EXEC_DEFAULT', live=True)
-        except RuntimeError:  # the operator has reported why; the slider keeps its value
-            pass
+        stages.resegment_soon(context.scene)
 
 
 def _select_part(self, context):
     """Picking a cell in the list selects its part in the viewport, when it is baked."""
     if not 0 <= self.active_cell < len(self.cells):
         return
-    root = bpy.data.collections.get(bake.COLLECTION)
+    root = bake.collage_root(context.scene, self.source)
     cell = self.cells[self.active_cell].cell
     for obj in root.objects if root is not None else ():
         if obj.get("animcollage_cell") == cell and obj.name in context.view_layer.objects:

@@ -1,13 +1,16 @@
 """The extension's user interface: the "Collage" tab of the 3D View sidebar (N panel).
 
 Panels only lay out operators (from ``operators``) and the scene's ``animcollage`` settings;
-they hold no logic. Sub-panels: Shapes (the library picker with include toggles), Cells (the
-per-cell list) and Part (swap, lock and rebind the picked part).
+they hold no logic. A button that cannot run yet is greyed out, its tooltip saying why
+(``operators.needs``). The main panel: the source, the settings, the stages, then the Render,
+Export and Apply rows. Sub-panels: Shapes (named styles and the library picker with include
+toggles), Cells (the per-cell list) and Part (swap, lock and rebind the picked part).
 """
 
 import bpy
 
-from ..operators import preferences, shapes, stages, thumbnails
+from .. import animcollage
+from ..operators import preferences, render, shapes, stages, thumbnails
 
 
 class _Collage:
@@ -24,7 +27,10 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         layout = self.layout
         s = context.scene.animcollage
         layout.operator("animcollage.import_obj_sequence", icon='IMPORT')
-        layout.prop(s, "source")
+        row = layout.row(align=True)
+        row.prop(s, "source")
+        if s.source is not None:  # Bake switches the source off in renders
+            row.prop(s.source, "hide_render", text="Show Source", invert_checkbox=True, toggle=True)
         layout.prop(s, "segmentation_source")
 
         col = layout.column(align=True)
@@ -37,7 +43,9 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
             col.label(text=f"Eigengap's choice: {s.eigengap_k} patches", icon='INFO')
         col = layout.column(align=True)
         col.prop(s, "samples")
-        col.prop(s, "seed")
+        row = col.row(align=True)
+        row.prop(s, "seed")
+        row.operator("animcollage.shuffle_seed", text="", icon='FILE_REFRESH')
         col.prop(s, "frames")
         col = layout.column(align=True)
         col.prop(s, "offset_radius")
@@ -55,12 +63,27 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         row = layout.row()
         row.scale_y = 1.4
         row.operator("animcollage.run_all", icon='PLAY')
-        layout.operator("animcollage.frame_subject", icon='VIEW_CAMERA')
+
+        col = layout.column(align=True)
+        row = col.row(align=True)
+        row.label(text="Render", icon='SCENE')
+        row.prop(context.scene.render, "engine", text="")
+        samples = render.samples_setting(context.scene)
+        if samples is not None:
+            row.prop(*samples, text="Samples")
+        row = col.row(align=True)
+        row.operator("animcollage.frame_subject", icon='VIEW_CAMERA')
+        row.operator("render.render", text="Image", icon='RENDER_STILL')
+        row.operator("render.render", text="Animation", icon='RENDER_ANIMATION').animation = True
         row = layout.row(align=True)
         row.label(text="Export", icon='EXPORT')
         for op, text, icon in (("export_pov", "POV-Ray", 'RENDER_STILL'), ("export_alembic", "Alembic", 'FILE_CACHE'),
                                ("export_usd", "USD", 'FILE_3D')):
             row.operator(f"animcollage.{op}", text=text, icon=icon)
+        row = layout.row(align=True)
+        row.label(text="Apply", icon='CHECKMARK')
+        for mode, text in (('FRAME', "Current Frame"), ('SHAPE_KEYS', "Shape Keys")):
+            row.operator("animcollage.apply_collage", text=text).mode = mode
 
 
 class ANIMCOLLAGE_PT_shapes(_Collage, bpy.types.Panel):
@@ -75,7 +98,12 @@ class ANIMCOLLAGE_PT_shapes(_Collage, bpy.types.Panel):
         layout.prop(s, "user_collection")
         for problem in problems:
             layout.label(text=problem, icon='ERROR')
-        layout.label(text=f"{len(shapes.included(s, library))} of {len(library)} shapes included")
+        styles = layout.row(align=True)
+        included = {shape.name for shape in shapes.included(s, library)}
+        for style in animcollage.library.STYLES:
+            on = included == set(shapes.style_names(library, style))
+            styles.operator("animcollage.use_style", text=style.title(), depress=on).style = style
+        layout.label(text=f"{len(included)} of {len(library)} shapes included")
         tags = layout.grid_flow(columns=4, even_columns=True, align=True)
         for tag in shapes.tags(library):
             on = all(shapes.is_included(s, shape.name) for shape in library if tag in shape.tags)

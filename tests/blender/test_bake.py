@@ -42,11 +42,12 @@ def test_bake_writes_a_playing_collage(baked):
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, 48)
-    parts = list(bpy.data.collections[bake.COLLECTION].objects)
-    helpers = list(bpy.data.collections[bake.CAGES].objects)
+    parts = list(bake.collage_root(bpy.context.scene).objects)
+    cages = bake.cages_of(bake.collage_root(scene))
+    helpers = list(cages.objects)
     assert len(parts) >= 10
     assert sorted(o.name for p in parts for o in bake.helpers(p)) == sorted(o.name for o in helpers)
-    assert bpy.data.collections[bake.CAGES].hide_render
+    assert cages.hide_render
     light = [obj for obj in parts if bake.viewport_mesh(obj) is not None]
     assert light and all(len(obj.data.vertices) > bake.VIEWPORT_VERTICES for obj in light)
     for obj in parts:
@@ -95,7 +96,7 @@ def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
     scene.render.resolution_x, scene.render.resolution_y = 64, 48
     assert render.frame_subject(scene, bake.collage_points(scene)) == scene.camera  # framed for 64×48
     frames = (1, 24, 48)
-    parts = list(bpy.data.collections[bake.COLLECTION].objects)
+    parts = list(bake.collage_root(bpy.context.scene).objects)
     shown = []
     for frame in frames:
         scene.frame_set(frame)
@@ -136,7 +137,9 @@ def test_the_saved_scene_renders_without_the_addon(baked, tmp_path):
     assert np.ptp(pixels.reshape(-1, 3), axis=0).max() > 30  # not blank: the collage shows on the background
 
 
-def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):
+def test_rebake_replaces_only_the_sources_collage_and_keeps_other_objects(baked):
+    """A collage per source: re-baking one replaces it alone; nothing else is touched, not even a collection named
+    like it."""
     out, _ = baked
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
@@ -148,12 +151,19 @@ def test_rebake_replaces_the_collage_and_keeps_other_objects(baked):
     cage = np.stack([sphere.vertices + [0, 0, 0.1 * f] for f in range(3)]).astype(np.float32)
     part = Part(0, shape.name, 0, shape.faces.astype(np.int32), shape.vertices.astype(np.float32),
                 sphere.faces.astype(np.int32), cage)
-    others = {o.name for o in bpy.data.objects} - {o.name for o in bpy.data.collections[bake.COLLECTION].all_objects}
-    bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
-    assert len(bpy.data.collections[bake.COLLECTION].objects) == 1
+    source = bpy.data.collections["Source Animation"].objects[0]
+    other = bpy.data.objects.new("other", None)  # another source, with a collage of its own
+    scene.collection.objects.link(other)
+    theirs = bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape}, source=other)
+    mine = bpy.data.collections.new(bake.collage_of(scene, source).name)  # the artist's, named like a collage
+    scene.collection.children.link(mine)
+    others = {o.name for o in bpy.data.objects} - {o.name for o in bake.collage_of(scene, source).all_objects}
+    bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape}, source=source)
+    assert len(bake.collage_of(scene, source).objects) == 1 and bake.collage_of(scene, other) == theirs
+    assert len(bake.collages(scene)) == 2 and mine.name in scene.collection.children
     assert len(shape.vertices) > bake.VIEWPORT_VERTICES  # so it has a viewport mesh
-    assert {o.name for o in bpy.data.objects} - set(others) == {f"00_{shape.name}{end}" for end in ("", "_cage",
-                                                                                                   "_viewport")}
+    made = {o.name for o in bpy.data.objects} - others
+    assert made == {o.name for o in bake.collage_of(scene, source).all_objects} and len(made) == 3  # part, cage, copy
 
 
 def test_bake_errors(tmp_path, capsys):
@@ -185,7 +195,7 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
     assert parts and all("mesh2" in p.read_text() for p in parts) and (pov / "collage.ini").is_file()
     assert (pov / "frame_0003.pov").read_text().count("#include") == len(parts)
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "s.blend"))  # --viewport-vertices: the viewport's budget
-    for obj in bpy.data.collections[bake.COLLECTION].objects:
+    for obj in bake.collage_root(bpy.context.scene).objects:
         assert len(obj.data.vertices) > 150 and len(bake.viewport_mesh(obj).data.vertices) <= 1.1 * 150
 
 
@@ -206,7 +216,7 @@ def test_the_viewport_budget_decides_which_parts_play_as_light_copies():
     largest = max(len(s.vertices) for s in shapes.values())
     for budget, light in ((100, True), (largest, False)):
         bake.bake_collage(scene, Collage(parts, np.zeros(0, np.int64)), shapes, viewport_vertices=budget)
-        objects = list(bpy.data.collections[bake.COLLECTION].objects)
+        objects = list(bake.collage_root(bpy.context.scene).objects)
         assert len(objects) == 2 and all((bake.viewport_mesh(obj) is not None) == light for obj in objects)
         if light:
             assert all(len(bake.viewport_mesh(obj).data.vertices) <= 1.1 * budget for obj in objects)
@@ -226,7 +236,7 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
                 sphere.faces.astype(np.int32), cage)
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
     assert (scene.frame_start, scene.frame_end) == (10, 13)
-    obj = bpy.data.collections[bake.COLLECTION].objects[0]
+    obj = bake.collage_root(bpy.context.scene).objects[0]
     centres = []
     for f in range(4):
         scene.frame_set(10 + f)
@@ -261,7 +271,7 @@ def test_a_sheet_part_rides_its_cell_by_surface_deform():
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     bake.bake_collage(scene, Collage([part], np.zeros(len(sheet.faces), np.int32)), {apple.name: apple})
-    obj = bpy.data.collections[bake.COLLECTION].objects[0]
+    obj = bake.collage_root(bpy.context.scene).objects[0]
     deform = bake.deform_modifier(obj)
     assert deform.type == 'SURFACE_DEFORM' and deform.is_bound and deform.target.name == f"{obj.name}_cage"
     light = bake.deform_modifier(bake.viewport_mesh(obj))  # its light copy rides the same cell

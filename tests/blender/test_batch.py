@@ -11,7 +11,7 @@ from bl_ext.dev.animcollage.animcollage.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.io import write_npz
 from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
 from bl_ext.dev.animcollage.animcollage.segment import segment
-from bl_ext.dev.animcollage.operators import bake, batch, scene_io
+from bl_ext.dev.animcollage.operators import bake, batch, commands, scene_io
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def test_object_of_a_blend_is_baked_beside_it(inputs, capsys):
                        "-o", str(out)]) == 0
     assert "parts" in capsys.readouterr().out and digest(blend) == before
     bpy.ops.wm.open_mainfile(filepath=str(out))
-    parts = bpy.data.collections[bake.COLLECTION].objects
+    parts = bake.collage_root(bpy.context.scene).objects
     assert len(parts) >= 8 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
     source = bpy.data.objects["Critter"]
     assert not source.modifiers and len(source.data.shape_keys.key_blocks) == 12  # untouched
@@ -80,7 +80,7 @@ def test_job_list_runs_every_job_and_reports_failures(inputs):
     assert written == ["Critter-fruit.blend", "critter-fruit.blend"]
     for name in written:  # a viewport budget above every shape: no part plays as a light copy
         bpy.ops.wm.open_mainfile(filepath=str(inputs / "results" / name))
-        parts = bpy.data.collections[bake.COLLECTION].objects
+        parts = bake.collage_root(bpy.context.scene).objects
         assert parts and not any(bake.viewport_mesh(p) for p in parts)
 
 
@@ -96,3 +96,20 @@ def test_unknown_option_is_one_error(capsys):
     assert batch.main(["--frobnicate"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "--frobnicate" in err and err.count("\n") == 1
+
+
+def test_blenders_command_runs_job_lists_and_their_named_styles(inputs, capsys):
+    """``blender -c animcollage batch JOBS.json`` (the command the extension registers); a style may be just the
+    name of a named style (its shapes), an unknown one is one error."""
+    jobs = inputs / "named.json"
+    jobs.write_text(json.dumps({"output": "named", "inputs": [{"path": "nowhere"}],
+                                "styles": ["fruit+vegetable", {"name": "steel", "shapes": "industrial"}]}))
+    assert commands.command(["batch", str(jobs)]) == 2  # the input is missing: both jobs fail, by their styles' names
+    lines = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in lines[:2]] == ["[1/2] nowhere-fruit+vegetable", "[2/2] nowhere-steel"]
+    assert lines[-1] == "batch: 0 of 2 jobs done, 2 failed"
+    jobs.write_text(json.dumps({"inputs": [{"path": "nowhere"}], "styles": ["steel"]}))
+    assert commands.command(["batch", str(jobs)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no style named 'steel'" in err and "fruit+vegetable" in err
+    assert commands.command(["batch", "--help"]) == 0 and "blender -c animcollage batch" in capsys.readouterr().out

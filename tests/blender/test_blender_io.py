@@ -10,6 +10,7 @@ import pytest
 from bl_ext.dev.animcollage.animcollage.animation import MeshAnimation
 from bl_ext.dev.animcollage.animcollage.errors import InputError
 from bl_ext.dev.animcollage.animcollage.io import write_obj, write_pc2
+from bl_ext.dev.animcollage.operators.bake import Y_UP
 from bl_ext.dev.animcollage.operators.scene_io import animation_to_object, read_object_animation
 
 
@@ -225,8 +226,15 @@ def test_import_operator_makes_a_playing_object(scene, tmp_path):
     obj = bpy.context.active_object
     assert obj.name == "wave" and obj.select_get()
     assert [k.name for k in obj.data.shape_keys.key_blocks] == ["frame_0001", "frame_0002", "frame_0003"]
-    assert (scene.frame_start, scene.frame_end) == (1, 3)
-    np.testing.assert_allclose(read_object_animation(bpy.context, obj).positions, frames, atol=1e-5)
+    assert (scene.frame_start, scene.frame_end) == (1, 3) and scene.animcollage.source == obj
+    # Y up in the files (the default, as Blender's OBJ importer has it): Blender's Z up is the files' Y
+    np.testing.assert_allclose(read_object_animation(bpy.context, obj).positions, frames @ Y_UP[:3, :3].T,
+                               atol=1e-5)
+    assert bpy.ops.animcollage.import_obj_sequence(directory=str(tmp_path / "wave"), axis_forward='Y',
+                                                   axis_up='Z') == {'FINISHED'}
+    again = bpy.context.active_object
+    assert again != obj and scene.animcollage.source == again  # the new import is the Source
+    np.testing.assert_allclose(read_object_animation(bpy.context, again).positions, frames, atol=1e-5)
 
 
 def test_import_operator_reports_bad_folders_and_changes_nothing(scene, tmp_path):

@@ -15,9 +15,11 @@ import io
 import os
 import subprocess
 import sys
+import time
 import tomllib
 import zipfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import bpy
 import numpy as np
@@ -25,7 +27,7 @@ import pytest
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name, parse_wheel_filename
 
-from bl_ext.dev.animcollage.animcollage.io import write_obj
+from bl_ext.dev.animcollage.animcollage.io import read_obj, write_obj
 
 ROOT = Path(__file__).resolve().parents[2]
 MANIFEST = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
@@ -162,51 +164,198 @@ def _rigged_tube(scene, n_frames, scene_io):
     return tube
 
 
-def test_installs_into_bpy_and_runs(this_zip, tmp_path):
+@pytest.fixture(scope="module")
+def installed(this_zip, tmp_path_factory):
+    """The zip installed into a throw-away extension repository and enabled, as Get Extensions > Install from Disk
+    does. Gives ``module`` (the extension's package), ``load(name)`` (one of its modules), ``repo`` (the
+    repository's module name) and ``command`` (what it registered as ``blender -c animcollage``)."""
     extensions_home = bpy.utils.user_resource('EXTENSIONS')
     assert extensions_home == os.environ["BLENDER_USER_EXTENSIONS"], "Blender's user folders must be temporary"
     assert "import_obj_sequence" not in dir(bpy.ops.animcollage), "registered by something else before the install"
-
     prefs = bpy.context.preferences
     repo = prefs.extensions.repos.new(name="animcollage test", module="animcollage_test",
-                                      custom_directory=str(tmp_path / "repo"))
+                                      custom_directory=str(tmp_path_factory.mktemp("repo")))
     module = f"bl_ext.{repo.module}.{MANIFEST['id']}"
+    commands, register = {}, bpy.utils.register_cli_command
+
+    def registered(name, run):  # what Blender keeps for its -c argument
+        commands[name] = run
+        return register(name, run)
+
+    bpy.utils.register_cli_command = registered
     try:
         result = bpy.ops.extensions.package_install_files(filepath=str(this_zip), repo=repo.module,
                                                           enable_on_install=True)
-        assert result == {'FINISHED'}
-        assert module in prefs.addons, f"not enabled: {sorted(prefs.addons.keys())}"
-        assert (tmp_path / "repo" / MANIFEST["id"] / "blender_manifest.toml").is_file()
-        # The bundled wheels were unpacked into Blender's extension site-packages, which is on sys.path.
-        python = f"{sys.version_info.major}.{sys.version_info.minor}"
-        site = Path(extensions_home, ".local", "lib", f"python{python}", "site-packages")
-        assert (site / "scipy").is_dir() and (site / "sklearn").is_dir() and (site / "trimesh").is_dir()
-        assert str(site) in sys.path
-        # Only this Python's wheels of the two in the zip were installed.
-        (scipy_info,) = site.glob("scipy-*.dist-info")
-        tag = next(t for t, v in PYTHONS.items() if v == python)
-        assert f"Tag: {tag}-{tag}-" in (scipy_info / "WHEEL").read_text()
-
-        assert "import_obj_sequence" in dir(bpy.ops.animcollage)
-        assert bpy.types.ANIMCOLLAGE_OT_import_obj_sequence.__module__.startswith(module + ".operators")
-        # The installed operators reach the installed core.
-        assert sys.modules[module + ".operators.stages"].animcollage.__name__ == module + ".animcollage"
-        frames = tmp_path / "frames"
-        for i in range(2):
-            write_obj(frames / f"f{i}.obj", [[0, 0, i], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
-        assert bpy.ops.animcollage.import_obj_sequence(directory=str(frames)) == {'FINISHED'}
-        assert bpy.context.active_object.name == "frames"
-        # The whole pipeline runs inside the installed extension (its core, its scipy/sklearn/trimesh),
-        # on an armature-skinned mesh made here.
-        scene = bpy.context.scene
-        scene.frame_start, scene.frame_end = 1, 6
-        tube = _rigged_tube(scene, 6, importlib.import_module(module + ".operators.scene_io"))
-        s = scene.animcollage
-        s.source, s.auto_k, s.k, s.samples = tube, False, 3, 300
-        assert bpy.ops.animcollage.run_all() == {'FINISHED'}
-        parts = bpy.data.collections["Collage"].objects
-        assert len(parts) >= 3 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
     finally:
-        bpy.ops.preferences.addon_disable(module=module)
-        prefs.extensions.repos.remove(repo)
+        bpy.utils.register_cli_command = register
+    assert result == {'FINISHED'} and module in prefs.addons, f"not enabled: {sorted(prefs.addons.keys())}"
+    yield SimpleNamespace(module=module, repo=repo.module, command=commands.get("animcollage"),
+                          load=lambda name: importlib.import_module(f"{module}.{name}"))
+    bpy.ops.preferences.addon_disable(module=module)
+    prefs.extensions.repos.remove(repo)
     assert "import_obj_sequence" not in dir(bpy.ops.animcollage)
+
+
+def _tube_scene(installed, n_frames=4):
+    """An empty file with the rigged tube playing on frames 1..n_frames as the Collage panel's Source (k 3)."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, n_frames
+    tube = _rigged_tube(scene, n_frames, installed.load("operators.scene_io"))
+    s = scene.animcollage
+    s.source, s.auto_k, s.k, s.samples = tube, False, 3, 300
+    return scene
+
+
+def rendered(scene):
+    """The mesh objects F12 renders: neither they nor every collection they are in (or its parents) hidden in
+    renders."""
+    parents = {}
+    for collection in (scene.collection, *scene.collection.children_recursive):
+        for child in collection.children:
+            parents.setdefault(child.name, []).append(collection)
+
+    def shown(collection):
+        return not collection.hide_render and all(shown(p) for p in parents.get(collection.name, []))
+
+    return {o for o in scene.objects if o.type == 'MESH' and not o.hide_render and any(map(shown, o.users_collection))}
+
+
+EXPORTS = ("export_pov", "export_alembic", "export_usd")
+
+
+def test_installs_into_bpy_and_runs(installed, tmp_path):
+    extensions_home = bpy.utils.user_resource('EXTENSIONS')
+    # The bundled wheels were unpacked into Blender's extension site-packages, which is on sys.path.
+    python = f"{sys.version_info.major}.{sys.version_info.minor}"
+    site = Path(extensions_home, ".local", "lib", f"python{python}", "site-packages")
+    assert (site / "scipy").is_dir() and (site / "sklearn").is_dir() and (site / "trimesh").is_dir()
+    assert str(site) in sys.path
+    # Only this Python's wheels of the two in the zip were installed.
+    (scipy_info,) = site.glob("scipy-*.dist-info")
+    tag = next(t for t, v in PYTHONS.items() if v == python)
+    assert f"Tag: {tag}-{tag}-" in (scipy_info / "WHEEL").read_text()
+
+    assert bpy.types.ANIMCOLLAGE_OT_import_obj_sequence.__module__.startswith(installed.module + ".operators")
+    # The installed operators reach the installed core.
+    assert installed.load("operators.stages").animcollage.__name__ == installed.module + ".animcollage"
+
+
+def test_run_all_leaves_a_scene_ready_for_f12_and_the_artists_things_alone(installed):
+    """The whole pipeline in the installed extension (its core, its scipy/sklearn/trimesh) on an armature-skinned
+    mesh made here. An artist's own collection named "Collage" survives Run All and a re-bake; of what Run All
+    made or used only the collage renders; the exports wait for a collage; the cache is the extension's own
+    folder."""
+    scene = _tube_scene(installed)
+    s, bake = scene.animcollage, installed.load("operators.bake")
+    tube = s.source
+    mine = bpy.data.collections.new("Collage")
+    scene.collection.children.link(mine)
+    chair = bpy.data.objects.new("Chair", bpy.data.meshes.new("Chair"))
+    mine.objects.link(chair)
+    lamp = bpy.data.objects.new("Lamp", bpy.data.meshes.new("Lamp"))
+    scene.collection.objects.link(lamp)
+    lamp.hide_render = True  # the artist's choice
+    assert not any(getattr(bpy.ops.animcollage, name).poll() for name in EXPORTS)
+    with pytest.raises(RuntimeError, match="Bake the collage first"):  # the greyed-out button's tooltip
+        bpy.ops.animcollage.export_alembic(filepath="never.abc")
+
+    assert bpy.ops.animcollage.run_all() == {'FINISHED'}
+    first = bake.collage_of(scene, tube)
+    assert first.name == "Tube Collage" and len(first.objects) >= 3
+    assert all(p.modifiers["MeshDeform"].is_bound for p in first.objects)
+    cache = Path(bpy.utils.user_resource('EXTENSIONS'), ".user", installed.repo, MANIFEST["id"], "cache")
+    assert len(list((cache / "descriptors").glob("*.npy"))) >= 3  # where Blender keeps the extension's own files
+    assert mine.name == "Collage" and list(mine.objects) == [chair] and mine.name in scene.collection.children
+    assert rendered(scene) == set(first.objects) | {chair}  # not the source, the previews, the cages, the lamp
+    assert tube.hide_render and lamp.hide_render and not chair.hide_render
+    assert all(getattr(bpy.ops.animcollage, name).poll() for name in EXPORTS)
+
+    kept = set(first.objects)
+    assert bpy.ops.animcollage.bake() == {'FINISHED'}  # a re-bake: the tube's collage anew, the artist's as it was
+    again = bake.collage_of(scene, tube)
+    assert bake.collages(scene) == [again] and not set(again.objects) & kept
+    assert list(mine.objects) == [chair] and rendered(scene) == set(again.objects) | {chair}
+
+
+def test_the_registered_command_bakes_from_the_installed_extension(installed, tmp_path, capsys):
+    """``blender -c animcollage bake …``: the command Blender runs for -c, called as Blender calls it."""
+    assert installed.command is not None, "the extension registered no command"
+    scene = _tube_scene(installed)
+    anim = installed.load("operators.scene_io").read_object_animation(scene, scene.animcollage.source)
+    for i, frame in enumerate(anim.positions):
+        write_obj(tmp_path / "tube" / f"{i + 1:04d}.obj", frame, anim.faces)
+    height = anim.positions[0][anim.faces].mean(axis=1)[:, 2]  # three patches up the tube, not to segment again
+    np.savez(tmp_path / "seg.npz", face_labels=np.digitize(height, [0.55, 1.05]).astype(np.int32), k=3)
+    out = tmp_path / "tube.blend"
+    assert installed.command(["bake", str(tmp_path / "tube"), "--segmentation", str(tmp_path / "seg.npz"),
+                              "--shapes", "fruit", "--z-up", "-o", str(out), "--quiet"]) == 0
+    assert out.is_file() and capsys.readouterr().out.splitlines()[-1].endswith(f"-> {out}")
+    assert installed.command(["bake", str(tmp_path / "missing"), "-k", "3", "-o", str(out)]) == 2
+    assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_a_new_k_returns_at_once_and_the_patches_follow(installed):
+    scene = _tube_scene(installed)
+    s, stages = scene.animcollage, installed.load("operators.stages")
+    assert bpy.ops.animcollage.segment() == {'FINISHED'} and s.patches == 3
+    start = time.perf_counter()
+    s.k = 4  # the slider's update
+    assert time.perf_counter() - start < 0.1 and s.patches == 3
+    assert bpy.app.timers.is_registered(stages.resegment_now)
+    bpy.app.timers.unregister(stages.resegment_now)
+    stages.resegment_now()  # what the timer does once the slider rests
+    assert s.patches == 4 == stages.stored_labels(s).max() + 1
+
+
+def test_esc_stops_a_segment_within_half_a_second(installed):
+    """Esc in the middle of Segment's computation (the modal path of every stage button): the job stops at the next
+    timer step and the scene is as it was; meanwhile the view can be turned, and clicks wait."""
+    scene = _tube_scene(installed)
+    s, stages, jobs = scene.animcollage, installed.load("operators.stages"), installed.load("operators.jobs")
+    log = []
+
+    class Segment(jobs.JobOperator):
+        bl_idname, bl_label = "test.segment", "Segment"
+
+        def report(self, level, message):
+            log.append((level, message))
+
+        def make_job(self, context, backup):
+            return stages.Job(context, backup)
+
+        def run(self, job):
+            return (yield from stages.segment(job))
+
+    op = Segment()
+    op._start(bpy.context, threaded=True)
+    while op._future is None:  # the frames read, then the segmentation sent to its thread
+        assert op._step(bpy.context) is None
+
+    def event(kind):
+        return SimpleNamespace(type=kind, value='PRESS')
+
+    assert op.modal(bpy.context, event('MIDDLEMOUSE')) == {'PASS_THROUGH'}  # orbiting the view
+    assert op.modal(bpy.context, event('LEFTMOUSE')) == {'RUNNING_MODAL'}  # a click waits for the job
+    start = time.perf_counter()
+    assert op.modal(bpy.context, event('ESC')) == {'RUNNING_MODAL'}  # "cancelling…" in the status bar
+    assert op.modal(bpy.context, event('TIMER')) == {'CANCELLED'}
+    assert time.perf_counter() - start < 0.5
+    assert log == [({'WARNING'}, "Segment: cancelled; the scene is as it was")] and s.segmentation is None
+    assert not jobs.busy()
+
+
+def test_the_horse_imported_stands_upright(installed, shared_data, tmp_path):
+    """File > Import > OBJ Sequence, Y up as the files are: the horse's height (its Y extent on disk) is its Z
+    extent in Blender, and it is the Collage panel's Source. Two of its 48 frames are enough."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    (tmp_path / "horse").mkdir()
+    for name in ("0001.obj", "0002.obj"):
+        (tmp_path / "horse" / name).symlink_to(shared_data / "horse-gallop" / name)
+    assert bpy.ops.animcollage.import_obj_sequence(directory=str(tmp_path / "horse")) == {'FINISHED'}
+    horse = bpy.context.active_object
+    assert bpy.context.scene.animcollage.source == horse
+    vertices, _ = read_obj(shared_data / "horse-gallop" / "0001.obj")
+    on_disk = np.ptp(vertices, axis=0)
+    shown = np.ptp(installed.load("operators.scene_io").vertex_positions(horse.data, horse.matrix_world), axis=0)
+    np.testing.assert_allclose(shown, on_disk[[0, 2, 1]], rtol=1e-5)  # x stays; the height is Blender's Z

@@ -6,6 +6,7 @@ property, operator, operator property and icon it names exists, so a typo fails 
 """
 
 import dataclasses
+from pathlib import Path
 from types import SimpleNamespace
 
 import bpy
@@ -28,8 +29,10 @@ class Operator:
 
     def __init__(self, idname):
         module, name = idname.split(".")
-        assert hasattr(bpy.types, f"{module.upper()}_OT_{name}"), f"no operator {idname}"
-        rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+        try:
+            rna = getattr(getattr(bpy.ops, module), name).get_rna_type()
+        except KeyError:
+            pytest.fail(f"no operator {idname}")
         object.__setattr__(self, "_props", set(rna.properties.keys()) - {"rna_type"})
         object.__setattr__(self, "values", {})
 
@@ -135,14 +138,28 @@ def test_the_panel_settings_reach_the_core(scene):
 def test_every_panel_draws_before_anything_ran(scene):
     context = SimpleNamespace(scene=scene, active_object=None)
     main = draw(panels.ANIMCOLLAGE_PT_main, context)
-    assert texts(main, "operator")[1:5] == ["Segment", "Cells", "Match", "Bake"]
-    assert [b["icon"] for n, b in main if n == "operator"][1:5] == [stages.TODO] * 4
-    assert any(n == "operator" and b["operator"] == "animcollage.run_all" for n, b in main)
-    assert [b["operator"] for n, b in main if n == "operator"][-3:] == [
-        "animcollage.export_pov", "animcollage.export_alembic", "animcollage.export_usd"]
-    props = [b["property"] for n, b in main if n == "prop"]
-    assert {"source", "k", "auto_k", "samples", "offset_radius", "conform", "precision",
-            "frames", "viewport_vertices"} <= set(props)
+    buttons = [b for n, b in main if n == "operator"]
+    stage = {b["operator"]: b for b in buttons}
+    assert [stage[f"animcollage.{op}"]["text"] for op in ("segment", "cells_preview", "match", "bake")] == [
+        "Segment", "Cells", "Match", "Bake"]
+    assert [stage[f"animcollage.{op}"]["icon"] for op in ("segment", "cells_preview", "match", "bake")] == [
+        stages.TODO] * 4
+    assert {"animcollage.run_all", "animcollage.shuffle_seed", "animcollage.frame_subject"} <= set(stage)
+    rows = [b["operator"] for b in buttons][-8:]  # the Render, Export and Apply rows
+    assert rows == ["animcollage.frame_subject", "render.render", "render.render", "animcollage.export_pov",
+                    "animcollage.export_alembic", "animcollage.export_usd"] + ["animcollage.apply_collage"] * 2
+    assert [b["op"].values for b in buttons[-7:-5]] == [{}, {"animation": True}]  # image, animation
+    assert [b["op"].values for b in buttons[-2:]] == [{"mode": 'FRAME'}, {"mode": 'SHAPE_KEYS'}]
+    props = [(b["data"], b["property"]) for n, b in main if n == "prop"]
+    assert {"source", "k", "auto_k", "samples", "seed", "offset_radius", "conform", "precision",
+            "frames", "viewport_vertices"} <= {name for _, name in props}
+    assert (scene.render, "engine") in props and (scene.cycles, "samples") not in props  # EEVEE has its own
+    scene.render.engine = 'CYCLES'
+    scene.animcollage.source = _cube(scene, "horse")
+    main = draw(panels.ANIMCOLLAGE_PT_main, context)
+    shown = next(b for n, b in main if n == "prop" and b["property"] == "hide_render")
+    assert shown["data"] == scene.animcollage.source and shown["invert_checkbox"] and shown["text"] == "Show Source"
+    assert any(n == "prop" and b["data"] == scene.cycles and b["property"] == "samples" for n, b in main)
 
     picker = draw(panels.ANIMCOLLAGE_PT_shapes, context)
     toggles = [b for n, b in picker if n == "operator" and b["operator"] == "animcollage.toggle_shape"]
@@ -199,6 +216,33 @@ def test_toggles_include_and_exclude_shapes_and_tags(scene):
         bpy.ops.animcollage.toggle_tag(tag="nonsense")
 
 
+def test_named_styles_choose_their_shapes_and_show_which_is_on(scene):
+    s = scene.animcollage
+
+    def styles():
+        calls = draw(panels.ANIMCOLLAGE_PT_shapes, SimpleNamespace(scene=scene, active_object=None))
+        return {b["op"].values["style"]: b["depress"] for n, b in calls if n == "operator" and "style" in b["op"].values}
+
+    assert styles() == dict.fromkeys(("fruit", "vegetable", "industrial", "fruit+vegetable"), False)  # all shapes on
+    assert bpy.ops.animcollage.use_style(style="fruit+vegetable") == {'FINISHED'}
+    chosen = [x.name for x in builtin_shapes() if {"fruit", "vegetable"} & set(x.tags)]
+    assert [x.name for x in shapes.included(s, builtin_shapes())] == chosen and len(chosen) == 19
+    assert styles() == {"fruit": False, "vegetable": False, "industrial": False, "fruit+vegetable": True}
+    bpy.ops.animcollage.use_style(style="industrial")
+    assert all("industrial" in x.tags for x in shapes.included(s, builtin_shapes()))
+    with pytest.raises(RuntimeError, match="no style named 'steel'"):
+        bpy.ops.animcollage.use_style(style="steel")
+
+
+def test_shuffle_seed_picks_another_seed(scene):
+    s = scene.animcollage
+    seeds = []
+    for _ in range(5):
+        assert bpy.ops.animcollage.shuffle_seed() == {'FINISHED'}
+        seeds.append(s.seed)
+    assert all(a != b for a, b in zip([0] + seeds, seeds)) and max(seeds) < 10000
+
+
 def test_user_collection_shapes_join_the_library_and_bad_ones_are_listed(scene):
     s = scene.animcollage
     user = bpy.data.collections.new("My Shapes")
@@ -216,12 +260,40 @@ def test_user_collection_shapes_join_the_library_and_bad_ones_are_listed(scene):
     assert "brick" in [item[0] for item in shapes.enum_items(s)]
 
 
-def test_thumbnails_are_drawn_once_and_cached(tmp_path, monkeypatch):
+def test_the_shapes_panel_draws_from_a_remembered_library_until_a_user_shape_changes(scene, monkeypatch):
+    s = scene.animcollage
+    user = bpy.data.collections.new("My Shapes")
+    scene.collection.children.link(user)
+    brick = _cube(scene, "brick", user)
+    s.user_collection = user
+    bpy.context.view_layer.update()  # Blender tells of the new collection and brick
+    looked = []
+    real = shapes.user_shapes
+    monkeypatch.setattr(shapes, "user_shapes", lambda *args: looked.append(1) or real(*args))
+    context = SimpleNamespace(scene=scene, active_object=None)
+    for _ in range(3):  # redraws
+        draw(panels.ANIMCOLLAGE_PT_shapes, context)
+    bpy.context.view_layer.update()  # nothing changed
+    draw(panels.ANIMCOLLAGE_PT_shapes, context)
+    assert len(looked) == 1
+    brick.data.vertices[0].co.x -= 0.5  # the artist edits the brick
+    brick.data.update()
+    bpy.context.view_layer.update()
+    size = np.ptp(shapes.library(s)[0][-1].vertices, axis=0)
+    assert len(looked) == 2 and np.isclose(size[0] / size[1], 1.5)  # as long again as wide: the edit
+
+
+def test_thumbnails_are_drawn_once_away_from_the_draw_and_cached(tmp_path, monkeypatch):
     apple = builtin_shapes()[0]
     shape = dataclasses.replace(apple, name="thumbnail_test", vertices=apple.vertices.copy())  # never seen before
-    icon = thumbnails.icon(shape, tmp_path)
     file = thumbnails.path(shape, tmp_path)
-    assert file.is_file() and isinstance(icon, int)
+    assert thumbnails.icon(shape, tmp_path) == thumbnails.WAITING  # the panel draws on meanwhile
+    assert bpy.app.timers.is_registered(thumbnails.show_drawn)
+    thumbnails._drawing[file.stem].result(timeout=60)
+    assert thumbnails.show_drawn() is None  # loaded; nothing left to draw
+    assert file.stem in thumbnails._previews and file.is_file()
+    icon = thumbnails.icon(shape, tmp_path)
+    assert icon == thumbnails._previews[file.stem].icon_id != thumbnails.WAITING
     stamp = file.stat().st_mtime_ns
     monkeypatch.setattr(thumbnails.animcollage.thumbnail, "render_thumbnail",
                         lambda *a, **k: pytest.fail("drawn twice"))
@@ -247,18 +319,58 @@ def test_thumbnail_of_a_cube_shows_it_lit_on_a_clear_background():
     assert len(np.unique(side[side[..., 3] == 255][:, 0])) >= 3  # three faces, three shades
 
 
-def test_preferences_are_the_enabled_extensions_with_the_cores_defaults(tmp_path):
+def test_preferences_are_the_enabled_extensions_and_the_cache_is_blenders_folder_for_it(tmp_path, monkeypatch):
+    """The panel's cache: the preferences' folder, else the extension's user folder (Blender removes it with the
+    extension), whatever $ANIMCOLLAGE_CACHE says; the command-line scripts, which do not load the package as an
+    extension, keep the command line's ($ANIMCOLLAGE_CACHE)."""
     prefs = preferences.get()
     assert preferences.ADDON == "bl_ext.dev.animcollage" and prefs is not preferences.DEFAULTS
     assert prefs.precision == preferences.DEFAULTS.precision == animcollage.settings.DEFAULTS.precision
-    assert preferences.cache_dir() == animcollage.descriptor.user_cache_dir()
-    prefs.cache_folder = str(tmp_path)
+    own = Path(bpy.utils.user_resource('EXTENSIONS'), ".user", "dev", "animcollage", "cache")
+    monkeypatch.setenv("ANIMCOLLAGE_CACHE", str(tmp_path / "cli"))
+    assert preferences.cache_dir() == own
+    calls = []
+    preferences.ANIMCOLLAGE_AP_preferences.draw(SimpleNamespace(layout=Layout(calls), bl_rna=prefs.bl_rna,
+                                                                cache_folder=""), None)
+    assert [b["property"] for n, b in calls if n == "prop"] == ["cache_folder", "precision"]
+    assert texts(calls, "label") == [f"In use: {own}"]
+    prefs.cache_folder = str(tmp_path / "mine")
     try:
-        assert preferences.cache_dir() == tmp_path
+        assert preferences.cache_dir() == tmp_path / "mine"
     finally:
         prefs.cache_folder = ""
-    layout = []
-    declared = set(preferences.ANIMCOLLAGE_AP_preferences.__annotations__)
-    fake = SimpleNamespace(layout=Layout(layout), bl_rna=SimpleNamespace(properties=declared))
-    preferences.ANIMCOLLAGE_AP_preferences.draw(fake, None)
-    assert [b["property"] for n, b in layout if n == "prop"] == ["cache_folder", "precision"]
+    monkeypatch.setattr(preferences, "ADDON", "animcollage_extension")  # as animcollage_cli.py loads it
+    assert preferences.cache_dir() == tmp_path / "cli"
+
+
+def test_the_extension_registers_its_command_line_with_blender(tmp_path, monkeypatch, capsys):
+    """``blender -c animcollage …`` runs the command line with Blender (bake included): registered on enable,
+    unregistered on disable; bad input is one error line and exit code 2."""
+    calls = []
+
+    def recorded(name):
+        real = getattr(bpy.utils, name)
+
+        def call(*args):
+            calls.append((name, args, real(*args)))
+            return calls[-1][2]
+        return call
+
+    for name in ("register_cli_command", "unregister_cli_command"):
+        monkeypatch.setattr(bpy.utils, name, recorded(name))
+    for _ in range(2):
+        bpy.ops.preferences.addon_disable(module=preferences.ADDON)
+        bpy.ops.preferences.addon_enable(module=preferences.ADDON)
+    assert [name for name, _, _ in calls] == ["unregister_cli_command", "register_cli_command"] * 2
+    assert calls[1][1] == calls[3][1] == ("animcollage", operators.commands.command)
+    assert calls[2][1] == (calls[1][2],)  # disabling unregisters what enabling registered
+    run = operators.commands.command
+
+    assert run(["library", "list", "--shapes", "fruit"]) == 0
+    listed = [line.split()[0] for line in capsys.readouterr().out.splitlines()]
+    assert listed == [shape.name for shape in builtin_shapes() if "fruit" in shape.tags]
+    assert run(["--help"]) == 0 and "bake" in capsys.readouterr().out
+    out = tmp_path / "x.blend"
+    assert run(["bake", str(tmp_path / "missing"), "-k", "3", "-o", str(out)]) == 2
+    error = capsys.readouterr().err.splitlines()
+    assert len(error) == 1 and error[0].startswith("error: ") and "missing" in error[0] and not out.exists()

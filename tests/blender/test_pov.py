@@ -248,6 +248,6 @@ def test_export_operator(baked, tmp_path):
     empty = bpy.data.scenes.new("Empty")
     with bpy.context.temp_override(scene=empty):
         # bpy.ops raises on an ERROR report (CANCELLED)
-        with pytest.raises(RuntimeError, match="bake a collage first"):
+        with pytest.raises(RuntimeError, match="Bake the collage first"):  # the greyed-out button's tooltip
             bpy.ops.animcollage.export_pov(filepath=str(tmp_path / "none" / "x.ini"))
     assert not any((tmp_path / d).exists() for d in ("late", "ortho", "none"))

@@ -119,7 +119,8 @@ def test_export_operators(baked, tmp_path):
     text = (tmp_path / "c.usda").read_text()
     assert "timeSamples" in text and all(o.name in text for o in bake.collage_parts(bpy.context.scene))
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    with pytest.raises(RuntimeError, match="no collage parts"):
+    assert not bpy.ops.animcollage.export_alembic.poll()  # greyed out, saying why:
+    with pytest.raises(RuntimeError, match="Bake the collage first"):
         bpy.ops.animcollage.export_alembic(filepath=str(tmp_path / "none.abc"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.usda"]
 

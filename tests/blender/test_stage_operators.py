@@ -5,6 +5,8 @@ match (entries, locks, hand-picked shapes), bake, swap, rebind, save and reload,
 and failure (the scene as it was), and errors reported without a traceback.
 """
 
+import time
+
 import bpy
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ from bl_ext.dev.animcollage import animcollage, operators
 from bl_ext.dev.animcollage.animcollage.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.mesh import face_adjacency
 from bl_ext.dev.animcollage.operators import bake, jobs, render, scene_io, stages
-from bl_ext.dev.animcollage.operators.state import IDENTITY, PREVIEW
+from bl_ext.dev.animcollage.operators.state import IDENTITY
 
 K, SAMPLES, FRAMES = 8, 400, 12
 
@@ -64,12 +66,12 @@ def snapshot(scene):
                 collections=sorted(c.name for c in bpy.data.collections), settings=settings,
                 frames=(scene.frame_start, scene.frame_end, scene.frame_current),
                 labels=None if labels is None else labels.tolist(),
-                bound=sorted((o.name, o.modifiers["MeshDeform"].is_bound) for o in stages.part_objects()))
+                bound=sorted((o.name, o.modifiers["MeshDeform"].is_bound) for o in stages.part_objects(scene)))
 
 
 def pick(scene, cell):
     """Select the part of ``cell`` and make it active, as clicking it in the viewport does."""
-    obj = stages.part_objects({cell})[0]
+    obj = stages.part_objects(scene, {cell})[0]
     for other in bpy.context.view_layer.objects:
         other.select_set(False)
     obj.select_set(True)
@@ -92,19 +94,97 @@ def assert_patch_colours(preview, labels, faces):
     assert np.abs(rgba[adjacent.row[same]] - rgba[adjacent.col[same]]).max() < 1e-6  # one colour per patch
 
 
-def test_problems_are_reported_and_change_nothing(creature):
+OPERATORS = ("segment", "cells_preview", "match", "bake", "run_all", "swap_shape", "rebind", "lock_cell",
+             "frame_subject", "export_pov", "export_alembic", "export_usd")
+"""Every operator that needs something before it can run."""
+
+
+def waiting_for(scene):
+    """{operator: why its button is greyed out} for the operators of :data:`OPERATORS` that cannot run now.
+
+    The reason is the poll message, which is also the error of a script calling the operator; that call must
+    change nothing.
+    """
+    reasons = {}
+    for name in OPERATORS:
+        operator = getattr(bpy.ops.animcollage, name)
+        if not operator.poll():
+            before = snapshot(scene)
+            with pytest.raises(RuntimeError) as error:
+                operator()
+            assert snapshot(scene) == before
+            reasons[name] = str(error.value).partition("poll() ")[2]
+    return reasons
+
+
+def test_buttons_wait_for_what_they_need_and_say_what_it_is(creature):
     scene = fresh_scene(creature, source=False)
-    before = snapshot(scene)
-    for name in ("segment", "cells_preview", "match", "bake", "run_all"):
-        with pytest.raises(RuntimeError, match="no source object"):
-            getattr(bpy.ops.animcollage, name)()
-    scene.animcollage.source = bpy.data.objects["creature"]
-    with pytest.raises(RuntimeError, match="run Segment first"):
-        bpy.ops.animcollage.match()
-    with pytest.raises(RuntimeError, match="no part picked"):
-        bpy.ops.animcollage.lock_cell()
-    scene.animcollage.source = None
-    assert snapshot(scene) == before
+    s = scene.animcollage
+    source, match, bake_first = "Pick the animated mesh as Source", "Run Match first", "Bake the collage first"
+    assert waiting_for(scene) == {**dict.fromkeys(("segment", "cells_preview", "match", "bake", "run_all",
+                                                    "swap_shape"), source),
+                                  "rebind": match, "lock_cell": match,
+                                  **dict.fromkeys(("frame_subject", "export_pov", "export_alembic", "export_usd"),
+                                                  bake_first)}
+    s.source = bpy.data.objects["creature"]
+    assert {name: waiting_for(scene).get(name) for name in ("segment", "run_all", "cells_preview", "match", "bake",
+                                                             "swap_shape")} == {
+        "segment": None, "run_all": None, **dict.fromkeys(("cells_preview", "match", "bake", "swap_shape"),
+                                                          "Run Segment first")}
+    labels = scene_io.mesh_object(creature.positions[0], creature.faces, scene.collection, "labels")
+    labels.data.attributes.new(stages.LABELS, 'INT', 'FACE')
+    s.segmentation = labels  # what Segment leaves
+    reasons = waiting_for(scene)
+    assert "cells_preview" not in reasons and "match" not in reasons
+    assert [reasons[name] for name in ("bake", "swap_shape", "rebind", "lock_cell")] == [match] * 4
+    s.cells.add()  # what Match leaves
+    reasons = waiting_for(scene)
+    assert not {"bake", "swap_shape", "lock_cell"} & set(reasons)
+    assert reasons["rebind"] == "Select a part of the collage in the viewport"
+    part = scene_io.mesh_object(creature.positions[0], creature.faces, scene.collection, "part")
+    part["animcollage_cell"] = 0
+    part.select_set(True)
+    bake.new_collection("Collage", bake.COLLAGE, scene.collection)[bake.SOURCE] = s.source  # what Bake leaves
+    assert waiting_for(scene) == {}
+
+    bpy.context.view_layer.objects.active = s.source
+    bpy.ops.object.mode_set(mode='EDIT')
+    try:
+        reasons = waiting_for(scene)
+    finally:
+        bpy.ops.object.mode_set(mode='OBJECT')
+    assert set(reasons) == {"segment", "cells_preview", "match", "bake", "run_all", "swap_shape", "rebind"}
+    assert set(reasons.values()) == {"Switch to Object Mode"}
+    jobs._running.append(None)  # while a job runs, none starts
+    try:
+        reasons = waiting_for(scene)
+    finally:
+        jobs._running.remove(None)
+    assert reasons == dict.fromkeys(OPERATORS, "Wait for the running collage job to end (Esc cancels it)")
+
+
+def test_segment_reports_the_cores_warning_of_patches_in_pieces(capsys):
+    """Three separate balls and k=2: one patch gathers two balls, and the operator says so (in the panel: the
+    status bar and the Info editor), then its result."""
+    import trimesh
+
+    ball = trimesh.creation.icosphere(subdivisions=1, radius=0.4)
+    n = len(ball.vertices)
+    vertices = np.concatenate([ball.vertices + [i, 0, 0] for i in range(3)])
+    lift = np.zeros((6, 3 * n, 3))
+    lift[:, :n, 2] = lift[:, 2 * n:, 1] = 0.1 * np.arange(6)[:, None]
+    beads = animcollage.MeshAnimation(np.concatenate([ball.faces + i * n for i in range(3)]),
+                                      (vertices + lift).astype(np.float32), name="beads")
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, 6
+    s = scene.animcollage
+    s.source = scene_io.animation_to_object(beads, scene.collection, "beads")
+    s.auto_k, s.k, s.samples = False, 2, 100
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    reports = [line for line in capsys.readouterr().out.splitlines() if not line.startswith("Segment:")]
+    assert len(reports) == 2 and reports[0].startswith("Warning: Segment: beads has 3 separate pieces, more than k=2")
+    assert reports[1] == "Warning: Segment: 2 patches (1 warning)"
 
 
 def test_segment_colours_patches_on_a_preview_and_leaves_the_source_alone(creature):
@@ -121,12 +201,18 @@ def test_segment_colours_patches_on_a_preview_and_leaves_the_source_alone(creatu
     assert bpy.ops.animcollage.segment() == {'FINISHED'}
     s = scene.animcollage
     preview = s.segmentation
-    assert preview.name in bpy.data.collections[PREVIEW].objects and preview is not source
+    assert preview.name in stages.previews(scene).objects and preview is not source
+    assert stages.previews(scene).hide_render  # never in a render
     assert state_of(source) == before
 
     labels = stages.stored_labels(s, creature.n_faces)
     assert s.patches == labels.max() + 1 == K
     assert_patch_colours(preview, labels, creature.faces)
+    scene.frame_set(7)  # the patches play with the source
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    shown, playing = (scene_io.evaluated_mesh(obj, depsgraph)[0] for obj in (preview, source))
+    np.testing.assert_allclose(shown, playing, atol=1e-5)
+    assert np.abs(playing - creature.positions[0]).max() > 0.01 and state_of(source) == before
 
     # auto: the eigengap's choice is recorded; the same labels again keep the entries
     s.auto_k = True
@@ -155,7 +241,7 @@ def test_resegmenting_keeps_the_entries_of_cells_that_did_not_change(baked, caps
     assert stages.stage_states(s)["bake"][0] == stages.STALE
 
 
-def test_a_new_k_resegments_at_once_from_the_cached_motion_analysis(creature):
+def test_a_new_k_resegments_once_the_slider_rests_from_the_cached_motion_analysis(creature):
     scene = fresh_scene(creature)
     s = scene.animcollage
     s.k = 9  # nothing segmented yet: the slider just sets k
@@ -163,7 +249,13 @@ def test_a_new_k_resegments_at_once_from_the_cached_motion_analysis(creature):
     assert bpy.ops.animcollage.segment() == {'FINISHED'}
     assert s.patches == 9 and stages.live_ready(scene)
     analysis = stages._cache["analysis"]
-    s.k = 7  # the slider, once segmented: new patches and preview colours at once, from the cache
+    start = time.perf_counter()
+    for k in (8, 7):  # a drag on the slider: each step's update returns at once
+        s.k = k
+    assert time.perf_counter() - start < 0.1 and s.patches == 9
+    assert bpy.app.timers.is_registered(stages.resegment_now)
+    bpy.app.timers.unregister(stages.resegment_now)
+    assert stages.resegment_now() is None  # what the timer does once the slider rests: new patches and colours
     labels = stages.stored_labels(s, creature.n_faces)
     assert s.patches == labels.max() + 1 == 7 and stages._cache["analysis"] is analysis
     assert stages.stage_states(s)["segment"][0] == stages.DONE
@@ -174,6 +266,7 @@ def test_a_new_k_resegments_at_once_from_the_cached_motion_analysis(creature):
     s.seed = 3  # the cache no longer fits: a new k waits for Segment
     assert not stages.live_ready(scene)
     s.k = 8
+    assert not bpy.app.timers.is_registered(stages.resegment_now)
     assert s.patches == 7 and stages.stage_states(s)["segment"][0] == stages.STALE
 
 
@@ -221,11 +314,9 @@ def test_cells_preview_is_closed_and_one_cell_per_patch(creature):
     mesh.attributes[stages.CELL].data.foreach_get("value", cell)
     assert sorted(set(cell.tolist())) == list(range(s.patches))
     assert s.cells_preview["animcollage_frame"] == 5 and stages.stage_states(s)["cells"][0] == stages.DONE
-    with pytest.raises(RuntimeError, match="run Match first"):
+    with pytest.raises(RuntimeError, match="Run Match first"):
         bpy.ops.animcollage.bake()
-    with pytest.raises(RuntimeError, match="cell 0 has no shape yet"):
-        bpy.ops.animcollage.swap_shape(shape="apple", cell=0)
-    assert PREVIEW in bpy.data.collections and bake.COLLECTION not in bpy.data.collections
+    assert stages.previews(scene) is not None and not bake.collages(scene)
 
 
 def test_run_all_fills_the_entries_and_bakes_a_bound_collage(baked):
@@ -236,7 +327,7 @@ def test_run_all_fills_the_entries_and_bakes_a_bound_collage(baked):
     for e in s.cells:
         assert e.shape in names and not e.locked and not e.chosen and 0 <= e.reference_frame < FRAMES
         assert not np.allclose(e.matrix, IDENTITY) and e.iou > 0
-    parts = stages.part_objects()
+    parts = stages.part_objects(scene)
     assert sorted(o["animcollage_cell"] for o in parts) == list(range(s.patches))
     for obj in parts:
         entry = s.cells[obj["animcollage_cell"]]
@@ -246,6 +337,8 @@ def test_run_all_fills_the_entries_and_bakes_a_bound_collage(baked):
         assert len(iou) == FRAMES and 0 < iou.min() <= iou.max() <= 1
         assert np.isclose(entry.iou_mean, iou.mean()) and np.isclose(entry.iou_min, iou.min())
     assert {state for state, _ in stages.stage_states(s).values()} == {stages.DONE}
+    # ready for F12: the bake's render settings on the scene's first collage; the source off in renders
+    assert (scene.render.engine, scene.cycles.samples) == ('CYCLES', render.SAMPLES) and s.source.hide_render
 
 
 def test_swap_changes_the_picked_part_only(baked):
@@ -253,16 +346,17 @@ def test_swap_changes_the_picked_part_only(baked):
     s = scene.animcollage
     obj = pick(scene, 0)
     new = "apple" if obj["animcollage_shape"] != "apple" else "pear"
-    others = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects() if o is not obj}
+    others = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects(scene) if o is not obj}
     assert bpy.ops.animcollage.swap_shape(shape=new) == {'FINISHED'}
-    part = stages.part_objects({0})
+    part = stages.part_objects(scene, {0})
     assert len(part) == 1 and part[0]["animcollage_shape"] == new and part[0].modifiers["MeshDeform"].is_bound
     assert s.cells[0].shape == new and s.cells[0].chosen
     assert bpy.context.view_layer.objects.active == part[0]
-    now = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects() if o is not part[0]}
+    now = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects(scene) if o is not part[0]}
     assert now.keys() == others.keys() and all(np.array_equal(now[n], others[n]) for n in now)
-    helpers = sorted(o.name for p in stages.part_objects() for o in bake.helpers(p))  # no cage left over
-    assert helpers == sorted(o.name for o in bpy.data.collections[bake.CAGES].objects) and len(helpers) >= s.patches
+    helpers = sorted(o.name for p in stages.part_objects(scene) for o in bake.helpers(p))  # no cage left over
+    cages = bake.cages_of(bake.collage_of(scene, s.source))
+    assert helpers == sorted(o.name for o in cages.objects) and len(helpers) >= s.patches
     assert stages.stage_states(s)["bake"][0] == stages.DONE
     s.active_cell = 4  # picking a row of the cell list picks the part in the viewport
     assert bpy.context.view_layer.objects.active["animcollage_cell"] == 4
@@ -273,8 +367,8 @@ def test_locked_and_chosen_cells_survive_rematching(baked):
     s = scene.animcollage
     assert bpy.ops.animcollage.lock_cell(cell=1) == {'FINISHED'} and s.cells[1].locked
     assert bpy.ops.animcollage.swap_shape(shape="dumbbell", cell=2, rebake='ALL') == {'FINISHED'}
-    assert stages.part_objects({2})[0]["animcollage_shape"] == "dumbbell"
-    assert stages.stage_states(s)["bake"][0] == stages.DONE and len(stages.part_objects()) == s.patches
+    assert stages.part_objects(scene, {2})[0]["animcollage_shape"] == "dumbbell"
+    assert stages.stage_states(s)["bake"][0] == stages.DONE and len(stages.part_objects(scene)) == s.patches
     locked = (s.cells[1].shape, tuple(s.cells[1].matrix), s.cells[1].reference_frame)
     bpy.ops.animcollage.toggle_shape(name=locked[0])  # the matcher may not pick it for unlocked cells
     assert not operators.shapes.is_included(s, locked[0])
@@ -311,10 +405,10 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
     bpy.ops.animcollage.toggle_tag(tag="fruit")
     s.viewport_vertices = 100000  # above every shape: the bake makes no light copies
     assert bpy.ops.animcollage.bake() == {'FINISHED'}  # re-running the bake keeps the move
-    again = stages.part_objects({3})[0]
+    again = stages.part_objects(scene, {3})[0]
     np.testing.assert_allclose(np.array(again.matrix_world), moved, atol=1e-6)
     assert again.modifiers["MeshDeform"].is_bound
-    assert not any(bake.viewport_mesh(obj) for obj in stages.part_objects())
+    assert not any(bake.viewport_mesh(obj) for obj in stages.part_objects(scene))
 
     state = snapshot(scene)
     path = tmp_path / "edited.blend"
@@ -331,12 +425,15 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
 
 
 def test_rebake_keeps_a_camera_the_artist_moved_and_frame_subject_remakes_it(baked, capsys):
+    """Re-baking keeps a camera the artist moved (Frame Subject makes it again), and the render engine they chose."""
     scene = open_baked(baked)
+    scene.render.engine = 'BLENDER_WORKBENCH'
     camera = scene.camera
     assert camera.name == render.CAMERA and camera.animation_data is None  # the creature stays in place
     framed = np.array(camera.matrix_world)
     assert bpy.ops.animcollage.bake() == {'FINISHED'}  # untouched: framed again, the same way
     np.testing.assert_allclose(np.array(camera.matrix_world), framed, atol=1e-2)
+    assert scene.render.engine == 'BLENDER_WORKBENCH' 
     moved = camera.location.x + 1.0
     camera.location.x = moved
     assert bpy.ops.animcollage.bake() == {'FINISHED'}
@@ -345,9 +442,38 @@ def test_rebake_keeps_a_camera_the_artist_moved_and_frame_subject_remakes_it(bak
     assert bpy.ops.animcollage.frame_subject() == {'FINISHED'}
     np.testing.assert_allclose(np.array(camera.matrix_world), framed, atol=1e-2)
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    with pytest.raises(RuntimeError, match="no baked collage"):  # one error, nothing made
+    with pytest.raises(RuntimeError, match="Bake the collage first"):  # one error, nothing made
         bpy.ops.animcollage.frame_subject()
     assert bpy.context.scene.camera is None
+
+
+def test_apply_collage_copies_the_parts_as_plain_meshes(baked):
+    """At the current frame, or playing by shape keys: the whole shapes as renders show them, with their materials,
+    no modifiers; the live collage hidden."""
+    scene = open_baked(baked)
+    root = bake.collage_of(scene, scene.animcollage.source)
+    parts = sorted(stages.part_objects(scene), key=lambda o: o["animcollage_cell"])
+
+    def whole(frame):
+        scene.frame_set(frame)
+        with bake.whole_in_viewport(parts):
+            return [scene_io.evaluated_mesh(o, bpy.context.evaluated_depsgraph_get())[0] for o in parts]
+
+    at = {frame: whole(frame) for frame in (3, 9)}
+    for mode, frames in (('SHAPE_KEYS', (3, 9)), ('FRAME', (9,))):
+        assert bpy.ops.animcollage.apply_collage(mode=mode) == {'FINISHED'}
+        applied = bpy.data.collections[f"{root.name} Applied" + (".001" if mode == 'FRAME' else "")]
+        copies = sorted(applied.objects, key=lambda o: o.name)
+        assert [c.name.split(".")[0] for c in copies] == [p.name for p in parts]
+        assert not any(c.modifiers or "animcollage_cell" in c for c in copies)
+        assert [c.data.materials[0] for c in copies] == [p.data.materials[0] for p in parts]
+        assert bool(copies[0].data.shape_keys) == (mode == 'SHAPE_KEYS')
+        for frame in frames:
+            scene.frame_set(frame)
+            depsgraph = bpy.context.evaluated_depsgraph_get()
+            for copy, expected in zip(copies, at[frame]):
+                np.testing.assert_allclose(scene_io.evaluated_mesh(copy, depsgraph)[0], expected, atol=1e-4)
+        assert root.hide_render and bpy.context.view_layer.layer_collection.children[root.name].hide_viewport
 
 
 def test_undo_takes_a_stage_back(creature):
@@ -357,7 +483,7 @@ def test_undo_takes_a_stage_back(creature):
     assert bpy.context.scene.animcollage.segmentation is not None
     assert bpy.ops.ed.undo() == {'FINISHED'}
     s = bpy.context.scene.animcollage
-    assert s.segmentation is None and s.patches == 0 and PREVIEW not in bpy.data.collections
+    assert s.segmentation is None and s.patches == 0 and stages.previews(bpy.context.scene) is None
     assert s.source is not None and s.k == K
 
 
@@ -383,18 +509,35 @@ def test_cancel_leaves_the_scene_as_it_was(baked):
         assert snapshot(scene) == before
 
 
-def test_a_failure_half_way_puts_the_scene_back(baked, monkeypatch):
+def test_a_failure_half_way_puts_the_scene_back(baked, monkeypatch, capsys):
+    """A bug: one line in the report, its traceback on stderr (for a bug report), the scene as it was."""
     scene = open_baked(baked)
     before = snapshot(scene)
     pick(scene, 5)
 
-    def broken(obj):
-        raise RuntimeError("binding exploded")
+    def broken(*args, **kwargs):
+        raise RuntimeError("adding exploded")
 
-    monkeypatch.setattr(bake, "bind", broken)
-    with pytest.raises(RuntimeError, match="internal error .*binding exploded"):
+    monkeypatch.setattr(bake, "add_part", broken)
+    with pytest.raises(RuntimeError, match="internal error .*adding exploded"):
         bpy.ops.animcollage.swap_shape(shape="gear")
     assert snapshot(scene) == before
+    error = capsys.readouterr().err
+    assert error.startswith("Traceback (most recent call last):") and "RuntimeError: adding exploded" in error
+
+
+def test_a_backup_puts_back_what_a_job_changed_and_made(creature):
+    scene = fresh_scene(creature)
+    source, engine = scene.animcollage.source, scene.render.engine
+    backup = jobs.Backup(scene)
+    backup.change(source, "hide_render", True)  # what Bake does to the source
+    backup.change(scene.render, "engine", 'CYCLES')
+    made = bpy.data.objects.new("made", None)
+    scene.collection.objects.link(made)
+    backup.track(made)
+    assert source.hide_render and scene.render.engine == 'CYCLES'
+    backup.restore()
+    assert not source.hide_render and scene.render.engine == engine and "made" not in bpy.data.objects
 
 
 def test_jobs_run_work_in_a_thread_and_cancel_while_it_runs():
@@ -430,5 +573,39 @@ def test_jobs_run_work_in_a_thread_and_cancel_while_it_runs():
             release.set()
             while (result := op._step(context)) is None:
                 time.sleep(0.01)
-            assert result == {'FINISHED'} and log[-1] == ({'INFO'}, "Fake: ran in animcollage_0")
+            assert result == {'FINISHED'} and log[-1] == ({'INFO'}, "Fake: ran in animcollage")
         release.clear()
+
+
+def test_a_jobs_input_warnings_are_reported_once_each_before_its_result():
+    """From the job and from its Work in the worker thread; other warnings are shown as usual, and the warning
+    filters are as they were once the job has ended."""
+    import time
+    import warnings
+
+    log = []
+
+    class Fake(jobs.JobOperator):
+        bl_idname, bl_label = "test.fake", "Fake"
+
+        def report(self, level, message):
+            log.append((level, message))
+
+        def run(self, job):
+            warnings.warn("patch 2 is thin", animcollage.errors.InputWarning)
+            yield jobs.Work(warnings.warn, "part 3 fell back to Surface Deform", animcollage.errors.InputWarning)
+            warnings.warn("patch 2 is thin", animcollage.errors.InputWarning)
+            warnings.warn("not for the artist", DeprecationWarning)
+            return "done"
+
+    filters = list(warnings.filters)
+    for threaded in (False, True):
+        log.clear()
+        op = Fake()
+        with pytest.warns(DeprecationWarning, match="not for the artist"):
+            op._start(bpy.context, threaded=threaded)
+            while (result := op._step(bpy.context)) is None:
+                time.sleep(0.01)
+        assert result == {'FINISHED'} and warnings.filters == filters
+        assert log == [({'WARNING'}, "Fake: patch 2 is thin"), ({'WARNING'}, "Fake: part 3 fell back to Surface Deform"),
+                       ({'WARNING'}, "Fake: done (2 warnings)")]

@@ -39,7 +39,7 @@ def test_textured_obj_keeps_its_image_in_the_blend_its_renders_and_thumbnail(tex
                  "--shapes", "Checker", "-o", str(out), "--quiet"]) == 0
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
-    parts = list(bpy.data.collections[bake.COLLECTION].objects)
+    parts = list(bake.collage_root(bpy.context.scene).objects)
     assert parts and all(o["animcollage_shape"] == "Checker" for o in parts)
     for obj in parts:
         packed = materials.image_of(obj.material_slots[0].material)
@@ -57,8 +57,7 @@ def test_textured_obj_keeps_its_image_in_the_blend_its_renders_and_thumbnail(tex
     traced = render_pov(povray, tmp_path / "pov", "frame_0001.pov", (64, 48)).reshape(-1, 3)
     assert min(red_and_blue(traced)) > 0.01, red_and_blue(traced)
     (shape,) = load_shapes_dir(folder)
-    thumbnails.icon(shape, tmp_path)
-    picture = np.asarray(Image.open(thumbnails.path(shape, tmp_path)))
+    picture = np.asarray(Image.open(thumbnails.draw(shape, thumbnails.path(shape, tmp_path))))
     assert min(red_and_blue(picture[picture[..., 3] == 255, :3])) > 0.3
 
 
@@ -83,12 +82,11 @@ def test_user_shapes_object_keeps_its_own_materials_in_the_bake_and_thumbnail(tm
     (brick,) = [s for s in library if s.name == "brick"]
     assert brick.material_names == ("Brick Red", "Brick Blue") and brick.uv.shape == (12, 3, 2)
     bake.bake_collage(scene, one_part(brick), {brick.name: brick})
-    (part,) = bpy.data.collections[bake.COLLECTION].objects
+    (part,) = bake.collage_root(bpy.context.scene).objects
     assert [m.name for m in part.data.materials] == ["Brick Red", "Brick Blue"]  # the object's own
     slots = np.empty(len(part.data.polygons), np.int32)
     part.data.polygons.foreach_get("material_index", slots)
     np.testing.assert_array_equal(slots, brick.slots)
     assert part.data.uv_layers.active is not None
-    thumbnails.icon(brick, tmp_path)
-    picture = np.asarray(Image.open(thumbnails.path(brick, tmp_path)))
+    picture = np.asarray(Image.open(thumbnails.draw(brick, thumbnails.path(brick, tmp_path))))
     assert min(red_and_blue(picture[picture[..., 3] == 255, :3])) > 0.2
