@@ -42,10 +42,12 @@ BPY_5.2 := bpy==5.2.3
 PYTHON_4.2 := $(PYTHON)
 PYTHON_4.5 := $(PYTHON)
 PYTHON_5.2 = $(shell pyenv prefix 3.13.0 2>/dev/null || echo /python-3.13-not-found)/bin/python3.13
-# Bad input, the install with Run All, a baked .blend opened again by the Blender that wrote it, and a
-# sheet part on Surface Deform; on 5.2 the core too (Python 3.13, numpy 2). 4.2 and 4.5 have the pinned
-# run's Python, numpy and other packages, so the Blender-free core would only repeat that run.
+# Bad input, the install with Run All, a baked .blend opened again by the Blender that wrote it, a
+# sheet part on Surface Deform, the binds' fallbacks and Run All on an artist's first rig; on 5.2 the core
+# too (Python 3.13, numpy 2). 4.2 and 4.5 have the pinned run's Python, numpy and other packages, so the
+# Blender-free core would only repeat that run.
 BLENDER_RELEASE_TESTS := tests/blender/test_extension.py tests/blender/test_bake.py::test_bake_errors \
+  tests/blender/test_bind.py tests/blender/test_rigs.py \
   tests/blender/test_batch.py::test_unknown_option_is_one_error \
   tests/blender/test_bake.py::test_bake_writes_a_playing_collage \
   tests/blender/test_bake.py::test_a_sheet_part_rides_its_cell_by_surface_deform

@@ -15,7 +15,7 @@ __all__ = ["MeshAnimation", "InputError", "Settings"]
 __version__ = "0.1.0"
 
 _SUBMODULES = {"animation", "cage", "cells", "cli", "collage", "creature", "descriptor", "errors", "fit", "framing",
-               "geometry", "io", "library", "mesh", "metrics", "mvc", "pipeline", "pov", "segment", "settings", "skeleton",
+               "geometry", "intake", "io", "library", "mesh", "metrics", "mvc", "pipeline", "pov", "segment", "settings", "skeleton",
                "thumbnail", "voxel"}
 
 

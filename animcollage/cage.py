@@ -16,12 +16,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import ndimage
 from scipy.sparse.csgraph import minimum_spanning_tree
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 from skimage.measure import marching_cubes
 
 from .geometry import tetra_volumes
 from .mesh import face_components, vertex_adjacency
-from .mvc import winding_numbers
+from .mvc import surface_following, winding_numbers
 from .voxel import Grid, voxelize
 
 _TRIES = 8  # cage remakes allowed (coarser pitch or higher level) before giving up
@@ -131,6 +131,43 @@ def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertic
             hit = np.unique(np.concatenate(cKDTree(cv).query_ball_point(bad, 1.5 * coarse)).astype(np.int64))
             lift[hit] += h * 2 ** push
     raise RuntimeError(f"no offset cage holding the cell after {_TRIES} tries (radius {radius}, pitch {coarse})")
+
+
+def hull_cage(positions, reference_frame: int):
+    """A coarser cage: the convex hull of a cage at its reference frame, its vertices moving as the cage's do.
+
+    ``positions`` (N, k, 3) float is the cage at every frame. Returns ``faces`` (h, 3) int, outward,
+    indexing ``vertices`` (m,) int, the cage vertices on the hull: the coarse cage is
+    ``positions[:, vertices]``. It holds all the cage held, with fewer vertices and no dents.
+    """
+    rest = np.asarray(positions[reference_frame], float)
+    hull = ConvexHull(rest)
+    faces = hull.simplices.copy()
+    normal = np.cross(rest[faces[:, 1]] - rest[faces[:, 0]], rest[faces[:, 2]] - rest[faces[:, 0]])
+    inward = np.einsum("ij,ij->i", normal, hull.equations[:, :3]) < 0
+    faces[inward] = faces[inward][:, ::-1]
+    vertices, faces = np.unique(faces, return_inverse=True)
+    return faces.reshape(-1, 3), vertices
+
+
+def remeshed_cell(faces, positions, reference_frame: int, resolution: int = 64):
+    """A clean closed 2-manifold just around a cell (an offset cage one fine voxel out), following it.
+
+    For binding to a cell whose own surface a binder refuses (slivers, repeated vertices, edges of
+    three triangles). ``faces`` (m, 3) int and ``positions`` (N, n, 3) float are the cell; the surface
+    is :func:`offset_cage` at ``reference_frame`` with a radius of one voxel of ``resolution`` along
+    the cell's longest side, moved through the frames by :func:`~.mvc.surface_following`.
+
+    Returns
+    -------
+    faces : (c, 3) int64
+    positions : (N, k, 3) float
+    """
+    rest = np.asarray(positions[reference_frame], float)
+    size = float(np.ptp(rest, axis=0).max())
+    vertices, cage_faces = offset_cage(rest, faces, size / resolution, resolution=resolution,
+                                       max_vertices=max(20, len(rest)))
+    return cage_faces, surface_following(vertices, rest, faces, np.asarray(positions, float))
 
 
 def _surface_samples(v, f, spacing):

@@ -14,6 +14,11 @@ no volume in some frame, e.g. a flat or single-triangle patch, is instead closed
 the patch, a copy pushed inward along its normals, and side walls along its loops; a warning
 says so.
 
+A closure must stay near its cut: a loop whose closure takes more than :data:`CLOSURE_AREA` times the
+area of a flat fan from the centroid of its own vertices, at some frame, is closed by that flat fan
+instead (both sides of a cut make the same choice, so their cells still meet). A jagged cut across
+long, thin triangles is where the ribbon's pleats would otherwise grow.
+
 A patch without boundary loops is a closed piece of the input (a feather, an eye, a button):
 its cell is the piece itself, however thin, even in frames where it passes through itself
 (a folding feather). A shell would push a copy of a thin piece inward by more than its
@@ -31,9 +36,33 @@ from scipy.sparse.csgraph import connected_components
 
 from .errors import InputError, InputWarning
 from .io import atomic_output, read_arrays
-from .geometry import norm, signed_volume, tetra_volumes, triangle_areas
+from .geometry import breadth, cross, norm, signed_volume, tetra_volumes, triangle_normals
 from .mesh import face_edges, unique_edges
 from .skeleton import MedialSkeleton, frame_block, outward_faces, vertex_normals
+
+
+SHEET = 0.07
+"""A cell is a sheet when its thickness is below this share of its breadth (:func:`is_sheet`). Chosen on every
+sequence of ../shared/data at its bench/quality k: the chicken's feathers and flat pieces lie at 0.038-0.048
+(median over the frames), its next thinnest cell at 0.090; the horse, lion, dancer, cylinder and demo creature
+start at 0.16."""
+CLOSURE_AREA = 3.0
+"""Most area a loop's closure may take, as a multiple of a flat fan from the centroid of the loop's vertices."""
+BINDINGS = ("cage", "surface")
+"""The values of :attr:`Cell.binding`."""
+
+
+def is_sheet(volumes, areas, breadths) -> bool:
+    """Whether a patch is a thin piece of the body (a feather, a fin, a flap of cloth): a sheet.
+
+    Its thickness, twice its volume closed down to the medial skeleton over its own area (a slab's
+    thickness, a limb's radius; ``volumes`` and ``areas`` (N,) per frame), is below :data:`SHEET` of
+    its :func:`~.geometry.breadth` (``breadths`` (N,)), in the median over the frames (a bending sheet
+    curls up, and its breadth with it). Scene units. The closure's own area does not count, so a
+    long cut never makes a limb thin.
+    """
+    thickness = 2 * np.abs(volumes) / np.maximum(areas, 1e-300)
+    return bool(np.median(thickness / np.maximum(breadths, 1e-300)) < SHEET)
 
 
 @dataclass
@@ -50,12 +79,45 @@ class Cell:
         Vertex positions in every frame, scene units.
     source_vertex : (n,) int32
         Mesh vertex each cell vertex copies, or -1 for an added vertex (fan centre or shell).
+    binding : str
+        How a shape follows the cell (:data:`BINDINGS`): ``"cage"``, from inside an offset cage; ``"surface"``
+        for a sheet (:func:`is_sheet`), on the cell's own surface. Decided by :func:`build_cells`; when not
+        given, from the cell itself (its patch is its triangles on copied vertices only).
     """
 
     patch: int
     faces: np.ndarray
     positions: np.ndarray
     source_vertex: np.ndarray
+    binding: str = None
+
+    def __post_init__(self):
+        if self.binding is None:
+            x = np.asarray(self.positions, float)
+            own = (self.source_vertex[self.faces] >= 0).all(axis=1)
+            patch = self.faces[own] if own.any() else self.faces
+            area = 0.5 * norm(triangle_normals(patch, x)).sum(axis=-1)
+            sheet = is_sheet(signed_volume(self.faces, x), area, breadth(x[:, np.unique(patch)]))
+            self.binding = "surface" if sheet else "cage"
+        elif self.binding not in BINDINGS:
+            raise InputError(f"cell {self.patch}: binding {self.binding!r}, not one of {', '.join(BINDINGS)}")
+
+
+def closure_ratios(cell) -> np.ndarray:
+    """(N,) float: at every frame, the area of ``cell``'s closure (its area less its patch's) over that of flat
+    fans from the centroid of each of its patch's boundary loops; 0 for a closed piece (no loop). A shell's
+    inner layer and side walls are its closure. :func:`build_cells` keeps it within :data:`CLOSURE_AREA`
+    everywhere but on shells."""
+    x = np.asarray(cell.positions, float)
+    own = (cell.source_vertex[cell.faces] >= 0).all(axis=1)
+    area = 0.5 * norm(triangle_normals(cell.faces, x))
+    fans = np.zeros(len(x))
+    for loop in boundary_loops(cell.faces[own]):
+        p = x[:, loop]
+        middle = p.mean(axis=1, keepdims=True)
+        fans += 0.5 * norm(cross(p - middle, np.roll(p, -1, axis=1) - middle)).sum(axis=1)
+    closure = area[:, ~own].sum(axis=1)
+    return np.divide(closure, fans, out=np.zeros_like(fans), where=fans > 0)
 
 
 def _simple_cycles(walk):
@@ -174,9 +236,10 @@ def _cuts(faces, patch_of_face, loops, n_patches):
     return np.array(out, bool)
 
 
-def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, positions, skeleton_frames, block,
+def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, flat, positions, skeleton_frames, block,
                           n_patches):
-    """The vertices the loops' closures add, and the closed volumes of all patches, a block of frames at a time.
+    """The vertices the loops' closures add, the closed volumes of all patches and the areas the closures take,
+    a block of frames at a time.
 
     Parameters
     ----------
@@ -190,6 +253,8 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, p
         Patch each loop bounds.
     ribbons : (loops,) bool
         Loops closed with a ribbon (:func:`_closed_cell`).
+    flat : (loops,) bool
+        Loops whose centre is the centroid of their own vertices (a flat fan), not of their skeleton points.
     positions : (N, V, 3) float
         Mesh positions, scene units.
     skeleton_frames : callable
@@ -202,17 +267,23 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, p
     -------
     added : (N, A, 3) float
         The vertices :func:`_closed_cell` adds, loop after loop: a ribbon's skeleton points, then
-        the loop's centre (the centroid of its vertices' skeleton points).
+        the loop's centre (the centroid of its vertices' skeleton points, or of its vertices if ``flat``).
     owner : (A,) int
         The patch of each added vertex.
     volumes : (N, n_patches) float
         Signed volume of every patch closed as :func:`_closed_cell` closes it, cubic scene units.
+    areas : (N, n_patches) float
+        Area of every patch's own triangles, square scene units.
+    closure, fans : (N, loops) float
+        Area of every loop's closure, and of a flat fan from the centroid of its vertices (the least a
+        closure of it takes), square scene units.
     """
     n_frames, n_vertices = positions.shape[:2]
     stacked = np.concatenate(loops) if loops else np.zeros(0, int)  # all loops end to end
     point = np.unique(stacked, return_inverse=True)[1]  # index of each among skeleton_frames' M vertices
     sizes = np.array([len(loop) for loop in loops], int)
     firsts = np.cumsum(sizes) - sizes
+    loop_of = np.repeat(np.arange(len(loops)), sizes)
     # where each loop's skeleton points (ribbons only) and centre go among the added vertices
     count = np.where(ribbons, sizes + 1, 1)
     starts = np.cumsum(count) - count
@@ -221,20 +292,35 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, p
     centre_slot = starts + np.where(ribbons, sizes, 0)
     # every closure triangle, indexing the mesh's vertices and then the added ones
     closing = _closed_cell(np.zeros((0, 3), np.int64), loops, ribbons, n_vertices)
+    closing_loop = np.repeat(np.arange(len(loops)), np.where(ribbons, 3, 1) * sizes)
     all_faces = np.vstack([faces, closing])
-    patch_of = np.concatenate([patch_of_face, np.repeat(patch_of_loop, np.where(ribbons, 3, 1) * sizes)])
+    patch_of = np.concatenate([patch_of_face, patch_of_loop[closing_loop]])
     membership = csr_matrix((np.ones(len(all_faces)), (np.arange(len(all_faces)), patch_of)),
                             shape=(len(all_faces), n_patches))
     added = np.zeros((n_frames, int(count.sum()), 3))
-    volumes = np.zeros((n_frames, n_patches))
+    volumes, areas = np.zeros((n_frames, n_patches)), np.zeros((n_frames, n_patches))
+    closure, fans = np.zeros((n_frames, len(loops))), np.zeros((n_frames, len(loops)))
     for start in range(0, n_frames, block):
+        end = min(start + block, n_frames)
+        x = positions[start:end]
         if loops:
-            s = skeleton_frames(start, start + block)[:, point]
-            added[start:start + block, skeleton_slot] = s[:, on_ribbon]
-            added[start:start + block, centre_slot] = np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None]
-        x = np.concatenate([positions[start:start + block], added[start:start + block]], axis=1)
-        volumes[start:start + block] = membership.T.dot(tetra_volumes(all_faces, x).T).T
-    return added, np.repeat(patch_of_loop, count), volumes
+            s = skeleton_frames(start, end)[:, point]
+            added[start:end, skeleton_slot] = s[:, on_ribbon]
+            own = x[:, stacked]
+            middle = np.add.reduceat(own, firsts, axis=1) / sizes[None, :, None]
+            added[start:end, centre_slot] = np.where(flat[None, :, None], middle,
+                                                     np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None])
+            nxt = np.arange(len(stacked)) + 1
+            nxt[firsts + sizes - 1] = firsts  # a loop's last vertex is followed by its first
+            sides = cross(own - middle[:, loop_of], x[:, stacked[nxt]] - middle[:, loop_of])
+            fans[start:end] = np.add.reduceat(0.5 * norm(sides), firsts, axis=1)
+        x = np.concatenate([x, added[start:end]], axis=1)
+        volumes[start:end] = membership.T.dot(tetra_volumes(all_faces, x).T).T
+        area = 0.5 * norm(triangle_normals(all_faces, x))
+        areas[start:end] = membership[:len(faces)].T.dot(area[:, :len(faces)].T).T
+        if loops:
+            closure[start:end] = np.stack([np.bincount(closing_loop, a, len(loops)) for a in area[:, len(faces):]])
+    return added, np.repeat(patch_of_loop, count), volumes, areas, closure, fans
 
 
 def _shell(patch_faces, loops, outer, depth):
@@ -291,9 +377,10 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
             raise InputError(f"{anim.name}: skeleton must have shape {anim.positions.shape}, got {skeleton.shape}")
     faces = outward_faces(anim, reference_frame)
     patches, patch_of_face = np.unique(labels, return_inverse=True)
+    order = np.argsort(patch_of_face, kind="stable")
     parts = []  # (vertices, local faces, loops in local indices) of every patch
-    for i in range(len(patches)):
-        vertices, local = np.unique(faces[patch_of_face == i], return_inverse=True)
+    for patch_faces in np.split(faces[order], np.cumsum(np.bincount(patch_of_face))[:-1]):
+        vertices, local = np.unique(patch_faces, return_inverse=True)
         local = local.reshape(-1, 3)
         parts.append((vertices, local, boundary_loops(local)))
     loops = [vertices[loop] for vertices, _, patch_loops in parts for loop in patch_loops]  # mesh vertex indices
@@ -311,15 +398,25 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
 
         def reference_skeleton():
             return skeleton[reference_frame]
-    ribbons = _cuts(faces, patch_of_face, loops, len(patches))
-    added, owner, volumes = _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, anim.positions,
-                                                  skeleton_frames, frame_block(anim.n_faces), len(patches))
+    ribbons, flat = _cuts(faces, patch_of_face, loops, len(patches)), np.zeros(len(loops), bool)
+    added, owner, volumes, areas, closure, fans = _closures_and_volumes(
+        faces, patch_of_face, loops, patch_of_loop, ribbons, flat, anim.positions, skeleton_frames,
+        frame_block(anim.n_faces), len(patches))
+    # whether a patch is a sheet, from its closure down to the skeleton: the body's depth there
+    sheets = [is_sheet(volumes[:, i], areas[:, i], breadth(anim.positions[:, part[0]])) for i, part in enumerate(parts)]
+    flat = ~(closure <= CLOSURE_AREA * fans).all(axis=0)
+    if flat.any():  # those loops closed again, by flat fans
+        ribbons &= ~flat
+        added, owner, volumes, areas, _, _ = _closures_and_volumes(
+            faces, patch_of_face, loops, patch_of_loop, ribbons, flat, anim.positions, skeleton_frames,
+            frame_block(anim.n_faces), len(patches))
+    owners = np.split(np.argsort(owner, kind="stable"), np.cumsum(np.bincount(owner, minlength=len(parts)))[:-1])
     cells = []
     for i, (patch, (vertices, local, patch_loops)) in enumerate(zip(patches, parts)):
-        positions = np.concatenate([anim.positions[:, vertices], added[:, owner == i]], axis=1).astype(np.float32)
+        positions = np.concatenate([anim.positions[:, vertices], added[:, owners[i]]], axis=1).astype(np.float32)
         cell_faces = _closed_cell(local, patch_loops, ribbons[patch_of_loop == i], len(vertices))
         source = np.concatenate([vertices, np.full(positions.shape[1] - len(vertices), -1)])
-        area = float(triangle_areas(local, anim.positions[reference_frame, vertices]).sum())
+        area = areas[reference_frame, i]
         volume = volumes[:, i]
         if patch_loops and volume.min() <= min_volume_ratio * area ** 1.5:
             depth = norm(reference_skeleton()[vertices] - anim.positions[reference_frame, vertices])
@@ -332,13 +429,15 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
             warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g} "
                           f"<= {min_volume_ratio:g} * area^1.5; closed as a shell instead (least volume "
                           f"{shell_volume:.3g})", InputWarning, stacklevel=2)
-        cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions, source.astype(np.int32)))
+        cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions, source.astype(np.int32),
+                          "surface" if sheets[i] else "cage"))
     return cells
 
 
 def save_cells(path, cells: list):
     """Save cells as ``.npz``: ``count`` and, for cell i, ``cell_{i}_faces`` (m, 3) int32,
-    ``cell_{i}_positions`` (N, n, 3) float32, ``cell_{i}_patch`` and ``cell_{i}_source_vertex`` (n,) int32.
+    ``cell_{i}_positions`` (N, n, 3) float32, ``cell_{i}_patch``, ``cell_{i}_source_vertex`` (n,) int32 and
+    ``cell_{i}_binding`` (str, :attr:`Cell.binding`).
 
     Written atomically.
     """
@@ -348,6 +447,7 @@ def save_cells(path, cells: list):
         arrays[f"cell_{i}_positions"] = np.asarray(c.positions, np.float32)
         arrays[f"cell_{i}_patch"] = np.int64(c.patch)
         arrays[f"cell_{i}_source_vertex"] = np.asarray(c.source_vertex, np.int32)
+        arrays[f"cell_{i}_binding"] = c.binding
     with atomic_output(path) as tmp:
         np.savez(tmp, **arrays)
 
@@ -355,7 +455,8 @@ def save_cells(path, cells: list):
 def load_cells(path) -> list:
     """Read cells written by :func:`save_cells`; raises InputError naming the file if it is unusable.
 
-    ``cell_{i}_source_vertex`` is optional (all -1 when missing).
+    ``cell_{i}_source_vertex`` is optional (all -1 when missing), and so is ``cell_{i}_binding`` (decided from the
+    cell when missing).
     """
     data = read_arrays(path, "cells", ("count",))
     cells = []
@@ -371,6 +472,7 @@ def load_cells(path) -> list:
         if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[1]):
             raise InputError(f"{path}: cell {i} has a face index outside 0..{positions.shape[1] - 1}")
         source = data.get(f"cell_{i}_source_vertex", np.full(positions.shape[1], -1))
+        binding = data.get(f"cell_{i}_binding")
         cells.append(Cell(int(data[names[2]]), faces.astype(np.int32), positions.astype(np.float32),
-                          source.astype(np.int32)))
+                          source.astype(np.int32), None if binding is None else str(binding)))
     return cells

@@ -60,9 +60,12 @@ def write_json(path, data):
 
 
 def cmd_info(args):
+    from .intake import clean
+
     anim = load(args)
     lo, hi = anim.bounds()
     report = anim.manifold_report()
+    intake = clean(anim)
     print(f"name:       {anim.name}")
     print(f"frames:     {anim.n_frames} at {anim.fps:g} fps")
     print(f"vertices:   {anim.n_vertices}")
@@ -72,6 +75,7 @@ def cmd_info(args):
           f"{report['boundary_edges']} boundary edges, {report['nonmanifold_edges']} non-manifold edges, "
           f"{report['degenerate_faces']} degenerate triangles, {report['components']} component(s), "
           f"{report['unused_vertices']} unused vertices")
+    print(f"intake:     {intake.summary()}")
 
 
 def cmd_segment(args):
@@ -79,16 +83,18 @@ def cmd_segment(args):
 
     import numpy as np
 
+    from .intake import clean
     from .io import atomic_output
     from .segment import segment
 
     s = options.from_arguments(args)
     anim = load(args)
     start = time.perf_counter()
-    seg = segment(anim, k=s.k, n_samples=s.samples, seed=s.seed)
+    intake = clean(anim)
+    seg = segment(intake.mesh, k=s.k, n_samples=s.samples, seed=s.seed)
     seconds = time.perf_counter() - start
     with atomic_output(args.output) as tmp, open(tmp, "wb") as f:
-        np.savez(f, face_labels=seg.face_labels, k=np.int64(seg.k))
+        np.savez(f, face_labels=intake.input_labels(seg.face_labels), k=np.int64(seg.k))
     if args.timings:
         write_json(args.timings, {"segment": seconds})
     asked = f"eigengap chose k={seg.eigengap_k}" if seg.requested_k is None else f"asked k={seg.requested_k}"
@@ -133,12 +139,14 @@ def cmd_cells(args):
     import time
 
     from .cells import build_cells, save_cells
+    from .intake import clean
     from .io import read_segmentation
 
     anim = load(args)
     labels = read_segmentation(args.segmentation, anim)
     start = time.perf_counter()
-    cells = build_cells(anim, labels)
+    intake = clean(anim)
+    cells = build_cells(intake.mesh, intake.mesh_labels(labels))
     seconds = time.perf_counter() - start
     save_cells(args.output, cells)
     if args.timings:
@@ -195,6 +203,13 @@ class Progress:
             self._bar(fraction)
         self.stream.flush()
 
+    def note(self, text: str):
+        """Show ``text`` as a line of its own (unless quiet), between the stages."""
+        if not self.quiet:
+            self.close()
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
     def close(self, done: bool = True):
         """End the current stage's line on a terminal: its bar finished (``done``), or as it stands."""
         if self.tty and self.stage is not None and not self.quiet:
@@ -238,7 +253,7 @@ def collage_from_arguments(args, progress=None, read=load):
     anim = read(args)
     labels = None if args.segmentation is None else read_segmentation(args.segmentation, anim)
     collage = make_collage(anim, shapes, s, assignments=_assignments(args.assign), cache_dir=user_cache_dir(),
-                           face_labels=labels, progress=progress)
+                           face_labels=labels, progress=progress, note=getattr(progress, "note", None))
     return anim, collage, {shape.name: shape for shape in shapes}, s
 
 

@@ -14,18 +14,15 @@ from scipy.spatial import ConvexHull, cKDTree
 from threadpoolctl import threadpool_limits
 
 from .cage import offset_cage
+from .cells import BINDINGS
 from .errors import InputError
 from .fit import place
-from .geometry import breadth, is_sheet, kabsch, signed_volume, thickness, triangle_normals
+from .geometry import breadth, kabsch, signed_volume, thickness, triangle_normals
 from .io import atomic_output, read_arrays
 from .mvc import attached, deform, mean_value_coordinates, surface_attachment, surface_following
 from .parallel import map_cells
 from .settings import DEFAULTS, Settings
 from .voxel import voxelize_fine
-
-
-BINDINGS = ("cage", "surface")
-"""The values of :attr:`Part.binding`."""
 
 
 @dataclass
@@ -74,11 +71,7 @@ class Part:
 
     def follow(self, points) -> np.ndarray:
         """(N, p, 3) float: ``points`` (p, 3), given at the reference frame, carried by the cage to every frame."""
-        rest = self.cage_positions[self.reference_frame].astype(float)  # the cage at rest there
-        points = np.asarray(points, float)
-        if self.binding == "surface":
-            return attached(surface_attachment(points, rest, self.cage_faces), self.cage_positions)
-        return deform(mean_value_coordinates(rest, self.cage_faces, points), self.cage_positions)
+        return follow(points, self.cage_faces, self.cage_positions, self.reference_frame, self.binding)
 
     @property
     def positions(self) -> np.ndarray:
@@ -99,6 +92,17 @@ class Part:
         else:
             moved = self._positions
         return np.stack([moved.min(axis=1), moved.max(axis=1)], axis=1)
+
+
+def follow(points, cage_faces, cage_positions, reference_frame: int, binding: str = "cage") -> np.ndarray:
+    """(N, p, 3) float: ``points`` (p, 3), placed at ``reference_frame``, carried to every frame by a cage
+    ``cage_faces`` (c, 3) moving through ``cage_positions`` (N, k, 3), as :attr:`Part.binding` says: from
+    inside by mean value coordinates ("cage"), on its surface by local frames ("surface"). Scene units."""
+    rest = np.asarray(cage_positions[reference_frame], float)  # the cage at rest there
+    points = np.asarray(points, float)
+    if binding == "surface":
+        return attached(surface_attachment(points, rest, cage_faces), cage_positions)
+    return deform(mean_value_coordinates(rest, cage_faces, points), cage_positions)
 
 
 @dataclass
@@ -127,7 +131,7 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     :func:`kept_share` of the rest of the cell's motion: a cage as far out as its cell is broad
     keeps half of the cell's bending, but a part does not leave a thin cell that squashes.
 
-    A sheet (:func:`~.geometry.is_sheet`: a feather, 1/100 as thick as long, bending by tens of
+    A sheet (a cell whose binding is "surface", :func:`~.cells.is_sheet`: a feather, bending by tens of
     thicknesses) holds no cage and no shape with volume: its shape was pressed onto it
     (:func:`~.fit.place`) and rides the cell's own surface by local frames (binding "surface",
     the cell as the part's cage; ``radius`` does not stiffen it).
@@ -155,7 +159,7 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     positions = cell.positions.astype(float)
     rest = positions[reference_frame]
     shape_vertices = np.asarray(shape_vertices, float)
-    if is_sheet(cell.faces, positions):  # its shape lies on it (fit.place): it rides the cell's own surface
+    if cell.binding == "surface":  # a sheet: its shape lies on it (fit.place) and rides the cell's own surface
         cage_faces, cage_positions, binding = cell.faces, positions, "surface"
     else:
         # The cage holds the shape too where it bulges out of its cell: MeshDeform needs it inside.

@@ -38,7 +38,7 @@ from threadpoolctl import threadpool_limits
 
 from .descriptor import BANDWIDTH, N_SPHERES, RESOLUTION, cached_descriptor, descriptor_distances, shape_descriptor
 from .errors import InputError
-from .geometry import cross, is_sheet, kabsch, thickness, triangle_areas
+from .geometry import cross, kabsch, thickness, triangle_areas
 from .mesh import vertex_adjacency
 from .mvc import closest_points
 from .parallel import map_cells
@@ -469,8 +469,8 @@ def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFA
     voxelised around the cell as the candidates' scoring grid is (:func:`_scoring_grid`: the cell
     and a quarter of its size around it), with at least :data:`_BODY_VOXELS` voxels across the
     cell's :func:`~.geometry.thickness` (a strap, a flap) up to :data:`_BODY_RESOLUTION`; beyond
-    that grid a shape counts as outside. The shape of a sheet (:func:`~.geometry.is_sheet`: a
-    feather) is bent all the way onto it and pressed onto it whole, :data:`PRESS_INSET` beneath
+    that grid a shape counts as outside. The shape of a sheet (a cell whose binding is "surface", a
+    feather: :func:`~.cells.is_sheet`) is bent all the way onto it and pressed onto it whole, :data:`PRESS_INSET` beneath
     its surface, whatever ``strength``: nothing with volume fits in a sheet, and the shape's
     outline then covers the sheet's (on the chicken's 18 sheets, mean :attr:`~.collage.Part.iou`
     0.75; bent as other shapes are, 0.72).
@@ -479,7 +479,7 @@ def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFA
     t, inside = fit.reference_frame, None
     cell_vertices = np.asarray(cell.positions[t], float)
     thick = float(thickness(cell.faces, cell_vertices))
-    if is_sheet(cell.faces, cell.positions):  # bent all the way, then pressed: no form with volume fits a sheet
+    if cell.binding == "surface":  # a sheet: bent all the way, then pressed; no form with volume fits in it
         moved = conform_shape(placed, shape.faces, cell_vertices, cell.faces, 1.0, seed)
         return closest_points(moved, cell_vertices, cell.faces, PRESS_INSET * thick)
     if body is not None:  # the body alone, on a grid fine enough to hold the cell's thickness

@@ -53,27 +53,12 @@ def breadth(points: np.ndarray):
     return 2 * np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[..., 1], 0.0))
 
 
-SHEET = 0.07
-"""A closed surface is a sheet when its thickness is below this share of its :func:`breadth`. Chosen on every
-sequence of ../shared/data at its bench/quality k: the chicken's feathers and flat pieces lie at 0.038-0.048
-(median over the frames), its next thinnest cell at 0.090; the horse, lion, dancer, cylinder and demo creature
-start at 0.16."""
-
-
 def thickness(faces: np.ndarray, points: np.ndarray):
     """Twice the volume over the area of the closed surface ``faces`` on ``points`` (V, 3), scene units: a
     slab's thickness, a limb's radius. ``points`` (N, V, 3) gives (N,) float, one per frame."""
     p = np.asarray(points, float)
     area = np.linalg.norm(triangle_normals(faces, p), axis=-1).sum(axis=-1) / 2
     return 2 * np.abs(signed_volume(faces, p)) / np.maximum(area, 1e-300)
-
-
-def is_sheet(faces: np.ndarray, positions: np.ndarray) -> bool:
-    """Whether the closed surface ``faces`` moving through ``positions`` (N, V, 3) (or one (V, 3)) is a sheet (a
-    feather, a fin, a flap of cloth): its :func:`thickness` is below :data:`SHEET` of its :func:`breadth`,
-    in the median over the frames (a bending sheet curls up, and its breadth with it)."""
-    p = np.asarray(positions, float).reshape(-1, *np.shape(positions)[-2:])
-    return bool(np.median(thickness(faces, p) / np.maximum(breadth(p), 1e-300)) < SHEET)
 
 
 def tetra_volumes(faces: np.ndarray, points: np.ndarray) -> np.ndarray:

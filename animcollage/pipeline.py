@@ -21,6 +21,7 @@ from .cells import build_cells
 from .collage import Collage, animate_parts
 from .errors import InputError
 from .fit import Fit, fit_cells
+from .intake import clean
 from .segment import segment
 from .settings import DEFAULTS, Settings
 
@@ -60,6 +61,9 @@ def kept_cells(old: np.ndarray, new: np.ndarray) -> set:
 class Pipeline:
     """Segment, build cells, fit and animate one animation; any stage can be run again.
 
+    The stages run on :attr:`mesh`, the animation welded and cleaned (:func:`~.intake.clean`); labels
+    given and returned (``face_labels``) are those of ``anim``'s own triangles.
+
     Parameters
     ----------
     anim : MeshAnimation
@@ -72,7 +76,7 @@ class Pipeline:
     cache_dir : path, optional
         Descriptor cache folder (:func:`~animcollage.descriptor.cached_descriptor`); none by default.
     face_labels : (T,) int, optional
-        A segmentation to start from (the stages after it can run at once).
+        A segmentation of ``anim``'s triangles to start from (the stages after it can run at once).
     choices : dict[int, Choice], optional
         The artist's choices by cell label.
     analysis : segment.MotionAnalysis, optional
@@ -81,11 +85,18 @@ class Pipeline:
 
     Attributes
     ----------
+    intake : intake.Intake
+        What cleaning ``anim`` welded and dropped, and the map back to its triangles.
+    mesh : MeshAnimation
+        The cleaned animation the stages run on (``intake.mesh``).
+    labels : (T',) int32 or None
+        The segmentation of :attr:`mesh`'s triangles.
     segmentation : segment.Segmentation or None
-        Of the last :meth:`segment` run.
+        Of the last :meth:`segment` run (on :attr:`mesh`).
     analysis : segment.MotionAnalysis or None
         Of the last :meth:`segment` run (or as given).
     face_labels : (T,) int32 or None
+        :attr:`labels` on ``anim``'s own triangles.
     cells : list of cells.Cell or None
     fits : dict[int, fit.Fit]
         The current fit of every cell that has one, by label (kept in its :class:`Choice`).
@@ -99,6 +110,8 @@ class Pipeline:
         if not shapes:
             raise InputError("no shapes to build the collage from (check --shapes / --shapes-dir)")
         self.anim, self.settings, self.cache_dir = anim, settings.check(), cache_dir
+        self.intake = clean(anim)
+        self.mesh = self.intake.mesh
         self.library = {s.name: s for s in shapes}
         self.candidates = list(self.library) if candidates is None else list(candidates)
         self.choices = dict(choices or {})
@@ -107,8 +120,19 @@ class Pipeline:
                 raise InputError(f"assignment for cell {cell}: no shape named {choice.shape!r} "
                                  f"(shapes: {', '.join(self.library)})")
         self.segmentation, self.analysis = None, analysis
-        self.face_labels = None if face_labels is None else np.asarray(face_labels, np.int32)
+        self.labels = None if face_labels is None else self._mesh_labels(face_labels)
         self.cells, self.parts, self.timings = None, None, {}
+
+    def _mesh_labels(self, face_labels) -> np.ndarray:
+        labels = np.asarray(face_labels)
+        if labels.shape != (self.anim.n_faces,):
+            raise InputError(f"{len(labels)} labels for the {self.anim.n_faces} triangles of {self.anim.name}")
+        return self.intake.mesh_labels(labels).astype(np.int32)
+
+    @property
+    def face_labels(self):
+        """(T,) int32: the segmentation on ``anim``'s own triangles, None before there is one."""
+        return None if self.labels is None else self.intake.input_labels(self.labels)
 
     @property
     def fits(self) -> dict:
@@ -130,19 +154,28 @@ class Pipeline:
         horse cut like the galloping one). The choices and fits of changed cells are dropped;
         the cells are rebuilt when next needed.
         """
-        s, motion = self.settings, self.anim if motion is None else motion
-        if motion.n_faces != self.anim.n_faces:
-            raise InputError(f"{motion.name} has {motion.n_faces} triangles, {self.anim.name} {self.anim.n_faces}: "
-                             f"a segmentation comes only from the same mesh")
+        s = self.settings
+        if motion is None:
+            motion = self.mesh
+        elif motion.n_faces != self.anim.n_faces or motion.n_vertices != self.anim.n_vertices:
+            raise InputError(f"{motion.name} has {motion.n_vertices} vertices and {motion.n_faces} triangles, "
+                             f"{self.anim.name} {self.anim.n_vertices} and {self.anim.n_faces}: a segmentation "
+                             f"comes only from the same mesh")
+        else:
+            motion = self.intake.apply(motion)
         self.segmentation = self._timed("segment", segment, motion, s.k, n_samples=s.samples, seed=s.seed,
                                         analysis=self.analysis)
         self.analysis = self.segmentation.analysis
-        return self.use_labels(self.segmentation.face_labels)
+        return self._use(self.segmentation.face_labels)
 
     def use_labels(self, face_labels) -> set:
-        """Take ``face_labels`` (T,) int as the segmentation; returns the labels of cells that changed."""
-        new = np.asarray(face_labels, np.int32)
-        old, self.face_labels = self.face_labels, new
+        """Take ``face_labels`` (T,) int of ``anim``'s triangles as the segmentation; returns the labels of cells
+        that changed."""
+        return self._use(self._mesh_labels(face_labels))
+
+    def _use(self, new) -> set:
+        new = np.asarray(new, np.int32)
+        old, self.labels = self.labels, new
         if old is None:  # the choices were made for these labels
             changed = set()
         else:
@@ -155,10 +188,10 @@ class Pipeline:
 
     def build_cells(self) -> list:
         """The cells of the current segmentation (Sect. 5), built once."""
-        if self.face_labels is None:
+        if self.labels is None:
             raise InputError("no segmentation yet: run Segment first")
         if self.cells is None:
-            self.cells = self._timed("cells", build_cells, self.anim, self.face_labels)
+            self.cells = self._timed("cells", build_cells, self.mesh, self.labels)
             labels = {c.patch for c in self.cells}
             unknown = sorted(set(self.choices) - labels)
             for label in unknown:
@@ -174,7 +207,7 @@ class Pipeline:
         """
         s = self.settings
         common = dict(r=s.representatives, seed=s.seed, cache_dir=self.cache_dir, fill=s.fill,
-                      max_stretch=s.max_stretch, body=(self.anim.faces, self.anim.positions),
+                      max_stretch=s.max_stretch, body=(self.mesh.faces, self.mesh.positions),
                       candidates=s.candidates, repetition=s.repetition, conform=s.conform)
         fits, free = {}, []
         for cell in cells:
@@ -224,9 +257,9 @@ class Pipeline:
         gone = sorted({fits[c.patch].shape for c in cells} - set(self.library))
         if gone:
             raise InputError(f"shapes {', '.join(gone)} are not in the library any more: run Match or swap them")
-        radius = self.settings.offset_radius(self.anim.diagonal(0))
+        radius = self.settings.offset_radius(self.mesh.diagonal(0))
         parts = self._timed("animate", animate_parts, cells, [fits[c.patch] for c in cells],
-                            list(self.library.values()), radius, self.settings, (self.anim.faces, self.anim.positions))
+                            list(self.library.values()), radius, self.settings, (self.mesh.faces, self.mesh.positions))
         if every:
             self.parts = parts
         return parts
@@ -257,7 +290,7 @@ class Pipeline:
 
 
 def make_collage(anim, shapes, settings: Settings = DEFAULTS, assignments=None, cache_dir=None,
-                 progress=None, face_labels=None) -> Collage:
+                 progress=None, face_labels=None, note=None) -> Collage:
     """Rebuild ``anim`` as a collage of ``shapes``: the :class:`Pipeline` run once.
 
     Parameters
@@ -274,6 +307,8 @@ def make_collage(anim, shapes, settings: Settings = DEFAULTS, assignments=None, 
     face_labels : (T,) int, optional
         A segmentation to use (e.g. of another sequence of the same mesh): the stages after
         segmenting run on it.
+    note : callable(text: str), optional
+        Told, in one line, what cleaning the input welded and dropped (when it changed anything).
 
     Returns
     -------
@@ -283,4 +318,6 @@ def make_collage(anim, shapes, settings: Settings = DEFAULTS, assignments=None, 
     """
     choices = {cell: Choice(shape=name) for cell, name in (assignments or {}).items()}
     pipeline = Pipeline(anim, shapes, settings, cache_dir=cache_dir, face_labels=face_labels, choices=choices)
+    if note is not None and pipeline.intake.changed():
+        note(f"intake: {pipeline.intake.summary()}")
     return pipeline.run("segment" if face_labels is None else "cells", progress=progress)

@@ -16,6 +16,7 @@ Pipeline of :func:`segment`:
 """
 
 import hashlib
+import heapq
 import warnings
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -24,8 +25,9 @@ from typing import NamedTuple
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.sparse.linalg import ArpackNoConvergence, eigsh
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist, squareform
 from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
@@ -49,8 +51,8 @@ class Segmentation:
     Attributes
     ----------
     face_labels : (T,) int32
-        Patch of every triangle, 0..k-1; every patch is edge-connected (unless the mesh has
-        more separate pieces than k).
+        Patch of every triangle, 0..k-1; every patch is edge-connected on each separate piece of the
+        mesh it covers (a piece that rides a neighbour's motion, an eye, joins its patch).
     k : int
         Patch count: the requested k, or the eigengap's choice.
     requested_k : int or None
@@ -476,7 +478,9 @@ class _Costs:
     """Fit cost of triangles under the current patches' robust rigid motions, each (vertex, patch) computed once, when asked.
 
     ``costs(t, p)`` with int arrays t (triangles) and p (patches), broadcast together, gives the
-    squared errors of the corners of t under the best rigid motion of p, summed over frames.
+    squared errors of the corners of t under the best rigid motion of p, summed over frames. The
+    costs asked for are kept as a sorted list of (vertex, patch) keys, so memory grows with what is
+    asked (a patch boundary), not with vertices times patches (tens of thousands of pieces).
     """
 
     def __init__(self, motion: _Motion, faces: np.ndarray, labels: np.ndarray, previous: "_Costs" = None):
@@ -489,29 +493,40 @@ class _Costs:
         or lower).
         """
         self.motion, self.faces = motion, faces
+        self.n_patches = int(labels.max()) + 1
         members = _membership(faces[labels >= 0], labels[labels >= 0], len(motion.x0))
         if previous is not None:
             pairs = members.tocoo()
-            error = previous.table[pairs.col, pairs.row]
+            error = previous.known(pairs.col, pairs.row)
             known = ~np.isnan(error)
             mean = np.bincount(pairs.row[known], error[known], len(members.indptr) - 1)
             mean /= np.maximum(np.bincount(pairs.row[known], minlength=len(mean)), 1)
             members.data = np.where(known, 1.0 / (1.0 + error / np.maximum(mean[pairs.row], 1e-300)), 1.0)
         self.fits = _rigid_fits(motion.moments(members))
-        self.table = np.full((len(motion.x0), labels.max() + 1), np.nan)
+        self.keys, self.values = np.zeros(0, np.int64), np.zeros(0)
+
+    def known(self, vertices, patches) -> np.ndarray:
+        """The costs of (vertex, patch) pairs computed so far, NaN for the others (same shape as the arrays)."""
+        key = np.asarray(vertices, np.int64) * self.n_patches + patches
+        at = np.minimum(np.searchsorted(self.keys, key), max(len(self.keys) - 1, 0))
+        found = self.keys[at] == key if len(self.keys) else np.zeros(key.shape, bool)
+        return np.where(found, self.values[at] if len(self.keys) else np.nan, np.nan)
 
     def __call__(self, t, p) -> np.ndarray:
         t, p = np.broadcast_arrays(t, p)
         v = self.faces[t]
-        q = np.broadcast_to(p[..., None], v.shape)
-        got = self.table[v, q]
-        missing = np.isnan(got)
-        if missing.any():
-            k = self.table.shape[1]
-            pairs = np.unique(v[missing] * k + q[missing])
-            self.table.flat[pairs] = self.motion.costs(*self.fits, pairs // k, pairs % k)
-            got = self.table[v, q]
-        return got.sum(axis=-1)
+        key = v.astype(np.int64) * self.n_patches + p[..., None]
+        at = np.searchsorted(self.keys, key)
+        found = np.zeros(key.shape, bool)
+        inside = at < len(self.keys)
+        found[inside] = self.keys[at[inside]] == key[inside]
+        if not found.all():
+            new = np.unique(key[~found])
+            costs = self.motion.costs(*self.fits, new // self.n_patches, new % self.n_patches)
+            where = np.searchsorted(self.keys, new)
+            self.keys, self.values = np.insert(self.keys, where, new), np.insert(self.values, where, costs)
+            at = np.searchsorted(self.keys, key)
+        return self.values[at].sum(axis=-1)
 
 
 def rigid_residual(anim, face_labels: np.ndarray) -> float:
@@ -578,15 +593,50 @@ def _pieces(analysis, labels: np.ndarray, min_faces: float, k: int) -> np.ndarra
     return _fold(analysis.graph, piece, patch, _Costs(analysis.motion, analysis.faces, patch[piece]))
 
 
+def _near_pieces(points: np.ndarray, components: np.ndarray, neighbours: int = 8) -> np.ndarray:
+    """(E, 2) int: pairs of vertices of different separate pieces that are near each other, joining every piece.
+
+    Every vertex is paired with the nearest of its ``neighbours`` nearest vertices (``points`` (V, 3)) that lies
+    on another piece (``components`` (V,) int, -1 for a vertex of none). Groups of pieces those pairs leave
+    apart are then joined, each to the group whose centroid is nearest its own, by the vertex of each nearest
+    the other's centroid, until all are one (Boruvka's rounds: at least halving the groups each time).
+    """
+    used = np.flatnonzero(components >= 0)
+    _, near = cKDTree(points[used]).query(points[used], k=min(neighbours + 1, len(used)))
+    near = used[near.reshape(len(used), -1)]
+    other = components[near] != components[used, None]
+    first = np.argmax(other, axis=1)
+    hit = other[np.arange(len(used)), first]
+    pairs = [np.stack([used[hit], near[hit, first[hit]]], axis=1)]
+    n = int(components.max()) + 1
+    while True:
+        linked = np.concatenate(pairs)
+        graph = sp.csr_matrix((np.ones(len(linked)), (components[linked[:, 0]], components[linked[:, 1]])),
+                              shape=(n, n))
+        count, group = connected_components(graph, directed=False)
+        if count == 1:
+            return linked
+        of = group[components[used]]
+        centre = np.stack([np.bincount(of, points[used, i], count) for i in range(3)], axis=1)
+        centre /= np.bincount(of, minlength=count)[:, None]
+        partner = cKDTree(centre).query(centre, k=2)[1][:, 1]
+        gap = np.linalg.norm(points[used] - centre[partner[of]], axis=1)
+        order = np.lexsort((gap, of))
+        closest = used[order[np.r_[True, of[order[1:]] != of[order[:-1]]]]]  # each group's vertex nearest its partner
+        pairs.append(np.stack([closest, closest[partner]], axis=1))
+
+
 def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
     """Merge patches, two at a time, until there are ``k``: each time the pair whose union moves most rigidly.
 
-    Of the candidate pairs, the merge taken is the one whose union's best rigid motion (Kabsch,
-    reference frame to every frame) adds least squared fit error to the two patches' own,
-    among those that leave the fewest patches not edge-connected: only neighbouring patches
-    merge, unless the mesh has more separate pieces than ``k`` (then one patch gathers
-    pieces). Union fits come from summed moments (a vertex on both patches counts twice, as in
-    :func:`rigid_residual`), so a pair costs O(N), not O(its vertices).
+    The candidate pairs are neighbours: patches that share an edge, and patches on separate pieces of the
+    mesh that are near each other (:func:`_near_pieces`: an eye and its head, a button and its coat). Of
+    those, the merge taken is the one whose union's best rigid motion (Kabsch, reference frame to every
+    frame) adds least squared fit error to the two patches' own: a piece riding a neighbour's motion joins
+    it, one moving on its own (a flapping feather) stays apart. Union fits come from summed moments (a
+    vertex on both patches counts twice, as in :func:`rigid_residual`), so a pair costs O(N), not O(its
+    vertices); the candidates wait in a heap, so memory and time grow with the pairs, not with the square
+    of the patches.
 
     Parameters
     ----------
@@ -602,47 +652,63 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
     n = int(labels.max()) + 1
     if n <= k:
         return labels
-    moments = analysis.motion.moments(_membership(analysis.faces, labels, len(analysis.motion.x0)))
+    faces = analysis.faces
+    moments = analysis.motion.moments(_membership(faces, labels, len(analysis.motion.x0)))
     error = _fit_errors(moments)
     adj = analysis.graph.tocoo()
-    touching = np.zeros((n, n), bool)
-    touching[labels[adj.row], labels[adj.col]] = True
-    np.fill_diagonal(touching, False)
-    budget = int(analysis.components.max() + 1 > k)  # patches that must span pieces: 1 if pieces > k
-    split = np.zeros(n, bool)  # patch spans separate pieces
+    pairs = [np.stack([labels[adj.row], labels[adj.col]], axis=1)]
+    if analysis.components.max() > 0:
+        piece_of_vertex = np.full(len(analysis.motion.x0), -1)
+        piece_of_vertex[faces] = analysis.components[:, None]
+        face_of_vertex = np.zeros(len(piece_of_vertex), np.int64)
+        face_of_vertex[faces] = np.arange(len(faces))[:, None]
+        pairs.append(labels[face_of_vertex[_near_pieces(analysis.motion.x0, piece_of_vertex)]])
+    pairs = np.unique(np.sort(np.concatenate(pairs), axis=1), axis=0)
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    neighbours = [set() for _ in range(n)]
+    for a, b in pairs.tolist():
+        neighbours[a].add(b)
+        neighbours[b].add(a)
     alive = np.ones(n, bool)
-    growth = np.full((n, n), np.inf)
+    version = np.zeros(n, np.int64)  # bumped when a patch grows: its older heap entries are stale
+    heap = []
 
-    step = max(1, _Motion.CHUNK_VALUES // (9 * analysis.motion.n_frames))
+    def price(first, second):
+        """Push the merges of patches ``first[i]`` and ``second[i]`` ((m,) int, first < second) into the heap."""
+        step = max(1, _Motion.CHUNK_VALUES // (9 * analysis.motion.n_frames))
+        for s in range(0, len(first), step):
+            i, j = first[s:s + step], second[s:s + step]
+            growth = _fit_errors(moments.take(i) + moments.take(j)) - error[i] - error[j]
+            for a, b, g in zip(i.tolist(), j.tolist(), growth.tolist()):
+                heapq.heappush(heap, (g, a, b, version[a], version[b]))
 
-    def price(a, b):
-        """Fill ``growth`` for patches a[i] and b[i] ((n,) int each), in chunks of bounded memory."""
-        for s in range(0, len(a), step):
-            i, j = a[s:s + step], b[s:s + step]
-            growth[i, j] = growth[j, i] = _fit_errors(moments.take(i) + moments.take(j)) - error[i] - error[j]
-
-    price(*np.nonzero(np.triu(touching | bool(budget), 1)))
-    into = np.arange(n)
+    price(pairs[:, 0], pairs[:, 1])
+    parent = np.arange(n)
     for _ in range(n - k):  # a loop over merges
-        apart = split[:, None] | split[None, :] | ~touching
-        excess = np.maximum(split.sum() - split[:, None] - split[None, :] + apart - budget, 0)
-        excess = np.where(np.isfinite(growth), excess, np.iinfo(np.int64).max)
-        p, q = np.unravel_index(np.argmin(np.where(excess == excess.min(), growth, np.inf)), growth.shape)
-        error[p] += error[q] + growth[p, q]
-        split[p] = apart[p, q]
+        while heap and not (alive[heap[0][1]] and alive[heap[0][2]] and heap[0][3] == version[heap[0][1]]
+                            and heap[0][4] == version[heap[0][2]]):
+            heapq.heappop(heap)  # a merged patch, or an old price
+        if not heap:
+            break
+        growth, p, q, _, _ = heapq.heappop(heap)
+        error[p] += error[q] + growth
         for a in moments:
             a[p] += a[q]
-        touching[p] |= touching[q]
-        touching[:, p] = touching[p]
-        touching[p, p] = False
-        touching[q] = touching[:, q] = False
+        for r in neighbours[q]:
+            neighbours[r].discard(q)
+            if r != p:
+                neighbours[r].add(p)
+        neighbours[p] |= neighbours[q]
+        neighbours[p] -= {p, q}
+        neighbours[q] = set()
         alive[q] = False
-        growth[q] = growth[:, q] = np.inf
-        into[into == q] = p
-        others = np.flatnonzero(alive & (touching[p] | bool(budget)))
-        others = others[others != p]
-        price(np.full(len(others), p), others)
-    return np.unique(into[labels], return_inverse=True)[1].astype(np.int64)
+        parent[q] = p
+        version[p] += 1
+        others = np.array(sorted(neighbours[p]), np.int64)
+        price(np.minimum(p, others), np.maximum(p, others))
+    while not np.array_equal(parent, parent[parent]):  # each patch to the one it finally merged into
+        parent = parent[parent]
+    return np.unique(parent[labels], return_inverse=True)[1].astype(np.int64)
 
 
 def _neighbour_table(graph: sp.csr_matrix):
@@ -907,8 +973,9 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
     Returns
     -------
     Segmentation
-        Exactly k patches (the eigengap's choice for "auto"), each edge-connected; when the mesh
-        has more separate pieces than k, one patch gathers pieces and an :class:`InputWarning` says so.
+        Exactly k patches (the eigengap's choice for "auto"), each edge-connected on each separate
+        piece of the mesh it covers; when the mesh has more separate pieces than k, patches gather the
+        pieces near them and an :class:`InputWarning` says so.
 
     Raises
     ------
@@ -937,10 +1004,12 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
         labels = merge_patches(analysis, labels, k_used)
         if refine:
             labels = refine_patches(analysis, labels, n_iter, smoothness, min_share, seed)
-        split = disconnected_patches(anim.faces, labels, analysis.graph)
-        if split:
-            warnings.warn(f"{anim.name} has {analysis.components.max() + 1} separate pieces, more than k={k_used}: "
-                          f"{split} patch{'es' * (split > 1)} not edge-connected", InputWarning, stacklevel=2)
+        pieces = int(analysis.components.max()) + 1
+        if pieces > k_used:
+            split = disconnected_patches(anim.faces, labels, analysis.graph)
+            warnings.warn(f"{anim.name} has {pieces} separate pieces, more than k={k_used}: "
+                          f"{split} patch{'es' * (split > 1)} gather{'s' * (split == 1)} several", InputWarning,
+                          stacklevel=2)
         return Segmentation(face_labels=labels.astype(np.int32), k=int(labels.max()) + 1,
                             requested_k=requested, eigengap_k=None if requested is not None else k_used,
                             sample_vertices=analysis.samples, analysis=analysis)

@@ -13,6 +13,7 @@ collage; no other object is touched.
 """
 
 import contextlib
+import warnings
 
 import bpy
 import numpy as np
@@ -20,6 +21,7 @@ from mathutils import Matrix
 
 from . import compat, materials, render, scene_io
 from .. import animcollage
+from ..animcollage.errors import InputWarning
 
 COLLECTION = "Collage"
 CAGES = "Collage Cages"
@@ -71,7 +73,8 @@ def viewport_mesh(obj):
 
 
 def deform_modifier(obj):
-    """The modifier of :data:`DEFORMS` that moves part ``obj`` (or its viewport mesh) with its cage, None if none."""
+    """The modifier of :data:`DEFORMS` that moves part ``obj`` (or its viewport mesh) with its cage, None if none
+    (a part that plays frames of its own: :func:`bind`'s last resort)."""
     return next((m for m in obj.modifiers if m.type in _BIND_OPERATORS), None)
 
 
@@ -80,26 +83,137 @@ def _cage(modifier):
     return modifier.object if modifier.type == 'MESH_DEFORM' else modifier.target
 
 
+def _set_cage(modifier, cage):
+    if modifier.type == 'MESH_DEFORM':
+        modifier.object = cage
+    else:
+        modifier.target = cage
+
+
 def helpers(obj):
     """The objects part ``obj`` needs, those it has: its cage and its viewport mesh."""
     deform = deform_modifier(obj)
     return [o for o in (_cage(deform) if deform else None, viewport_mesh(obj)) if o is not None]
 
 
+def _bind_modifier(target, modifier) -> bool:
+    """Bind ``modifier`` of object ``target`` to its cage as the cage is now; whether it is bound."""
+    operator = getattr(bpy.ops.object, _BIND_OPERATORS[modifier.type])
+    shown, modifier.show_viewport = modifier.show_viewport, True  # binding happens in the viewport's evaluation
+    with bpy.context.temp_override(object=target, active_object=target, selected_objects=[target]):
+        if modifier.is_bound:  # the operator toggles: a bound modifier is unbound first
+            operator(modifier=modifier.name)
+        operator(modifier=modifier.name)
+        if not modifier.is_bound:  # a failed Surface Deform bind leaves the toggle on: this call turns it off
+            operator(modifier=modifier.name)
+    modifier.show_viewport = shown
+    return modifier.is_bound
+
+
+def _targets(obj):
+    """(object, deform modifier) of part ``obj`` and of its viewport mesh."""
+    return [(target, deform_modifier(target)) for target in filter(None, (obj, viewport_mesh(obj)))]
+
+
+def _bound(obj) -> bool:
+    """Bind part ``obj`` and its viewport mesh; whether both are bound."""
+    return all(_bind_modifier(target, modifier) for target, modifier in _targets(obj))
+
+
+def _new_cage(obj, faces, positions):
+    """Give part ``obj`` (and its viewport mesh) a new cage playing ``positions`` (N, k, 3) with ``faces``, in the
+    old cage's place and collection; the old cage is deleted."""
+    old = _cage(deform_modifier(obj))
+    anim = animcollage.MeshAnimation(faces, positions, name=old.name)
+    cage = scene_io.animation_to_object(anim, old.users_collection[0], old.name, obj["animcollage_frame_start"])
+    cage.matrix_world, cage.display_type = old.matrix_world.copy(), old.display_type
+    for _, modifier in _targets(obj):
+        _set_cage(modifier, cage)
+    remove_objects([old])
+    cage.name = cage.data.name = f"{obj.name}_cage"
+
+
+def _mesh_deform_fallbacks(obj):
+    """Changes to a MeshDeform part that may let it bind, each yielding what it did: a finer precision, up to the
+    highest, then a coarser cage (the convex hull of its cage) at the part's own precision."""
+    modifiers = [modifier for _, modifier in _targets(obj)]
+    first = modifiers[0].precision
+    for precision in range(first + 1, animcollage.settings.OPTIONS["precision"].metadata["high"] + 1):
+        for modifier in modifiers:
+            modifier.precision = precision
+        yield f"bound at precision {precision}"
+    frames = scene_io.played_frames(_cage(modifiers[0]))
+    faces, vertices = animcollage.cage.hull_cage(frames, obj["animcollage_reference_frame"])
+    _new_cage(obj, faces, frames[:, vertices])
+    for modifier in modifiers:
+        modifier.precision = first
+    yield "bound to a coarser cage (the convex hull of its cage)"
+
+
+SLIVER = 1e-6
+"""A cell triangle whose area is below this share of its longest side squared is degenerate to Surface Deform."""
+
+
+def _surface_deform_fallbacks(obj):
+    """Changes to a Surface Deform part that may let it bind, each yielding what it did: its cell without its
+    degenerate triangles (:data:`SLIVER`), then a remeshed copy of the cell."""
+    cage = _cage(deform_modifier(obj))
+    frames, reference = scene_io.played_frames(cage), obj["animcollage_reference_frame"]
+    faces = scene_io.loop_triangles(cage.data)
+    corners = frames[reference].astype(float)[faces]
+    area = 0.5 * animcollage.geometry.norm(animcollage.geometry.cross(corners[:, 1] - corners[:, 0],
+                                                                      corners[:, 2] - corners[:, 0]))
+    longest = np.max([animcollage.geometry.norm(corners[:, i] - corners[:, i - 1]) for i in range(3)], axis=0)
+    sound = area > SLIVER * longest ** 2
+    if not sound.all():
+        _new_cage(obj, faces[sound], frames)
+        yield "bound to its cell without its degenerate triangles"
+    _new_cage(obj, *animcollage.cage.remeshed_cell(faces, frames, reference))
+    yield "bound to a remeshed copy of its cell"
+
+
+_FALLBACKS = {'MESH_DEFORM': _mesh_deform_fallbacks, 'SURFACE_DEFORM': _surface_deform_fallbacks}
+
+
+def _play_own_frames(obj):
+    """The last resort: part ``obj`` plays frames of its own, carried by its cage as the core carries them
+    (:func:`animcollage.collage.follow`); its modifiers, viewport mesh and cage are deleted."""
+    modifier = deform_modifier(obj)
+    cage = _cage(modifier)
+    binding = "cage" if modifier.type == 'MESH_DEFORM' else "surface"
+    into_cage = np.array(cage.matrix_world.inverted() @ obj.matrix_world)  # the part's coordinates into the cage's
+    frames = animcollage.collage.follow(scene_io.vertex_positions(obj.data, into_cage),
+                                        scene_io.loop_triangles(cage.data), scene_io.played_frames(cage),
+                                        obj["animcollage_reference_frame"], binding)
+    back = np.linalg.inv(into_cage)
+    light = viewport_mesh(obj)
+    for name in (VIEWPORT_MESH, modifier.name):
+        if name in obj.modifiers:
+            obj.modifiers.remove(obj.modifiers[name])
+    remove_objects([o for o in (light, cage) if o is not None])
+    scene_io.play_frames(obj, frames @ back[:3, :3].T + back[:3, 3], obj["animcollage_frame_start"])
+
+
 def bind(obj):
     """(Re)bind the :func:`deform_modifier` of part ``obj`` and of its viewport mesh to its cage as the cage is now
-    (call at its reference frame)."""
-    for target in filter(None, (obj, viewport_mesh(obj))):
-        modifier = deform_modifier(target)
-        operator = getattr(bpy.ops.object, _BIND_OPERATORS[modifier.type])
-        shown, modifier.show_viewport = modifier.show_viewport, True  # binding happens in the viewport's evaluation
-        with bpy.context.temp_override(object=target, active_object=target, selected_objects=[target]):
-            if modifier.is_bound:  # the operator toggles: a bound modifier is unbound first
-                operator(modifier=modifier.name)
-            operator(modifier=modifier.name)
-        modifier.show_viewport = shown
-        if not modifier.is_bound:
-            raise animcollage.InputError(f"{target.name}: {modifier.name} could not bind to its cage")
+    (call at its reference frame).
+
+    A bind that fails falls back until the part moves with its cell: MeshDeform at the next precision up to
+    the highest, then on a coarser cage; Surface Deform on the cell without its degenerate triangles, then on
+    a remeshed copy of it; last, the part plays frames of its own (:func:`_play_own_frames`). A fallback is
+    one ``warning:`` line (an :class:`~animcollage.errors.InputWarning`) naming the part. A part that plays
+    frames of its own has nothing to bind.
+    """
+    modifier = deform_modifier(obj)
+    if modifier is None or _bound(obj):
+        return
+    name = modifier.name
+    for done in _FALLBACKS[modifier.type](obj):
+        if _bound(obj):
+            warnings.warn(f"{obj.name}: {name} could not bind to its cage; {done}", InputWarning)
+            return
+    _play_own_frames(obj)
+    warnings.warn(f"{obj.name}: {name} could not bind to its cage; it plays frames of its own instead", InputWarning)
 
 
 def _viewport_group():

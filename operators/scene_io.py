@@ -159,15 +159,7 @@ def mesh_object(vertices, faces, collection, name):
 
 
 def animation_to_object(anim, collection, name, frame_start: int = 1):
-    """A new mesh object that plays ``anim`` over N frames with one absolute shape key per frame.
-
-    The mesh is frame 0; key ``frame_<i>`` (i = 1..N, the first the reference key) holds frame
-    i-1. The keys are absolute (``use_relative`` off, linear interpolation) and one F-curve moves
-    the key's evaluation time from key to key, reaching key i on scene frame ``frame_start + i - 1``,
-    so playback (and sub-frames) interpolate positions linearly between neighbouring frames.
-    A frame change evaluates one F-curve and blends two keys, however long the animation (20
-    cages of 201 relative keys, one F-curve each, played at 25 frames/s; as absolute keys at
-    over 1,000). The mesh is made by :func:`mesh_object`.
+    """A new mesh object that plays ``anim`` over N frames (:func:`play_frames`), linked to ``collection``.
 
     Parameters
     ----------
@@ -183,24 +175,47 @@ def animation_to_object(anim, collection, name, frame_start: int = 1):
     Returns
     -------
     bpy.types.Object
+        Its mesh (made by :func:`mesh_object`) is frame 0.
     """
     obj = mesh_object(anim.positions[0], anim.faces, collection, name)
-    for i in range(anim.n_frames):
+    play_frames(obj, anim.positions, frame_start)
+    return obj
+
+
+def play_frames(obj, positions, frame_start: int = 1):
+    """Make mesh object ``obj`` play ``positions`` (N, V, 3) (its own coordinates) with one absolute shape key per frame.
+
+    Key ``frame_<i>`` (i = 1..N, the first the reference key) holds frame i-1. The keys are absolute
+    (``use_relative`` off, linear interpolation) and one F-curve moves the key's evaluation time from
+    key to key, reaching key i on scene frame ``frame_start + i - 1``, so playback (and sub-frames)
+    interpolate positions linearly between neighbouring frames. A frame change evaluates one F-curve
+    and blends two keys, however long the animation (20 cages of 201 relative keys, one F-curve each,
+    played at 25 frames/s; as absolute keys at over 1,000).
+    """
+    for i, frame in enumerate(positions):
         block = obj.shape_key_add(name=f"frame_{i + 1:04d}", from_mix=False)
-        block.points.foreach_set("co", anim.positions[i].astype(np.float32).ravel())
+        block.points.foreach_set("co", np.asarray(frame, np.float32).ravel())
         block.interpolation = 'KEY_LINEAR'
     key = obj.data.shape_keys
     key.use_relative = False
-    action = bpy.data.actions.new(f"{name}_frames")
+    action = bpy.data.actions.new(f"{obj.name}_frames")
     key.animation_data_create().action = action
     curve = compat.fcurve(action, key, "eval_time")
-    curve.keyframe_points.add(anim.n_frames)
+    curve.keyframe_points.add(len(positions))
     times = [(frame_start + i, block.frame) for i, block in enumerate(key.key_blocks)]  # block.frame: its time
     curve.keyframe_points.foreach_set("co", np.ravel(times))
     for point in curve.keyframe_points:
         point.interpolation = 'LINEAR'
     curve.update()
-    return obj
+
+
+def played_frames(obj) -> np.ndarray:
+    """(N, V, 3) float32: the frames mesh object ``obj`` plays by :func:`play_frames`, in its own coordinates."""
+    blocks = obj.data.shape_keys.key_blocks
+    out = np.empty((len(blocks), len(obj.data.vertices) * 3), np.float32)
+    for row, block in zip(out, blocks):
+        block.points.foreach_get("co", row)
+    return out.reshape(len(blocks), -1, 3)
 
 
 @contextlib.contextmanager

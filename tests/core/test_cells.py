@@ -9,7 +9,7 @@ import trimesh
 
 from animcollage import cli, geometry, mesh
 from animcollage.animation import MeshAnimation
-from animcollage.cells import Cell, boundary_loops, build_cells, load_cells, save_cells
+from animcollage.cells import CLOSURE_AREA, Cell, boundary_loops, build_cells, closure_ratios, load_cells, save_cells
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
 from animcollage.skeleton import MedialSkeleton, frame_block, medial_depth, medial_skeleton, vertex_normals
@@ -280,3 +280,94 @@ def test_cli_cells(tmp_path, capsys, cylinder):
         err = capsys.readouterr().err
         assert code == 2 and err.startswith("error: ") and bad in err and "Traceback" not in err
         assert not (tmp_path / "bad_out.npz").exists()
+
+
+def _closed_piece(vertices, faces):
+    """A cell that is a whole closed piece of the input: every vertex its own, no closure."""
+    x = np.asarray(vertices, np.float32)
+    return Cell(0, np.asarray(faces, np.int32), x if x.ndim == 3 else x[None], np.arange(x.shape[-2], dtype=np.int32))
+
+
+def test_a_slab_is_a_sheet_bent_or_rolled_and_a_bar_is_not():
+    slab = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
+    bar = trimesh.creation.box(extents=[2.0, 0.3, 0.3])
+    assert _closed_piece(slab.vertices, slab.faces).binding == "surface"
+    assert _closed_piece(bar.vertices, bar.faces).binding == "cage"
+    x, y, z = slab.vertices.T
+    frames = [slab.vertices]
+    for a in (0.5, 1.5, 5.5):  # bent more and more, rolled into a near-closed tube at the last
+        r = 2.0 / a
+        frames.append(np.stack([(r - y) * np.sin(x / r), r - (r - y) * np.cos(x / r), z], axis=1))
+    assert _closed_piece(np.stack(frames), slab.faces).binding == "surface"
+    assert _closed_piece(frames[-1], slab.faces).binding == "surface"
+    assert _closed_piece(slab.vertices * [1, 10, 1], slab.faces).binding == "cage"  # a board 1/2.5 as thick as wide
+
+
+def _pipeline_cells(anim, k):
+    """The cells of ``anim`` cut into ``k`` patches, as the pipeline makes them (cleaned input, default settings)."""
+    from animcollage.intake import clean
+    from animcollage.segment import segment
+
+    welded = clean(anim).mesh
+    return build_cells(welded, segment(welded, k, n_samples=400).face_labels)
+
+
+def _assert_sound(cell):
+    """Closed (every edge used equally often each way), oriented with positive volume, closure within the bound."""
+    directed = mesh.face_edges(cell.faces)
+    edges, side = mesh.unique_edges(cell.faces)
+    net = np.bincount(side.ravel(), weights=np.sign(directed[:, 1] - directed[:, 0]), minlength=len(edges))
+    assert (net == 0).all()
+    assert (geometry.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
+    assert closure_ratios(cell).max() <= CLOSURE_AREA + 1e-9
+
+
+def test_limbs_cut_across_long_thin_triangles_are_sound_solid_cells():
+    """The rigged cylinder of a first rig: long thin quads (a subdivided cylinder's sides, 50 times as tall as
+    wide) bent at two joints, caps fanned from a rim vertex. The cuts zigzag along the quads' long sides; the
+    closures stay within the bound, and no limb is a sheet (a closure's pleats once made them 17-38 times the
+    patch's area, and every piece a 'sheet')."""
+    from rigs import skin, tube
+
+    anim, _ = skin(*tube(around=64, rows=14))
+    cells = _pipeline_cells(anim, 3)
+    assert len(cells) == 3
+    for cell in cells:
+        _assert_sound(cell)
+        assert cell.binding == "cage"
+
+
+@pytest.mark.parametrize("case", ["n-gon fans", "slivers", "t-junctions", "many pieces"])
+def test_cells_of_degenerate_inputs_are_sound(case):
+    """Zero-area triangles, n-gon fans with collinear rims, T-junctions (a vertex on a neighbour's side, no
+    triangle split), and many separate pieces: every cell is closed, outward, of positive volume, within the
+    closure bound, at every frame."""
+    from rigs import skin, tube
+
+    vertices, faces = tube(around=24, rows=10, caps="fan")
+    if case == "n-gon fans":  # the rims' straight runs: every second rim vertex on the chord of its neighbours
+        rim = np.concatenate([np.arange(24), 9 * 24 + np.arange(24)])
+        odd = rim[1::2]
+        vertices[odd, :2] = (vertices[odd - 1, :2] + vertices[(odd + 1 - (odd % 24 == 23) * 24)][:, :2]) / 2
+    elif case == "slivers":  # each side triangle's first side split at its midpoint, closed by a sliver
+        a, b, c = faces[:200].T
+        middle = len(vertices) + np.arange(200)
+        vertices = np.concatenate([vertices, (vertices[a] + vertices[b]) / 2])
+        faces = np.concatenate([faces[200:], np.stack([a, middle, c], 1), np.stack([middle, b, c], 1),
+                                np.stack([b, middle, a], 1)])
+    elif case == "t-junctions":  # the same midpoints, the slivers left out: the triangles across keep their sides
+        a, b, c = faces[:200].T
+        middle = len(vertices) + np.arange(200)
+        vertices = np.concatenate([vertices, (vertices[a] + vertices[b]) / 2])
+        faces = np.concatenate([faces[200:], np.stack([a, middle, c], 1), np.stack([middle, b, c], 1)])
+    anim, _ = skin(vertices, faces, frames=6)
+    if case == "many pieces":  # forty small tubes in a row, each bent by its own chain
+        small = [skin(*tube(around=8, rows=4, radius=0.05, length=0.5), frames=6, length=0.5)[0] for _ in range(40)]
+        anim = MeshAnimation(np.concatenate([a.faces + i * a.n_vertices for i, a in enumerate(small)]),
+                             np.concatenate([a.positions + [0.2 * i, 0, 0] for i, a in enumerate(small)], axis=1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", InputWarning)  # T-junctions and pieces beyond k are warned about
+        cells = _pipeline_cells(anim, 6)
+    assert len(cells) == 6
+    for cell in cells:
+        _assert_sound(cell)

@@ -4,7 +4,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from animcollage.geometry import (best_rotation, breadth, cross, inflate, is_sheet, kabsch, norm, signed_volume,
+from animcollage.geometry import (best_rotation, breadth, cross, inflate, kabsch, norm, signed_volume,
                                   smooth_min, tetra_volumes, thickness, triangle_areas, triangle_normals)
 
 CUBE_V = np.array([(x, y, z) for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
@@ -81,16 +81,3 @@ def test_thickness_and_breadth_of_boxes():
     assert np.allclose(breadth(moved), breadth(points))
     assert np.allclose(thickness(slab.faces, np.stack([slab.vertices, 3 * slab.vertices])),
                        np.array([1, 3]) * thickness(slab.faces, slab.vertices))
-
-
-def test_a_slab_is_a_sheet_bent_or_rolled_and_a_bar_is_not():
-    slab = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
-    bar = trimesh.creation.box(extents=[2.0, 0.3, 0.3])
-    assert is_sheet(slab.faces, slab.vertices) and not is_sheet(bar.faces, bar.vertices)
-    x, y, z = slab.vertices.T
-    frames = [slab.vertices]
-    for a in (0.5, 1.5, 5.5):  # bent more and more, rolled into a near-closed tube at the last
-        r = 2.0 / a
-        frames.append(np.stack([(r - y) * np.sin(x / r), r - (r - y) * np.cos(x / r), z], axis=1))
-    assert is_sheet(slab.faces, np.stack(frames)) and is_sheet(slab.faces, frames[-1])
-    assert not is_sheet(slab.faces, slab.vertices * [1, 10, 1])  # a board 1/2.5 as thick as wide

@@ -100,11 +100,11 @@ def separate_pieces(n_pieces=5, n_frames=6, seed=0):
     return MeshAnimation(np.concatenate([faces + 4 * i for i in range(n_pieces)]), np.stack(frames), name="pieces")
 
 
-def test_more_separate_pieces_than_k_gives_k_patches_one_of_them_split(tmp_path, capsys):
+def test_more_separate_pieces_than_k_gives_k_patches_that_gather_pieces(tmp_path, capsys):
     anim = separate_pieces()
-    with pytest.warns(InputWarning, match="5 separate pieces, more than k=3: 1 patch not edge-connected"):
+    with pytest.warns(InputWarning, match="5 separate pieces, more than k=3: [12] patch(es)? gathers? several"):
         seg = segment(anim, k=3, n_samples=20)
-    assert seg.k == 3 and disconnected_patches(anim.faces, seg.face_labels) == 1
+    assert seg.k == 3 and disconnected_patches(anim.faces, seg.face_labels) in (1, 2)
     assert np.array_equal(seg.face_labels.reshape(-1, 4), seg.face_labels[::4, None].repeat(4, axis=1))  # uncut
     write_npz(tmp_path / "pieces.npz", anim)
     assert main(["segment", str(tmp_path / "pieces.npz"), "-k", "3", "--samples", "20",
@@ -215,3 +215,46 @@ def test_cli_no_motion_exits_2_without_output(tmp_path, cylinder, capsys):
     assert main(["segment", str(tmp_path / "rigid.npz"), "-k", "3", "-o", str(out)]) == 2
     assert not out.exists()
     assert "no motion" in capsys.readouterr().err
+
+
+def test_a_triangle_soup_segments_by_its_bones_in_memory_that_grows_with_it():
+    """A rig whose every triangle is a piece of its own, shrunk a little so that no vertex welds (thousands of
+    pieces): k patches follow the bones, each gathering the pieces near it, without a table of pieces squared
+    (a dense one of these 4,032 pieces' patch pairs alone would take 130 MB; of the face's 57,836, 27 GB)."""
+    import tracemalloc
+
+    from rigs import skin, tube
+    from sklearn.metrics import adjusted_rand_score
+
+    anim, bone = skin(*tube(around=48, rows=43), frames=8)
+    corners = anim.positions[:, anim.faces]  # (N, T, 3, 3)
+    centre = corners.mean(axis=2, keepdims=True)
+    soup = MeshAnimation(np.arange(3 * anim.n_faces).reshape(-1, 3),
+                         (centre + 0.9 * (corners - centre)).reshape(anim.n_frames, -1, 3), name="soup")
+    tracemalloc.start()
+    with pytest.warns(InputWarning, match=f"{anim.n_faces} separate pieces, more than k=3: 3 patches gather several"):
+        seg = segment(soup, k=3, n_samples=600)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    truth = np.array([np.bincount(bone[f], minlength=3).argmax() for f in anim.faces])
+    assert seg.k == 3 and adjusted_rand_score(truth, seg.face_labels) > 0.8
+    assert peak < 200e6, peak
+
+
+def test_a_piece_that_rides_a_bone_joins_its_patch():
+    """An eye: a small separate piece on the third bone of a three-bone tube. At k = 3 the patches follow the
+    three bones, and the eye is in the third bone's patch, not a patch of its own (which left the tube two)."""
+    import trimesh
+    from rigs import skin, tube
+
+    vertices, faces = tube()
+    eye = trimesh.creation.icosphere(subdivisions=2, radius=0.06)
+    both = np.concatenate([vertices, eye.vertices + [0.33, 0, 2.5]])
+    anim, bone = skin(both, np.concatenate([faces, eye.faces + len(vertices)]))
+    seg = segment(anim, k=3, n_samples=400)
+    labels = seg.face_labels
+    main = np.arange(len(faces))
+    truth = np.array([np.bincount(bone[f], minlength=3).argmax() for f in faces])
+    assert adjusted_rand_score(truth, labels[main]) > 0.9
+    third = np.bincount(labels[main][truth == 2]).argmax()
+    assert (labels[len(faces):] == third).all()

@@ -1,0 +1,120 @@
+"""A bake never aborts on a bind: a part whose bind fails falls back, with one warning, until it moves with its cell."""
+
+import warnings
+
+import bpy
+import numpy as np
+import pytest
+import trimesh
+
+from bl_ext.dev.animcollage.animcollage.collage import Collage
+from bl_ext.dev.animcollage.animcollage.errors import InputWarning
+from bl_ext.dev.animcollage.operators import bake, scene_io
+
+
+def played(obj, scene, frame):
+    """Part ``obj``'s vertices as renders see them at scene frame ``frame``, world space."""
+    scene.frame_set(frame)
+    with bake.whole_in_viewport([obj]):
+        return scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())[0]
+
+
+def bake_with_failures(collage, shapes, failures, monkeypatch):
+    """Bake ``collage`` in an empty scene where the first ``failures`` bind attempts fail; (scene, parts, warnings)."""
+    real, calls = bake._bind_modifier, []
+
+    def failing(target, modifier):
+        calls.append(target.name)
+        return False if len(calls) <= failures else real(target, modifier)
+
+    monkeypatch.setattr(bake, "_bind_modifier", failing)
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", InputWarning)
+        bake.bake_collage(scene, collage, shapes)
+    parts = sorted(bpy.data.collections[bake.COLLECTION].objects, key=lambda o: o["animcollage_cell"])
+    return scene, parts, [str(w.message) for w in caught if issubclass(w.category, InputWarning)]
+
+
+def test_a_part_whose_first_bind_fails_binds_at_the_next_precision(toy_collage, monkeypatch):
+    collage, shapes = toy_collage
+    scene, parts, said = bake_with_failures(collage, shapes, 1, monkeypatch)
+    first = parts[0]
+    assert len(said) == 1 and said[0].startswith(first.name) and "precision 5" in said[0], said
+    assert bake.deform_modifier(first).is_bound and bake.deform_modifier(first).precision == 5
+    assert all(bake.deform_modifier(p).is_bound and bake.deform_modifier(p).precision == 4 for p in parts[1:])
+    for f in range(4):
+        np.testing.assert_allclose(played(first, scene, 1 + f), collage.parts[0].positions[f], atol=0.02)
+
+
+def test_a_part_that_binds_nowhere_plays_frames_of_its_own(toy_collage, monkeypatch):
+    """Every MeshDeform attempt fails for the first part (precisions 4..10, then the coarser cage): it plays the
+    core's frames by shape keys, without a modifier or a cage left behind; the others bind as usual."""
+    collage, shapes = toy_collage
+    attempts = 1 + 6 + 1  # its precision, the six above it, the coarser cage
+    scene, parts, said = bake_with_failures(collage, shapes, attempts, monkeypatch)
+    first = parts[0]
+    assert len(said) == 1 and said[0].startswith(first.name) and "frames of its own" in said[0], said
+    assert bake.deform_modifier(first) is None and not bake.helpers(first)
+    assert not [o for o in bpy.data.collections[bake.CAGES].objects if o.name.startswith(first.name)]
+    assert all(bake.deform_modifier(p).is_bound for p in parts[1:])
+    for f in range(4):
+        np.testing.assert_allclose(played(first, scene, 1 + f), collage.parts[0].positions[f], atol=1e-4)
+    bake.bind(first)  # a rebind has nothing to do
+
+
+def sheet_part(sliver: bool):
+    """A shape pressed onto a bending sheet, its cell with (``sliver``) or without a zero-area triangle under the
+    shape (Surface Deform looks at the triangles near what it binds): triangle (a, b, c) split at the midpoint m of
+    its side ab, and the sliver (b, m, a) closing the split against the triangle across ab. (part, shape)."""
+    from bl_ext.dev.animcollage.animcollage.cells import Cell
+    from bl_ext.dev.animcollage.animcollage.collage import animate_part
+    from bl_ext.dev.animcollage.animcollage.fit import Fit, fit_shape, place
+    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes, select_shapes
+
+    sheet = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
+    x, y, z = sheet.vertices.T
+    frames = np.stack([sheet.vertices] + [np.stack([(r - y) * np.sin(x / r), r - (r - y) * np.cos(x / r), z], axis=1)
+                                          for r in (5.0, 2.5, 1.7)])
+    faces = sheet.faces
+    if sliver:
+        t = int(np.argmin(np.linalg.norm(frames[1][faces].mean(axis=1) - frames[1].mean(axis=0), axis=1)))
+        a, b, c = faces[t]
+        frames = np.concatenate([frames, (frames[:, [a]] + frames[:, [b]]) / 2], axis=1)
+        m = len(x)
+        faces = np.vstack([np.delete(faces, t, axis=0), [[a, m, c], [m, b, c], [b, m, a]]])
+    cell = Cell(0, faces.astype(np.int32), frames.astype(np.float32), np.arange(frames.shape[1], dtype=np.int32),
+                "surface")
+    apple = select_shapes(builtin_shapes(), "apple")[0]
+    fit = Fit(0, apple.name, 1, fit_shape(apple.vertices, apple.faces, frames[1], sheet.faces), 0.0, 0.0)
+    part = animate_part(cell, place(apple, fit, cell), apple.faces, 1, 0.05, shape=apple.name)
+    assert part.binding == "surface"
+    return part, apple
+
+
+def test_surface_deform_on_a_cell_with_a_degenerate_triangle_binds_without_it(monkeypatch):
+    """Surface Deform refuses a cell with a zero-area triangle (Blender: "concave polygons"): the part binds to
+    the cell without it, with one warning, and rides the sheet as the core's part does."""
+    part, apple = sheet_part(sliver=True)
+    scene, (obj,), said = bake_with_failures(Collage([part], np.zeros(1, np.int32)), {apple.name: apple}, 0,
+                                             monkeypatch)
+    assert len(said) == 1 and "without its degenerate triangles" in said[0], said
+    deform = bake.deform_modifier(obj)
+    assert deform.type == 'SURFACE_DEFORM' and deform.is_bound
+    assert len(deform.target.data.polygons) == len(part.cage_faces) - 1
+    for f in range(4):
+        np.testing.assert_allclose(played(obj, scene, 1 + f), part.positions[f], atol=0.004)
+
+
+def test_surface_deform_that_fails_on_a_sound_cell_binds_to_a_remeshed_copy(monkeypatch):
+    """A sound cell whose bind fails anyway: the part binds to a remeshed copy of the cell (a voxel of 1/64 of its
+    length out) and still rides it, within two such voxels of the core's part."""
+    part, apple = sheet_part(sliver=False)
+    scene, (obj,), said = bake_with_failures(Collage([part], np.zeros(1, np.int32)), {apple.name: apple}, 1,
+                                             monkeypatch)
+    assert len(said) == 1 and "remeshed copy" in said[0], said
+    deform = bake.deform_modifier(obj)
+    assert deform.is_bound and len(deform.target.data.vertices) != part.cage_positions.shape[1]
+    for f in range(4):
+        np.testing.assert_allclose(played(obj, scene, 1 + f), part.positions[f], atol=2 * 2.0 / 64)
