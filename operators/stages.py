@@ -639,7 +639,7 @@ def apply_collage(job, shape_keys=False):
 
     A copy has no modifiers: it is the part as it is at the current frame, or with ``shape_keys``
     the part at the scene's first frame playing the scene's frames by one absolute shape key per
-    frame (:func:`scene_io.add_frame_keys`).
+    frame (:func:`scene_io.play_frames`).
     """
     scene = job.scene
     root = baking.collage_root(scene, job.settings.source)
@@ -673,7 +673,7 @@ def apply_collage(job, shape_keys=False):
             scene.frame_set(current)
     if shape_keys:
         for obj, copy in zip(parts, copies):
-            scene_io.add_frame_keys(copy, positions[obj.name], scene.frame_start)
+            scene_io.play_frames(copy, positions[obj.name], scene.frame_start)
     job.backup.change(root, "hide_render", True)
     layer = job.view_layer.layer_collection.children.get(root.name)
     if layer is not None:
