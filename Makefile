@@ -42,7 +42,8 @@ BPY_5.2 := bpy==5.2.3
 PYTHON_4.2 := $(PYTHON)
 PYTHON_4.5 := $(PYTHON)
 PYTHON_5.2 = $(shell pyenv prefix 3.13.0 2>/dev/null || echo /python-3.13-not-found)/bin/python3.13
-# Bad input, the install with Run All, a baked .blend opened again by the Blender that wrote it, a
+# Bad input, the extension installed from its zip (Run All leaving a scene ready for F12, its registered
+# command's bake, a new k, Esc, an upright import), a baked .blend opened again by the Blender that wrote it, a
 # sheet part on Surface Deform, the binds' fallbacks and Run All on an artist's first rig; on 5.2 the core
 # too (Python 3.13, numpy 2). 4.2 and 4.5 have the pinned run's Python, numpy and other packages, so the
 # Blender-free core would only repeat that run.

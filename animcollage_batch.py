@@ -1,4 +1,5 @@
-"""Batch bakes without the user interface (operators/batch.py).
+"""Batch bakes without the user interface (operators/batch.py), from the source tree; with the extension installed,
+``blender -c animcollage batch …`` takes the same arguments.
 
 One object of a .blend:
 
@@ -14,11 +15,14 @@ A JSON job list of inputs × styles, with a progress line per job and a summary:
                 {"path": "rig.fbx", "object": "Body"},
                 {"path": "collapse-frames/", "segmentation": "gallop-seg.npz"}],
      "styles": [{"name": "fruit", "k": 35, "shapes": "fruit", "render": true},
-                {"name": "steel", "k": 17, "shapes": "industrial", "offset": 0.05}]}
+                {"name": "steel", "k": 17, "shapes": "industrial", "offset": 0.05},
+                "fruit+vegetable"]}
 
 An input's ``segmentation`` (a ``segment`` output, e.g. of another sequence of the same mesh)
-is used instead of segmenting it. Exit code 0, or 2 on bad input or when any job failed (the others still run). This folder is
-loaded as the extension package it is.
+is used instead of segmenting it. A style given by its name alone is a named style (fruit,
+vegetable, industrial, fruit+vegetable: its shapes, as the panel's Shapes offers them). Exit code
+0, or 2 on bad input or when any job failed (the others still run). This folder is loaded as the
+extension package it is.
 """
 
 import importlib.util

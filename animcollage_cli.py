@@ -2,6 +2,7 @@
 
     blender -b --python animcollage_cli.py -- bake INPUT -k 35 -o OUT.blend
     python animcollage_cli.py -- bake INPUT -k 35 -o OUT.blend          (the bpy module)
+    blender -c animcollage bake INPUT -k 35 -o OUT.blend                (the extension installed: no checkout)
 
 Everything after ``--`` is what ``python -m animcollage`` takes (which runs ``bake`` through
 this script). Blender's Python needs the core's packages (scipy, scikit-learn, trimesh,

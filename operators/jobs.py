@@ -112,9 +112,10 @@ def _remove(idblock):
             bake.remove_tree(idblock)
         elif isinstance(idblock, bpy.types.Object):
             bake.remove_objects([idblock])
-        else:
+        else:  # a material, world, camera, node group…
             idblock.user_clear()
-            getattr(bpy.data, idblock.bl_rna.identifier.lower() + "s").remove(idblock)
+            kind = "node_group" if isinstance(idblock, bpy.types.NodeTree) else idblock.bl_rna.identifier.lower()
+            getattr(bpy.data, kind + "s").remove(idblock)
     except ReferenceError:  # already removed with its collection
         pass
 

@@ -6,7 +6,9 @@ The pattern names and their meaning are those of ``animcollage.library.PATTERNS`
 of their marks that of ``animcollage.pov.PATTERN_MARK``, so Cycles and POV-Ray agree. Each
 Blender material keeps its library material as JSON in the custom property ``animcollage_material``
 (read back by :func:`library_material_of`, e.g. for the POV-Ray export). A user shape's texture is an
-image packed into the .blend, so the file renders on its own.
+image packed into the .blend, so the file renders on its own. Both are made once per shape and found
+again by the shape's name in their custom property :data:`SHAPE` (an artist's material or image
+named like them is left alone).
 """
 
 import dataclasses
@@ -21,6 +23,8 @@ from . import compat
 
 ATTRIBUTE = "shape_co"
 PROPERTY = "animcollage_material"
+SHAPE = "animcollage_shape"
+"""Custom property of the materials and images made for a shape: the shape's name."""
 SHARP_ANGLE = math.radians(40)
 """Edges whose faces meet at a sharper angle than this shade sharp (gear teeth, nut edges); the rest smooth."""
 
@@ -54,13 +58,18 @@ def _pattern_mask(nodes, links, pattern, scale, coords):
     return math('LESS_THAN', math('FRACT', math('MULTIPLY', turns, scale)), mark)
 
 
+def _made_for(datablocks, name):
+    """The one of ``datablocks`` (materials or images) made for the shape ``name`` (:data:`SHAPE`), or None."""
+    return next((d for d in datablocks if d.get(SHAPE) == name), None)
+
+
 def library_material(name, material):
     """The Blender material for a library :class:`~animcollage.library.Material`, made once per shape name."""
-    full = f"AC {name}"
-    existing = bpy.data.materials.get(full)
+    existing = _made_for(bpy.data.materials, name)
     if existing is not None:
         return existing
-    mat = bpy.data.materials.new(full)
+    mat = bpy.data.materials.new(f"AC {name}")
+    mat[SHAPE] = name
     mat[PROPERTY] = json.dumps(dataclasses.asdict(material))
     tree = compat.node_tree(mat)
     nodes, links = tree.nodes, tree.links
@@ -113,11 +122,11 @@ def library_material_of(mat):
 
 def texture_image(name, texture):
     """A Blender image (packed into the .blend, sRGB) of a shape's (H, W, 4) uint8 texture, made once per name."""
-    full = f"AC {name}"
-    image = bpy.data.images.get(full)
+    image = _made_for(bpy.data.images, name)
     if image is None:
         rows, cols = texture.shape[:2]
-        image = bpy.data.images.new(full, cols, rows, alpha=True)
+        image = bpy.data.images.new(f"AC {name}", cols, rows, alpha=True)
+        image[SHAPE] = name
         image.pixels.foreach_set((np.flipud(texture).astype(np.float32) / 255).ravel())  # Blender's rows go up
         image.pack()
     return image

@@ -145,12 +145,18 @@ class ANIMCOLLAGE_OT_rebind(_Stage, bpy.types.Operator):
         return (yield from stages.rebind(job, stages.part_objects(job.scene, set(cells))))
 
 
-class ANIMCOLLAGE_OT_lock_cell(Needs, bpy.types.Operator):
+class _Setting(Needs, bpy.types.Operator):
+    """An operator that changes a setting of the scene's collage at once (one undo step)."""
+
+    bl_options = {'REGISTER', 'UNDO'}
+    needs = ("idle",)
+
+
+class ANIMCOLLAGE_OT_lock_cell(_Setting):
     """Lock the picked parts' cells against re-matching (or unlock them)"""
 
     bl_idname = "animcollage.lock_cell"
     bl_label = "Lock Cell"
-    bl_options = {'REGISTER', 'UNDO'}
     needs = ("idle", "match")
 
     cell: IntProperty(name="Cell", default=-1, min=-1, description="Cell label; -1: the selected parts'")
@@ -217,13 +223,11 @@ SEEDS = 10000
 """Shuffle Seed picks one of 0 … SEEDS - 1."""
 
 
-class ANIMCOLLAGE_OT_shuffle_seed(Needs, bpy.types.Operator):
+class ANIMCOLLAGE_OT_shuffle_seed(_Setting):
     """Pick another random seed: Segment and Match then draw other samples (run them again to see its collage)"""
 
     bl_idname = "animcollage.shuffle_seed"
     bl_label = "Shuffle Seed"
-    bl_options = {'REGISTER', 'UNDO'}
-    needs = ("idle",)
 
     def execute(self, context):
         settings = context.scene.animcollage
@@ -232,13 +236,11 @@ class ANIMCOLLAGE_OT_shuffle_seed(Needs, bpy.types.Operator):
         return {'FINISHED'}
 
 
-class ANIMCOLLAGE_OT_use_style(Needs, bpy.types.Operator):
+class ANIMCOLLAGE_OT_use_style(_Setting):
     """Include just the shapes of this named style"""
 
     bl_idname = "animcollage.use_style"
     bl_label = "Use Style"
-    bl_options = {'REGISTER', 'UNDO'}
-    needs = ("idle",)
 
     style: StringProperty(name="Style", description="A named style: " + ", ".join(animcollage.library.STYLES))
 
@@ -255,13 +257,11 @@ class ANIMCOLLAGE_OT_use_style(Needs, bpy.types.Operator):
         return {'FINISHED'}
 
 
-class ANIMCOLLAGE_OT_toggle_shape(Needs, bpy.types.Operator):
+class ANIMCOLLAGE_OT_toggle_shape(_Setting):
     """Include this shape in matching, or leave it out"""
 
     bl_idname = "animcollage.toggle_shape"
     bl_label = "Include Shape"
-    bl_options = {'REGISTER', 'UNDO'}
-    needs = ("idle",)
 
     name: StringProperty(name="Shape")
 
@@ -271,13 +271,11 @@ class ANIMCOLLAGE_OT_toggle_shape(Needs, bpy.types.Operator):
         return {'FINISHED'}
 
 
-class ANIMCOLLAGE_OT_toggle_tag(Needs, bpy.types.Operator):
+class ANIMCOLLAGE_OT_toggle_tag(_Setting):
     """Include every shape with this tag, or leave them all out"""
 
     bl_idname = "animcollage.toggle_tag"
     bl_label = "Include Tag"
-    bl_options = {'REGISTER', 'UNDO'}
-    needs = ("idle",)
 
     tag: StringProperty(name="Tag")
 

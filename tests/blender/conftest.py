@@ -61,6 +61,33 @@ def pytest_unconfigure(config):
         os._exit(_exit_status)
 
 
+@pytest.fixture
+def job_operator():
+    """``job_operator(jobs, run, make_job=None)``: a :class:`JobOperator` of the extension's module ``jobs`` (the
+    linked or the installed one), as Blender would make it for a button, running the job generator
+    ``run(job)``; its reports in ``log``.
+
+    ``make_job(context, backup)`` makes the job (default: the Backup). Drive it as Blender does: ``_start``,
+    then ``_step`` (``execute``) or ``modal`` with events (``invoke``).
+    """
+    return _job_operator
+
+
+def _job_operator(jobs, run, make_job=None):
+    class Operator(jobs.JobOperator):
+        bl_idname, bl_label = "test.job", "Job"
+
+        def report(self, level, message):
+            self.log.append((level, message))
+
+        def make_job(self, context, backup):
+            return backup if make_job is None else make_job(context, backup)
+
+    operator = Operator()
+    operator.log, operator.run = [], run
+    return operator
+
+
 @pytest.fixture(scope="module")
 def addon():
     """The extension enabled, as Preferences > Add-ons does, for one test module."""

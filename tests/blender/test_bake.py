@@ -234,9 +234,11 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
     cage = np.stack([sphere.vertices + [0, 0, 0.5 * f] for f in range(4)]).astype(np.float32)
     part = Part(0, shape.name, 2, shape.faces.astype(np.int32), (shape.vertices + [0, 0, 1.0]).astype(np.float32),
                 sphere.faces.astype(np.int32), cage)
+    mine = bpy.data.materials.new(f"AC {shape.name}")  # the artist's, named like the shape's
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
     assert (scene.frame_start, scene.frame_end) == (10, 13)
     obj = bake.collage_root(bpy.context.scene).objects[0]
+    assert obj.data.materials[0] != mine and mine.name == f"AC {shape.name}" and not mine.keys()
     centres = []
     for f in range(4):
         scene.frame_set(10 + f)

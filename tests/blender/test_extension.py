@@ -308,26 +308,12 @@ def test_a_new_k_returns_at_once_and_the_patches_follow(installed):
     assert s.patches == 4 == stages.stored_labels(s).max() + 1
 
 
-def test_esc_stops_a_segment_within_half_a_second(installed):
+def test_esc_stops_a_segment_within_half_a_second(installed, job_operator):
     """Esc in the middle of Segment's computation (the modal path of every stage button): the job stops at the next
     timer step and the scene is as it was; meanwhile the view can be turned, and clicks wait."""
     scene = _tube_scene(installed)
     s, stages, jobs = scene.animcollage, installed.load("operators.stages"), installed.load("operators.jobs")
-    log = []
-
-    class Segment(jobs.JobOperator):
-        bl_idname, bl_label = "test.segment", "Segment"
-
-        def report(self, level, message):
-            log.append((level, message))
-
-        def make_job(self, context, backup):
-            return stages.Job(context, backup)
-
-        def run(self, job):
-            return (yield from stages.segment(job))
-
-    op = Segment()
+    op = job_operator(jobs, stages.segment, stages.Job)
     op._start(bpy.context, threaded=True)
     while op._future is None:  # the frames read, then the segmentation sent to its thread
         assert op._step(bpy.context) is None
@@ -341,7 +327,7 @@ def test_esc_stops_a_segment_within_half_a_second(installed):
     assert op.modal(bpy.context, event('ESC')) == {'RUNNING_MODAL'}  # "cancelling…" in the status bar
     assert op.modal(bpy.context, event('TIMER')) == {'CANCELLED'}
     assert time.perf_counter() - start < 0.5
-    assert log == [({'WARNING'}, "Segment: cancelled; the scene is as it was")] and s.segmentation is None
+    assert op.log == [({'WARNING'}, "Job: cancelled; the scene is as it was")] and s.segmentation is None
     assert not jobs.busy()
 
 

@@ -341,9 +341,11 @@ def test_run_all_fills_the_entries_and_bakes_a_bound_collage(baked):
     assert (scene.render.engine, scene.cycles.samples) == ('CYCLES', render.SAMPLES) and s.source.hide_render
 
 
-def test_swap_changes_the_picked_part_only(baked):
+def test_swap_changes_the_picked_part_only(baked, monkeypatch):
     scene = open_baked(baked)
     s = scene.animcollage
+    assert bpy.ops.animcollage.cells_preview() == {'FINISHED'}  # the cells built once in the session
+    monkeypatch.setattr(animcollage.pipeline.Pipeline, "build_cells", lambda self: pytest.fail("cells built again"))
     obj = pick(scene, 0)
     new = "apple" if obj["animcollage_shape"] != "apple" else "pear"
     others = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects(scene) if o is not obj}
@@ -534,78 +536,62 @@ def test_a_backup_puts_back_what_a_job_changed_and_made(creature):
     backup.change(scene.render, "engine", 'CYCLES')
     made = bpy.data.objects.new("made", None)
     scene.collection.objects.link(made)
-    backup.track(made)
+    for idblock in (made, bpy.data.node_groups.new("made", 'GeometryNodeTree'), bpy.data.materials.new("made")):
+        backup.track(idblock)
     assert source.hide_render and scene.render.engine == 'CYCLES'
     backup.restore()
-    assert not source.hide_render and scene.render.engine == engine and "made" not in bpy.data.objects
+    assert not source.hide_render and scene.render.engine == engine
+    assert "made" not in bpy.data.objects and "made" not in bpy.data.node_groups and "made" not in bpy.data.materials
 
 
-def test_jobs_run_work_in_a_thread_and_cancel_while_it_runs():
+def test_jobs_run_work_in_a_thread_and_cancel_while_it_runs(job_operator):
     """The modal path's machinery (Esc is request_cancel) without the event loop."""
     import threading
-    import time
 
     release = threading.Event()
-    log = []
 
-    class Fake(jobs.JobOperator):
-        bl_idname, bl_label = "test.fake", "Fake"
-
-        def report(self, level, message):
-            log.append((level, message))
-
-        def run(self, job):
-            yield 0.5, "waiting"
-            thread = yield jobs.Work(lambda: (release.wait(5), threading.current_thread().name)[1])
-            return f"ran in {thread}"
+    def run(job):
+        yield 0.5, "waiting"
+        thread = yield jobs.Work(lambda: (release.wait(5), threading.current_thread().name)[1])
+        return f"ran in {thread}"
 
     context = bpy.context
     for cancel in (False, True):
-        op = Fake()
+        op = job_operator(jobs, run)
         op._start(context, threaded=True)
         assert op._step(context) is None and op._step(context) is None  # progress, then the Work submitted
         assert op._future is not None and op._step(context) is None  # still running: the UI would go on
         if cancel:
             jobs.request_cancel()
-            assert op._step(context) == {'CANCELLED'} and log[-1][0] == {'WARNING'}
+            assert op._step(context) == {'CANCELLED'} and op.log[-1][0] == {'WARNING'}
             release.set()
         else:
             release.set()
             while (result := op._step(context)) is None:
                 time.sleep(0.01)
-            assert result == {'FINISHED'} and log[-1] == ({'INFO'}, "Fake: ran in animcollage")
+            assert result == {'FINISHED'} and op.log[-1] == ({'INFO'}, "Job: ran in animcollage")
         release.clear()
 
 
-def test_a_jobs_input_warnings_are_reported_once_each_before_its_result():
+def test_a_jobs_input_warnings_are_reported_once_each_before_its_result(job_operator):
     """From the job and from its Work in the worker thread; other warnings are shown as usual, and the warning
     filters are as they were once the job has ended."""
-    import time
     import warnings
 
-    log = []
-
-    class Fake(jobs.JobOperator):
-        bl_idname, bl_label = "test.fake", "Fake"
-
-        def report(self, level, message):
-            log.append((level, message))
-
-        def run(self, job):
-            warnings.warn("patch 2 is thin", animcollage.errors.InputWarning)
-            yield jobs.Work(warnings.warn, "part 3 fell back to Surface Deform", animcollage.errors.InputWarning)
-            warnings.warn("patch 2 is thin", animcollage.errors.InputWarning)
-            warnings.warn("not for the artist", DeprecationWarning)
-            return "done"
+    def run(job):
+        warnings.warn("patch 2 is thin", animcollage.errors.InputWarning)
+        yield jobs.Work(warnings.warn, "part 3 fell back to Surface Deform", animcollage.errors.InputWarning)
+        warnings.warn("patch 2 is thin", animcollage.errors.InputWarning)
+        warnings.warn("not for the artist", DeprecationWarning)
+        return "done"
 
     filters = list(warnings.filters)
     for threaded in (False, True):
-        log.clear()
-        op = Fake()
+        op = job_operator(jobs, run)
         with pytest.warns(DeprecationWarning, match="not for the artist"):
             op._start(bpy.context, threaded=threaded)
             while (result := op._step(bpy.context)) is None:
                 time.sleep(0.01)
         assert result == {'FINISHED'} and warnings.filters == filters
-        assert log == [({'WARNING'}, "Fake: patch 2 is thin"), ({'WARNING'}, "Fake: part 3 fell back to Surface Deform"),
-                       ({'WARNING'}, "Fake: done (2 warnings)")]
+        assert op.log == [({'WARNING'}, "Job: patch 2 is thin"), ({'WARNING'}, "Job: part 3 fell back to Surface Deform"),
+                          ({'WARNING'}, "Job: done (2 warnings)")]
