@@ -10,14 +10,17 @@ vertices' skeleton points, then a fan from those points to their centroid; the n
 the very same ribbon, so the cells meet inside the body (the horse's then hold 95 %). A loop on
 holes of the input only keeps the paper's fan. The added vertices move with the skeleton in
 every frame; the connectivity is the same in every frame. A patch whose closure has (nearly)
-no volume in some frame, e.g. a flat or single-triangle patch, is instead closed as a shell:
+no volume in some frame (fewer than :data:`LEAST_VOXELS` voxels of the grid it is matched on), e.g. a
+flat or single-triangle patch, is instead closed as a shell:
 the patch, a copy pushed inward along its normals, and side walls along its loops; a warning
 says so.
 
 A closure must stay near its cut: a loop whose closure takes more than :data:`CLOSURE_AREA` times the
-area of a flat fan from the centroid of its own vertices, at some frame, is closed by that flat fan
-instead (both sides of a cut make the same choice, so their cells still meet). A jagged cut across
-long, thin triangles is where the ribbon's pleats would otherwise grow.
+area of a flat fan from the centroid of its own vertices, at some frame, goes less deep, half the way
+to the skeleton, a quarter, an eighth, else it is closed by that flat fan (both sides of a cut make the
+same choice, so their cells still meet). A small patch on a thick body, whose ribbon would be far
+deeper than the patch is wide, so keeps a cell about as deep as it is wide; a jagged cut across long,
+thin triangles, where the ribbon's pleats grow, is closed flat.
 
 A patch without boundary loops is a closed piece of the input (a feather, an eye, a button):
 its cell is the piece itself, however thin, even in frames where it passes through itself
@@ -34,10 +37,11 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
+from .descriptor import RESOLUTION
 from .errors import InputError, InputWarning
 from .io import atomic_output, read_arrays
 from .geometry import breadth, cross, norm, signed_volume, tetra_volumes, triangle_normals
-from .mesh import face_edges, unique_edges
+from .mesh import face_components, face_edges, unique_edges
 from .skeleton import MedialSkeleton, frame_block, outward_faces, vertex_normals
 
 
@@ -48,6 +52,11 @@ sequence of ../shared/data at its bench/quality k: the chicken's feathers and fl
 start at 0.16."""
 CLOSURE_AREA = 3.0
 """Most area a loop's closure may take, as a multiple of a flat fan from the centroid of the loop's vertices."""
+LEAST_VOXELS = 8
+"""A cell must hold this many voxels of the grid it is matched on (:func:`~.descriptor.shape_descriptor` needs
+them), else its closure is degenerate and it is closed as a shell."""
+CLOSURE_SHALLOWEST = 0.125
+"""The shallowest closure, a share of the way down to the skeleton, before a flat fan."""
 BINDINGS = ("cage", "surface")
 """The values of :attr:`Cell.binding`."""
 
@@ -63,6 +72,19 @@ def is_sheet(volumes, areas, breadths) -> bool:
     """
     thickness = 2 * np.abs(volumes) / np.maximum(areas, 1e-300)
     return bool(np.median(thickness / np.maximum(breadths, 1e-300)) < SHEET)
+
+
+def sheet_pieces(faces: np.ndarray, positions: np.ndarray, components: np.ndarray) -> np.ndarray:
+    """(pieces,) bool: the separate pieces of a mesh that are sheets (:func:`is_sheet`: a feather, thin and
+    closed), from their own volume and area in every frame. ``faces`` (T, 3) int, ``positions`` (N, V, 3),
+    ``components`` (T,) int the piece of every triangle, 0..pieces-1."""
+    n = int(components.max()) + 1
+    member = csr_matrix((np.ones(len(faces)), (components, np.arange(len(faces)))), shape=(n, len(faces)))
+    volume = (member @ tetra_volumes(faces, positions).T).T  # (N, pieces)
+    area = (member @ (0.5 * norm(triangle_normals(faces, positions))).T).T
+    order = np.argsort(components, kind="stable")
+    return np.array([is_sheet(volume[:, p], area[:, p], breadth(positions[:, np.unique(faces[f])]))
+                     for p, f in enumerate(np.split(order, np.cumsum(np.bincount(components, minlength=n))[:-1]))])
 
 
 @dataclass
@@ -236,8 +258,8 @@ def _cuts(faces, patch_of_face, loops, n_patches):
     return np.array(out, bool)
 
 
-def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, flat, positions, skeleton_frames, block,
-                          n_patches):
+def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, depth, positions, skeleton_frames,
+                          block, n_patches):
     """The vertices the loops' closures add, the closed volumes of all patches and the areas the closures take,
     a block of frames at a time.
 
@@ -253,8 +275,9 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, f
         Patch each loop bounds.
     ribbons : (loops,) bool
         Loops closed with a ribbon (:func:`_closed_cell`).
-    flat : (loops,) bool
-        Loops whose centre is the centroid of their own vertices (a flat fan), not of their skeleton points.
+    depth : (loops,) float
+        How far down each loop's closure goes, a share of the way from each loop vertex to its skeleton
+        point: 1 to the skeleton (the paper's), 0 a flat fan from the centroid of the loop's vertices.
     positions : (N, V, 3) float
         Mesh positions, scene units.
     skeleton_frames : callable
@@ -266,8 +289,8 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, f
     Returns
     -------
     added : (N, A, 3) float
-        The vertices :func:`_closed_cell` adds, loop after loop: a ribbon's skeleton points, then
-        the loop's centre (the centroid of its vertices' skeleton points, or of its vertices if ``flat``).
+        The vertices :func:`_closed_cell` adds, loop after loop: a ribbon's skeleton points (``depth`` of the
+        way down), then the loop's centre, their centroid.
     owner : (A,) int
         The patch of each added vertex.
     volumes : (N, n_patches) float
@@ -304,12 +327,11 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, f
         end = min(start + block, n_frames)
         x = positions[start:end]
         if loops:
-            s = skeleton_frames(start, end)[:, point]
-            added[start:end, skeleton_slot] = s[:, on_ribbon]
             own = x[:, stacked]
+            s = own + depth[loop_of][None, :, None] * (skeleton_frames(start, end)[:, point] - own)
+            added[start:end, skeleton_slot] = s[:, on_ribbon]
             middle = np.add.reduceat(own, firsts, axis=1) / sizes[None, :, None]
-            added[start:end, centre_slot] = np.where(flat[None, :, None], middle,
-                                                     np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None])
+            added[start:end, centre_slot] = np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None]
             nxt = np.arange(len(stacked)) + 1
             nxt[firsts + sizes - 1] = firsts  # a loop's last vertex is followed by its first
             sides = cross(own - middle[:, loop_of], x[:, stacked[nxt]] - middle[:, loop_of])
@@ -335,8 +357,7 @@ def _shell(patch_faces, loops, outer, depth):
     return faces, np.concatenate([outer, inner], axis=1)
 
 
-def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_volume_ratio: float = 1e-3,
-                shell_thickness: float = 0.05) -> list:
+def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, shell_thickness: float = 0.05) -> list:
     """Close every patch into a cell with the same connectivity in every frame.
 
     Parameters
@@ -349,13 +370,14 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         computes it where the cells need it (the loop vertices, and the reference frame for shells).
     reference_frame : int
         Frame for the skeleton and for sizes.
-    min_volume_ratio : float
-        A closure whose volume in some frame is at most this times (patch area at the
-        reference frame)^1.5 is degenerate and replaced by a shell (with a warning); a patch
-        with no boundary loop (a closed piece) never is: its cell is the piece.
     shell_thickness : float
-        Least shell thickness as a fraction of sqrt(patch area); it is otherwise half the
-        vertex's skeleton depth.
+        Least shell thickness as a fraction of sqrt(patch area), and at least two voxels of the
+        descriptor's grid; it is otherwise half the vertex's skeleton depth.
+
+    A closure whose volume in some frame fills fewer than :data:`LEAST_VOXELS` voxels of the grid a
+    cell is matched on (:data:`~.descriptor.RESOLUTION` along its longest side) is degenerate and
+    replaced by a shell (with a warning); a patch with no boundary loop (a closed piece) never is:
+    its cell is the piece.
 
     Returns
     -------
@@ -398,36 +420,45 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
 
         def reference_skeleton():
             return skeleton[reference_frame]
-    ribbons, flat = _cuts(faces, patch_of_face, loops, len(patches)), np.zeros(len(loops), bool)
+    cuts, depth = _cuts(faces, patch_of_face, loops, len(patches)), np.ones(len(loops))
     added, owner, volumes, areas, closure, fans = _closures_and_volumes(
-        faces, patch_of_face, loops, patch_of_loop, ribbons, flat, anim.positions, skeleton_frames,
+        faces, patch_of_face, loops, patch_of_loop, cuts, depth, anim.positions, skeleton_frames,
         frame_block(anim.n_faces), len(patches))
-    # whether a patch is a sheet, from its closure down to the skeleton: the body's depth there
-    sheets = [is_sheet(volumes[:, i], areas[:, i], breadth(anim.positions[:, part[0]])) for i, part in enumerate(parts)]
-    flat = ~(closure <= CLOSURE_AREA * fans).all(axis=0)
-    if flat.any():  # those loops closed again, by flat fans
-        ribbons &= ~flat
-        added, owner, volumes, areas, _, _ = _closures_and_volumes(
-            faces, patch_of_face, loops, patch_of_loop, ribbons, flat, anim.positions, skeleton_frames,
+    # whether a patch is a sheet: most of it on a sheet piece of the mesh (a feather cut in two), or thin itself,
+    # closed down to the skeleton (the body's depth there: an ear)
+    piece = face_components(faces)
+    on_sheet = sheet_pieces(faces, anim.positions, piece)[piece]
+    share = np.bincount(patch_of_face, on_sheet, len(parts)) / np.bincount(patch_of_face, minlength=len(parts))
+    sheets = [share[i] > 0.5 or is_sheet(volumes[:, i], areas[:, i], breadth(anim.positions[:, part[0]]))
+              for i, part in enumerate(parts)]
+    # a loop whose closure takes too much area goes less deep, halving, down to a flat fan
+    while True:
+        loose = (depth > 0) & ~(closure <= CLOSURE_AREA * fans).all(axis=0)
+        if not loose.any():
+            break
+        depth[loose] = np.where(depth[loose] > CLOSURE_SHALLOWEST, depth[loose] / 2, 0.0)
+        added, owner, volumes, areas, closure, fans = _closures_and_volumes(
+            faces, patch_of_face, loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions, skeleton_frames,
             frame_block(anim.n_faces), len(patches))
+    ribbons = cuts & (depth > 0)
     owners = np.split(np.argsort(owner, kind="stable"), np.cumsum(np.bincount(owner, minlength=len(parts)))[:-1])
     cells = []
     for i, (patch, (vertices, local, patch_loops)) in enumerate(zip(patches, parts)):
         positions = np.concatenate([anim.positions[:, vertices], added[:, owners[i]]], axis=1).astype(np.float32)
         cell_faces = _closed_cell(local, patch_loops, ribbons[patch_of_loop == i], len(vertices))
         source = np.concatenate([vertices, np.full(positions.shape[1] - len(vertices), -1)])
-        area = areas[reference_frame, i]
-        volume = volumes[:, i]
-        if patch_loops and volume.min() <= min_volume_ratio * area ** 1.5:
-            depth = norm(reference_skeleton()[vertices] - anim.positions[reference_frame, vertices])
-            floor = shell_thickness * np.sqrt(area)
+        area, volume = areas[reference_frame, i], volumes[:, i]
+        voxel = np.ptp(positions[reference_frame], axis=0).max() / RESOLUTION
+        if patch_loops and volume.min() < LEAST_VOXELS * voxel ** 3:
+            inward = norm(reference_skeleton()[vertices] - anim.positions[reference_frame, vertices])
+            floor = max(shell_thickness * np.sqrt(area), 2 * voxel)
             cell_faces, shell_positions = _shell(local, patch_loops, anim.positions[:, vertices],
-                                                 np.maximum(0.5 * depth, floor))
+                                                 np.maximum(0.5 * inward, floor))
             positions = shell_positions.astype(np.float32)
             source = np.concatenate([vertices, np.full(len(vertices), -1)])
             shell_volume = signed_volume(cell_faces, shell_positions).min()
-            warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g} "
-                          f"<= {min_volume_ratio:g} * area^1.5; closed as a shell instead (least volume "
+            warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g}, "
+                          f"less than {LEAST_VOXELS} voxels of {voxel:.3g}; closed as a shell instead (least volume "
                           f"{shell_volume:.3g})", InputWarning, stacklevel=2)
         cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions, source.astype(np.int32),
                           "surface" if sheets[i] else "cage"))

@@ -33,6 +33,7 @@ from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
 from .errors import InputError, InputWarning
+from .cells import sheet_pieces
 from .geometry import best_rotation
 from .settings import DEFAULTS
 from .mesh import edge_length_graph, face_adjacency, face_components, unique_edges
@@ -630,7 +631,8 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
     """Merge patches, two at a time, until there are ``k``: each time the pair whose union moves most rigidly.
 
     The candidate pairs are neighbours: patches that share an edge, and patches on separate pieces of the
-    mesh that are near each other (:func:`_near_pieces`: an eye and its head, a button and its coat). Of
+    mesh that are near each other (:func:`_near_pieces`: an eye and its head, a button and its coat), unless
+    one is a sheet (:func:`~.cells.sheet_pieces`: a feather rides its own surface, in a cell of its own). Of
     those, the merge taken is the one whose union's best rigid motion (Kabsch, reference frame to every
     frame) adds least squared fit error to the two patches' own: a piece riding a neighbour's motion joins
     it, one moving on its own (a flapping feather) stays apart. Union fits come from summed moments (a
@@ -662,7 +664,11 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
         piece_of_vertex[faces] = analysis.components[:, None]
         face_of_vertex = np.zeros(len(piece_of_vertex), np.int64)
         face_of_vertex[faces] = np.arange(len(faces))[:, None]
-        pairs.append(labels[face_of_vertex[_near_pieces(analysis.motion.x0, piece_of_vertex)]])
+        near = _near_pieces(analysis.motion.x0, piece_of_vertex)
+        moving = analysis.motion.moving.reshape(len(piece_of_vertex), -1, 3).transpose(1, 0, 2)  # (N, V, 3), centred
+        thin = sheet_pieces(faces, moving, analysis.components)  # a feather keeps a patch of its own
+        near = near[~(thin[piece_of_vertex[near[:, 0]]] | thin[piece_of_vertex[near[:, 1]]])]
+        pairs.append(labels[face_of_vertex[near]])
     pairs = np.unique(np.sort(np.concatenate(pairs), axis=1), axis=0)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     neighbours = [set() for _ in range(n)]

@@ -100,7 +100,7 @@ from animcollage.settings import Settings  # noqa: E402
 from bench.rigs import BODIES, FRAMES, rig, scale  # noqa: E402
 
 CACHE = Path(os.environ.get("ANIMCOLLAGE_CORPUS", "~/.cache/animcollage/corpus")).expanduser()
-GENERATOR = 3
+GENERATOR = 4
 """Version of the generated files: bump it when a change here changes them, and every case is made again."""
 EXACT = 1e-4
 """A file's vertices within this share of the diagonal of the rig's in every frame move as the rig does: files round
@@ -149,6 +149,8 @@ CASES = [Case(*spec) for spec in (
     ("cylinder", "blend", 0.001), ("character", "glb-smooth", 0.001), ("uvsphere", "fbx", 0.01),
     ("icosphere", "glb-flat", 0.1), ("suzanne", "abc", 10), ("torus", "abc", 100), ("suzanne", "obj", 1000),
     ("cylinder", "fbx", 1000),
+    # a low-poly game asset, exported flat-shaded: every triangle its own vertices
+    ("animal", "glb-flat", 1), ("animal", "fbx", 1),
 )]
 QUICK = ("cylinder-blend-1", "cylinder-fbx-1", "cylinder-glb-flat-1", "torus-abc-100", "suzanne-obj-1000",
          "character-glb-smooth-0.001")
@@ -305,6 +307,27 @@ def corpus_rows(names=None) -> dict:
             for c, info in made if info is not None}  # a case Blender failed to make is left out
 
 
+def scene_animation(path, name=None):
+    """The animation of a scene file (a .abc, .glb, ...) as the bake reads it, as a MeshAnimation, for benches that
+    run without bpy: read once by Blender's importers in a subprocess (``--read-scene``) and cached as an .npz
+    (float64) in ``CACHE/scenes``, made again when the file changed."""
+    path = Path(path).resolve()
+    cached = CACHE / "scenes" / f"{path.stem}-{path.stat().st_mtime_ns}.npz"
+    if not cached.is_file():
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        subprocess.run([sys.executable, __file__, "--read-scene", str(path), str(cached)] + ([name] if name else []),
+                       check=True)
+    return read_npz(cached)
+
+
+def _read_scene(path, out, name=None):
+    """Write the animation of scene file ``path`` (object ``name``) as the bake reads it to ``out`` (.npz)."""
+    scene_io = _scene_io()
+    with scene_io._silenced():
+        anim = scene_io.read_scene_file(path, name)
+    np.savez_compressed(out, positions=anim.positions, faces=anim.faces.astype(np.int32), name=anim.name, fps=anim.fps)
+
+
 # ----------------------------------------------------------------------------- running a case
 
 CHECK_PARTS = r"""
@@ -427,7 +450,10 @@ def main():
     ap.add_argument("--keep", action="store_true", help="keep each case's out.blend")
     ap.add_argument("--python", default=sys.executable, help="interpreter with bpy that runs the bakes")
     ap.add_argument("--generate-only", action="store_true", help="make the missing cases and stop (no bakes)")
+    ap.add_argument("--read-scene", nargs="+", metavar="PATH", help=argparse.SUPPRESS)  # for scene_animation()
     args = ap.parse_args()
+    if args.read_scene:
+        return _read_scene(*args.read_scene)
     names = set(args.only.split(",")) if args.only else set(QUICK) if args.quick else None
     unknown = (names or set()) - {c.name for c in CASES} - set(BODIES) - set(FORMATS)
     if unknown:

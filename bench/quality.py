@@ -1,10 +1,11 @@
-"""Collage quality on every sequence of ../shared/data and the demo creature (issue 12).
+"""Collage quality on every sequence of ../shared/data, the demo creature and the robustness corpus (issue 29).
 
-    .venv/bin/python bench/quality.py [--frames 8] [--resolution 96] [--only NAME,...] [--no-stiffness]
-                                      [--set SETTING=VALUE ...] [--k K,...]
+    .venv/bin/python bench/quality.py [--frames 16] [--resolution 96] [--only NAME,...] [--no-stiffness]
+                                      [--set SETTING=VALUE ...] [--k K,...] [--jobs 2] [--no-corpus]
 
-Runs :func:`animcollage.pipeline.make_collage` (whole library, default settings but k) on each sequence,
-and on the horse once more per style, then prints one table, a row per run:
+Runs the pipeline (:class:`animcollage.pipeline.Pipeline`: whole library, default settings but k) on each
+sequence, on the horse once more per style, and on every case of bench/corpus.py (a Blender rig at k = its
+bones; the cases are made once, by Blender, in the corpus cache), then prints one table, a row per run:
 
 coverage, precision
     Mean over the sampled frames of the body's volume inside the union of parts, and of the
@@ -16,37 +17,49 @@ dominant
 IoU mean, IoU min
     Volumetric IoU of each part with its cell, over the sampled frames (mean over parts and
     frames; the worst part-frame).
+R mean, R max
+    Non-affine deviation of a part, whether its shape is still itself: with p its vertices at its
+    reference frame and s the library shape's (bending keeps their correspondence), q = A s + b the
+    best affine map by least squares, R = RMS |p - q| / RMS |q - mean q|; 0 for the paper's fit.
+    The mean over all parts, and the largest over the parts bound by a cage (not sheets).
+sheets
+    Share of parts that are sheets (riding their cell's surface).
+kappa
+    Largest anisotropy sigma_max(A) / sigma_min(A) of the cage parts' affine maps: above 3 a shape
+    is stretched past recognition, whatever its R.
 shapes
     Distinct shapes used.
 seconds
     The pipeline's four stages, summed.
 
-Occupancy is measured on ``--frames`` frames spread over each sequence, on a voxel grid whose
-pitch is the frame-0 bounding-box diagonal / ``--resolution``; the body's inside-ness is ray
+Occupancy is measured on ``--frames`` frames spread over each sequence (all of them when it has
+fewer), on a voxel grid whose pitch is the frame-0 bounding-box diagonal / ``--resolution``, on the
+body as the stages see it (welded, :mod:`animcollage.intake`); the body's inside-ness is ray
 parity, with the generalised winding number where the three axes disagree (open, many-piece
 meshes such as the chicken: :func:`animcollage.metrics.solid_occupancy`). A part's own share
 inside the body is taken on a grid of the part's own size (16 voxels across, finer for a part
 too thin to fill 512 of them), so thin and small parts are measured as finely as large ones.
-A value that misses its goal is marked ``!``.
+A value that misses its goal is marked ``!``; with ``--set conform=0`` (the paper's affine
+shapes) the coverage and precision goals are 0.80.
 
 Last, the stiffness line: on the horse, the mean non-rigidity of the parts (RMS residual of the
 best rigid fit of each part's vertices from frame 0 to every frame, over the part's size;
 :func:`animcollage.metrics.non_rigidity`) with cage offsets of 0.5 %, 1.5 % and 5 % of the
 diagonal (same segmentation, cells and fits; only the cages change).
 
-k per sequence: horse 35 (the paper's Table 1), lion 25 (the same body plan, fewer triangles),
-pdance 20 (a human: head, torso, two segments per limb plus hands and feet), cylinder 4 (its
-four bones), the chicken 45 (more than its 41 separate pieces: with fewer, patches must gather
-pieces), the demo creature 'auto'. Two more rows are the horse sampled otherwise, k=35:
+k per sequence: horse 35 (the paper's Table 1), lion and cat 25 (the same body plan, fewer
+triangles), pdance 20 (a human: head, torso, two segments per limb plus hands and feet), cylinder
+4 (its four bones), the chicken 45 (more than its 41 separate pieces), pcow 12, face 12, the demo
+creature 'auto', a corpus rig its bones. Two more rows are the horse sampled otherwise, k=35:
 horse-half with every second frame (24), horse-sub Loop-subdivided once (67k triangles); a
-constant tied to the frame count or the mesh density shows there (with the paper's fan
-closure of the cells, their coverage fell to 0.799 and 0.838). ``--k 10,45`` runs every selected
-sequence at each of those patch counts instead of its own (an artist may choose any): on the lion
-and the creature the part IoU falls below its goal at k=45 (0.661, 0.658: small cells that no
-library shape fits well).
+constant tied to the frame count or the mesh density shows there. ``--k 10,45`` runs every
+selected sequence at each of those patch counts instead of its own. Rows run ``--jobs`` at a time,
+each in a process of its own.
 """
 
 import argparse
+import json
+import subprocess
 import sys
 import time
 import warnings
@@ -58,21 +71,24 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from animcollage.animation import MeshAnimation  # noqa: E402
-from animcollage.cells import build_cells  # noqa: E402
 from animcollage.collage import animate_part  # noqa: E402
 from animcollage.creature import make_creature  # noqa: E402
 from animcollage.fit import volume_iou  # noqa: E402
 from animcollage.io import load_animation, read_obj  # noqa: E402
 from animcollage.library import library_shapes, select_shapes  # noqa: E402
 from animcollage.metrics import non_rigidity, solid_occupancy  # noqa: E402
-from animcollage.pipeline import make_collage  # noqa: E402
+from animcollage.pipeline import Pipeline  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402
 from animcollage.voxel import Grid, voxelize, voxelize_fine  # noqa: E402
 from bench.collage import subdivided  # noqa: E402
+from bench.corpus import corpus_rows, scene_animation  # noqa: E402
 
 DATA = ROOT.parent / "shared" / "data"
-GOALS = {"coverage": (">=", 0.85), "precision": (">=", 0.80), "protrude": ("<=", 0.10),
-         "dominant": ("<=", 0.30), "iou_mean": (">=", 0.70)}
+GOALS = {"coverage": (">=", 0.85), "precision": (">=", 0.85), "protrude": ("<=", 0.05),
+         "dominant": ("<=", 0.30), "iou_mean": (">=", 0.70), "r_mean": ("<=", 0.10), "r_max": ("<=", 0.25),
+         "kappa": ("<=", 3.0)}
+AFFINE_GOALS = {"coverage": (">=", 0.80), "precision": (">=", 0.80)}
+"""At conform 0 (the paper's affine shapes, R = 0 on every cage part): coverage and precision."""
 INSIDE = 0.70  # a part protrudes when less than this share of it is inside the body at some frame
 STYLES = ("fruit", "vegetable", "industrial", "fruit,vegetable")
 OFFSETS = (0.005, 0.015, 0.05)  # cage offsets for the stiffness line, fractions of the diagonal
@@ -94,6 +110,9 @@ SEQUENCES = {  # name: (loader, k)
     "chicken": (lambda: load_animation(DATA / "chicken-crossing" / "chicken.pc2",
                                        base=DATA / "chicken-crossing" / "base.obj"), 45),
     "pdance": (lambda: load_animation(DATA / "pdance" / "pdance.mdd", base=DATA / "pdance" / "base.obj"), 20),
+    "cat": (lambda: load_animation(DATA / "cat-poses"), 25),
+    "pcow": (lambda: scene_animation(DATA / "pcow" / "pcow.abc"), 12),
+    "face": (lambda: scene_animation(DATA / "face-poses" / "face.glb"), 12),
     "cylinder": (_cylinder, 4),
     "creature": (lambda: make_creature().animation, "auto"),
     # the horse sampled otherwise: a constant tied to the frame count or the mesh density shows here
@@ -112,8 +131,20 @@ def _inside_share(body_v, body_f, part_v, part_f):
     return np.count_nonzero(part & solid_occupancy(body_v, body_f, grid)) / np.count_nonzero(part)
 
 
-def measure(anim, collage, cells, n_frames, resolution):
-    """Per-run figures on ``n_frames`` frames spread over the sequence (see the module doc)."""
+def deviation(placed, library):
+    """(R, kappa): the non-affine deviation of a shape's placed vertices (n, 3) from its library vertices (n, 3),
+    and the anisotropy of their best affine map (see the module docstring)."""
+    s = np.column_stack([library, np.ones(len(library))])
+    solution = np.linalg.lstsq(s, placed, rcond=None)[0]
+    q = s @ solution
+    spread = np.sqrt(((q - q.mean(axis=0)) ** 2).sum(axis=1).mean())
+    sigma = np.linalg.svd(solution[:3], compute_uv=False)
+    return np.sqrt(((placed - q) ** 2).sum(axis=1).mean()) / max(spread, 1e-300), sigma[0] / max(sigma[-1], 1e-300)
+
+
+def measure(anim, collage, cells, shapes, n_frames, resolution):
+    """Per-run figures on ``n_frames`` frames spread over the sequence (see the module doc); ``anim`` is the body
+    the stages ran on, ``shapes`` the library by name."""
     frames = np.unique(np.linspace(0, anim.n_frames - 1, n_frames).round().astype(int))
     pitch = anim.diagonal(0) / resolution
     by_patch = {c.patch: c for c in cells}
@@ -136,30 +167,37 @@ def measure(anim, collage, cells, n_frames, resolution):
         prec.append(both / max(np.count_nonzero(union), 1))
     names = [p.shape for p in collage.parts]
     _, counts = np.unique(names, return_counts=True)
+    shape_of = np.array([deviation(p.vertices.astype(float), shapes[p.shape].vertices) for p in collage.parts])
+    caged = np.array([p.binding == "cage" for p in collage.parts])
     return {"parts": len(names), "coverage": float(np.mean(cov)), "precision": float(np.mean(prec)),
-            "protrude": float(np.mean(inside < INSIDE)), "dominant": counts.max() / len(names),
-            "iou_mean": float(ious.mean()), "iou_min": float(ious.min()), "shapes": len(counts),
-            "seconds": sum(collage.timings.values())}
+            "protrude": float(np.mean(inside < INSIDE)), "dominant": float(counts.max() / len(names)),
+            "iou_mean": float(ious.mean()), "iou_min": float(ious.min()),
+            "r_mean": float(shape_of[:, 0].mean()), "r_max": float(shape_of[caged, 0].max(initial=0.0)),
+            "sheets": float(1 - caged.mean()), "kappa": float(shape_of[caged, 1].max(initial=1.0)),
+            "shapes": len(counts), "seconds": sum(collage.timings.values())}
 
 
-def _mark(key, value):
-    goal = GOALS.get(key)
+def _mark(goals, key, value):
+    goal = goals.get(key)
     if goal is None:
         return " "
     op, limit = goal
     return " " if (value >= limit if op == ">=" else value <= limit) else "!"
 
 
-def print_table(rows):
-    head = f"{'run':<26}{'k':>5}{'parts':>6}{'coverage':>10}{'precision':>10}{'protrude':>10}{'dominant':>10}" \
-           f"{'IoU mean':>10}{'IoU min':>9}{'shapes':>7}{'seconds':>8}"
-    print(head)
-    print("-" * len(head))
+COLUMNS = (("coverage", "coverage"), ("precision", "precision"), ("protrude", "protrude"), ("dominant", "dominant"),
+           ("iou_mean", "IoU mean"), ("iou_min", "IoU min"), ("r_mean", "R mean"), ("r_max", "R max"),
+           ("sheets", "sheets"), ("kappa", "kappa"))
+
+
+def print_table(rows, goals):
+    """The table, in Markdown: a row per run, ``!`` on a value that misses its goal in ``goals``."""
+    print("| run | k | parts | " + " | ".join(title for _, title in COLUMNS) + " | shapes | seconds |")
+    print("|---|---:|---:|" + "---:|" * len(COLUMNS) + "---:|---:|")
     for name, k, m in rows:
-        cells = "".join(f"{m[key]:>9.3f}{_mark(key, m[key])}" for key in
-                        ("coverage", "precision", "protrude", "dominant", "iou_mean"))
-        print(f"{name:<26}{str(k):>5}{m['parts']:>6}{cells}{m['iou_min']:>9.3f}{m['shapes']:>7d}{m['seconds']:>8.1f}")
-    print("goals: " + ", ".join(f"{k} {op} {v:g}" for k, (op, v) in GOALS.items()) + "  (! = missed)")
+        cells = " | ".join(f"{m[key]:.3f}{_mark(goals, key, m[key]).strip()}" for key, _ in COLUMNS)
+        print(f"| {name} | {k} | {m['parts']} | {cells} | {m['shapes']} | {m['seconds']:.1f} |")
+    print("goals: " + ", ".join(f"{k} {op} {v:g}" for k, (op, v) in goals.items()) + "  (! = missed)")
 
 
 def stiffness(anim, collage, cells):
@@ -176,52 +214,91 @@ def stiffness(anim, collage, cells):
     return out
 
 
+def sequences(corpus: bool = True) -> dict:
+    """Every run's sequence by name: :data:`SEQUENCES`, and the robustness corpus's cases (``corpus/NAME``)."""
+    return {**SEQUENCES, **(corpus_rows() if corpus else {})}
+
+
+def run(label, k, settings, n_frames, resolution, with_stiffness=False):
+    """The figures of one run (``label``: a sequence name, or ``horse/STYLE``), and the stiffness line's values."""
+    name, _, style = label.partition("/") if not label.startswith("corpus/") else (label, "", "")
+    loader, _ = sequences(label.startswith("corpus/"))[name]
+    library = {s.name: s for s in library_shapes()}
+    chosen = list(library.values()) if not style else select_shapes(list(library.values()), style)
+    pipeline = Pipeline(loader(), chosen, settings.replace(k=k))
+    collage = pipeline.run()
+    figures = measure(pipeline.mesh, collage, pipeline.cells, library, n_frames, resolution)
+    return figures, stiffness(pipeline.mesh, collage, pipeline.cells) if with_stiffness else None
+
+
+def _worker(arguments):
+    """``--worker``: one run, its figures as JSON on stdout."""
+    label, k, changes, n_frames, resolution, with_stiffness = json.loads(arguments)
+    figures, line = run(label, k, Settings().replace(**changes), n_frames, resolution, with_stiffness)
+    print(json.dumps({"figures": figures, "stiffness": line}))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=8, help="frames measured per sequence")
+    ap.add_argument("--frames", type=int, default=16, help="frames measured per sequence")
     ap.add_argument("--resolution", type=int, default=96, help="voxels along the frame-0 diagonal")
-    ap.add_argument("--only", help="comma-separated run names (horse, lion, ..., horse/fruit)")
+    ap.add_argument("--only", help="comma-separated run names (horse, lion, ..., horse/fruit, corpus/NAME)")
     ap.add_argument("--no-stiffness", action="store_true")
+    ap.add_argument("--no-corpus", action="store_true", help="leave out the corpus rows")
     ap.add_argument("--set", action="append", default=[], metavar="SETTING=VALUE",
                     help="a pipeline setting other than its default, e.g. --set fill=1.5 (repeatable)")
     ap.add_argument("--k", help="comma-separated patch counts (or auto) to run each sequence at, instead of its own")
+    ap.add_argument("--jobs", type=int, default=2, help="runs at a time, each in a process of its own")
+    ap.add_argument("--worker", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.worker:
+        return _worker(args.worker)
     changes = {}
     for item in args.set:
         name, _, value = item.partition("=")
         changes[name] = float(value) if "." in value else int(value)
-    base = Settings().replace(**changes)
+    Settings().replace(**changes).check()  # a bad --set is one error, before any run
     warnings.simplefilter("ignore", UserWarning)  # InputWarnings: e.g. flat open patches closed as shells
     only = None if args.only is None else set(args.only.split(","))
-    library = library_shapes()
-    runs = [(name, None) for name in SEQUENCES] + [("horse", s) for s in STYLES]
-    rows, horse = [], None
-    for name, style in runs:
-        label = name if style is None else f"{name}/{style}"
-        if only is not None and label not in only and not (style is None and name == "horse" and not
-                                                          args.no_stiffness and "horse" in only):
+    table = sequences(not args.no_corpus and (only is None or any(n.startswith("corpus/") for n in only)))
+    labels = [name for name in table] + [f"horse/{s}" for s in STYLES]
+    runs = []
+    for label in labels:
+        if only is not None and label not in only:
             continue
-        loader, own_k = SEQUENCES[name]
-        anim = loader()
-        shapes = library if style is None else select_shapes(library, style)
+        own_k = table[label.partition("/")[0] if not label.startswith("corpus/") else label][1]
         for k in [own_k] if args.k is None else [v if v == "auto" else int(v) for v in args.k.split(",")]:
-            start = time.perf_counter()
-            collage = make_collage(anim, shapes, base.replace(k=k))
-            wall = time.perf_counter() - start
-            cells = build_cells(anim, collage.face_labels)
-            m = measure(anim, collage, cells, args.frames, args.resolution)
-            rows.append((label, k, m))
-            print(f"  {label} k={k}: {m['parts']} parts, pipeline {wall:.1f} s "
-                  f"({', '.join(f'{s} {t:.1f}' for s, t in collage.timings.items())})", file=sys.stderr, flush=True)
-            if label == "horse" and k == own_k:
-                horse = (anim, collage, cells)
-    print_table(rows)
-    if horse is not None and not args.no_stiffness:
-        values = stiffness(*horse)
-        steps = ", ".join(f"{100 * f:g} % {v:.4f}" for f, v in zip(OFFSETS, values))
-        falls = all(b < a for a, b in zip(values, values[1:]))
+            runs.append((label, k, label == "horse" and k == own_k and not args.no_stiffness))
+    rows, line = [None] * len(runs), None
+    pending, started = list(enumerate(runs)), {}
+    while pending or started:
+        while pending and len(started) < max(args.jobs, 1):
+            i, (label, k, with_stiffness) = pending.pop(0)
+            job = json.dumps([label, k, changes, args.frames, args.resolution, with_stiffness])
+            started[i] = (subprocess.Popen([sys.executable, __file__, "--worker", job], stdout=subprocess.PIPE,
+                                           text=True), time.perf_counter())
+        time.sleep(0.2)
+        for i, (process, start) in list(started.items()):
+            if process.poll() is None:
+                continue
+            del started[i]
+            label, k, _ = runs[i]
+            out = process.stdout.read()
+            if process.returncode:
+                print(f"  {label} k={k}: failed (exit {process.returncode})", file=sys.stderr, flush=True)
+                continue
+            result = json.loads(out.splitlines()[-1])
+            rows[i] = (label, k, result["figures"])
+            line = result["stiffness"] or line
+            print(f"  {label} k={k}: {result['figures']['parts']} parts, {time.perf_counter() - start:.0f} s",
+                  file=sys.stderr, flush=True)
+    print(f"command: {' '.join(['.venv/bin/python', 'bench/quality.py'] + sys.argv[1:])}\n")
+    print_table([r for r in rows if r is not None], AFFINE_GOALS if changes.get("conform") == 0 else GOALS)
+    if line is not None:
+        steps = ", ".join(f"{100 * f:g} % {v:.4f}" for f, v in zip(OFFSETS, line))
+        falls = all(b < a for a, b in zip(line, line[1:]))
         print(f"stiffness (horse, mean part non-rigidity by cage offset): {steps}; "
-              f"falls at each step: {'yes' if falls else 'no'}, overall {values[0] / values[-1]:.2f}x "
+              f"falls at each step: {'yes' if falls else 'no'}, overall {line[0] / line[-1]:.2f}x "
               f"(goal: falls at each step, >= 2x)")
 
 

@@ -73,6 +73,49 @@ def _suzanne():
     return bpy.context.object, _chain(["Ear.R", "Head", "Ear.L"], [(x, 0.45, 0.25) for x in (-1.25, -0.45, 0.45, 1.25)])
 
 
+def _union(body, others):
+    """Make mesh object ``body`` the union of itself and ``others`` (Boolean, exact solver), which are deleted."""
+    import bpy
+    from mathutils import Matrix
+
+    for obj in [body] + others:
+        obj.data.transform(obj.matrix_basis)  # the objects' own transforms into their vertices
+        obj.matrix_basis = Matrix.Identity(4)
+    for obj in others:
+        union = body.modifiers.new("Union", 'BOOLEAN')
+        union.operation, union.solver, union.object = 'UNION', 'EXACT', obj
+    evaluated = body.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    body.modifiers.clear()
+    body.data = bpy.data.meshes.new_from_object(evaluated)
+    for obj in others:
+        bpy.data.objects.remove(obj)
+
+
+def _animal():
+    """A low-poly game animal: a body, neck, head, four legs and a tail, each a low-poly sphere stretched into
+    shape, unioned into one piece of about 600 triangles (as a game asset is, before a flat-shaded export splits
+    them all apart). Bones: two along the back, the neck and head, the tail, a leg at each corner."""
+    import bpy
+
+    def blob(segments, rings, location, scale, rotation=(0, 0, 0)):
+        bpy.ops.mesh.primitive_uv_sphere_add(segments=segments, ring_count=rings, radius=1, location=location,
+                                             scale=scale, rotation=rotation)
+        return bpy.context.object
+
+    body = blob(12, 8, (0, 0, 1.0), (0.75, 0.3, 0.3))
+    others = [blob(8, 6, (0.8, 0, 1.4), (0.14, 0.12, 0.35), (0, 0.6, 0)),  # the neck
+              blob(8, 6, (1.05, 0, 1.75), (0.28, 0.16, 0.16)),  # the head
+              blob(8, 6, (-0.95, 0, 1.15), (0.35, 0.06, 0.06), (0, -0.4, 0))]  # the tail
+    others += [blob(8, 8, (x, y, 0.5), (0.08, 0.08, 0.5)) for x in (0.5, -0.5) for y in (0.15, -0.15)]
+    _union(body, others)
+    body.name = body.data.name = "Animal"
+    back = [("Back", (-0.6, 0, 1.0), (0.1, 0, 1.0), None), ("Front", (0.1, 0, 1.0), (0.7, 0, 1.15), 0),
+            ("Neck", (0.7, 0, 1.15), (1.05, 0, 1.75), 1), ("Tail", (-0.6, 0, 1.05), (-1.3, 0, 1.3), 0)]
+    legs = [(f"Leg.{i}", (x, y, 0.85), (x, y, 0.02), 0 if x < 0 else 1)
+            for i, (x, y) in enumerate((x, y) for x in (0.5, -0.5) for y in (0.15, -0.15))]
+    return body, back + legs
+
+
 def _character():
     """A small character of primitives: a torso (a squashed sphere), head, arms and legs unioned into one piece
     (Boolean, exact solver), then two eyes and two ears joined to it as separate pieces, half sunk into the head.
@@ -90,17 +133,7 @@ def _character():
         limbs.append(bpy.context.object)
         add.primitive_cylinder_add(radius=0.13, depth=1.0, location=(0.2 * side, 0, 0.55))
         limbs.append(bpy.context.object)
-    for obj in [body] + limbs:
-        obj.data.transform(obj.matrix_basis)  # the objects' own transforms into their vertices
-        obj.matrix_basis = Matrix.Identity(4)
-    for obj in limbs:
-        union = body.modifiers.new("Union", 'BOOLEAN')
-        union.operation, union.solver, union.object = 'UNION', 'EXACT', obj
-    evaluated = body.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    body.modifiers.clear()
-    body.data = bpy.data.meshes.new_from_object(evaluated)
-    for obj in limbs:
-        bpy.data.objects.remove(obj)
+    _union(body, limbs)
     pieces = []
     for side in (1, -1):
         add.primitive_uv_sphere_add(segments=16, ring_count=8, radius=0.06, location=(0.12 * side, -0.29, 2.22))
@@ -123,7 +156,7 @@ def _character():
 
 
 BODIES = {"cylinder": cylinder, "uvsphere": _uvsphere, "icosphere": _icosphere, "torus": _torus,
-          "suzanne": _suzanne, "character": _character}
+          "suzanne": _suzanne, "character": _character, "animal": _animal}
 """Body name: a function adding the body at size 1 to the empty scene, returning (object, bones)."""
 
 

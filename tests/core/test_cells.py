@@ -221,11 +221,14 @@ def test_a_thin_closed_piece_is_its_own_cell_even_where_it_folds_flat():
     np.testing.assert_allclose(volume, [0.005, 0.0, -0.005], atol=1e-6)
 
 
-def test_shells_from_the_computed_skeleton_are_closed(cylinder):
+def test_shells_from_the_computed_skeleton_are_closed(cylinder, monkeypatch):
+    from animcollage import cells as module
+
     anim, vertex_labels = cylinder
     labels = face_labels_from_vertices(anim.faces, vertex_labels)
-    with pytest.warns(InputWarning, match="closed as a shell"):  # every patch counts as degenerate
-        cells = build_cells(anim, labels, min_volume_ratio=1e9)
+    monkeypatch.setattr(module, "LEAST_VOXELS", 1e12)  # every patch counts as degenerate
+    with pytest.warns(InputWarning, match="closed as a shell"):
+        cells = build_cells(anim, labels)
     for c in cells:
         assert (c.source_vertex == -1).sum() == (c.source_vertex >= 0).sum()  # an inner copy of every vertex
         assert_closed_cell(c)
@@ -371,3 +374,20 @@ def test_cells_of_degenerate_inputs_are_sound(case):
     assert len(cells) == 6
     for cell in cells:
         _assert_sound(cell)
+
+
+def test_a_thin_piece_cut_in_two_is_two_sheets(shared_data):
+    """The chicken's largest thin piece (578 triangles, 0.006 of its breadth thick) cut across into two patches,
+    as the segmentation may: each half is a sheet, as the whole piece is, though its closure down to a skeleton of
+    vertex-sampled balls (which pass between the slab's vertices) reads each half 0.08 of its breadth thick."""
+    from animcollage.io import load_animation
+
+    d = shared_data / "chicken-crossing"
+    anim = load_animation(d / "chicken.pc2", base=d / "base.obj")
+    piece = mesh.face_components(anim.faces)
+    thin = 18
+    assert (piece == thin).sum() == 578
+    centre = anim.positions[0][anim.faces].mean(axis=1)
+    labels = np.where(piece == thin, 100 + (centre[:, 0] > np.median(centre[piece == thin, 0])), piece)
+    cells = {c.patch: c for c in build_cells(anim, labels)}
+    assert cells[100].binding == cells[101].binding == "surface"

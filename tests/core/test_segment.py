@@ -258,3 +258,22 @@ def test_a_piece_that_rides_a_bone_joins_its_patch():
     assert adjusted_rand_score(truth, labels[main]) > 0.9
     third = np.bincount(labels[main][truth == 2]).argmax()
     assert (labels[len(faces):] == third).all()
+
+
+def test_a_feather_keeps_a_patch_of_its_own_though_it_rides_a_bone():
+    """A thin closed slab (a feather) riding the third bone of a three-bone tube, as the eye does: at k = 3 it is
+    still a patch of its own (a sheet rides its own surface, it needs its own cell), where the eye joins its bone's
+    patch; at k = 4 the tube's three patches follow its bones."""
+    import trimesh
+    from rigs import skin, tube
+
+    vertices, faces = tube()
+    feather = trimesh.creation.box(extents=[0.01, 0.4, 0.6]).subdivide_to_size(0.1)
+    both = np.concatenate([vertices, feather.vertices + [0.32, 0, 2.5]])
+    anim, bone = skin(both, np.concatenate([faces, feather.faces + len(vertices)]))
+    labels = segment(anim, k=3, n_samples=400).face_labels
+    assert len(np.unique(labels[len(faces):])) == 1 and labels[len(faces)] not in labels[:len(faces)]
+    labels = segment(anim, k=4, n_samples=400).face_labels
+    truth = np.array([np.bincount(bone[f], minlength=3).argmax() for f in faces])
+    assert adjusted_rand_score(truth, labels[:len(faces)]) > 0.9
+    assert len(np.unique(labels[len(faces):])) == 1 and labels[len(faces)] not in labels[:len(faces)]
