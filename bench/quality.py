@@ -13,7 +13,7 @@ coverage, precision
 protrude
     Share of parts with less than 70 % of their own volume inside the body at some sampled frame.
 dominant
-    Largest share of parts using one shape.
+    Largest share of parts using one shape (its goal is at least 1 / parts: one part, one shape).
 IoU mean, IoU min
     Volumetric IoU of each part with its cell, over the sampled frames (mean over parts and
     frames; the worst part-frame).
@@ -177,11 +177,13 @@ def measure(anim, collage, cells, shapes, n_frames, resolution):
             "shapes": len(counts), "seconds": sum(collage.timings.values())}
 
 
-def _mark(goals, key, value):
+def _mark(goals, key, value, parts):
     goal = goals.get(key)
     if goal is None:
         return " "
     op, limit = goal
+    if key == "dominant":  # with fewer parts than 1 / limit, one shape holds 1 / parts of them at least
+        limit = max(limit, 1 / parts)
     return " " if (value >= limit if op == ">=" else value <= limit) else "!"
 
 
@@ -195,7 +197,7 @@ def print_table(rows, goals):
     print("| run | k | parts | " + " | ".join(title for _, title in COLUMNS) + " | shapes | seconds |")
     print("|---|---:|---:|" + "---:|" * len(COLUMNS) + "---:|---:|")
     for name, k, m in rows:
-        cells = " | ".join(f"{m[key]:.3f}{_mark(goals, key, m[key]).strip()}" for key, _ in COLUMNS)
+        cells = " | ".join(f"{m[key]:.3f}{_mark(goals, key, m[key], m['parts']).strip()}" for key, _ in COLUMNS)
         print(f"| {name} | {k} | {m['parts']} | {cells} | {m['shapes']} | {m['seconds']:.1f} |")
     print("goals: " + ", ".join(f"{k} {op} {v:g}" for k, (op, v) in goals.items()) + "  (! = missed)")
 
