@@ -48,7 +48,8 @@ PYTHON_5.2 = $(shell pyenv prefix 3.13.0 2>/dev/null || echo /python-3.13-not-fo
 # too (Python 3.13, numpy 2). 4.2 and 4.5 have the pinned run's Python, numpy and other packages, so the
 # Blender-free core would only repeat that run.
 BLENDER_RELEASE_TESTS := tests/blender/test_extension.py tests/blender/test_bake.py::test_bake_errors \
-  tests/blender/test_bind.py tests/blender/test_rigs.py \
+  tests/blender/test_bind.py::test_surface_deform_on_a_cell_with_a_degenerate_triangle_binds_without_it \
+  tests/blender/test_rigs.py \
   tests/blender/test_batch.py::test_unknown_option_is_one_error \
   tests/blender/test_bake.py::test_bake_writes_a_playing_collage \
   tests/blender/test_bake.py::test_a_sheet_part_rides_its_cell_by_surface_deform

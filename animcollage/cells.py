@@ -10,8 +10,7 @@ vertices' skeleton points, then a fan from those points to their centroid; the n
 the very same ribbon, so the cells meet inside the body (the horse's then hold 95 %). A loop on
 holes of the input only keeps the paper's fan. The added vertices move with the skeleton in
 every frame; the connectivity is the same in every frame. A patch whose closure has (nearly)
-no volume in some frame (fewer than :data:`LEAST_VOXELS` voxels of the grid it is matched on), e.g. a
-flat or single-triangle patch, is instead closed as a shell:
+no volume in some frame, e.g. a flat or single-triangle patch, is instead closed as a shell:
 the patch, a copy pushed inward along its normals, and side walls along its loops; a warning
 says so.
 
@@ -37,7 +36,6 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .descriptor import RESOLUTION
 from .errors import InputError, InputWarning
 from .io import atomic_output, read_arrays
 from .geometry import breadth, cross, norm, signed_volume, tetra_volumes, triangle_normals
@@ -52,9 +50,6 @@ sequence of ../shared/data at its bench/quality k: the chicken's feathers and fl
 start at 0.16."""
 CLOSURE_AREA = 3.0
 """Most area a loop's closure may take, as a multiple of a flat fan from the centroid of the loop's vertices."""
-LEAST_VOXELS = 8
-"""A cell must hold this many voxels of the grid it is matched on (:func:`~.descriptor.shape_descriptor` needs
-them), else its closure is degenerate and it is closed as a shell."""
 CLOSURE_SHALLOWEST = 0.125
 """The shallowest closure, a share of the way down to the skeleton, before a flat fan."""
 BINDINGS = ("cage", "surface")
@@ -357,7 +352,8 @@ def _shell(patch_faces, loops, outer, depth):
     return faces, np.concatenate([outer, inner], axis=1)
 
 
-def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, shell_thickness: float = 0.05) -> list:
+def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_volume_ratio: float = 1e-3,
+                shell_thickness: float = 0.05) -> list:
     """Close every patch into a cell with the same connectivity in every frame.
 
     Parameters
@@ -370,14 +366,13 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, shel
         computes it where the cells need it (the loop vertices, and the reference frame for shells).
     reference_frame : int
         Frame for the skeleton and for sizes.
+    min_volume_ratio : float
+        A closure whose volume in some frame is at most this times (patch area at the
+        reference frame)^1.5 is degenerate and replaced by a shell (with a warning); a patch
+        with no boundary loop (a closed piece) never is: its cell is the piece.
     shell_thickness : float
-        Least shell thickness as a fraction of sqrt(patch area), and at least two voxels of the
-        descriptor's grid; it is otherwise half the vertex's skeleton depth.
-
-    A closure whose volume in some frame fills fewer than :data:`LEAST_VOXELS` voxels of the grid a
-    cell is matched on (:data:`~.descriptor.RESOLUTION` along its longest side) is degenerate and
-    replaced by a shell (with a warning); a patch with no boundary loop (a closed piece) never is:
-    its cell is the piece.
+        Least shell thickness as a fraction of sqrt(patch area); it is otherwise half the
+        vertex's skeleton depth.
 
     Returns
     -------
@@ -448,17 +443,16 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, shel
         cell_faces = _closed_cell(local, patch_loops, ribbons[patch_of_loop == i], len(vertices))
         source = np.concatenate([vertices, np.full(positions.shape[1] - len(vertices), -1)])
         area, volume = areas[reference_frame, i], volumes[:, i]
-        voxel = np.ptp(positions[reference_frame], axis=0).max() / RESOLUTION
-        if patch_loops and volume.min() < LEAST_VOXELS * voxel ** 3:
+        if patch_loops and volume.min() <= min_volume_ratio * area ** 1.5:
             inward = norm(reference_skeleton()[vertices] - anim.positions[reference_frame, vertices])
-            floor = max(shell_thickness * np.sqrt(area), 2 * voxel)
+            floor = shell_thickness * np.sqrt(area)
             cell_faces, shell_positions = _shell(local, patch_loops, anim.positions[:, vertices],
                                                  np.maximum(0.5 * inward, floor))
             positions = shell_positions.astype(np.float32)
             source = np.concatenate([vertices, np.full(len(vertices), -1)])
             shell_volume = signed_volume(cell_faces, shell_positions).min()
-            warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g}, "
-                          f"less than {LEAST_VOXELS} voxels of {voxel:.3g}; closed as a shell instead (least volume "
+            warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g} "
+                          f"<= {min_volume_ratio:g} * area^1.5; closed as a shell instead (least volume "
                           f"{shell_volume:.3g})", InputWarning, stacklevel=2)
         cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions, source.astype(np.int32),
                           "surface" if sheets[i] else "cage"))

@@ -24,11 +24,14 @@ from scipy import ndimage
 from scipy.special import sph_harm_y
 
 from .errors import InputError
-from .voxel import Grid, voxelize
+from .voxel import voxelize_fine
 
 N_SPHERES = 32
 BANDWIDTH = 16
 RESOLUTION = 32
+LEAST_VOXELS = 8
+"""Voxels a mesh must fill for a descriptor; a thinner one is voxelised on a grid up to 2 ** :data:`FINER` finer."""
+FINER = 3
 _SMOOTH = 0.7  # Gaussian blur of the occupancy, voxels: softens the staircase of the voxel surface
 _REACH = 2.0  # outermost sphere radius, in RMS distances of the occupied voxels from the centre
 _VERSION = 2  # bump when the descriptor's definition changes, so cached files are not reused
@@ -84,15 +87,15 @@ def shape_descriptor(vertices, faces, n_spheres: int = N_SPHERES, bandwidth: int
     Raises
     ------
     InputError
-        When the mesh encloses no voxel at this resolution (open or flat).
+        When the mesh encloses fewer than :data:`LEAST_VOXELS` voxels even on a grid :data:`FINER` times finer
+        (open or flat).
     """
     vertices = np.asarray(vertices, float)
-    grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), resolution)
-    occ = voxelize(vertices, faces, grid)
+    grid, occ = voxelize_fine(vertices, faces, LEAST_VOXELS, resolution, FINER)  # finer for a thin cell
     idx = np.argwhere(occ)
-    if len(idx) < 8:
-        raise InputError(f"mesh of {len(faces)} triangles encloses {len(idx)} voxels at resolution {resolution}; "
-                         "is it closed?")
+    if len(idx) < LEAST_VOXELS:
+        raise InputError(f"mesh of {len(faces)} triangles encloses {len(idx)} voxels at resolution "
+                         f"{grid.shape and max(grid.shape)}; is it closed?")
     centre = idx.mean(axis=0)  # voxel index units, so the spheres are measured in voxels too
     reach = _REACH * np.sqrt(((idx - centre) ** 2).sum(axis=1).mean())
     directions, legendre = _sphere_basis(bandwidth)

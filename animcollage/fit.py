@@ -43,7 +43,7 @@ from .mesh import vertex_adjacency
 from .mvc import closest_points
 from .parallel import map_cells
 from .settings import DEFAULTS
-from .voxel import Grid, voxelize
+from .voxel import Grid, voxelize, voxelize_fine
 
 #: Principal axes whose variances differ by less than this factor may be swapped by the fit.
 AXIS_TIE = 1.3
@@ -132,11 +132,12 @@ def _solid(vertices, faces, resolution):
     """The voxelised solid of a cell: occupied voxel centres (P, 3), one voxel's volume, scene units.
 
     Voxels rather than exact moments: a cell closed by fans can self-intersect in a bent pose
-    (where exact moments count overlaps twice); the voxeliser's majority vote copes.
+    (where exact moments count overlaps twice); the voxeliser's majority vote copes. A cell too thin to
+    hold 4 voxels is voxelised on a finer grid (up to 8 times).
     """
     vertices = np.asarray(vertices, float)
-    grid = Grid.fitting(np.array([vertices.min(0), vertices.max(0)]), resolution)
-    points = grid.points(voxelize(vertices, faces, grid))
+    grid, inside = voxelize_fine(vertices, faces, 4, resolution)
+    points = grid.points(inside)
     if len(points) < 4:
         raise InputError(f"mesh of {len(faces)} triangles encloses no volume at resolution {resolution}; is it closed?")
     return points, grid.voxel_volume

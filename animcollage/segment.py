@@ -627,12 +627,26 @@ def _near_pieces(points: np.ndarray, components: np.ndarray, neighbours: int = 8
         pairs.append(np.stack([closest, closest[partner]], axis=1))
 
 
+def _links(anim, pieces: np.ndarray) -> np.ndarray:
+    """(E, 2) int: pairs of vertices that join separate pieces of ``anim``'s mesh (``pieces`` (T,) int) near each
+    other (:func:`_near_pieces`), but for closed pieces that are sheets (:func:`~.cells.sheet_pieces`: a feather
+    rides its own surface, in a cell of its own, and stays apart; an open piece, a triangle of a soup, has no
+    thickness to tell)."""
+    piece_of_vertex = np.full(anim.n_vertices, -1)
+    piece_of_vertex[anim.faces] = pieces[:, None]
+    near = _near_pieces(anim.positions[0], piece_of_vertex)
+    edges, side = unique_edges(anim.faces)
+    open_edge = np.bincount(side.ravel(), minlength=len(edges)) == 1
+    opened = np.bincount(pieces, open_edge[side].any(axis=1), pieces.max() + 1) > 0
+    thin = sheet_pieces(anim.faces, anim.positions, pieces) & ~opened
+    return near[~(thin[piece_of_vertex[near[:, 0]]] | thin[piece_of_vertex[near[:, 1]]])]
+
+
 def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
     """Merge patches, two at a time, until there are ``k``: each time the pair whose union moves most rigidly.
 
-    The candidate pairs are neighbours: patches that share an edge, and patches on separate pieces of the
-    mesh that are near each other (:func:`_near_pieces`: an eye and its head, a button and its coat), unless
-    one is a sheet (:func:`~.cells.sheet_pieces`: a feather rides its own surface, in a cell of its own). Of
+    The candidate pairs are neighbours in the face graph: patches that share an edge, or that lie on
+    separate pieces of the mesh near each other (:func:`_links`: an eye and its head). Of
     those, the merge taken is the one whose union's best rigid motion (Kabsch, reference frame to every
     frame) adds least squared fit error to the two patches' own: a piece riding a neighbour's motion joins
     it, one moving on its own (a flapping feather) stays apart. Union fits come from summed moments (a
@@ -659,16 +673,6 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
     error = _fit_errors(moments)
     adj = analysis.graph.tocoo()
     pairs = [np.stack([labels[adj.row], labels[adj.col]], axis=1)]
-    if analysis.components.max() > 0:
-        piece_of_vertex = np.full(len(analysis.motion.x0), -1)
-        piece_of_vertex[faces] = analysis.components[:, None]
-        face_of_vertex = np.zeros(len(piece_of_vertex), np.int64)
-        face_of_vertex[faces] = np.arange(len(faces))[:, None]
-        near = _near_pieces(analysis.motion.x0, piece_of_vertex)
-        moving = analysis.motion.moving.reshape(len(piece_of_vertex), -1, 3).transpose(1, 0, 2)  # (N, V, 3), centred
-        thin = sheet_pieces(faces, moving, analysis.components)  # a feather keeps a patch of its own
-        near = near[~(thin[piece_of_vertex[near[:, 0]]] | thin[piece_of_vertex[near[:, 1]]])]
-        pairs.append(labels[face_of_vertex[near]])
     pairs = np.unique(np.sort(np.concatenate(pairs), axis=1), axis=0)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     neighbours = [set() for _ in range(n)]
@@ -873,7 +877,7 @@ class MotionAnalysis:
     nearest : (V,) int, the geodesically nearest sample of every vertex (-1: none on its piece)
     distance : (V,) float, the geodesic distance to it, scene units
     graph : (T, T) sparse float, shared edge lengths of triangles (:func:`_face_graph`) in the reference pose
-    components : (T,) int, the separate (edge-connected) piece of the mesh of every triangle
+    components : (T,) int, the separate piece of the mesh of every triangle, near pieces joined (:func:`_links`)
     motion : _Motion, the frames ready for rigid fits
     kmeans_seed : int
     spectra : dict
@@ -918,14 +922,24 @@ def analyse_motion(anim, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS
     if int(n_samples) < 2:
         raise InputError(f"need at least 2 samples, got {n_samples}")
     points = anim.positions[reference_frame]
-    edge_graph = edge_length_graph(anim.faces, points)
+    edge_graph, graph = edge_length_graph(anim.faces, points), _face_graph(anim.faces, points)
+    pieces = face_components(anim.faces, adjacency=graph)
+    if pieces.max() > 0:  # near pieces are neighbours: an eye of its head, each triangle of a soup of the next
+        links = _links(anim, pieces)
+        length = np.maximum(np.linalg.norm(points[links[:, 0]] - points[links[:, 1]], axis=1), 1e-12)
+        edge_graph = edge_graph + sp.csr_matrix((np.r_[length, length], (np.r_[links[:, 0], links[:, 1]],
+                                                                         np.r_[links[:, 1], links[:, 0]])),
+                                                shape=edge_graph.shape)
+        face_of = np.zeros(anim.n_vertices, np.int64)
+        face_of[anim.faces] = np.arange(anim.n_faces)[:, None]
+        a, b = face_of[links[:, 0]], face_of[links[:, 1]]  # a link joins a triangle of each end, sharing no side
+        graph = (graph + sp.csr_matrix((np.full(2 * len(a), 1e-12), (np.r_[a, b], np.r_[b, a])), shape=graph.shape)).tocsr()
     samples = sample_vertices(anim.faces, points, n_samples, seed, edge_graph)
     mean, std = pair_motion(anim.positions, samples)
     if std.max(initial=0.0) <= RIGID_TOLERANCE * anim.diagonal(reference_frame):
         raise InputError(f"{anim.name}: no motion to segment (every frame is a rigid motion of frame "
                          f"{reference_frame})")
     distance, _, nearest = dijkstra(edge_graph, indices=samples, min_only=True, return_predecessors=True)
-    graph = _face_graph(anim.faces, points)
     rng = np.random.default_rng(seed)
     rng.uniform(size=len(samples))  # the eigensolver's start vector, drawn by spectrum() from the same seed
     return MotionAnalysis(_key(anim, n_samples, seed, reference_frame, neighbours), anim.faces, samples,
@@ -1010,9 +1024,9 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
         labels = merge_patches(analysis, labels, k_used)
         if refine:
             labels = refine_patches(analysis, labels, n_iter, smoothness, min_share, seed)
-        pieces = int(analysis.components.max()) + 1
+        pieces = int(face_components(anim.faces).max()) + 1
         if pieces > k_used:
-            split = disconnected_patches(anim.faces, labels, analysis.graph)
+            split = disconnected_patches(anim.faces, labels)
             warnings.warn(f"{anim.name} has {pieces} separate pieces, more than k={k_used}: "
                           f"{split} patch{'es' * (split > 1)} gather{'s' * (split == 1)} several", InputWarning,
                           stacklevel=2)

@@ -221,14 +221,11 @@ def test_a_thin_closed_piece_is_its_own_cell_even_where_it_folds_flat():
     np.testing.assert_allclose(volume, [0.005, 0.0, -0.005], atol=1e-6)
 
 
-def test_shells_from_the_computed_skeleton_are_closed(cylinder, monkeypatch):
-    from animcollage import cells as module
-
+def test_shells_from_the_computed_skeleton_are_closed(cylinder):
     anim, vertex_labels = cylinder
     labels = face_labels_from_vertices(anim.faces, vertex_labels)
-    monkeypatch.setattr(module, "LEAST_VOXELS", 1e12)  # every patch counts as degenerate
-    with pytest.warns(InputWarning, match="closed as a shell"):
-        cells = build_cells(anim, labels)
+    with pytest.warns(InputWarning, match="closed as a shell"):  # every patch counts as degenerate
+        cells = build_cells(anim, labels, min_volume_ratio=1e9)
     for c in cells:
         assert (c.source_vertex == -1).sum() == (c.source_vertex >= 0).sum()  # an inner copy of every vertex
         assert_closed_cell(c)
@@ -383,7 +380,8 @@ def test_a_thin_piece_cut_in_two_is_two_sheets(shared_data):
     from animcollage.io import load_animation
 
     d = shared_data / "chicken-crossing"
-    anim = load_animation(d / "chicken.pc2", base=d / "base.obj")
+    whole = load_animation(d / "chicken.pc2", base=d / "base.obj")
+    anim = MeshAnimation(whole.faces, whole.positions[::20])  # 20 frames spread over its walk
     piece = mesh.face_components(anim.faces)
     thin = 18
     assert (piece == thin).sum() == 578
