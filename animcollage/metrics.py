@@ -4,7 +4,11 @@ import numpy as np
 
 from .geometry import kabsch
 from .mesh import face_components
-from .mvc import winding_numbers
+from .mvc import fast_winding_numbers, winding_numbers
+
+EXACT_PAIRS = 10 ** 8
+"""Point-triangle pairs up to which :func:`solid_occupancy` takes winding numbers exactly; beyond (an open face of
+57k triangles), with the far field approximated (:func:`~.mvc.fast_winding_numbers`)."""
 from .voxel import Grid, ray_votes, voxelize
 
 
@@ -71,7 +75,8 @@ def _piece_occupancy(vertices, faces, grid) -> np.ndarray:
     inside = votes >= 2
     unsure = np.argwhere((votes == 1) | (votes == 2))
     if len(unsure):
-        w = winding_numbers(vertices, faces, grid.origin + grid.pitch * unsure)
+        exact = len(unsure) * len(faces) <= EXACT_PAIRS
+        w = (winding_numbers if exact else fast_winding_numbers)(vertices, faces, grid.origin + grid.pitch * unsure)
         inside[tuple(unsure.T)] = np.abs(w) >= 0.5
     return inside
 

@@ -187,6 +187,60 @@ def winding_numbers(vertices, faces, points, chunk: int = None) -> np.ndarray:
     return out
 
 
+def fast_winding_numbers(vertices, faces, points, per_cluster: int = 64, reach: float = 3.0) -> np.ndarray:
+    """:func:`winding_numbers` of a large mesh, the far field approximated (Barill et al. 2018, first order).
+
+    The triangles are grouped into clusters of about ``per_cluster`` (cells of a grid over their centroids).
+    A cluster farther from a point than ``reach`` times its radius counts as the dipole of its summed vector
+    area at its area-weighted centroid (relative error about 1 / reach**2 of its small share); the near ones
+    count exactly. ``(p,)`` float, as :func:`winding_numbers`; the cost grows with points times (clusters +
+    near triangles), not points times triangles.
+    """
+    v, f, x = _check(vertices, faces, points)
+    f, normal = _with_area(v, f)
+    if len(f) <= 4 * per_cluster:
+        return winding_numbers(v, f, x)
+    centroid = v[f].mean(axis=1)
+    lo, hi = centroid.min(axis=0), centroid.max(axis=0)
+    cells = max(1, len(f) // per_cluster)
+    size = max(float(np.prod(np.maximum(hi - lo, 1e-12)) / cells) ** (1 / 3), 1e-12)
+    key = np.floor((centroid - lo) / size).astype(np.int64)
+    _, cluster = np.unique(key, axis=0, return_inverse=True)
+    cluster = cluster.ravel()
+    n = cluster.max() + 1
+    area = 0.5 * np.linalg.norm(normal, axis=1)
+    weight = np.bincount(cluster, area, n)
+    centre = np.stack([np.bincount(cluster, area * centroid[:, i], n) for i in range(3)], axis=1) / weight[:, None]
+    dipole = np.stack([np.bincount(cluster, 0.5 * normal[:, i], n) for i in range(3)], axis=1)
+    corner = np.linalg.norm(v[f] - centre[cluster][:, None], axis=2).max(axis=1)
+    radius = np.zeros(n)
+    np.maximum.at(radius, cluster, corner)
+    out = np.zeros(len(x))
+    near = np.zeros((len(x), n), bool)
+    step = max(1, (1 << 22) // n)
+    for s in range(0, len(x), step):
+        gap = centre[None] - x[s:s + step, None]  # (q, clusters, 3)
+        distance = np.linalg.norm(gap, axis=2)
+        near[s:s + step] = distance < reach * radius[None]
+        far = np.einsum("qck,ck->qc", gap, dipole) / (4 * np.pi * np.maximum(distance, 1e-300) ** 3)
+        out[s:s + step] = np.where(near[s:s + step], 0.0, far).sum(axis=1)
+    order = np.argsort(cluster, kind="stable")
+    members = np.split(order, np.cumsum(np.bincount(cluster, minlength=n))[:-1])
+    for c in np.flatnonzero(near.any(axis=0)):  # a loop over clusters
+        which = np.flatnonzero(near[:, c])
+        tri = v[f[members[c]]]  # (t, 3 corners, 3)
+        for s in range(0, len(which), max(1, _PAIRS // len(tri))):
+            q = which[s:s + max(1, _PAIRS // len(tri))]
+            rel = tri[None] - x[q, None, None]  # (q, t, 3, 3)
+            a, b, c3 = rel[:, :, 0], rel[:, :, 1], rel[:, :, 2]
+            la, lb, lc = norm(a), norm(b), norm(c3)
+            det = np.einsum("qtk,qtk->qt", a, cross(b, c3))
+            den = (la * lb * lc + np.einsum("qtk,qtk->qt", a, b) * lc + np.einsum("qtk,qtk->qt", b, c3) * la
+                   + np.einsum("qtk,qtk->qt", c3, a) * lb)
+            out[q] += np.arctan2(det, den).sum(axis=1) / (2 * np.pi)
+    return out
+
+
 #: A row of coordinates whose absolute weights sum above this is ill-conditioned (see :func:`surface_following`).
 ILL_CONDITIONED = 5.0
 

@@ -273,3 +273,19 @@ def test_closest_points_land_on_a_box_and_an_inset_beneath_it():
                                    atol=1e-12)
         x, y, _ = closest_points(edge, box.vertices, faces, inset=0.1)[0]
         assert 0.9 < x < 1.0 - 0.03 and 0.4 < y < 0.5 - 0.03, (x, y)
+
+
+def test_fast_winding_numbers_match_the_exact_ones_on_an_open_mesh():
+    """A subdivided open hemisphere (a mask): the far field as dipoles of clusters gives the exact winding
+    numbers to 0.02, and the same inside-ness wherever the exact value is not within 0.05 of 1/2."""
+    from animcollage.mvc import fast_winding_numbers
+
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    keep = sphere.triangles_center[:, 2] > -0.2
+    faces = sphere.faces[keep]
+    points = np.random.default_rng(0).uniform(-1.5, 1.5, (400, 3))
+    exact = winding_numbers(sphere.vertices, faces, points)
+    fast = fast_winding_numbers(sphere.vertices, faces, points, per_cluster=16)
+    assert np.abs(exact - fast).max() < 0.02
+    clear = np.abs(np.abs(exact) - 0.5) > 0.05
+    assert np.array_equal(np.abs(exact[clear]) >= 0.5, np.abs(fast[clear]) >= 0.5)
