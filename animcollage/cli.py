@@ -44,7 +44,7 @@ def load(args):
     from .io import load_animation
 
     if args.input == "demo":
-        from .creature import make_creature
+        from .data.creature import make_creature
 
         return make_creature().animation
     return load_animation(args.input, base=args.base, fps=args.fps)
@@ -84,7 +84,7 @@ def cmd_segment(args):
 
     from .intake import clean
     from .io import atomic_output
-    from .segment import segment
+    from .segment.stage import segment
 
     s = options.from_arguments(args)
     anim = load(args)
@@ -104,7 +104,8 @@ def cmd_library(args):
     from pathlib import Path
 
     from .io import write_obj
-    from .library import library_shapes, select_shapes
+    from .library.load import library_shapes
+    from .library.model import select_shapes
 
     shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
     if args.action == "list":
@@ -122,9 +123,10 @@ def cmd_library(args):
 def cmd_match(args):
     import numpy as np
 
-    from .descriptor import cached_descriptor, descriptor_distances, shape_descriptor, user_cache_dir
+    from .fit.descriptor import cached_descriptor, descriptor_distances, shape_descriptor, user_cache_dir
     from .io import read_obj
-    from .library import library_shapes, select_shapes
+    from .library.load import library_shapes
+    from .library.model import select_shapes
 
     shapes = select_shapes(library_shapes(args.shapes_dir), args.shapes)
     vertices, faces = read_obj(args.mesh)
@@ -137,7 +139,8 @@ def cmd_match(args):
 def cmd_cells(args):
     import time
 
-    from .cells import build_cells, save_cells
+    from .cells.cell import save_cells
+    from .cells.closure import build_cells
     from .intake import clean
     from .io import read_segmentation
 
@@ -242,9 +245,10 @@ def collage_from_arguments(args, progress=None, read=load):
     ``read(args)`` gives the animation (:func:`load` by default); ``progress(stage, fraction)``
     is told the stages as they run.
     """
-    from .descriptor import user_cache_dir
+    from .fit.descriptor import user_cache_dir
     from .io import read_segmentation
-    from .library import library_shapes, select_shapes
+    from .library.load import library_shapes
+    from .library.model import select_shapes
     from .pipeline import make_collage
 
     s = options.from_arguments(args)
@@ -263,7 +267,7 @@ def print_summary(collage, output):
 
 
 def cmd_collage(args):
-    from .collage import save_collage
+    from .animate.collage import save_collage
 
     with Progress(args.quiet) as progress:
         _, collage, _, _ = collage_from_arguments(args, progress)

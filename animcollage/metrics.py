@@ -2,13 +2,13 @@
 
 import numpy as np
 
+from .animate.mvc import fast_winding_numbers, winding_numbers
 from .geometry import kabsch
 from .mesh import face_components
-from .mvc import fast_winding_numbers, winding_numbers
 
 EXACT_PAIRS = 10 ** 8
 """Point-triangle pairs up to which :func:`solid_occupancy` takes winding numbers exactly; beyond (an open face of
-57k triangles), with the far field approximated (:func:`~.mvc.fast_winding_numbers`)."""
+57k triangles), with the far field approximated (:func:`~.animate.mvc.fast_winding_numbers`)."""
 from .voxel import Grid, ray_votes, voxelize
 
 

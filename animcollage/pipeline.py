@@ -17,12 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cells import build_cells
-from .collage import Collage, animate_parts
+from .animate.collage import Collage, animate_parts
+from .cells.closure import build_cells
 from .errors import InputError
-from .fit import Fit, fit_cells
+from .fit.stage import Fit, fit_cells
 from .intake import clean
-from .segment import segment
+from .segment.stage import segment
 from .settings import DEFAULTS, Settings
 
 STAGES = ("segment", "cells", "fit", "animate")
@@ -74,7 +74,7 @@ class Pipeline:
     candidates : list of str, optional
         Names of the shapes matching chooses from (default: all of ``shapes``).
     cache_dir : path, optional
-        Descriptor cache folder (:func:`~animcollage.descriptor.cached_descriptor`); none by default.
+        Descriptor cache folder (:func:`~animcollage.fit.descriptor.cached_descriptor`); none by default.
     face_labels : (T,) int, optional
         A segmentation of ``anim``'s triangles to start from (the stages after it can run at once).
     choices : dict[int, Choice], optional

@@ -83,7 +83,7 @@ class Settings:
 
     def check(self, where: str = "settings") -> "Settings":
         """These settings with every value validated (type and range) and normalised; raises InputError."""
-        from .segment import parse_k
+        from .segment.stage import parse_k
 
         values = {}
         for f in fields(self):

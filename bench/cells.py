@@ -21,11 +21,11 @@ from scipy.spatial import Delaunay
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from animcollage.segment import segment  # noqa: E402
+from animcollage.segment.stage import segment
 from animcollage import geometry, mesh  # noqa: E402
-from animcollage.cells import build_cells  # noqa: E402
+from animcollage.cells.closure import build_cells
 from animcollage.io import load_animation  # noqa: E402
-from animcollage.skeleton import medial_skeleton, vertex_normals  # noqa: E402
+from animcollage.cells.skeleton import medial_skeleton, vertex_normals
 
 _JITTER = np.array([1.234e-5, 2.345e-5])
 

@@ -41,9 +41,9 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
 from animcollage.animation import MeshAnimation  # noqa: E402
-from animcollage.descriptor import user_cache_dir  # noqa: E402
+from animcollage.fit.descriptor import user_cache_dir
 from animcollage.io import load_animation, write_npz  # noqa: E402
-from animcollage.library import builtin_shapes  # noqa: E402
+from animcollage.library.catalogue import builtin_shapes
 from animcollage.metrics import coverage_precision  # noqa: E402
 from animcollage.pipeline import make_collage  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402

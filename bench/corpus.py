@@ -48,7 +48,7 @@ ARI
     Adjusted Rand index of the segmentation (the bake's own segment stage, in this process, at
     the same k and seed) against the dominant bones, over the main piece's triangles. Goal >= 0.8.
 closure
-    The cells' worst closure area ratio over cells and frames, :func:`animcollage.cells.closure_ratios`
+    The cells' worst closure area ratio over cells and frames, :func:`animcollage.cells.closure.closure_ratios`
     (the closure's area over that of flat fans from each cut loop's centroid; n/a while the core has
     none). Goal <= 3.
 seconds
@@ -93,7 +93,7 @@ sys.path.insert(0, str(ROOT))
 from animcollage import cells as cells_module  # noqa: E402
 from animcollage.intake import WELD, weld_map  # noqa: E402
 from animcollage.io import load_animation, read_npz  # noqa: E402
-from animcollage.library import library_shapes  # noqa: E402
+from animcollage.library.load import library_shapes
 from animcollage.mesh import face_components  # noqa: E402
 from animcollage.pipeline import Pipeline  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402

@@ -1,6 +1,6 @@
 """Fit stage on the galloping horse: time (goal <= 3 s at k=35 with the whole library) and fit quality.
 
-Segments the horse (k=35), builds its cells, then times :func:`animcollage.fit.fit_cells`
+Segments the horse (k=35), builds its cells, then times :func:`animcollage.fit.stage.fit_cells`
 against every built-in shape and with the body, as the pipeline runs it, once per scaling mode.
 Prints, per cell, the matched shape, its reference frame t_m, d_glob and the volumetric IoU of
 the fitted shape (its affine placement, before it is bent toward the cell) and the cell at t_m
@@ -24,15 +24,16 @@ from scipy.spatial.transform import Rotation
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from animcollage.cells import build_cells  # noqa: E402
-from animcollage.descriptor import cached_descriptor  # noqa: E402
-from animcollage.fit import fit_cells, fit_shape, volume_iou
+from animcollage.cells.closure import build_cells
+from animcollage.fit.descriptor import cached_descriptor
+from animcollage.fit.stage import fit_cells
+from animcollage.fit.register import fit_shape, volume_iou
 from animcollage.settings import DEFAULTS
 from animcollage.geometry import kabsch  # noqa: E402
 from animcollage.io import load_animation  # noqa: E402
-from animcollage.library import builtin_shapes  # noqa: E402
+from animcollage.library.catalogue import builtin_shapes
 from animcollage.metrics import coverage_precision  # noqa: E402
-from animcollage.segment import segment  # noqa: E402
+from animcollage.segment.stage import segment
 
 HORSE = Path(__file__).resolve().parents[2] / "shared" / "data" / "horse-gallop"
 

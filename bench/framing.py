@@ -29,12 +29,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from animcollage import framing  # noqa: E402
+from animcollage.output import framing
 from collage import blender_module  # noqa: E402 (bench/collage.py)
 from animcollage.animation import MeshAnimation  # noqa: E402
-from animcollage.creature import make_creature  # noqa: E402
+from animcollage.data.creature import make_creature
 from animcollage.io import load_animation  # noqa: E402
-from animcollage.library import builtin_shapes  # noqa: E402
+from animcollage.library.catalogue import builtin_shapes
 from animcollage.pipeline import make_collage  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402
 

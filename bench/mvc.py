@@ -21,12 +21,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from animcollage.segment import segment  # noqa: E402
+from animcollage.segment.stage import segment
 from animcollage import geometry, mesh  # noqa: E402
-from animcollage.cage import offset_cage  # noqa: E402
-from animcollage.cells import build_cells  # noqa: E402
+from animcollage.animate.cage import offset_cage
+from animcollage.cells.closure import build_cells
 from animcollage.io import load_animation  # noqa: E402
-from animcollage.mvc import mean_value_coordinates, winding_numbers  # noqa: E402
+from animcollage.animate.mvc import mean_value_coordinates, winding_numbers
 
 
 def timed(fn, *args, **kwargs):

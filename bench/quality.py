@@ -71,11 +71,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from animcollage.animation import MeshAnimation  # noqa: E402
-from animcollage.collage import animate_part  # noqa: E402
-from animcollage.creature import make_creature  # noqa: E402
-from animcollage.fit import volume_iou  # noqa: E402
+from animcollage.animate.collage import animate_part
+from animcollage.data.creature import make_creature
+from animcollage.fit.register import volume_iou
 from animcollage.io import load_animation, read_obj  # noqa: E402
-from animcollage.library import library_shapes, select_shapes  # noqa: E402
+from animcollage.library.load import library_shapes
+from animcollage.library.model import select_shapes
 from animcollage.metrics import non_rigidity, solid_occupancy  # noqa: E402
 from animcollage.pipeline import Pipeline  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402

@@ -17,8 +17,8 @@ from scipy.spatial.transform import Rotation
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from animcollage.descriptor import cached_descriptor, descriptor_distances, shape_descriptor  # noqa: E402
-from animcollage.library import builtin_shapes  # noqa: E402
+from animcollage.fit.descriptor import cached_descriptor, descriptor_distances, shape_descriptor
+from animcollage.library.catalogue import builtin_shapes
 
 
 def main():

@@ -6,9 +6,9 @@ count (it must equal k, or the eigengap's choice), the rigid residual (RMS Kabsc
 the patches over all frames, a fraction of the bounding-box diagonal), the patches that are
 not edge-connected, the adjusted Rand index against the ground truth (per triangle: the
 dominant bone of most of its corners; per vertex: the patch of most of its triangles), the
-seconds of :func:`animcollage.segment.segment` (loading excluded; the median of ``--repeat``
+seconds of :func:`animcollage.segment.stage.segment` (loading excluded; the median of ``--repeat``
 fresh runs after a warm-up), and the live-k seconds (another k from the run's cached
-:class:`~animcollage.segment.MotionAnalysis`: the median over k-2, k-1, k+1 and k+2).
+:class:`~animcollage.segment.stage.MotionAnalysis`: the median over k-2, k-1, k+1 and k+2).
 
 Dem Bones (``py-dem-bones`` 0.13.1 from PyPI: SSDR with rigid bones, one influence per vertex,
 20 iterations, every core) runs at the same k on the horse and pdance, in a scratch venv made
@@ -38,9 +38,11 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
 from animcollage.animation import MeshAnimation  # noqa: E402
-from animcollage.creature import make_creature  # noqa: E402
+from animcollage.data.creature import make_creature
 from animcollage.io import load_animation, read_obj  # noqa: E402
-from animcollage.segment import disconnected_patches, rigid_residual, segment  # noqa: E402
+from animcollage.segment.patches import disconnected_patches
+from animcollage.segment.rigid import rigid_residual
+from animcollage.segment.stage import segment
 
 DEM_BONES_README = {35: 0.00478, 17: 0.00788}  # horse residuals in ../shared/data/README.md
 DEM_BONES_RUN = """

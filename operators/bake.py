@@ -1,4 +1,4 @@
-"""Bake a core :class:`animcollage.collage.Collage` into the scene (design card, paper Sect. 7).
+"""Bake a core :class:`animcollage.animate.collage.Collage` into the scene (design card, paper Sect. 7).
 
 Per part: a shape object (the library shape placed at its fit, with its material) driven by a
 MeshDeform modifier bound to an offset cage, or, for a sheet (a feather: ``Part.binding``
@@ -187,7 +187,7 @@ def _mesh_deform_fallbacks(obj):
             modifier.precision = precision
         yield f"bound at precision {precision}"
     frames = scene_io.played_frames(_cage(modifiers[0]))
-    faces, vertices = animcollage.cage.hull_cage(frames, obj["animcollage_reference_frame"])
+    faces, vertices = animcollage.animate.cage.hull_cage(frames, obj["animcollage_reference_frame"])
     _new_cage(obj, faces, frames[:, vertices])
     for modifier in modifiers:
         modifier.precision = first
@@ -212,7 +212,7 @@ def _surface_deform_fallbacks(obj):
     if not sound.all():
         _new_cage(obj, faces[sound], frames)
         yield "bound to its cell without its degenerate triangles"
-    _new_cage(obj, *animcollage.cage.remeshed_cell(faces, frames, reference))
+    _new_cage(obj, *animcollage.animate.cage.remeshed_cell(faces, frames, reference))
     yield "bound to a remeshed copy of its cell"
 
 
@@ -221,12 +221,12 @@ _FALLBACKS = {'MESH_DEFORM': _mesh_deform_fallbacks, 'SURFACE_DEFORM': _surface_
 
 def _play_own_frames(obj):
     """The last resort: part ``obj`` plays frames of its own, carried by its cage as the core carries them
-    (:func:`animcollage.collage.follow`); its modifiers, viewport mesh and cage are deleted."""
+    (:func:`animcollage.animate.collage.follow`); its modifiers, viewport mesh and cage are deleted."""
     modifier = deform_modifier(obj)
     cage = _cage(modifier)
     binding = "cage" if modifier.type == 'MESH_DEFORM' else "surface"
     into_cage = np.array(cage.matrix_world.inverted() @ obj.matrix_world)  # the part's coordinates into the cage's
-    frames = animcollage.collage.follow(scene_io.vertex_positions(obj.data, into_cage),
+    frames = animcollage.animate.collage.follow(scene_io.vertex_positions(obj.data, into_cage),
                                         scene_io.loop_triangles(cage.data), scene_io.played_frames(cage),
                                         obj["animcollage_reference_frame"], binding)
     back = np.linalg.inv(into_cage)
@@ -422,9 +422,9 @@ def bake_collage(scene, collage, shapes, precision: int = DEFAULT_PRECISION, mat
     Parameters
     ----------
     scene : bpy.types.Scene
-    collage : animcollage.collage.Collage
+    collage : animcollage.animate.collage.Collage
         Parts with faces, positions (N, n, 3), cage faces and cage positions (N, c, 3).
-    shapes : dict[str, animcollage.library.Shape]
+    shapes : dict[str, animcollage.library.model.Shape]
         The library shapes by name, for materials and pattern coordinates.
     precision : int
         MeshDeform precision (the range of ``Settings.precision``); see :data:`DEFAULT_PRECISION`.
@@ -510,8 +510,8 @@ def bake_to_blend(anim, collage, shapes, path, precision: int = DEFAULT_PRECISIO
     Parameters
     ----------
     anim : MeshAnimation
-    collage : animcollage.collage.Collage
-    shapes : dict[str, animcollage.library.Shape]
+    collage : animcollage.animate.collage.Collage
+    shapes : dict[str, animcollage.library.model.Shape]
     path : str or Path
         The .blend to write.
     precision : int

@@ -53,7 +53,7 @@ def bake_job(source, style, output, render_png=None):
         raise animcollage.InputError(f"{where}: render_frame must be a whole number, got {frame!r}")
     library = animcollage.library
     shapes = library.select_shapes(library.library_shapes(settings.shapes_dir), settings.shapes)
-    cache = animcollage.descriptor.user_cache_dir()
+    cache = animcollage.fit.descriptor.user_cache_dir()
     if "blend" in source:
         blend = Path(source["blend"])
         if not blend.is_file():
@@ -106,7 +106,7 @@ def run_jobs(jobs_path, log=print):
     The file holds ``{"output": FOLDER, "inputs": [source, …], "styles": [style, …]}`` (see
     :func:`bake_job`; each style has a ``name``, and ``"render": true`` to also write a PNG; a
     style may also be just the name of a named style, ``"fruit+vegetable"``: its choice of
-    shapes, :data:`animcollage.library.STYLES`). Relative paths are taken from the job file's
+    shapes, :data:`animcollage.library.model.STYLES`). Relative paths are taken from the job file's
     folder. Prints one progress line per job and a summary.
     """
     jobs_path = Path(jobs_path)
@@ -118,7 +118,7 @@ def run_jobs(jobs_path, log=print):
         raise animcollage.InputError(f"{jobs_path}: not a job list ({e})") from None
     if not inputs or not styles:
         raise animcollage.InputError(f"{jobs_path}: needs at least one input and one style")
-    named = animcollage.library.STYLES
+    named = animcollage.library.model.STYLES
     for i, style in enumerate(styles):
         if isinstance(style, str):
             if style not in named:

@@ -2,8 +2,8 @@
 
 Patterns are evaluated in the shape's own library coordinates, stored on each part's mesh as
 the point attribute ``shape_co``, so they stick to the surface while MeshDeform moves it.
-The pattern names and their meaning are those of ``animcollage.library.PATTERNS``, the extent
-of their marks that of ``animcollage.pov.PATTERN_MARK``, so Cycles and POV-Ray agree. Each
+The pattern names and their meaning are those of ``animcollage.library.model.PATTERNS``, the extent
+of their marks that of ``animcollage.output.pov.PATTERN_MARK``, so Cycles and POV-Ray agree. Each
 Blender material keeps its library material as JSON in the custom property ``animcollage_material``
 (read back by :func:`library_material_of`, e.g. for the POV-Ray export). A user shape's texture is an
 image packed into the .blend, so the file renders on its own. Both are made once per shape and found
@@ -43,7 +43,7 @@ def _pattern_mask(nodes, links, pattern, scale, coords):
                 links.new(value, socket)
         return node.outputs[0]
 
-    mark = animcollage.pov.PATTERN_MARK[pattern]
+    mark = animcollage.output.pov.PATTERN_MARK[pattern]
     xyz = nodes.new("ShaderNodeSeparateXYZ")
     links.new(coords, xyz.inputs[0])
     if pattern in ("seeds", "speckles"):  # dots: distance to the nearest random cell point
@@ -64,7 +64,7 @@ def _made_for(datablocks, name):
 
 
 def library_material(name, material):
-    """The Blender material for a library :class:`~animcollage.library.Material`, made once per shape name."""
+    """The Blender material for a library :class:`~animcollage.library.model.Material`, made once per shape name."""
     existing = _made_for(bpy.data.materials, name)
     if existing is not None:
         return existing
@@ -95,7 +95,7 @@ def library_material(name, material):
 
 
 def library_material_of(mat):
-    """The :class:`~animcollage.library.Material` behind a Blender material.
+    """The :class:`~animcollage.library.model.Material` behind a Blender material.
 
     That of :func:`library_material` when ``mat`` is one; otherwise a plain surface from the
     material's Principled BSDF (its unlinked Base Color, Roughness and Metallic; an image's mean
@@ -103,19 +103,19 @@ def library_material_of(mat):
     metallic; a light grey for None.
     """
     if mat is None:
-        return animcollage.library.Material((0.8, 0.8, 0.8), 0.5)
+        return animcollage.library.model.Material((0.8, 0.8, 0.8), 0.5)
     if PROPERTY in mat:
         fields = json.loads(mat[PROPERTY])
-        return animcollage.library.Material(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
+        return animcollage.library.model.Material(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
     bsdf = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None) \
         if mat.node_tree else None
     if bsdf is None:
-        return animcollage.library.Material(tuple(mat.diffuse_color[:3]), mat.roughness, mat.metallic)
+        return animcollage.library.model.Material(tuple(mat.diffuse_color[:3]), mat.roughness, mat.metallic)
     color = np.array(bsdf.inputs["Base Color"].default_value[:3])
     pixels = image_pixels(image_of(mat)) if bsdf.inputs["Base Color"].is_linked else None
     if pixels is not None:
-        color = animcollage.library.srgb_to_linear(pixels[..., :3].reshape(-1, 3).mean(axis=0) / 255)
-    return animcollage.library.Material(tuple(float(c) for c in np.clip(color, 0, 1)),
+        color = animcollage.library.colour.srgb_to_linear(pixels[..., :3].reshape(-1, 3).mean(axis=0) / 255)
+    return animcollage.library.model.Material(tuple(float(c) for c in np.clip(color, 0, 1)),
                                         float(np.clip(bsdf.inputs["Roughness"].default_value, 0, 1)),
                                         float(np.clip(bsdf.inputs["Metallic"].default_value, 0, 1)))
 
@@ -165,7 +165,7 @@ def image_pixels(image):
         image.pixels.foreach_get(pixels)
         rgba = pixels.reshape(image.size[1], image.size[0], image.channels)[::-1]
         if image.is_float:  # float images hold linear values, byte images sRGB ones
-            rgba[..., :3] = animcollage.library.linear_to_srgb(rgba[..., :3])
+            rgba[..., :3] = animcollage.library.colour.linear_to_srgb(rgba[..., :3])
         _pixels[key] = np.round(255 * np.clip(rgba, 0, 1)).astype(np.uint8)
     return _pixels[key]
 

@@ -1,6 +1,6 @@
 """POV-Ray export of a baked collage: one scene per frame from the evaluated meshes, plus an animation .ini.
 
-File > Export > Animation Collage (POV-Ray). The writing itself is :mod:`animcollage.pov`;
+File > Export > Animation Collage (POV-Ray). The writing itself is :mod:`animcollage.output.pov`;
 this module reads Blender's evaluated parts (MeshDeform applied, corner normals, the
 ``shape_co`` pattern coordinates), its camera, lights and world colour.
 """
@@ -37,8 +37,8 @@ def _part(obj, depsgraph, folder):
 
     Returns
     -------
-    mesh : animcollage.pov.PovMesh
-        Vertices split where the shading normals are (:func:`animcollage.pov.split_corners`).
+    mesh : animcollage.output.pov.PovMesh
+        Vertices split where the shading normals are (:func:`animcollage.output.pov.split_corners`).
     index : (n,) int
         The mesh vertex each POV-Ray vertex copies (the same on every frame: MeshDeform keeps the topology).
     """
@@ -68,12 +68,12 @@ def _part(obj, depsgraph, folder):
         matrix = np.array(evaluated.matrix_world, float)
     finally:
         evaluated.to_mesh_clear()
-    index, normals, faces = animcollage.pov.split_corners(corner_vertex[loops].reshape(-1, 3),
+    index, normals, faces = animcollage.output.pov.split_corners(corner_vertex[loops].reshape(-1, 3),
                                                           corner_normals.reshape(-1, 3)[loops].reshape(-1, 3, 3))
     vertices = world[index]
     normals = normals @ np.linalg.inv(matrix[:3, :3])  # normals transform by the inverse transpose
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    return animcollage.pov.PovMesh(obj.name, vertices, faces, normals, material,
+    return animcollage.output.pov.PovMesh(obj.name, vertices, faces, normals, material,
                                    None if shape_co is None else shape_co[index], uv,
                                    image if uv is not None else None), index
 
@@ -127,7 +127,7 @@ def export_pov(scene, folder, frames=None, name: str = "collage", source=None):
     beside as PNG through its UV map), the
     scene camera (perspective; lens shift is ignored) and the render-visible lights. The parts are
     written compactly: faces and UVs once per part in ``part_<name>.inc``, the vertex positions
-    per frame; POV-Ray computes the normals (see :mod:`animcollage.pov`). Render
+    per frame; POV-Ray computes the normals (see :mod:`animcollage.output.pov`). Render
     all frames with ``cd FOLDER && povray NAME.ini``, one with ``povray frame_0001.pov``.
 
     Parameters
@@ -151,7 +151,7 @@ def export_pov(scene, folder, frames=None, name: str = "collage", source=None):
     frames = list(range(scene.frame_start, scene.frame_end + 1) if frames is None else frames)
     _camera(scene, scene_io._depsgraph(scene, parts[0])[1])  # a missing or orthographic camera fails first
     ini = Path(folder) / f"{name}.ini"
-    animcollage.pov.write_pov_ini(ini, SCENES, frames, *_size(scene))  # checks the frames
+    animcollage.output.pov.write_pov_ini(ini, SCENES, frames, *_size(scene))  # checks the frames
     current = scene.frame_current
     first, includes = None, []
     with whole_in_viewport(parts):  # the shapes as renders show them
@@ -163,10 +163,10 @@ def export_pov(scene, folder, frames=None, name: str = "collage", source=None):
                     first = [_part(obj, depsgraph, ini.parent) for obj in parts]
                     for mesh, _ in first:
                         includes.append(f"part_{bpy.path.clean_name(mesh.name)}.inc")
-                        animcollage.pov.write_pov_include(ini.parent / includes[-1], mesh)
+                        animcollage.output.pov.write_pov_include(ini.parent / includes[-1], mesh)
                 meshes = [mesh._replace(vertices=scene_io.evaluated_mesh(obj, depsgraph)[0][index])
                           for obj, (mesh, index) in zip(parts, first)]
-                animcollage.pov.write_pov_scene(ini.parent / SCENES.replace("####", f"{frame:04d}"), meshes,
+                animcollage.output.pov.write_pov_scene(ini.parent / SCENES.replace("####", f"{frame:04d}"), meshes,
                                                 _camera(scene, depsgraph), _lights(scene), _background(scene), includes)
         finally:
             scene.frame_set(current)

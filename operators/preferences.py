@@ -54,10 +54,10 @@ def cache_dir() -> Path:
     """The panel's cache folder: the preferences' Cache Folder, else the extension's own user folder
     (``bpy.utils.extension_path_user``: ``<user extensions>/.user/<repository>/animcollage/cache``, which Blender
     removes with the extension); where the package is no extension (the command-line scripts), the command line's
-    (:func:`animcollage.descriptor.user_cache_dir`: $ANIMCOLLAGE_CACHE or ~/.cache/animcollage)."""
+    (:func:`animcollage.fit.descriptor.user_cache_dir`: $ANIMCOLLAGE_CACHE or ~/.cache/animcollage)."""
     folder = get().cache_folder
     if folder:
         return Path(bpy.path.abspath(folder))
     if ADDON.startswith("bl_ext."):
         return Path(bpy.utils.extension_path_user(ADDON, path="cache"))
-    return animcollage.descriptor.user_cache_dir()
+    return animcollage.fit.descriptor.user_cache_dir()

@@ -50,7 +50,7 @@ def _our_camera(scene):
 
 
 def frame_subject(scene, points, remake: bool = False, track=None):
-    """Make the scene's camera frame ``points`` on every frame (see :func:`animcollage.framing.frame_subject`).
+    """Make the scene's camera frame ``points`` on every frame (see :func:`animcollage.output.framing.frame_subject`).
 
     The camera "Collage Camera" (made if missing, in the scene's master collection) gets the
     shot's lens and orientation and, when it follows the subject, one location key per frame
@@ -77,7 +77,7 @@ def frame_subject(scene, points, remake: bool = False, track=None):
     if not remake and scene.camera is not None and scene.camera.get(FRAMING) != _state(scene.camera):
         return None
     points = np.asarray(points, float)
-    shot = animcollage.framing.frame_subject(points, _aspect(scene), scene.render.fps / scene.render.fps_base)
+    shot = animcollage.output.framing.frame_subject(points, _aspect(scene), scene.render.fps / scene.render.fps_base)
     track = track or (lambda idblock: None)
     camera = _our_camera(scene)
     if camera is None:
@@ -142,7 +142,7 @@ def picture_coordinates(scene, points, frames=None):
 
     Blender's own camera projection at the scene's resolution, the camera evaluated at each
     frame; returns (N, M, 2): -1..1 from edge to edge across and up (see
-    :func:`animcollage.framing.fill_and_margin`). ``frames`` defaults to ``frame_start + i``.
+    :func:`animcollage.output.framing.fill_and_margin`). ``frames`` defaults to ``frame_start + i``.
     The current frame is kept.
     """
     points = np.asarray(points, float)

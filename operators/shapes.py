@@ -4,7 +4,7 @@ A user shape is a closed mesh object of the scene's user collection (``scene.ani
 named after the object and tagged ``user``; its mesh is taken as it is in world space, without
 modifiers, with its own materials, their colours per triangle and its active UV map. Toggles are stored as the names of the excluded shapes, so a shape is included
 unless switched off; a tag counts as on while none of its shapes is off. Named styles
-(:data:`animcollage.library.STYLES`) switch on just their shapes.
+(:data:`animcollage.library.model.STYLES`) switch on just their shapes.
 
 The library is made once per user collection and remembered (the panel draws it on every
 redraw) until Blender reports a change to a collection, or to an object, mesh, material or
@@ -27,7 +27,7 @@ _enum_items = []  # Blender needs the items of a dynamic enum kept alive
 
 
 @dataclasses.dataclass
-class ObjectShape(animcollage.library.Shape):
+class ObjectShape(animcollage.library.model.Shape):
     """The shape of a User Shapes object, which keeps the object's own materials.
 
     ``material_names``: its material slots' materials (names in ``bpy.data.materials``; "" for an
@@ -74,7 +74,7 @@ def user_shapes(collection, taken=()):
 
     Returns
     -------
-    shapes : list of animcollage.library.Shape
+    shapes : list of animcollage.library.model.Shape
     problems : list of str
         One line per refused object (not closed, no volume, name taken).
     """
@@ -96,7 +96,7 @@ def user_shapes(collection, taken=()):
                 _user_cache.clear()
             try:
                 own = {k: looks.pop(k) for k in ("slots", "material_names")}
-                shape = animcollage.library.user_shape(obj.name, vertices, faces, where=f"object {obj.name}", **looks)
+                shape = animcollage.library.model.user_shape(obj.name, vertices, faces, where=f"object {obj.name}", **looks)
                 _user_cache[digest] = ObjectShape(**vars(shape), **own)
             except animcollage.InputError as e:
                 _user_cache[digest] = str(e)
@@ -113,7 +113,7 @@ def library(settings):
     collection = settings.user_collection
     key = (collection.as_pointer(), collection.name) if collection is not None else 0
     if key not in _libraries:
-        builtin = animcollage.library.builtin_shapes()
+        builtin = animcollage.library.catalogue.builtin_shapes()
         user, problems = user_shapes(collection, {s.name.lower() for s in builtin})
         _libraries[key] = (builtin + user, problems)
         objects = list(collection.all_objects) if collection is not None else []
@@ -165,8 +165,8 @@ def tags(shapes):
 
 
 def style_names(shapes, style):
-    """The names of those of ``shapes`` that the named style ``style`` chooses (:data:`animcollage.library.STYLES`)."""
-    return [s.name for s in animcollage.library.select_shapes(shapes, animcollage.library.STYLES[style])]
+    """The names of those of ``shapes`` that the named style ``style`` chooses (:data:`animcollage.library.model.STYLES`)."""
+    return [s.name for s in animcollage.library.model.select_shapes(shapes, animcollage.library.model.STYLES[style])]
 
 
 def set_included(settings, names, include: bool):

@@ -242,11 +242,11 @@ class ANIMCOLLAGE_OT_use_style(_Setting):
     bl_idname = "animcollage.use_style"
     bl_label = "Use Style"
 
-    style: StringProperty(name="Style", description="A named style: " + ", ".join(animcollage.library.STYLES))
+    style: StringProperty(name="Style", description="A named style: " + ", ".join(animcollage.library.model.STYLES))
 
     def execute(self, context):
         settings = context.scene.animcollage
-        if self.style not in animcollage.library.STYLES:
+        if self.style not in animcollage.library.model.STYLES:
             self.report({'ERROR'}, f"{self.bl_label}: no style named {self.style!r}")
             return {'CANCELLED'}
         library = shapes.library(settings)[0]

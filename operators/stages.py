@@ -374,7 +374,7 @@ def segment(job):
             job.backup.set_aside(s.cells_preview)
     if s.segmentation is not None:
         job.backup.set_aside(s.segmentation)
-    palette = animcollage.segment.patch_palette(anim.faces, seg.face_labels, s.seed)
+    palette = animcollage.output.palette.patch_palette(anim.faces, seg.face_labels, s.seed)
     s.segmentation = _preview_object(job, anim.positions[0], anim.faces, seg.face_labels, palette,
                                      f"{anim.name} patches", "segmentation", LABELS)
     follow = s.segmentation.modifiers.new(FOLLOW, 'NODES')  # the patches play with the source
@@ -400,7 +400,7 @@ def cells_preview(job):
     vertices = np.concatenate([c.positions[frame] for c in cells])
     faces = np.concatenate([c.faces + start for c, start in zip(cells, starts)])
     which = np.concatenate([np.full(len(c.faces), c.patch) for c in cells])
-    palette = animcollage.segment.patch_palette(anim.faces, job.face_labels(), s.seed)
+    palette = animcollage.output.palette.patch_palette(anim.faces, job.face_labels(), s.seed)
     if s.cells_preview is not None:
         job.backup.set_aside(s.cells_preview)
     s.cells_preview = _preview_object(job, vertices, faces, which, palette, f"{anim.name} cells",
@@ -414,7 +414,7 @@ def cells_preview(job):
 
 def _fit_of(entry):
     """The core Fit an entry holds."""
-    return animcollage.fit.Fit(entry.cell, entry.shape, entry.reference_frame, matrix_of(entry.matrix),
+    return animcollage.fit.stage.Fit(entry.cell, entry.shape, entry.reference_frame, matrix_of(entry.matrix),
                                entry.distance, entry.iou)
 
 
@@ -520,7 +520,7 @@ def bake(job):
     old = baking.collage_of(job.scene, s.source)
     if old is not None:
         job.backup.set_aside(old)
-    collage = animcollage.collage.Collage(parts, job.face_labels())
+    collage = animcollage.animate.collage.Collage(parts, job.face_labels())
     core = job.pipeline().settings
     steps = baking.iter_bake(job.scene, collage, job.library(), core.precision,
                              viewport_vertices=core.viewport_vertices, source=s.source)

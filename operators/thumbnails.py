@@ -1,6 +1,6 @@
 """Preview icons of library shapes for the shape picker, drawn once, away from the panel's draw, and cached.
 
-Each shape's picture is drawn by :func:`animcollage.thumbnail.render_thumbnail` into
+Each shape's picture is drawn by :func:`animcollage.output.thumbnail.render_thumbnail` into
 ``<cache>/thumbnails/<name>-<digest>.png`` (the digest covers the geometry, colours and texture,
 so an edited user shape gets a new picture) and loaded into a ``bpy.utils.previews`` collection.
 A picture not drawn yet is drawn in a thread of its own: meanwhile its icon is :data:`WAITING`,
@@ -49,9 +49,9 @@ def path(shape, cache_dir):
 def draw(shape, file):
     """Draw the picture of ``shape`` into the PNG ``file`` (no bpy: it runs in the drawing thread); returns ``file``."""
     color = shape.material.base_color if shape.face_colors is None else shape.face_colors
-    picture = animcollage.thumbnail.render_thumbnail(shape.vertices, shape.faces, color, SIZE, uv=shape.uv,
+    picture = animcollage.output.thumbnail.render_thumbnail(shape.vertices, shape.faces, color, SIZE, uv=shape.uv,
                                                      texture=shape.texture)
-    animcollage.thumbnail.save_png(file, picture)
+    animcollage.output.thumbnail.save_png(file, picture)
     return file
 
 

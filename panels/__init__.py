@@ -100,7 +100,7 @@ class ANIMCOLLAGE_PT_shapes(_Collage, bpy.types.Panel):
             layout.label(text=problem, icon='ERROR')
         styles = layout.row(align=True)
         included = {shape.name for shape in shapes.included(s, library)}
-        for style in animcollage.library.STYLES:
+        for style in animcollage.library.model.STYLES:
             on = included == set(shapes.style_names(library, style))
             styles.operator("animcollage.use_style", text=style.title(), depress=on).style = style
         layout.label(text=f"{len(included)} of {len(library)} shapes included")

@@ -107,8 +107,8 @@ def toy_collage():
     """
     import trimesh
 
-    from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
-    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
+    from bl_ext.dev.animcollage.animcollage.animate.collage import Collage, Part
+    from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 
     names = ("strawberry", "watermelon", "banana")
     shapes = {s.name: s for s in builtin_shapes() if s.name in names}

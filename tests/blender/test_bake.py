@@ -84,7 +84,7 @@ def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
     (its parts projected) and on the first, middle and last frame rendered (film transparent, 64×48)."""
     from PIL import Image
 
-    from bl_ext.dev.animcollage.animcollage import framing
+    from bl_ext.dev.animcollage.animcollage.output import framing
     from bl_ext.dev.animcollage.operators import render
 
     out, _ = baked
@@ -143,8 +143,8 @@ def test_rebake_replaces_only_the_sources_collage_and_keeps_other_objects(baked)
     out, _ = baked
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
-    from bl_ext.dev.animcollage.animcollage.collage import Part, Collage
-    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
+    from bl_ext.dev.animcollage.animcollage.animate.collage import Part, Collage
+    from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 
     shape = builtin_shapes()[0]
     sphere = trimesh.creation.icosphere(subdivisions=2)  # the cage: radius 1 about a shape of unit extent
@@ -179,7 +179,7 @@ def test_bake_errors(tmp_path, capsys):
 def test_bake_renders_a_still_and_exports_povray(tmp_path):
     from PIL import Image
 
-    from bl_ext.dev.animcollage.animcollage.creature import make_creature
+    from bl_ext.dev.animcollage.animcollage.data.creature import make_creature
     from bl_ext.dev.animcollage.animcollage.io import write_npz
 
     write_npz(tmp_path / "short.npz", make_creature(n_frames=6).animation)
@@ -202,8 +202,8 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
 def test_the_viewport_budget_decides_which_parts_play_as_light_copies():
     """A part of more than ``viewport_vertices`` vertices gets a viewport mesh of about that many; a budget of the
     largest shape's size or more makes none."""
-    from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
-    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
+    from bl_ext.dev.animcollage.animcollage.animate.collage import Collage, Part
+    from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
@@ -223,8 +223,8 @@ def test_the_viewport_budget_decides_which_parts_play_as_light_copies():
 
 
 def test_collage_plays_on_the_frames_the_source_was_read_from():
-    from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
-    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
+    from bl_ext.dev.animcollage.animcollage.animate.collage import Collage, Part
+    from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
@@ -251,11 +251,14 @@ def test_a_sheet_part_rides_its_cell_by_surface_deform():
     """A shape pressed onto a bending sheet (a feather: the core's "surface" binding) gets a Surface Deform
     modifier bound to the cell, not a MeshDeform cage, and stays inside the sheet as it bends: its played
     vertices lie within a fifth of the sheet's thickness of the core's."""
-    from bl_ext.dev.animcollage.animcollage.cells import Cell
-    from bl_ext.dev.animcollage.animcollage.collage import Collage, animate_part
-    from bl_ext.dev.animcollage.animcollage.fit import Fit, fit_shape, place
-    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes, select_shapes
-    from bl_ext.dev.animcollage.animcollage.mvc import winding_numbers
+    from bl_ext.dev.animcollage.animcollage.cells.cell import Cell
+    from bl_ext.dev.animcollage.animcollage.animate.collage import Collage, animate_part
+    from bl_ext.dev.animcollage.animcollage.fit.stage import Fit
+    from bl_ext.dev.animcollage.animcollage.fit.register import fit_shape
+    from bl_ext.dev.animcollage.animcollage.fit.conform import place
+    from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
+    from bl_ext.dev.animcollage.animcollage.library.model import select_shapes
+    from bl_ext.dev.animcollage.animcollage.animate.mvc import winding_numbers
 
     sheet = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
     x, y, z = sheet.vertices.T

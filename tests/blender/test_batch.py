@@ -7,10 +7,10 @@ import bpy
 import numpy as np
 import pytest
 
-from bl_ext.dev.animcollage.animcollage.creature import make_creature
+from bl_ext.dev.animcollage.animcollage.data.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.io import write_npz
 from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
-from bl_ext.dev.animcollage.animcollage.segment import segment
+from bl_ext.dev.animcollage.animcollage.segment.stage import segment
 from bl_ext.dev.animcollage.operators import bake, batch, commands, scene_io
 
 

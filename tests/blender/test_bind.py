@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bl_ext.dev.animcollage.animcollage.collage import Collage
+from bl_ext.dev.animcollage.animcollage.animate.collage import Collage
 from bl_ext.dev.animcollage.animcollage.errors import InputWarning
 from bl_ext.dev.animcollage.operators import bake, scene_io
 
@@ -68,10 +68,13 @@ def sheet_part(sliver: bool):
     """A shape pressed onto a bending sheet, its cell with (``sliver``) or without a zero-area triangle under the
     shape (Surface Deform looks at the triangles near what it binds): triangle (a, b, c) split at the midpoint m of
     its side ab, and the sliver (b, m, a) closing the split against the triangle across ab. (part, shape)."""
-    from bl_ext.dev.animcollage.animcollage.cells import Cell
-    from bl_ext.dev.animcollage.animcollage.collage import animate_part
-    from bl_ext.dev.animcollage.animcollage.fit import Fit, fit_shape, place
-    from bl_ext.dev.animcollage.animcollage.library import builtin_shapes, select_shapes
+    from bl_ext.dev.animcollage.animcollage.cells.cell import Cell
+    from bl_ext.dev.animcollage.animcollage.animate.collage import animate_part
+    from bl_ext.dev.animcollage.animcollage.fit.stage import Fit
+    from bl_ext.dev.animcollage.animcollage.fit.register import fit_shape
+    from bl_ext.dev.animcollage.animcollage.fit.conform import place
+    from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
+    from bl_ext.dev.animcollage.animcollage.library.model import select_shapes
 
     sheet = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
     x, y, z = sheet.vertices.T

@@ -7,9 +7,9 @@ import pytest
 import trimesh
 from PIL import Image
 
-from bl_ext.dev.animcollage.animcollage import framing
-from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
-from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
+from bl_ext.dev.animcollage.animcollage.output import framing
+from bl_ext.dev.animcollage.animcollage.animate.collage import Collage, Part
+from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 from bl_ext.dev.animcollage.operators import bake, render
 
 SIZE = (64, 48)

@@ -15,8 +15,8 @@ import pytest
 
 from bl_ext.dev.animcollage import animcollage, operators
 from bl_ext.dev.animcollage import panels
-from bl_ext.dev.animcollage.animcollage.library import builtin_shapes
-from bl_ext.dev.animcollage.animcollage.thumbnail import render_thumbnail
+from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
+from bl_ext.dev.animcollage.animcollage.output.thumbnail import render_thumbnail
 from bl_ext.dev.animcollage.operators import preferences, shapes, stages, thumbnails
 
 UI = bpy.types.UILayout.bl_rna
@@ -295,7 +295,7 @@ def test_thumbnails_are_drawn_once_away_from_the_draw_and_cached(tmp_path, monke
     icon = thumbnails.icon(shape, tmp_path)
     assert icon == thumbnails._previews[file.stem].icon_id != thumbnails.WAITING
     stamp = file.stat().st_mtime_ns
-    monkeypatch.setattr(thumbnails.animcollage.thumbnail, "render_thumbnail",
+    monkeypatch.setattr(thumbnails.animcollage.output.thumbnail, "render_thumbnail",
                         lambda *a, **k: pytest.fail("drawn twice"))
     assert thumbnails.icon(shape, tmp_path) == icon and file.stat().st_mtime_ns == stamp
     key = file.stem

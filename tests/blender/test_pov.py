@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from bl_ext.dev.animcollage.animcollage import pov
+from bl_ext.dev.animcollage.animcollage.output import pov
 from bl_ext.dev.animcollage.animcollage.errors import InputError
-from bl_ext.dev.animcollage.animcollage.library import PATTERNS, Material, builtin_shapes
+from bl_ext.dev.animcollage.animcollage.library.model import PATTERNS, Material
+from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 from bl_ext.dev.animcollage.operators.pov_export import export_pov
 from test_render import SIZE, baked, check_colours, check_picture, part_masks, read_png  # noqa: F401 (baked: fixture)
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bl_ext.dev.animcollage.animcollage.library import PATTERNS, builtin_shapes
+from bl_ext.dev.animcollage.animcollage.library.model import PATTERNS
+from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 from bl_ext.dev.animcollage.operators import bake, materials, render
 
 SIZE = (96, 64)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from bl_ext.dev.animcollage import animcollage, operators
-from bl_ext.dev.animcollage.animcollage.creature import make_creature
+from bl_ext.dev.animcollage.animcollage.data.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.mesh import face_adjacency
 from bl_ext.dev.animcollage.operators import bake, jobs, render, scene_io, stages
 from bl_ext.dev.animcollage.operators.state import IDENTITY

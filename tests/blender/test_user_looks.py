@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from bl_ext.dev.animcollage.animcollage.collage import Collage, Part
-from bl_ext.dev.animcollage.animcollage.creature import make_creature
+from bl_ext.dev.animcollage.animcollage.animate.collage import Collage, Part
+from bl_ext.dev.animcollage.animcollage.data.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.io import write_npz
-from bl_ext.dev.animcollage.animcollage.library import load_shapes_dir
+from bl_ext.dev.animcollage.animcollage.library.load import load_shapes_dir
 from bl_ext.dev.animcollage.operators import bake, compat, materials, render, shapes, thumbnails
 from bl_ext.dev.animcollage.operators.commands import main
 from bl_ext.dev.animcollage.operators.pov_export import export_pov

@@ -6,10 +6,10 @@ import scipy.sparse as sp
 import trimesh
 from scipy.sparse.csgraph import connected_components
 
-from animcollage.cage import offset_cage
+from animcollage.animate.cage import offset_cage
 from animcollage.geometry import signed_volume
 from animcollage.mesh import edge_face_counts, face_components
-from animcollage.mvc import winding_numbers
+from animcollage.animate.mvc import winding_numbers
 
 
 def one_fan_per_vertex(faces, n):

@@ -9,10 +9,11 @@ import trimesh
 
 from animcollage import cli, geometry, mesh
 from animcollage.animation import MeshAnimation
-from animcollage.cells import CLOSURE_AREA, Cell, boundary_loops, build_cells, closure_ratios, load_cells, save_cells
+from animcollage.cells.closure import CLOSURE_AREA, boundary_loops, build_cells, closure_ratios
+from animcollage.cells.cell import Cell, load_cells, save_cells
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
-from animcollage.skeleton import MedialSkeleton, frame_block, medial_depth, medial_skeleton, vertex_normals
+from animcollage.cells.skeleton import MedialSkeleton, frame_block, medial_depth, medial_skeleton, vertex_normals
 
 
 def face_labels_from_vertices(faces, vertex_labels):
@@ -306,7 +307,7 @@ def test_a_slab_is_a_sheet_bent_or_rolled_and_a_bar_is_not():
 def _pipeline_cells(anim, k):
     """The cells of ``anim`` cut into ``k`` patches, as the pipeline makes them (cleaned input, default settings)."""
     from animcollage.intake import clean
-    from animcollage.segment import segment
+    from animcollage.segment.stage import segment
 
     welded = clean(anim).mesh
     return build_cells(welded, segment(welded, k, n_samples=400).face_labels)

@@ -8,15 +8,15 @@ import pytest
 import trimesh
 
 from animcollage.animation import MeshAnimation
-from animcollage.cells import Cell
+from animcollage.cells.cell import Cell
 from animcollage.cli import Progress, main
-from animcollage.collage import animate_part, load_collage, save_collage
+from animcollage.animate.collage import animate_part, load_collage, save_collage
 from animcollage.pipeline import make_collage
 from animcollage.settings import Settings
-from animcollage.creature import make_creature
+from animcollage.data.creature import make_creature
 from animcollage.geometry import kabsch
 from animcollage.io import write_npz
-from animcollage.library import builtin_shapes
+from animcollage.library.catalogue import builtin_shapes
 from animcollage.metrics import coverage_precision
 
 
@@ -181,7 +181,7 @@ def test_collage_with_bad_segmentation_exits_2_without_output(tmp_path, cylinder
 
 
 def test_every_part_lies_inside_its_cage(demo):
-    from animcollage.mvc import winding_numbers
+    from animcollage.animate.mvc import winding_numbers
 
     _, collage = demo
     for part in collage.parts:  # MeshDeform in Blender only moves what its cage holds
@@ -252,7 +252,7 @@ def test_part_iou_follows_the_part_over_every_frame(tmp_path):
     truth = (1.6 * 0.2 * 0.2) / (2.0 * 0.3 * 0.3)  # the shape lies inside the bar
     assert abs(part.iou[0] - truth) < 0.05
     assert np.all((part.iou > 0.2) & (part.iou <= 1.0))
-    from animcollage.collage import Collage
+    from animcollage.animate.collage import Collage
 
     save_collage(tmp_path / "c.npz", Collage([part], np.zeros(3, np.int32)))
     np.testing.assert_allclose(load_collage(tmp_path / "c.npz").parts[0].iou, part.iou, rtol=1e-6)
@@ -263,9 +263,11 @@ def test_a_shape_on_a_bending_sheet_is_pressed_onto_it_and_rides_it():
     shape with volume inside it, so a fitted apple is pressed onto it (fit.place) and rides the cell's own
     surface ("surface" binding, the cell as its cage): it stays inside the sheet at every frame. The cell
     itself as its shape misses the cell's vertices by < 0.02x what the cell's best rigid motion misses."""
-    from animcollage.fit import Fit, fit_shape, place
-    from animcollage.library import select_shapes
-    from animcollage.mvc import winding_numbers
+    from animcollage.fit.stage import Fit
+    from animcollage.fit.register import fit_shape
+    from animcollage.fit.conform import place
+    from animcollage.library.model import select_shapes
+    from animcollage.animate.mvc import winding_numbers
 
     sheet = trimesh.creation.box(extents=[2.0, 0.02, 0.5]).subdivide_to_size(0.1)
     x, y, z = sheet.vertices.T
@@ -297,7 +299,7 @@ def test_a_stiff_part_still_follows_a_thin_cell_that_squashes():
     """A bar squashed to half its thickness (and widened to keep its volume) keeps only the cage's share of
     that motion far from rest (kept_share = bend_share), but where the part would leave the bar by more than
     STRAY (thickness + offset), it keeps more; a larger offset never keeps more."""
-    from animcollage.collage import STRAY, bend_share, kept_share
+    from animcollage.animate.collage import STRAY, bend_share, kept_share
     from animcollage.geometry import thickness
 
     bar = trimesh.creation.box(extents=[2.0, 0.3, 0.3]).subdivide_to_size(0.1)
@@ -316,7 +318,7 @@ def test_a_stiff_part_still_follows_a_thin_cell_that_squashes():
 
 
 def test_a_collage_file_keeps_each_parts_binding(tmp_path):
-    from animcollage.collage import Collage
+    from animcollage.animate.collage import Collage
     from animcollage.errors import InputError
 
     cell, shape = _bending_bar()

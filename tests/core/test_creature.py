@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from animcollage.creature import PART_NAMES, make_creature
+from animcollage.data.creature import PART_NAMES, make_creature
 from animcollage.geometry import signed_volume
 from animcollage.mesh import face_adjacency, face_components
 

@@ -8,10 +8,12 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from animcollage.cli import main
-from animcollage.descriptor import cached_descriptor, descriptor_distance, descriptor_distances, shape_descriptor
+from animcollage.fit.descriptor import (
+    cached_descriptor, descriptor_distance, descriptor_distances, shape_descriptor
+)
 from animcollage.errors import InputError
 from animcollage.io import write_obj
-from animcollage.library import builtin_shapes
+from animcollage.library.catalogue import builtin_shapes
 
 
 @pytest.fixture(scope="module")

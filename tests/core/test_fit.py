@@ -5,12 +5,16 @@ import pytest
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from animcollage.cells import Cell
-from animcollage.descriptor import shape_descriptor
+from animcollage.cells.cell import Cell
+from animcollage.fit.descriptor import shape_descriptor
 from animcollage.errors import InputError
-from animcollage.fit import (Fit, assign_with_variety, fit_cells, fit_shape, match_cell, place, representative_frames,
-                             volume_iou)
-from animcollage.library import builtin_shapes, select_shapes
+from animcollage.fit.stage import Fit, fit_cells
+from animcollage.fit.choose import assign_with_variety
+from animcollage.fit.register import fit_shape, volume_iou
+from animcollage.fit.match import match_cell, representative_frames
+from animcollage.fit.conform import place
+from animcollage.library.catalogue import builtin_shapes
+from animcollage.library.model import select_shapes
 from animcollage.settings import DEFAULTS
 from animcollage.voxel import Grid, voxelize
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from animcollage import framing
-from animcollage.creature import make_creature
+from animcollage.output import framing
+from animcollage.data.creature import make_creature
 from animcollage.errors import InputError
 
 

@@ -5,12 +5,12 @@ import pytest
 from rigs import flat_shaded, skin, tube
 
 from animcollage.animation import MeshAnimation
-from animcollage.cells import build_cells
+from animcollage.cells.closure import build_cells
 from animcollage.cli import main
 from animcollage.errors import InputError
 from animcollage.intake import clean
 from animcollage.io import write_npz
-from animcollage.segment import segment
+from animcollage.segment.stage import segment
 
 
 @pytest.fixture(scope="module")

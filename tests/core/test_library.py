@@ -6,11 +6,13 @@ import numpy as np
 import pytest
 import trimesh
 
-from animcollage import library
 from animcollage.cli import main
 from animcollage.errors import InputError
 from animcollage.io import write_obj
-from animcollage.library import Material, builtin_shapes, library_shapes, load_shapes_dir, select_shapes, user_shape
+from animcollage.library.colour import srgb_to_linear
+from animcollage.library.model import DEFAULT_MATERIAL, PATTERNS, Material, select_shapes, user_shape
+from animcollage.library.catalogue import builtin_shapes
+from animcollage.library.load import library_shapes, load_shapes_dir
 from animcollage.geometry import signed_volume
 from animcollage.mesh import edge_face_counts, face_components, face_edges
 
@@ -59,10 +61,30 @@ def test_shape_is_normalised_and_its_form_tag_fits_its_extents(shape):
     assert form in shape.tags
 
 
+def _digest(shapes) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for shape in shapes:
+        h.update(shape.name.encode())
+        h.update(np.ascontiguousarray(shape.vertices).tobytes())
+        h.update(np.ascontiguousarray(shape.faces).tobytes())
+    return h.hexdigest()
+
+
 def test_shapes_are_deterministic_read_only_constants():
-    for (name, build, tags, material), shape in zip(library._CATALOGUE, SHAPES):
-        v, f, _ = library._normalised(*build())
-        assert name == shape.name and np.array_equal(v, shape.vertices) and np.array_equal(f, shape.faces)
+    """The catalogue is the same, bit for bit, in another process with another hash seed (no unseeded randomness,
+    no set order), and a caller can change neither the shapes nor the library's list."""
+    import os
+    import subprocess
+    import sys
+
+    script = ("import hashlib, numpy as np; from animcollage.library import builtin_shapes; h = hashlib.sha256()\n"
+              "for s in builtin_shapes(): h.update(s.name.encode()); h.update(np.ascontiguousarray(s.vertices)"
+              ".tobytes()); h.update(np.ascontiguousarray(s.faces).tobytes())\nprint(h.hexdigest())")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONHASHSEED": "12345"}, cwd=os.getcwd())
+    assert run.stdout.strip() == _digest(SHAPES)
     with pytest.raises(ValueError):
         SHAPES[0].vertices[0, 0] = 1.0
     again = builtin_shapes()
@@ -74,7 +96,7 @@ def test_materials_are_valid_and_patterns_complete():
     for s in SHAPES:
         m = s.material
         assert all(0 <= c <= 1 for c in m.base_color) and 0 <= m.roughness <= 1 and 0 <= m.metallic <= 1
-        assert m.pattern is None or (m.pattern in library.PATTERNS and m.pattern_color is not None)
+        assert m.pattern is None or (m.pattern in PATTERNS and m.pattern_color is not None)
     assert {s.name: s.material.pattern for s in SHAPES}["strawberry"] == "seeds"
     with pytest.raises(InputError, match="pattern"):
         Material((0.5, 0.5, 0.5), 0.5, pattern="plaid", pattern_color=(1, 1, 1))
@@ -114,7 +136,7 @@ def test_export_then_load_round_trip(tmp_path, capsys):
 def test_user_shape_is_normalised_and_flipped_outward(tmp_path):
     write_obj(tmp_path / "Wedge.obj", TETRA * 5 + 7, TETRA_FACES[:, ::-1])  # inside out, off-centre, big
     (s,) = load_shapes_dir(tmp_path)
-    assert s.name == "Wedge" and s.material == library.DEFAULT_MATERIAL
+    assert s.name == "Wedge" and s.material == DEFAULT_MATERIAL
     assert signed_volume(s.faces, s.vertices) > 0
     np.testing.assert_allclose(s.vertices.min(0) + s.vertices.max(0), 0, atol=1e-12)
     assert np.ptp(s.vertices, axis=0).max() == pytest.approx(1.0)
@@ -152,7 +174,7 @@ def test_textured_obj_and_gltf_keep_their_image_and_corner_coordinates(textured_
     assert (shape.texture[..., 3] == 255).all()
     flipped = signed_volume(trimesh.creation.box().faces, trimesh.creation.box().vertices) < 0
     np.testing.assert_allclose(shape.uv, uv[:, ::-1] if flipped else uv)
-    red, blue = library.srgb_to_linear(image[0, [0, 4]] / 255)
+    red, blue = srgb_to_linear(image[0, [0, 4]] / 255)
     np.testing.assert_allclose(shape.material.base_color, (red + blue) / 2)  # the texture's mean colour
     # glTF: the same mesh and texture; its base colour factor multiplies the texture (linear)
     mesh = trimesh.load(folder / "Checker.obj", process=False)
@@ -162,12 +184,12 @@ def test_textured_obj_and_gltf_keep_their_image_and_corner_coordinates(textured_
     mesh.export(tmp_path / "gl" / "Checker.glb")
     (gl,) = load_shapes_dir(tmp_path / "gl")
     assert gl.texture.shape == (8, 8, 4) and len(gl.vertices) == 8
-    texel = library.srgb_to_linear(gl.texture[0, 0, :3] / 255)
+    texel = srgb_to_linear(gl.texture[0, 0, :3] / 255)
     np.testing.assert_allclose(texel, red * (128 / 255, 1, 1), atol=0.01)
 
 
 def test_thumbnail_shows_the_texture_or_the_face_colours(textured_shapes):
-    from animcollage.thumbnail import render_thumbnail
+    from animcollage.output.thumbnail import render_thumbnail
 
     (shape,) = load_shapes_dir(textured_shapes[0])
     textured = render_thumbnail(shape.vertices, shape.faces, shape.material.base_color, 64, uv=shape.uv,

@@ -5,10 +5,11 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from animcollage.cage import offset_cage
+from animcollage.animate.cage import offset_cage
 from animcollage.geometry import signed_volume
-from animcollage.mvc import (ILL_CONDITIONED, closest_points, deform, mean_value_coordinates, surface_following,
-                             winding_numbers)
+from animcollage.animate.mvc import (
+    ILL_CONDITIONED, closest_points, deform, mean_value_coordinates, surface_following, winding_numbers
+)
 
 
 def ju_reference(v, f, x):
@@ -278,7 +279,7 @@ def test_closest_points_land_on_a_box_and_an_inset_beneath_it():
 def test_fast_winding_numbers_match_the_exact_ones_on_an_open_mesh():
     """A subdivided open hemisphere (a mask): the far field as dipoles of clusters gives the exact winding
     numbers to 0.02, and the same inside-ness wherever the exact value is not within 0.05 of 1/2."""
-    from animcollage.mvc import fast_winding_numbers
+    from animcollage.animate.mvc import fast_winding_numbers
 
     sphere = trimesh.creation.icosphere(subdivisions=4)
     keep = sphere.triangles_center[:, 2] > -0.2

@@ -5,9 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from animcollage.creature import make_creature
+from animcollage.data.creature import make_creature
 from animcollage.errors import InputError
-from animcollage.library import builtin_shapes, select_shapes
+from animcollage.library.catalogue import builtin_shapes
+from animcollage.library.model import select_shapes
 from animcollage.pipeline import STAGES, Choice, Pipeline, kept_cells, make_collage
 from animcollage.settings import Settings
 

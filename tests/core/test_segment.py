@@ -12,8 +12,11 @@ from animcollage.cli import main
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
 from animcollage.mesh import face_adjacency
-from animcollage.segment import (disconnected_patches, pair_motion, patch_palette, rigid_residual,
-                                 sample_vertices, segment)
+from animcollage.segment.patches import disconnected_patches
+from animcollage.segment.spectral import pair_motion, sample_vertices
+from animcollage.output.palette import patch_palette
+from animcollage.segment.rigid import rigid_residual
+from animcollage.segment.stage import segment
 
 
 def vertex_labels(faces, face_labels, n_vertices):
@@ -33,7 +36,7 @@ def rigidly_moved(anim, n_frames=4, seed=0):
 
 @pytest.fixture(scope="module")
 def creature():
-    from animcollage.creature import make_creature
+    from animcollage.data.creature import make_creature
 
     return make_creature()
 

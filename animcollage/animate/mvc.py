@@ -26,8 +26,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .geometry import cross, norm, signed_volume, triangle_normals
-from .mesh import unique_edges
+from ..geometry import cross, norm, signed_volume, triangle_normals
+from ..mesh import unique_edges
 
 # x lies in a triangle's plane when its height over the plane is below this fraction of its
 # distance to the nearest corner: near the triangle the general formula's relative error is

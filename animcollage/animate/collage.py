@@ -13,16 +13,16 @@ import numpy as np
 from scipy.spatial import ConvexHull, cKDTree
 from threadpoolctl import threadpool_limits
 
+from ..cells.cell import BINDINGS
+from ..errors import InputError
+from ..fit.conform import place
+from ..geometry import breadth, kabsch, signed_volume, thickness, triangle_normals
+from ..io import atomic_output, read_arrays
+from ..parallel import map_cells
+from ..settings import DEFAULTS, Settings
+from ..voxel import voxelize_fine
 from .cage import offset_cage
-from .cells import BINDINGS
-from .errors import InputError
-from .fit import place
-from .geometry import breadth, kabsch, signed_volume, thickness, triangle_normals
-from .io import atomic_output, read_arrays
 from .mvc import attached, deform, mean_value_coordinates, surface_attachment, surface_following
-from .parallel import map_cells
-from .settings import DEFAULTS, Settings
-from .voxel import voxelize_fine
 
 
 @dataclass
@@ -44,14 +44,14 @@ class Part:
     cage_faces : (c, 3) int32
         Triangles of the offset cage (of the cell, for a "surface" ``binding``).
     cage_positions : (N, k, 3) float32
-        The offset cage at every frame (it follows the cell: :func:`~.mvc.surface_following`; the
+        The offset cage at every frame (it follows the cell: :func:`~.animate.mvc.surface_following`; the
         cell's own positions for a "surface" ``binding``).
     iou : (N,) float32 or None
         Volumetric IoU of the shape and its cell at every frame (:func:`part_iou`); None when unknown.
     binding : str
         How the shape follows its cage: ``"cage"``, by mean value coordinates from inside an offset
         cage (Blender: MeshDeform); ``"surface"``, for a sheet, riding the cage's surface by local
-        frames (:func:`~.mvc.surface_attachment`; Blender: Surface Deform), the cage then being the
+        frames (:func:`~.animate.mvc.surface_attachment`; Blender: Surface Deform), the cage then being the
         cell itself.
 
     :attr:`positions`, the shape at every frame (:meth:`follow`), is computed on first use only:
@@ -119,7 +119,7 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     """Make a fitted shape follow its cell through an offset cage.
 
     The offset cage is built around the cell and the shape at ``reference_frame``; its vertices
-    follow the cell from there (:func:`~.mvc.surface_following`: mean value coordinates, local
+    follow the cell from there (:func:`~.animate.mvc.surface_following`: mean value coordinates, local
     frames where those are ill-conditioned), so the cage follows the cell at every frame; the
     shape's vertices get mean value coordinates with respect to the cage, so the shape follows
     the cage. A rigid motion of the cell therefore moves the shape rigidly.
@@ -131,9 +131,9 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
     :func:`kept_share` of the rest of the cell's motion: a cage as far out as its cell is broad
     keeps half of the cell's bending, but a part does not leave a thin cell that squashes.
 
-    A sheet (a cell whose binding is "surface", :func:`~.cells.is_sheet`: a feather, bending by tens of
+    A sheet (a cell whose binding is "surface", :func:`~.cells.cell.is_sheet`: a feather, bending by tens of
     thicknesses) holds no cage and no shape with volume: its shape was pressed onto it
-    (:func:`~.fit.place`) and rides the cell's own surface by local frames (binding "surface",
+    (:func:`~.fit.conform.place`) and rides the cell's own surface by local frames (binding "surface",
     the cell as the part's cage; ``radius`` does not stiffen it).
 
     Parameters
@@ -291,7 +291,7 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
     cells : list of cells.Cell
     fits : list of fit.Fit
         One per cell, same order: shape name, reference frame, (4, 4) placement matrix, and the
-        placed vertices if known (else :func:`~.fit.place` makes them).
+        placed vertices if known (else :func:`~.fit.conform.place` makes them).
     shapes : list of library.Shape
         Must hold every shape the fits name.
     radius : float
@@ -300,7 +300,7 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
         Cage constants (see :func:`animate_part`); ``conform`` and ``seed`` place fits without vertices.
     body : ((T, 3) int, (N, V, 3) float), optional
         The animated surface, with which fits without vertices are placed (as
-        :func:`~.fit.fit_cells` placed them: :func:`~.fit.place`).
+        :func:`~.fit.stage.fit_cells` placed them: :func:`~.fit.conform.place`).
 
     Returns
     -------

@@ -16,7 +16,7 @@ offset that place them. POV-Ray computes the shading normals from them on every 
 each vertex's face normals weighted by area (vertices split at Blender's sharp edges keep them
 sharp). That takes it about 0.6 s of parsing for 80,000 triangles.
 
-Library patterns (:data:`animcollage.library.PATTERNS`) live in the shape's own coordinates.
+Library patterns (:data:`animcollage.library.model.PATTERNS`) live in the shape's own coordinates.
 A part's vertices are in scene space and may be deformed, so the texture is carried by the
 least-squares affine map from the part's library coordinates to its current vertices
 (:func:`pattern_transform`): exact for a rigidly moved or uniformly scaled part, close for a
@@ -34,9 +34,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .errors import InputError
-from .io import atomic_output
-from .library import Material
+from ..errors import InputError
+from ..io import atomic_output
+from ..library.model import Material
 
 _FADE = 0.01
 """POV-Ray ``fade_distance`` of point lights, scene units: their fall-off is inverse-square beyond it."""

@@ -7,9 +7,9 @@ directional light.
 
 import numpy as np
 
-from .geometry import triangle_normals
-from .io import atomic_output
-from .library import linear_to_srgb, srgb_to_linear
+from ..geometry import triangle_normals
+from ..io import atomic_output
+from ..library.colour import linear_to_srgb, srgb_to_linear
 
 
 def _view(azimuth: float, elevation: float):

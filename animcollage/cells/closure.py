@@ -30,94 +30,21 @@ outside the body (0 to 43 % of the cell inside it, against 100 % for the feather
 """
 
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .errors import InputError, InputWarning
-from .io import atomic_output, read_arrays
-from .geometry import breadth, cross, norm, signed_volume, tetra_volumes, triangle_normals
-from .mesh import face_components, face_edges, unique_edges
+from ..errors import InputError, InputWarning
+from ..geometry import breadth, cross, norm, signed_volume, tetra_volumes, triangle_normals
+from ..mesh import face_components, face_edges, unique_edges
+from .cell import Cell, is_sheet, sheet_pieces
 from .skeleton import MedialSkeleton, frame_block, outward_faces, vertex_normals
 
-
-SHEET = 0.07
-"""A cell is a sheet when its thickness is below this share of its breadth (:func:`is_sheet`). Chosen on every
-sequence of ../shared/data at its bench/quality k: the chicken's feathers and flat pieces lie at 0.038-0.048
-(median over the frames), its next thinnest cell at 0.090; the horse, lion, dancer, cylinder and demo creature
-start at 0.16."""
 CLOSURE_AREA = 3.0
 """Most area a loop's closure may take, as a multiple of a flat fan from the centroid of the loop's vertices."""
 CLOSURE_SHALLOWEST = 0.125
 """The shallowest closure, a share of the way down to the skeleton, before a flat fan."""
-BINDINGS = ("cage", "surface")
-"""The values of :attr:`Cell.binding`."""
-
-
-def is_sheet(volumes, areas, breadths) -> bool:
-    """Whether a patch is a thin piece of the body (a feather, a fin, a flap of cloth): a sheet.
-
-    Its thickness, twice its volume closed down to the medial skeleton over its own area (a slab's
-    thickness, a limb's radius; ``volumes`` and ``areas`` (N,) per frame), is below :data:`SHEET` of
-    its :func:`~.geometry.breadth` (``breadths`` (N,)), in the median over the frames (a bending sheet
-    curls up, and its breadth with it). Scene units. The closure's own area does not count, so a
-    long cut never makes a limb thin.
-    """
-    thickness = 2 * np.abs(volumes) / np.maximum(areas, 1e-300)
-    return bool(np.median(thickness / np.maximum(breadths, 1e-300)) < SHEET)
-
-
-def sheet_pieces(faces: np.ndarray, positions: np.ndarray, components: np.ndarray) -> np.ndarray:
-    """(pieces,) bool: the separate pieces of a mesh that are sheets (:func:`is_sheet`: a feather, thin and
-    closed), from their own volume and area in every frame. ``faces`` (T, 3) int, ``positions`` (N, V, 3),
-    ``components`` (T,) int the piece of every triangle, 0..pieces-1."""
-    n = int(components.max()) + 1
-    member = csr_matrix((np.ones(len(faces)), (components, np.arange(len(faces)))), shape=(n, len(faces)))
-    volume = (member @ tetra_volumes(faces, positions).T).T  # (N, pieces)
-    area = (member @ (0.5 * norm(triangle_normals(faces, positions))).T).T
-    order = np.argsort(components, kind="stable")
-    return np.array([is_sheet(volume[:, p], area[:, p], breadth(positions[:, np.unique(faces[f])]))
-                     for p, f in enumerate(np.split(order, np.cumsum(np.bincount(components, minlength=n))[:-1]))])
-
-
-@dataclass
-class Cell:
-    """The closed volume mesh of one patch over all frames.
-
-    Attributes
-    ----------
-    patch : int
-        Label of the patch it closes.
-    faces : (m, 3) int32
-        Closed, consistently outward-oriented triangles (the patch's own first).
-    positions : (N, n, 3) float32
-        Vertex positions in every frame, scene units.
-    source_vertex : (n,) int32
-        Mesh vertex each cell vertex copies, or -1 for an added vertex (fan centre or shell).
-    binding : str
-        How a shape follows the cell (:data:`BINDINGS`): ``"cage"``, from inside an offset cage; ``"surface"``
-        for a sheet (:func:`is_sheet`), on the cell's own surface. Decided by :func:`build_cells`; when not
-        given, from the cell itself (its patch is its triangles on copied vertices only).
-    """
-
-    patch: int
-    faces: np.ndarray
-    positions: np.ndarray
-    source_vertex: np.ndarray
-    binding: str = None
-
-    def __post_init__(self):
-        if self.binding is None:
-            x = np.asarray(self.positions, float)
-            own = (self.source_vertex[self.faces] >= 0).all(axis=1)
-            patch = self.faces[own] if own.any() else self.faces
-            area = 0.5 * norm(triangle_normals(patch, x)).sum(axis=-1)
-            sheet = is_sheet(signed_volume(self.faces, x), area, breadth(x[:, np.unique(patch)]))
-            self.binding = "surface" if sheet else "cage"
-        elif self.binding not in BINDINGS:
-            raise InputError(f"cell {self.patch}: binding {self.binding!r}, not one of {', '.join(BINDINGS)}")
 
 
 def closure_ratios(cell) -> np.ndarray:
@@ -362,7 +289,7 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
     face_labels : (T,) int
         Patch label of every triangle (any integers; patches need not be edge-connected).
     skeleton : (N, V, 3) float, optional
-        Medial skeleton positions; when omitted, :class:`~animcollage.skeleton.MedialSkeleton`
+        Medial skeleton positions; when omitted, :class:`~animcollage.cells.skeleton.MedialSkeleton`
         computes it where the cells need it (the loop vertices, and the reference frame for shells).
     reference_frame : int
         Frame for the skeleton and for sizes.
@@ -456,48 +383,4 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
                           f"{shell_volume:.3g})", InputWarning, stacklevel=2)
         cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions, source.astype(np.int32),
                           "surface" if sheets[i] else "cage"))
-    return cells
-
-
-def save_cells(path, cells: list):
-    """Save cells as ``.npz``: ``count`` and, for cell i, ``cell_{i}_faces`` (m, 3) int32,
-    ``cell_{i}_positions`` (N, n, 3) float32, ``cell_{i}_patch``, ``cell_{i}_source_vertex`` (n,) int32 and
-    ``cell_{i}_binding`` (str, :attr:`Cell.binding`).
-
-    Written atomically.
-    """
-    arrays = {"count": np.int64(len(cells))}
-    for i, c in enumerate(cells):
-        arrays[f"cell_{i}_faces"] = np.asarray(c.faces, np.int32)
-        arrays[f"cell_{i}_positions"] = np.asarray(c.positions, np.float32)
-        arrays[f"cell_{i}_patch"] = np.int64(c.patch)
-        arrays[f"cell_{i}_source_vertex"] = np.asarray(c.source_vertex, np.int32)
-        arrays[f"cell_{i}_binding"] = c.binding
-    with atomic_output(path) as tmp:
-        np.savez(tmp, **arrays)
-
-
-def load_cells(path) -> list:
-    """Read cells written by :func:`save_cells`; raises InputError naming the file if it is unusable.
-
-    ``cell_{i}_source_vertex`` is optional (all -1 when missing), and so is ``cell_{i}_binding`` (decided from the
-    cell when missing).
-    """
-    data = read_arrays(path, "cells", ("count",))
-    cells = []
-    for i in range(int(data["count"])):
-        names = [f"cell_{i}_faces", f"cell_{i}_positions", f"cell_{i}_patch"]
-        missing = [n for n in names if n not in data]
-        if missing:
-            raise InputError(f"{path}: missing array(s) {', '.join(missing)}")
-        faces, positions = data[names[0]], data[names[1]]
-        if faces.ndim != 2 or faces.shape[1:] != (3,) or positions.ndim != 3 or positions.shape[2] != 3:
-            raise InputError(f"{path}: cell {i} has faces {faces.shape} and positions {positions.shape}, "
-                             f"expected (m, 3) and (N, n, 3)")
-        if faces.size and (faces.min() < 0 or faces.max() >= positions.shape[1]):
-            raise InputError(f"{path}: cell {i} has a face index outside 0..{positions.shape[1] - 1}")
-        source = data.get(f"cell_{i}_source_vertex", np.full(positions.shape[1], -1))
-        binding = data.get(f"cell_{i}_binding")
-        cells.append(Cell(int(data[names[2]]), faces.astype(np.int32), positions.astype(np.float32),
-                          source.astype(np.int32), None if binding is None else str(binding)))
     return cells

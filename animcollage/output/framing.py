@@ -13,7 +13,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from .errors import InputError
+from ..errors import InputError
 
 LENS = 50.0
 """Focal length of the camera, mm, on a 36 mm sensor spanning the picture's longer side."""

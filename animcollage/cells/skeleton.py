@@ -34,9 +34,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .errors import InputError
-from .geometry import cross, norm, signed_volume
-from .mesh import face_edges, vertex_adjacency, vertex_face_incidence
+from ..errors import InputError
+from ..geometry import cross, norm, signed_volume
+from ..mesh import face_edges, vertex_adjacency, vertex_face_incidence
 
 
 def vertex_normals(faces: np.ndarray, positions: np.ndarray, incidence: sp.spmatrix = None) -> np.ndarray:

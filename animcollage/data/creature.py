@@ -17,9 +17,9 @@ import numpy as np
 import scipy.sparse as sp
 from skimage.measure import marching_cubes
 
-from .animation import MeshAnimation
-from .geometry import smooth_min
-from .mesh import face_adjacency, face_components
+from ..animation import MeshAnimation
+from ..geometry import smooth_min
+from ..mesh import face_adjacency, face_components
 
 PART_NAMES = [
     "torso", "neck", "head", "tail",

@@ -23,8 +23,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.special import sph_harm_y
 
-from .errors import InputError
-from .voxel import voxelize_fine
+from ..errors import InputError
+from ..voxel import voxelize_fine
 
 N_SPHERES = 32
 BANDWIDTH = 16
@@ -151,7 +151,7 @@ def cached_descriptor(vertices, faces, cache_dir=None, n_spheres: int = N_SPHERE
     -------
     (q, h) float, read-only
     """
-    from .io import atomic_output
+    from ..io import atomic_output
 
     vertices = np.ascontiguousarray(vertices, np.float64)
     faces = np.ascontiguousarray(faces, np.int64)

@@ -1,124 +1,21 @@
-"""The shape library (the artist's database): built-in procedural shapes and user OBJ shapes.
+"""The built-in shapes, modelled in numpy: nothing is downloaded.
 
-Every :class:`Shape` is a closed triangle mesh (watertight, 2-manifold, outward oriented,
-positive volume) centred at its bounding-box centre, scaled so that its longest
-bounding-box extent is 1, with an upright axis along z where it has one. Shapes carry
-category tags (``fruit``, ``vegetable``, ``industrial``, ``fastener``, ``container``,
-``thread``, ``hole``, ``curved``) and one form tag (``round``, ``long`` or ``flat``) so that an
-artist can pick a subset with :func:`select_shapes`, and a :class:`Material` that Cycles and
-POV-Ray can both render.
-
-The built-in shapes are modelled here in numpy: surfaces of revolution of a profile
-curve (a helical thread is a displacement of the radius by the phase ``z / pitch - θ / 2π``),
-tubes swept along a curve (banana, chili, spring) and one implicit surface meshed by
-marching cubes (a bunch of grapes). Nothing is downloaded.
+Surfaces of revolution of a profile curve (a helical thread is a displacement of the radius by
+the phase ``z / pitch - θ / 2π``), tubes swept along a curve (banana, chili, spring) and one
+implicit surface meshed by marching cubes (a bunch of grapes).
 """
 
-from dataclasses import dataclass
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 from scipy.special import logsumexp
 
-from .errors import InputError
-from .geometry import signed_volume, smooth_min
-from .mesh import edge_face_counts, face_edges
-
-PATTERNS = ("seeds", "speckles", "stripes", "staves", "rings")
-"""Procedural pattern names, all defined in the shape's own coordinates (z is its axis).
-
-``seeds``: sparse small dots (a strawberry's seeds), ``pattern_scale`` dots per unit length.
-``speckles``: dense fine dots (citrus pores), ``pattern_scale`` dots per unit length.
-``stripes``: equal bands alternating around the z axis (a watermelon), ``pattern_scale`` band pairs per turn.
-``staves``: thin dark lines between wide bands around the z axis (a barrel), ``pattern_scale`` staves per turn.
-``rings``: bands alternating along z (a traffic cone), ``pattern_scale`` band pairs per unit length.
-"""
+from ..geometry import smooth_min
+from .colour import srgb_to_linear
+from .model import Material, Shape, _normalised
 
 _TAU = 2.0 * np.pi
 
-
-@dataclass(frozen=True)
-class Material:
-    """Surface description shared by the Cycles and POV-Ray renderers.
-
-    Parameters
-    ----------
-    base_color : (3,) float
-        Linear RGB, each 0..1 (Cycles Principled "Base Color"; POV-Ray ``pigment``).
-    roughness : float
-        0 (mirror) .. 1 (matte).
-    metallic : float
-        0 (dielectric) .. 1 (metal).
-    pattern : str or None
-        One of :data:`PATTERNS`, or None for a plain surface.
-    pattern_color : (3,) float or None
-        Linear RGB of the pattern's marks; required when ``pattern`` is set.
-    pattern_scale : float
-        Repeat count of the pattern, see :data:`PATTERNS`.
-    """
-
-    base_color: tuple[float, float, float]
-    roughness: float
-    metallic: float = 0.0
-    pattern: str | None = None
-    pattern_color: tuple[float, float, float] | None = None
-    pattern_scale: float = 1.0
-
-    def __post_init__(self):
-        colors = [self.base_color] + ([self.pattern_color] if self.pattern_color is not None else [])
-        for c in colors:
-            if len(c) != 3 or not all(0.0 <= x <= 1.0 for x in c):
-                raise InputError(f"material colour {c} is not 3 values in 0..1")
-        if not (0.0 <= self.roughness <= 1.0 and 0.0 <= self.metallic <= 1.0):
-            raise InputError(f"material roughness {self.roughness} and metallic {self.metallic} must be in 0..1")
-        if self.pattern is not None and (self.pattern not in PATTERNS or self.pattern_color is None):
-            raise InputError(f"material pattern {self.pattern!r} needs a pattern_color and one of {', '.join(PATTERNS)}")
-        if not self.pattern_scale > 0:
-            raise InputError(f"material pattern_scale must be positive, got {self.pattern_scale}")
-
-
-@dataclass
-class Shape:
-    """One library shape.
-
-    Parameters
-    ----------
-    name : str
-        Unique name; also the OBJ file stem on export.
-    vertices : (V, 3) float
-        Centred at the origin, longest bounding-box extent 1. Built-in shapes' arrays are read-only
-        (they are shared constants): copy before changing them.
-    faces : (T, 3) int
-        Outward-oriented triangles of a closed 2-manifold surface.
-    tags : tuple of str
-        Category and form tags, see the module docstring.
-    material : Material
-        With a ``texture``, ``base_color`` is the texture's mean colour.
-    uv : (T, 3, 2) float or None
-        Texture coordinates of each corner of each triangle (0, 0 at the image's lower left).
-    texture : (H, W, 4) uint8 or None
-        Base-colour image, sRGB and alpha, row 0 at the top, mapped by ``uv``.
-    face_colors : (T, 3) float or None
-        Linear RGB of each triangle where the shape has several plain surfaces (a Blender
-        object's material slots), for pictures of it.
-    """
-
-    name: str
-    vertices: np.ndarray
-    faces: np.ndarray
-    tags: tuple[str, ...]
-    material: Material
-    uv: np.ndarray | None = None
-    texture: np.ndarray | None = None
-    face_colors: np.ndarray | None = None
-
-
-DEFAULT_MATERIAL = Material(base_color=(0.5, 0.5, 0.5), roughness=0.5)
-"""Material of user shapes: mid grey, half rough."""
-
-
-# ----------------------------------------------------------------------------- mesh builders
 
 def _theta(u):
     """(U,) float: azimuths 0 .. 2π (exclusive) of U columns."""
@@ -270,18 +167,6 @@ def _thread(z, th, pitch):
     return 1.0 - 2.0 * np.abs((z / pitch - th / _TAU) % 1.0 - 0.5)
 
 
-def srgb_to_linear(c):
-    """Linear values (any shape) of sRGB-encoded ones in 0..1."""
-    c = np.asarray(c, float)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-
-
-def linear_to_srgb(c):
-    """sRGB-encoded values (any shape) of linear ones, clipped to 0..1."""
-    c = np.clip(c, 0.0, 1.0)
-    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
-
-
 def _lin(hex_rgb):
     """Linear RGB (3,) floats from an sRGB hex string such as ``"ff8800"``."""
     s = np.array([int(hex_rgb[i:i + 2], 16) / 255.0 for i in (0, 2, 4)])
@@ -292,8 +177,6 @@ def _mat(color, roughness, metallic=0.0, pattern=None, pattern_color=None, scale
     """A :class:`Material` from sRGB hex colours."""
     return Material(_lin(color), roughness, metallic, pattern, _lin(pattern_color) if pattern_color else None, scale)
 
-
-# ----------------------------------------------------------------------------- fruit and vegetables
 
 def _apple():
     c, s = _meridian()
@@ -506,8 +389,6 @@ def _chili():
     return _sphere_grid(_sweep(c, t, n, r[:, None] * lobes, 28))
 
 
-# ----------------------------------------------------------------------------- industrial shapes
-
 def _screw():
     """Wood screw: pointed tip, right-hand thread, pan head with a Phillips (cross) recess."""
     u, pitch = 40, 0.11
@@ -719,18 +600,6 @@ _CATALOGUE = [
 ]
 
 
-def _normalised(vertices, faces, uv=None):
-    """Outward orientation, bounding-box centre at the origin, longest extent 1: vertices (V, 3) float,
-    faces (T, 3) int and, when given, the corner texture coordinates ``uv`` (T, 3, 2) turned with their faces."""
-    vertices = np.asarray(vertices, np.float64)
-    faces = np.asarray(faces, np.int64)
-    if signed_volume(faces, vertices) < 0:
-        faces = faces[:, ::-1]
-        uv = None if uv is None else uv[:, ::-1]
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    return (vertices - 0.5 * (lo + hi)) / (hi - lo).max(), np.ascontiguousarray(faces), uv
-
-
 @lru_cache(maxsize=1)
 def _builtin():
     shapes = []
@@ -748,167 +617,3 @@ def builtin_shapes() -> list[Shape]:
     Built once per process and cached.
     """
     return list(_builtin())
-
-
-# ----------------------------------------------------------------------------- user shapes and selection
-
-def user_shape(name, vertices, faces, where=None, material=DEFAULT_MATERIAL, uv=None, texture=None,
-               face_colors=None) -> Shape:
-    """Check and normalise an artist's closed mesh into a :class:`Shape` with tag ``user``.
-
-    Parameters
-    ----------
-    name : str
-    vertices : (V, 3) float
-    faces : (T, 3) int, 0-based
-    where : str, optional
-        Where the mesh came from (a file, a Blender object), for error messages; default ``name``.
-    material, uv, texture, face_colors
-        Its looks, as the :class:`Shape` fields: ``uv`` (T, 3, 2), ``texture`` (H, W, 4) uint8,
-        ``face_colors`` (T, 3).
-
-    Unused vertices are dropped and an inside-out mesh is flipped (its corner ``uv`` with it).
-    Raises :class:`InputError` when the surface is not closed and 2-manifold, is inconsistently
-    oriented, or has no volume.
-    """
-    where = where or name
-    vertices = np.asarray(vertices, np.float64)
-    faces = np.asarray(faces, np.int64)
-    used, faces = np.unique(faces, return_inverse=True)
-    vertices, faces = vertices[used], faces.reshape(-1, 3)
-    counts = edge_face_counts(faces)
-    if (counts != 2).any():
-        raise InputError(f"{where}: not a closed surface ({int((counts == 1).sum())} boundary and "
-                         f"{int((counts > 2).sum())} non-manifold edges); a shape must be a closed solid")
-    if len(np.unique(face_edges(faces), axis=0)) != 3 * len(faces):
-        raise InputError(f"{where}: triangles are not consistently oriented (some normals point inwards)")
-    extent = np.ptp(vertices, axis=0).max()
-    if not np.isfinite(vertices).all() or abs(signed_volume(faces, vertices)) <= 1e-9 * extent ** 3:
-        raise InputError(f"{where}: the surface encloses no volume")
-    v, f, uv = _normalised(vertices, faces, None if uv is None else np.asarray(uv, np.float64))
-    return Shape(name, v, f, ("user",), material, uv, texture, face_colors)
-
-
-SHAPE_FILES = (".obj", ".glb", ".gltf", ".ply", ".stl", ".off")
-"""Mesh formats a shapes folder may hold (read by trimesh)."""
-
-
-def _looks(visual):
-    """Keyword arguments of :func:`user_shape` (material, and uv (V, 2) per vertex with a texture) of a trimesh visual.
-
-    The base colour factor (glTF ``baseColorFactor``, MTL ``Kd``) multiplies the texture, as both formats
-    define it; a texture's mean colour is the material's base colour.
-    """
-    if visual.kind == "texture" and visual.material is not None:
-        pbr = visual.material.to_pbr() if hasattr(visual.material, "to_pbr") else visual.material
-        factor = np.ones(4) if pbr.baseColorFactor is None else np.asarray(pbr.baseColorFactor, float)
-        factor = factor / 255 if factor.max() > 1 else factor
-        roughness = 0.5 if pbr.roughnessFactor is None else float(np.clip(pbr.roughnessFactor, 0, 1))
-        metallic = 0.0 if pbr.metallicFactor is None else float(np.clip(pbr.metallicFactor, 0, 1))
-        image = pbr.baseColorTexture
-        if image is None or visual.uv is None:
-            return dict(material=Material(tuple(factor[:3]), roughness, metallic))
-        rgba = np.asarray(image.convert("RGBA"), float) / 255
-        rgba[..., :3] = srgb_to_linear(rgba[..., :3]) * factor[:3]
-        base = tuple(float(c) for c in rgba[..., :3].reshape(-1, 3).mean(axis=0))
-        rgba[..., :3], rgba[..., 3] = linear_to_srgb(rgba[..., :3]), rgba[..., 3] * factor[3]
-        return dict(material=Material(base, roughness, metallic), uv=np.asarray(visual.uv, float),
-                    texture=np.round(rgba * 255).astype(np.uint8))
-    if visual.kind in ("face", "vertex"):
-        color = srgb_to_linear(np.asarray(visual.main_color[:3], float) / 255)
-        return dict(material=Material(tuple(float(c) for c in color), DEFAULT_MATERIAL.roughness))
-    return dict(material=DEFAULT_MATERIAL)
-
-
-def read_shape_file(path):
-    """The surface of a mesh file (any of :data:`SHAPE_FILES`) and its looks.
-
-    trimesh reads it (every mesh of a glTF scene, placed by its node transforms, joined; the
-    materials of an OBJ's MTL or a glTF packed into one texture); vertices split only by
-    texture or normal seams are merged back, so a closed textured mesh stays closed, and
-    its texture coordinates are kept per corner. Raises :class:`InputError` naming the file.
-
-    Returns
-    -------
-    vertices : (V, 3) float
-    faces : (T, 3) int
-    looks : dict
-        Keyword arguments of :func:`user_shape`: ``material``, and with a texture ``uv``
-        (T, 3, 2) and ``texture`` (H, W, 4) uint8.
-    """
-    import trimesh
-
-    try:
-        mesh = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:  # trimesh's readers raise many types for broken files
-        raise InputError(f"{path}: not a readable mesh ({type(e).__name__}: {e})") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputError(f"{path}: holds no triangles")
-    looks = _looks(mesh.visual)
-    if "uv" in looks:
-        looks["uv"] = looks["uv"][mesh.faces]  # per corner, before the seams are merged
-    mesh.merge_vertices(merge_tex=True, merge_norm=True)
-    return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int64), looks
-
-
-def load_shapes_dir(folder, taken=()) -> list[Shape]:
-    """User shapes from every mesh file in ``folder`` (:data:`SHAPE_FILES`; name = file stem), sorted by name.
-
-    Each file must hold one closed mesh (see :func:`user_shape`), named unlike the shapes in
-    ``taken`` (lower-case names) and the other files; raises :class:`InputError` naming the
-    folder or the bad file.
-    """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"{folder}: shapes folder not found")
-    files = sorted((p for p in folder.iterdir() if p.suffix.lower() in SHAPE_FILES and p.is_file()),
-                   key=lambda p: p.name.lower())
-    if not files:
-        raise InputError(f"{folder}: no mesh files ({', '.join(SHAPE_FILES)}) in the shapes folder")
-    shapes, names = [], set(taken)
-    for path in files:
-        if path.stem.lower() in names:
-            raise InputError(f"{path}: a shape named {path.stem!r} already exists; rename the file")
-        names.add(path.stem.lower())
-        vertices, faces, looks = read_shape_file(path)
-        shapes.append(user_shape(path.stem, vertices, faces, where=str(path), **looks))
-    return shapes
-
-
-def library_shapes(shapes_dir=None) -> list[Shape]:
-    """The built-in shapes followed by the user shapes of ``shapes_dir`` (None: built-in only).
-
-    Raises :class:`InputError` when a user shape has the name of another shape.
-    """
-    shapes = builtin_shapes()
-    if shapes_dir is not None:
-        shapes += load_shapes_dir(shapes_dir, {s.name.lower() for s in shapes})
-    return shapes
-
-
-STYLES = {"fruit": "fruit", "vegetable": "vegetable", "industrial": "industrial", "fruit+vegetable": "fruit,vegetable"}
-"""Named styles: a name for a choice of shapes (a :func:`select_shapes` spec), as the Blender panel's Shapes offers
-them and batch job lists take them."""
-
-
-def select_shapes(shapes, spec: str | None) -> list[Shape]:
-    """The shapes whose name or one of whose tags is listed in ``spec``, in library order.
-
-    Parameters
-    ----------
-    shapes : list of Shape
-    spec : str or None
-        Comma-separated names and/or tags, case-insensitive (``"fruit,screw"``); None selects all.
-
-    Raises :class:`InputError` for an empty spec or an unknown word, listing the valid names and tags.
-    """
-    if spec is None:
-        return list(shapes)
-    words = {w.strip().lower() for w in spec.split(",") if w.strip()}
-    names = {s.name.lower() for s in shapes}
-    tags = {t for s in shapes for t in s.tags}
-    unknown = sorted(words - names - tags)
-    if unknown or not words:
-        what = f"unknown shape or tag {', '.join(map(repr, unknown))}" if unknown else "no shape names or tags given"
-        raise InputError(f"{what}; names: {', '.join(sorted(names))}; tags: {', '.join(sorted(tags))}")
-    return [s for s in shapes if s.name.lower() in words or words.intersection(s.tags)]

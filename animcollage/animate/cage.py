@@ -19,10 +19,10 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.spatial import ConvexHull, cKDTree
 from skimage.measure import marching_cubes
 
-from .geometry import tetra_volumes
-from .mesh import face_components, vertex_adjacency
+from ..geometry import tetra_volumes
+from ..mesh import face_components, vertex_adjacency
+from ..voxel import Grid, voxelize
 from .mvc import surface_following, winding_numbers
-from .voxel import Grid, voxelize
 
 _TRIES = 8  # cage remakes allowed (coarser pitch or higher level) before giving up
 _PUSHES = 4  # local lifts of a cage that cuts into its cell, before it is remade further out
@@ -156,7 +156,7 @@ def remeshed_cell(faces, positions, reference_frame: int, resolution: int = 64):
     For binding to a cell whose own surface a binder refuses (slivers, repeated vertices, edges of
     three triangles). ``faces`` (m, 3) int and ``positions`` (N, n, 3) float are the cell; the surface
     is :func:`offset_cage` at ``reference_frame`` with a radius of one voxel of ``resolution`` along
-    the cell's longest side, moved through the frames by :func:`~.mvc.surface_following`.
+    the cell's longest side, moved through the frames by :func:`~.animate.mvc.surface_following`.
 
     Returns
     -------
