@@ -89,8 +89,8 @@ def cmd_segment(args):
     s = options.from_arguments(args)
     anim = load(args)
     start = time.perf_counter()
-    intake = clean(anim)
-    seg = segment(intake.mesh, k=s.k, n_samples=s.samples, seed=s.seed)
+    intake = clean(anim, s)
+    seg = segment(intake.mesh, s)
     seconds = time.perf_counter() - start
     with atomic_output(args.output) as tmp, open(tmp, "wb") as f:
         np.savez(f, face_labels=intake.input_labels(seg.face_labels), k=np.int64(seg.k))
@@ -144,11 +144,12 @@ def cmd_cells(args):
     from .intake import clean
     from .io import read_segmentation
 
+    s = options.from_arguments(args)
     anim = load(args)
     labels = read_segmentation(args.segmentation, anim)
     start = time.perf_counter()
-    intake = clean(anim)
-    cells = build_cells(intake.mesh, intake.mesh_labels(labels))
+    intake = clean(anim, s)
+    cells = build_cells(intake.mesh, intake.mesh_labels(labels), s)
     seconds = time.perf_counter() - start
     save_cells(args.output, cells)
     if args.timings:
@@ -165,6 +166,7 @@ def _add_pipeline(p, scene_files=False):
                        help="segment no more: use these patch labels (face_labels, k), e.g. of another sequence "
                             "of the same mesh")
     options.add_arguments(p, ("shapes", "shapes_dir", "offset", "conform", "samples", "seed", "representatives"))
+    options.add_expert_argument(p)
     p.add_argument("--assign", action="append", default=[], metavar="CELL=SHAPE",
                    help="choose the shape of a cell by hand, e.g. --assign 3=pear (repeatable)")
     p.add_argument("--timings", help="write the seconds of each stage as JSON here")
@@ -316,6 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("segment", help="split the animation into edge-connected, near-rigid patches (.npz)")
     _add_input(p)
     options.add_arguments(p, ("k", "samples", "seed"), required=("k",))
+    options.add_expert_argument(p)
     p.add_argument("-o", "--output", required=True, help="segmentation .npz to write: face_labels (T,) int32 and k")
     p.add_argument("--timings", help="write {\"segment\": seconds} as JSON here")
     p.set_defaults(run=cmd_segment)
@@ -337,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("cells", help="close every patch of a segmentation into a volume cell per frame (.npz)")
     _add_input(p)
     p.add_argument("--segmentation", required=True, help="segmentation .npz with face_labels (T,) and k")
+    options.add_expert_argument(p)
     p.add_argument("-o", "--output", required=True, help="cells .npz to write")
     p.add_argument("--timings", help="write {\"cells\": seconds} as JSON here")
     p.set_defaults(run=cmd_cells)

@@ -65,8 +65,8 @@ def tetra_volumes(faces: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Signed volume of the tetrahedron from the origin to every triangle, cubic scene units.
 
     ``points`` is (V, 3) or (N, V, 3); returns (T,) or (N, T). Their sum is the volume a closed,
-    outward-oriented surface encloses (divergence theorem). Frames are done one at a time: on
-    201 frames of 14k triangles that is 10x faster than one (N, T, 3) gather, which leaves the cache.
+    outward-oriented surface encloses (divergence theorem). Frames are done one at a time: a (N, T, 3)
+    gather of many frames leaves the cache.
     """
     p = np.asarray(points)
     if p.ndim == 3:

@@ -7,8 +7,8 @@ repeats, and keeps the map back: outputs (``face_labels``, ``--segmentation`` fi
 input's own triangles, a dropped one taking the label of a kept neighbour.
 
 Tolerances are relative to the bounding-box diagonal ``d`` of the widest frame: vertices weld when
-they are within :data:`WELD` ``* d`` of each other in every frame (rounding in a file, not a gap
-an artist made), a triangle is dropped when its area is below :data:`AREA` ``* d**2`` in every
+they are within ``Settings.weld * d`` of each other in every frame (rounding in a file, not a gap
+an artist made), a triangle is dropped when its area is below ``Settings.zero_area * d**2`` in every
 frame.
 """
 
@@ -22,12 +22,7 @@ from scipy.spatial import cKDTree
 from .animation import MeshAnimation
 from .errors import InputError
 from .geometry import cross, norm
-
-WELD = 1e-6
-"""Vertices closer than this share of the diagonal in every frame are one vertex."""
-AREA = 1e-12
-"""Triangles smaller than this share of the squared diagonal in every frame are dropped."""
-
+from .settings import DEFAULTS, Settings
 
 @dataclass
 class Intake:
@@ -152,19 +147,20 @@ def _nearest_kept(faces: np.ndarray, points: np.ndarray, kept: np.ndarray, dropp
     return out
 
 
-def clean(anim: MeshAnimation) -> Intake:
-    """Weld ``anim``'s coinciding vertices, drop its zero-area and repeated triangles (see the module docstring).
+def clean(anim: MeshAnimation, settings: Settings = DEFAULTS) -> Intake:
+    """Weld ``anim``'s coinciding vertices, drop its zero-area and repeated triangles (see the module docstring;
+    ``settings.weld``, ``settings.zero_area``).
 
     Raises InputError when no triangle with an area is left.
     """
     widest = _widest_frame(anim.positions)
     diagonal = anim.diagonal(widest)
-    group = weld_map(anim.positions, WELD * diagonal)
+    group = weld_map(anim.positions, settings.weld * diagonal)
     first = np.full(group.max() + 1, anim.n_vertices)
     np.minimum.at(first, group, np.arange(anim.n_vertices))  # each group's first input vertex
     welded = group[anim.faces]
     distinct = (welded[:, 0] != welded[:, 1]) & (welded[:, 1] != welded[:, 2]) & (welded[:, 0] != welded[:, 2])
-    area_ok = distinct & (_largest_areas(anim.faces, anim.positions) >= AREA * diagonal ** 2)
+    area_ok = distinct & (_largest_areas(anim.faces, anim.positions) >= settings.zero_area * diagonal ** 2)
     if not area_ok.any():
         raise InputError(f"{anim.name}: all {anim.n_faces} triangles have zero area in every frame: nothing to use")
     # the first of each set of triangles with the same corners stands for them all

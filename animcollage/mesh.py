@@ -27,7 +27,7 @@ def unique_edges(faces: np.ndarray):
     """
     directed = np.sort(face_edges(faces), axis=1).astype(np.int64)
     n = int(directed.max(initial=0)) + 1
-    # one int64 key per edge sorts like the (smaller, larger) pair: 9x faster than np.unique(axis=0)
+    # one int64 key per edge sorts like the (smaller, larger) pair, far faster than np.unique(axis=0)
     keys, inverse = np.unique(directed[:, 0] * n + directed[:, 1], return_inverse=True)
     edges = np.stack([keys // n, keys % n], axis=1).astype(np.asarray(faces).dtype, copy=False)
     return edges, inverse.reshape(-1, 3)

@@ -1,8 +1,8 @@
 """The per-cell work of the fit and animate stages on every core.
 
 numpy and scipy release the GIL only inside their larger kernels, and fitting or animating a
-cell is mostly many small operations: on 2 cores, threads ran the horse's fit only 1.15x faster
-than one core (5.0 -> 4.4 s) while two forked processes ran it 1.7x faster (3.1 s). So
+cell is mostly many small operations: threads gain little over one core, forked processes
+nearly a core each (bench/RESULTS.md). So
 :func:`map_cells` forks worker processes where that is safe: on Linux (macOS system libraries do
 not survive a fork) and outside Blender (the add-on runs the stages inside Blender's own process,
 beside its threads). Elsewhere it uses threads. Either way the results are the same: every cell

@@ -110,7 +110,7 @@ class Pipeline:
         if not shapes:
             raise InputError("no shapes to build the collage from (check --shapes / --shapes-dir)")
         self.anim, self.settings, self.cache_dir = anim, settings.check(), cache_dir
-        self.intake = clean(anim)
+        self.intake = clean(anim, self.settings)
         self.mesh = self.intake.mesh
         self.library = {s.name: s for s in shapes}
         self.candidates = list(self.library) if candidates is None else list(candidates)
@@ -163,8 +163,7 @@ class Pipeline:
                              f"comes only from the same mesh")
         else:
             motion = self.intake.apply(motion)
-        self.segmentation = self._timed("segment", segment, motion, s.k, n_samples=s.samples, seed=s.seed,
-                                        analysis=self.analysis)
+        self.segmentation = self._timed("segment", segment, motion, s, analysis=self.analysis)
         self.analysis = self.segmentation.analysis
         return self._use(self.segmentation.face_labels)
 
@@ -191,7 +190,7 @@ class Pipeline:
         if self.labels is None:
             raise InputError("no segmentation yet: run Segment first")
         if self.cells is None:
-            self.cells = self._timed("cells", build_cells, self.mesh, self.labels)
+            self.cells = self._timed("cells", build_cells, self.mesh, self.labels, self.settings)
             labels = {c.patch for c in self.cells}
             unknown = sorted(set(self.choices) - labels)
             for label in unknown:
@@ -206,23 +205,21 @@ class Pipeline:
         choice among them pays for repeating a shape (``Settings.repetition``).
         """
         s = self.settings
-        common = dict(r=s.representatives, seed=s.seed, cache_dir=self.cache_dir, fill=s.fill,
-                      max_stretch=s.max_stretch, body=(self.mesh.faces, self.mesh.positions),
-                      candidates=s.candidates, repetition=s.repetition, conform=s.conform)
+        common = dict(cache_dir=self.cache_dir, body=(self.mesh.faces, self.mesh.positions))
         fits, free = {}, []
         for cell in cells:
             choice = self.choices.get(cell.patch, Choice())
             if choice.locked and choice.fit is not None:
                 fits[cell.patch] = choice.fit
             elif choice.shape is not None:
-                fits[cell.patch] = fit_cells([cell], [self.library[choice.shape]],
+                fits[cell.patch] = fit_cells([cell], [self.library[choice.shape]], s,
                                              assignments={cell.patch: choice.shape}, **common)[0]
             else:
                 free.append(cell)
         if free:
             if not self.candidates:
                 raise InputError("no shapes to match against")
-            fits.update((f.cell, f) for f in fit_cells(free, [self.library[n] for n in self.candidates], **common))
+            fits.update((f.cell, f) for f in fit_cells(free, [self.library[n] for n in self.candidates], s, **common))
         for label, fit in fits.items():
             self.choices.setdefault(label, Choice()).fit = fit
         return [fits[c.patch] for c in cells]

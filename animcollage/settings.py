@@ -1,11 +1,14 @@
-"""Every knob of the pipeline, defined once: default, range, unit and help text.
+"""Every knob of the pipeline, defined once: default, range, unit, help text, and where it was chosen.
 
-:class:`Settings` is the one place a default lives. The command line (:mod:`.cli`), the
-batch job keys and the Blender panel's properties take their options from :data:`OPTIONS`
-(a test checks the panel against it), and every stage function's default reads
-:data:`DEFAULTS`. Sizes are relative to the data where the data sets the scale: the cage
-offset defaults to a share of the bounding-box diagonal, the cage and fit constants are in
-voxels of the cell or ratios.
+:class:`Settings` is the one place a default lives. The command line (:mod:`.cli`), the batch job keys
+and the Blender panel's properties take their options from :data:`OPTIONS` (a test checks the panel
+against it); the stages take a Settings object (``segment(anim, settings)``, ``build_cells(anim, labels,
+settings)``, ``fit_cells(cells, shapes, settings)``, ``animate_parts(…, settings)``), and no function
+default repeats a value of it. The artist's knobs have a command-line flag; the expert ones (the
+segmentation's, the cells', the fit's and the animation's tuned constants) are reached by
+``--set NAME=VALUE``. Sizes are relative to the data where the data sets the scale: the cage offset
+defaults to a share of the bounding-box diagonal, the other constants are ratios or voxels of a cell.
+Each field's metadata says on which inputs its value was chosen (``chosen``).
 """
 
 import argparse
@@ -14,9 +17,20 @@ from dataclasses import dataclass, field, fields, replace
 from .errors import InputError
 
 
-def _option(default, help, unit="", low=None, high=None, cli=None):
-    """A :class:`Settings` field with its help, unit, range [low, high] and command-line flag."""
-    return field(default=default, metadata=dict(help=help, unit=unit, low=low, high=high, cli=cli))
+def _option(default, help, unit="", low=None, high=None, cli=None, chosen=""):
+    """A :class:`Settings` field with its help, unit, range [low, high], command-line flag (None: an expert knob,
+    ``--set NAME=VALUE``) and where its value was chosen."""
+    return field(default=default, metadata=dict(help=help, unit=unit, low=low, high=high, cli=cli, chosen=chosen))
+
+
+def parse_k(text: str):
+    """A ``-k`` value: ``"auto"``, or an integer (its range is checked by :meth:`Settings.check`)."""
+    if text == "auto":
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise InputError(f"-k must be an integer or 'auto', got {text!r}") from None
 
 
 @dataclass(frozen=True)
@@ -49,13 +63,12 @@ class Settings:
                                   "library shape as it is (the paper), 1 wraps it onto the cell; above 0, "
                                   "fully where the shape sticks out of the body",
                              "share of the gap", 0.0, 1.0, "--conform")
-    # fill and candidates chosen on every bench/quality row once the cells held 95 % of the body
-    # (ribbon closure): fill 4 with 3 candidates left horse/fruit to 4 of its 11 fruits, one on 31 % of the parts
-    fill: float = _option(3.0, "weight of coverage against precision in the fit's scale search", "", 0.0, None)
+    fill: float = _option(3.0, "weight of coverage against precision in the fit's scale search", "", 0.0, None,
+                          chosen="every bench/quality row, with candidates")
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",
                                  "", 1.0, None)
     candidates: int = _option(4, "best descriptor matches per cell that are fitted and ranked by how well they fit",
-                              "shapes", 1, None)
+                              "shapes", 1, None, chosen="every bench/quality row, with fill")
     repetition: float = _option(0.5, "cost of reusing a shape, times the share of cells already using it "
                                       "(variety; 0: none)", "", 0.0, None)
     cage_resolution: int = _option(48, "voxels along a cell's longest side when its offset cage is built",
@@ -65,6 +78,68 @@ class Settings:
     viewport_vertices: int = _option(400, "vertex budget of a baked part in the viewport: a larger shape plays "
                                           "as a decimated copy there, renders show it whole (playback cost "
                                           "grows with it)", "vertices", 20, None, "--viewport-vertices")
+    # intake (animcollage.intake)
+    weld: float = _option(1e-6, "vertices within this share of the diagonal of each other in every frame are welded",
+                          "of the diagonal", 0.0, 1e-2, chosen="the issue's rule: file rounding, not an artist's gap")
+    zero_area: float = _option(1e-12, "triangles below this share of the squared diagonal in every frame are dropped",
+                               "of the diagonal squared", 0.0, 1e-4, chosen="the issue's rule")
+    # segmentation (animcollage.segment)
+    neighbours: int = _option(7, "which most similar sample sets each sample's affinity scale", "samples", 1, None,
+                              chosen="Zelnik-Manor and Perona's value (2004)")
+    max_k: int = _option(40, "largest patch count that k=auto may choose", "patches", 2, None,
+                         chosen="above the paper's k=35 for the horse")
+    oversegment: float = _option(1.5, "clusters per patch that k-means makes before their pieces merge down to k",
+                                 "", 1.0, None, chosen="horse (k=17, 35), lion, pdance (k=11, 17), creature, cylinder, "
+                                                       "seeds 0-1, against 1 and 2")
+    min_patch: float = _option(0.2, "pieces of a cluster smaller than this share of a mean patch fold into a "
+                                    "neighbour", "of a mean patch", 0.0, 1.0,
+                               chosen="horse (k=17, 25, 35), lion, pdance, creature, cylinder, seeds 0-2, against 0, "
+                                      "0.1, 0.3 and 0.5")
+    smoothness: float = _option(0.25, "price of patch boundary in refinement: a mean edge length of it costs this share "
+                                      "of a triangle's mean fit cost", "", 0.0, None,
+                                chosen="horse, lion, pdance, creature, cylinder")
+    min_share: float = _option(0.25, "refinement never shrinks a patch below this share of a mean patch",
+                               "of a mean patch", 0.0, 1.0, chosen="horse, lion, pdance, creature, cylinder")
+    refine_rounds: int = _option(6, "most rounds of rigid fits and boundary moves in refinement", "rounds", 0, None,
+                                 chosen="with min_patch, against 10")
+    # cells (animcollage.cells)
+    sheet: float = _option(0.07, "a patch thinner than this share of its breadth is a sheet (rides its cell's "
+                                 "surface)", "of the breadth", 0.0, 1.0,
+                           chosen="every sequence of ../shared/data (the chicken's feathers below, every other cell "
+                                  "well above); checked on the corpus")
+    closure_area: float = _option(3.0, "most area a loop's closure may take, times a flat fan across the loop",
+                                  "", 1.0, None, chosen="the issue's bound")
+    closure_shallowest: float = _option(0.125, "shallowest closure, a share of the way down to the skeleton, before "
+                                               "a flat fan", "", 0.0, 1.0, chosen="three halvings")
+    min_volume_ratio: float = _option(1e-3, "a closure of less volume than this times its patch's area^1.5 in some "
+                                            "frame is degenerate (closed as a shell)", "", 0.0, None)
+    shell_thickness: float = _option(0.05, "least thickness of a shell, a share of the square root of its patch's "
+                                           "area", "", 0.0, None)
+    # fit (animcollage.fit)
+    icp_iterations: int = _option(8, "most ICP iterations of a fit", "iterations", 1, None,
+                                  chosen="the horse's fits, and every bench/quality row against 6 and 10")
+    icp_samples: int = _option(400, "surface samples of the shape and of the cell for ICP", "samples", 10, None,
+                               chosen="every bench/quality row, against 600")
+    protrusion_weight: float = _option(0.5, "weight of a candidate's share outside the body against its IoU with "
+                                            "its cell", "", 0.0, None)
+    protrusion_tolerance: float = _option(0.15, "share of a shape that may lie outside the body before the fit's "
+                                                "scale search counts it against the shape", "", 0.0, 1.0)
+    stretch_weight: float = _option(0.05, "weight of a candidate's stretch (log of largest / smallest axis scale, over "
+                                          "log max_stretch)", "", 0.0, None)
+    press_inset: float = _option(0.05, "depth a sheet's shape is pressed beneath its surface", "of its thickness",
+                                 0.0, 1.0, chosen="the chicken's sheets, against 0.15")
+    conform_steps: int = _option(3, "steps of the bend toward the cell; each closes the same share of the remaining "
+                                    "gap", "steps", 1, None)
+    conform_samples: int = _option(750, "surface samples of the shape and of the cell per bending step", "samples",
+                                   10, None, chosen="every bench/quality row, against 1500")
+    conform_neighbours: int = _option(16, "samples whose pulls a vertex averages when bent (the bend is smooth at "
+                                          "that scale)", "samples", 1, None, chosen="with conform_samples")
+    conform_smoothing: int = _option(10, "times each vertex's bend is averaged with its neighbours'", "passes", 0,
+                                     None)
+    # animation (animcollage.animate)
+    stray: float = _option(0.1, "how far a stiff part may stray from its cell's motion, a share of the cell's "
+                                "thickness plus the cage offset", "", 0.0, None,
+                           chosen="the horse's stiffness line and the chicken's parts out of its body, against 0.25")
 
     def replace(self, **changes) -> "Settings":
         """A copy with ``changes`` applied (unknown names raise InputError)."""
@@ -83,8 +158,6 @@ class Settings:
 
     def check(self, where: str = "settings") -> "Settings":
         """These settings with every value validated (type and range) and normalised; raises InputError."""
-        from .segment.stage import parse_k
-
         values = {}
         for f in fields(self):
             value, low, high = getattr(self, f.name), f.metadata["low"], f.metadata["high"]
@@ -149,7 +222,31 @@ def add_arguments(parser, names, required=()):
                             help=help_text(name, name not in required).replace("%", "%%"), **extra)
 
 
+def add_expert_argument(parser):
+    """Add ``--set NAME=VALUE`` (repeatable) to an argparse ``parser``: any setting, the expert ones too."""
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", dest="expert",
+                        help="any setting by name, e.g. --set sheet=0.05 (repeatable; see animcollage.settings)")
+
+
+def _expert(items) -> dict:
+    """``["sheet=0.05", …]`` as {name: value}, each value of its field's type; InputError naming a bad item."""
+    out = {}
+    for item in items:
+        name, _, text = item.partition("=")
+        name = name.strip()
+        if name not in OPTIONS or not text.strip():
+            raise InputError(f"--set {item!r}: expected NAME=VALUE with NAME a setting "
+                             f"({', '.join(sorted(NAMES))})")
+        default = OPTIONS[name].default
+        try:
+            out[name] = text.strip() if default is None or isinstance(default, str) else type(default)(text)
+        except ValueError:
+            raise InputError(f"--set {item!r}: {name} takes a {type(default).__name__}") from None
+    return out
+
+
 def from_arguments(args, base: Settings = DEFAULTS) -> Settings:
-    """Settings from parsed arguments: every attribute of ``args`` that names a setting and is given (not None)."""
-    return base.replace(**{n: getattr(args, n) for n in NAMES if getattr(args, n, None) is not None}).check(
-        "command line")
+    """Settings from parsed arguments: every attribute of ``args`` that names a setting and is given (not None),
+    and the ``--set`` items (:func:`add_expert_argument`)."""
+    given = {n: getattr(args, n) for n in NAMES if getattr(args, n, None) is not None}
+    return base.replace(**given, **_expert(getattr(args, "expert", []))).check("command line")

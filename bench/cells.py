@@ -26,6 +26,7 @@ from animcollage import geometry, mesh  # noqa: E402
 from animcollage.cells.closure import build_cells
 from animcollage.io import load_animation  # noqa: E402
 from animcollage.cells.skeleton import medial_skeleton, vertex_normals
+from animcollage.settings import Settings  # noqa: E402
 
 _JITTER = np.array([1.234e-5, 2.345e-5])
 
@@ -104,7 +105,7 @@ def main():
 
     anim = load_animation(ROOT.parent / "shared" / "data" / "horse-gallop")
     t = time.perf_counter()
-    labels = segment(anim, args.k).face_labels
+    labels = segment(anim, Settings(k=args.k)).face_labels
     print(f"segmentation: segment.segment, k={args.k} -> {len(np.unique(labels))} patches ({time.perf_counter() - t:.1f} s)")
 
     stage, skel = [], []

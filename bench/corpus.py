@@ -73,7 +73,6 @@ import argparse
 import importlib
 import importlib.util
 import json
-import math
 import os
 import shutil
 import subprocess
@@ -91,12 +90,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from animcollage import cells as cells_module  # noqa: E402
-from animcollage.intake import WELD, weld_map  # noqa: E402
+from animcollage.intake import weld_map  # noqa: E402
 from animcollage.io import load_animation, read_npz  # noqa: E402
 from animcollage.library.load import library_shapes
 from animcollage.mesh import face_components  # noqa: E402
 from animcollage.pipeline import Pipeline  # noqa: E402
-from animcollage.settings import Settings  # noqa: E402
+from animcollage.settings import DEFAULTS, Settings  # noqa: E402
 from bench.rigs import BODIES, FRAMES, rig, scale  # noqa: E402
 
 CACHE = Path(os.environ.get("ANIMCOLLAGE_CORPUS", "~/.cache/animcollage/corpus")).expanduser()
@@ -247,7 +246,7 @@ def ground_truth(anim, source, weights, y_up=False):
     match = float(np.linalg.norm(positions - source.positions[:, nearest], axis=2).max() / diagonal)
     face_weights = weights[nearest][anim.faces].sum(axis=1)
     face_bone = np.where(face_weights.max(axis=1) > 0, face_weights.argmax(axis=1), -1)
-    piece = face_components(weld_map(positions, WELD * diagonal)[anim.faces])
+    piece = face_components(weld_map(positions, DEFAULTS.weld * diagonal)[anim.faces])
     main = piece == np.bincount(piece).argmax()
     return face_bone, main, int(piece.max()) + 1, match
 

@@ -34,6 +34,7 @@ from animcollage.io import load_animation  # noqa: E402
 from animcollage.library.catalogue import builtin_shapes
 from animcollage.metrics import coverage_precision  # noqa: E402
 from animcollage.segment.stage import segment
+from animcollage.settings import Settings  # noqa: E402
 
 HORSE = Path(__file__).resolve().parents[2] / "shared" / "data" / "horse-gallop"
 
@@ -59,7 +60,7 @@ def main():
 
     anim = load_animation(HORSE)
     t0 = time.perf_counter()
-    labels = segment(anim, k=args.k).face_labels
+    labels = segment(anim, Settings(k=args.k)).face_labels
     t_segment = time.perf_counter() - t0
     t0 = time.perf_counter()
     cells = build_cells(anim, labels)
@@ -76,7 +77,7 @@ def main():
     frames = range(0, anim.n_frames, args.frame_step)
     for scaling in ("axes", "uniform"):
         t0, c0 = time.perf_counter(), time.process_time()
-        fits = fit_cells(cells, shapes, r=args.r, scaling=scaling, fill=args.fill, body=(anim.faces, anim.positions))
+        fits = fit_cells(cells, shapes, Settings(representatives=args.r, fill=args.fill), scaling=scaling, body=(anim.faces, anim.positions))
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         by_name = {s.name: s for s in shapes}
         iou = []
@@ -102,7 +103,7 @@ def main():
         iou = []
         for s in shapes:  # each shape into a randomly rotated, scaled and moved copy of itself
             target = s.vertices @ Rotation.random(random_state=rng).as_matrix().T * rng.uniform(0.3, 3) + rng.normal(size=3)
-            m = fit_shape(s.vertices, s.faces, target, s.faces, scaling=scaling, fill=1.0)
+            m = fit_shape(s.vertices, s.faces, target, s.faces, Settings(fill=1.0), scaling=scaling)
             iou.append(volume_iou(s.vertices @ m[:3, :3].T + m[:3, 3], s.faces, target, s.faces))
         worst = np.argsort(iou)[:3]
         print(f"self-fit, scaling={scaling}, fill=1: IoU mean {np.mean(iou):.3f}, min {np.min(iou):.3f}; worst "

@@ -27,6 +27,7 @@ from animcollage.animate.cage import offset_cage
 from animcollage.cells.closure import build_cells
 from animcollage.io import load_animation  # noqa: E402
 from animcollage.animate.mvc import mean_value_coordinates, winding_numbers
+from animcollage.settings import Settings  # noqa: E402
 
 
 def timed(fn, *args, **kwargs):
@@ -63,7 +64,7 @@ def main():
     args = ap.parse_args()
 
     anim = load_animation(ROOT.parent / "shared" / "data" / "horse-gallop")
-    labels = segment(anim, args.k).face_labels
+    labels = segment(anim, Settings(k=args.k)).face_labels
     cells = build_cells(anim, labels)
     print(f"horse-gallop: segment.segment, k={args.k} -> {len(cells)} cells; offset {args.offset} x cell size, "
           f"resolution {args.resolution}, max_vertices {args.max_vertices}")

@@ -121,7 +121,6 @@ def _character():
     (Boolean, exact solver), then two eyes and two ears joined to it as separate pieces, half sunk into the head.
     Bones: spine, head, an arm and a leg each side."""
     import bpy
-    from mathutils import Matrix
 
     add = bpy.ops.mesh
     add.primitive_uv_sphere_add(radius=1, location=(0, 0, 1.3), scale=(0.45, 0.3, 0.6))

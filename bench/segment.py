@@ -43,6 +43,7 @@ from animcollage.io import load_animation, read_obj  # noqa: E402
 from animcollage.segment.patches import disconnected_patches
 from animcollage.segment.rigid import rigid_residual
 from animcollage.segment.stage import segment
+from animcollage.settings import Settings  # noqa: E402
 
 DEM_BONES_README = {35: 0.00478, 17: 0.00788}  # horse residuals in ../shared/data/README.md
 DEM_BONES_RUN = """
@@ -82,11 +83,11 @@ def vertex_labels(faces, face_labels, n_vertices):
 
 def timed(anim, k, repeat):
     """Segment once to warm up, then ``repeat`` times; returns (Segmentation, median seconds)."""
-    seg = segment(anim, k=k)
+    seg = segment(anim, Settings(k=k))
     runs = []
     for _ in range(repeat):
         start = time.perf_counter()
-        again = segment(anim, k=k)
+        again = segment(anim, Settings(k=k))
         runs.append(time.perf_counter() - start)
         assert np.array_equal(again.face_labels, seg.face_labels), "same seed gave different labels"
     return seg, statistics.median(runs)
@@ -97,7 +98,7 @@ def live_seconds(anim, seg):
     runs = []
     for k in (seg.k - 2, seg.k - 1, seg.k + 1, seg.k + 2):
         start = time.perf_counter()
-        other = segment(anim, k=k, analysis=seg.analysis)
+        other = segment(anim, Settings(k=k), analysis=seg.analysis)
         runs.append(time.perf_counter() - start)
         assert other.k == k and other.analysis is seg.analysis
     return statistics.median(runs)

@@ -28,8 +28,8 @@ _TRIES = 8  # cage remakes allowed (coarser pitch or higher level) before giving
 _PUSHES = 4  # local lifts of a cage that cuts into its cell, before it is remade further out
 
 
-def offset_cage(vertices, faces, radius: float, resolution: int = 64, max_vertices: int = 500,
-                pitch: float = None, smoothing: int = 10, holds=None):
+def offset_cage(vertices, faces, radius: float, resolution: int, max_vertices: int, pitch: float = None,
+                smoothing: int = 10, holds=None):
     """A closed cage around a closed mesh, offset outwards by ``radius``.
 
     Parameters

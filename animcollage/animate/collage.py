@@ -126,8 +126,7 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
 
     Stiffness (paper Sect. 7, Fig. 6): a larger ``radius`` should make the part move more
     rigidly, but coordinates reproduce every affine motion exactly, so a far cage still
-    stretches and shears with its cell (on the horse a tenfold radius lowered the parts'
-    non-rigidity only 1.5x). The cage therefore moves by the cell's best rigid motion plus the
+    stretches and shears with its cell. The cage therefore moves by the cell's best rigid motion plus the
     :func:`kept_share` of the rest of the cell's motion: a cage as far out as its cell is broad
     keeps half of the cell's bending, but a part does not leave a thin cell that squashes.
 
@@ -168,7 +167,7 @@ def animate_part(cell, shape_vertices, faces, reference_frame, radius, shape: st
         following = surface_following(cage_vertices, rest, cell.faces, positions)
         rot, shift = kabsch(rest, positions)  # the cell's best rigid motion to every frame
         rigid = cage_vertices @ np.swapaxes(rot, -1, -2) + shift[:, None]
-        share = kept_share(rest, cell.faces, positions, rot, shift, radius)
+        share = kept_share(rest, cell.faces, positions, rot, shift, radius, settings.stray)
         cage_positions, binding = rigid + share[:, None, None] * (following - rigid), "cage"
     part = Part(cell.patch, shape, reference_frame, np.asarray(faces, np.int32), shape_vertices.astype(np.float32),
                 np.asarray(cage_faces, np.int32), cage_positions.astype(np.float32), binding=binding)
@@ -195,28 +194,20 @@ def bend_share(cell_vertices, radius: float) -> float:
     return size / (size + radius) if size > 0 else 1.0
 
 
-STRAY = 0.1
-"""How far a part may stray from its cell's non-rigid motion (:func:`kept_share`), a share of the cell's
-thickness plus the cage offset. With 0.25 the horse's stiffness line fell 2.32x and 7 of the chicken's 45
-parts stuck out of its body; with 0.1, 5 (bench/quality.py's measures, with sheets then pressed 0.15 of
-their thickness deep); the horse's line falls 2.06x with 0.1 today. A share of the thickness alone (no
-offset term) stiffened the horse only 1.31x from 0.5 % to 5 % offset."""
-
-
-def kept_share(rest, faces, positions, rot, shift, radius: float) -> np.ndarray:
+def kept_share(rest, faces, positions, rot, shift, radius: float, stray: float) -> np.ndarray:
     """(N,) float: share of its cell's non-rigid motion an offset cage of ``radius`` keeps at each frame.
 
     :func:`bend_share`, raised at the frames where the motion it leaves out would carry the part away
-    from its cell by more than :data:`STRAY` times the cell's :func:`~.geometry.thickness` plus
-    ``radius`` (RMS over the cell's vertices of their gap to its best rigid motion ``rot`` (N, 3, 3),
+    from its cell by more than ``stray`` (``Settings.stray``) times the cell's
+    :func:`~animcollage.geometry.thickness` plus ``radius`` (RMS over the cell's vertices of their gap to its best rigid motion ``rot`` (N, 3, 3),
     ``shift`` (N, 3)): a stiff part does not leave a thin body that bends or squashes under it, and a
     larger offset still makes a stiffer part. ``rest`` (n, 3) and ``positions`` (N, n, 3) are the cell
     with ``faces``.
     """
     rigid = rest @ np.swapaxes(rot, -1, -2) + shift[:, None]
-    stray = np.sqrt(((positions - rigid) ** 2).sum(axis=-1).mean(axis=-1))  # (N,)
-    limit = STRAY * (float(thickness(faces, rest)) + radius)
-    floor = 1.0 - limit / np.maximum(stray, 1e-300)
+    gap = np.sqrt(((positions - rigid) ** 2).sum(axis=-1).mean(axis=-1))  # (N,)
+    limit = stray * (float(thickness(faces, rest)) + radius)
+    floor = 1.0 - limit / np.maximum(gap, 1e-300)
     return np.clip(np.maximum(bend_share(rest, radius), floor), 0.0, 1.0)
 
 
@@ -312,7 +303,7 @@ def animate_parts(cells, fits, shapes, radius: float, settings: Settings = DEFAU
         shape = by_name[fit.shape]
         placed = fit.vertices
         if placed is None:
-            placed = place(shape, fit, cell, settings.conform, settings.seed, body)
+            placed = place(shape, fit, cell, settings, body)
         return animate_part(cell, placed, shape.faces, fit.reference_frame, radius, fit.shape, settings)
 
     with threadpool_limits(1, user_api="blas"):  # BLAS threads on top of the workers only cost time

@@ -37,9 +37,8 @@ _PLANE = 1e-8
 _EDGE = 1e-9
 # A point closer than this fraction of the mesh size to a vertex takes that vertex's weight.
 _VERTEX = 1e-12
-# Point-triangle pairs per batch (about 50 float64 numbers each are alive at once, 6.5 MB): the
-# horse's cages and probes took 0.87x the time of 1 << 15 here (2 cores, both busy: the cache is shared);
-# smaller batches were no faster.
+# Point-triangle pairs per batch (about 50 float64 numbers each are alive at once, 6.5 MB: cache-sized; larger
+# batches were slower, smaller ones no faster).
 _PAIRS = 1 << 14
 
 

@@ -12,39 +12,35 @@ from scipy.sparse import csr_matrix
 from ..errors import InputError
 from ..geometry import breadth, norm, signed_volume, tetra_volumes, triangle_normals
 from ..io import atomic_output, read_arrays
+from ..settings import DEFAULTS
 
-SHEET = 0.07
-"""A cell is a sheet when its thickness is below this share of its breadth (:func:`is_sheet`). Chosen on every
-sequence of ../shared/data at its bench/quality k: the chicken's feathers and flat pieces lie at 0.038-0.048
-(median over the frames), its next thinnest cell at 0.090; the horse, lion, dancer, cylinder and demo creature
-start at 0.16."""
 BINDINGS = ("cage", "surface")
 """The values of :attr:`Cell.binding`."""
 
 
-def is_sheet(volumes, areas, breadths) -> bool:
+def is_sheet(volumes, areas, breadths, sheet: float) -> bool:
     """Whether a patch is a thin piece of the body (a feather, a fin, a flap of cloth): a sheet.
 
     Its thickness, twice its volume closed down to the medial skeleton over its own area (a slab's
-    thickness, a limb's radius; ``volumes`` and ``areas`` (N,) per frame), is below :data:`SHEET` of
-    its :func:`~.geometry.breadth` (``breadths`` (N,)), in the median over the frames (a bending sheet
-    curls up, and its breadth with it). Scene units. The closure's own area does not count, so a
-    long cut never makes a limb thin.
+    thickness, a limb's radius; ``volumes`` and ``areas`` (N,) per frame), is below ``sheet``
+    (``Settings.sheet``) of its :func:`~animcollage.geometry.breadth` (``breadths`` (N,)), in the median
+    over the frames (a bending sheet curls up, and its breadth with it). Scene units. The closure's own
+    area does not count, so a long cut never makes a limb thin.
     """
     thickness = 2 * np.abs(volumes) / np.maximum(areas, 1e-300)
-    return bool(np.median(thickness / np.maximum(breadths, 1e-300)) < SHEET)
+    return bool(np.median(thickness / np.maximum(breadths, 1e-300)) < sheet)
 
 
-def sheet_pieces(faces: np.ndarray, positions: np.ndarray, components: np.ndarray) -> np.ndarray:
-    """(pieces,) bool: the separate pieces of a mesh that are sheets (:func:`is_sheet`: a feather, thin and
-    closed), from their own volume and area in every frame. ``faces`` (T, 3) int, ``positions`` (N, V, 3),
-    ``components`` (T,) int the piece of every triangle, 0..pieces-1."""
+def sheet_pieces(faces: np.ndarray, positions: np.ndarray, components: np.ndarray, sheet: float) -> np.ndarray:
+    """(pieces,) bool: the separate pieces of a mesh that are sheets (:func:`is_sheet` below ``sheet``: a feather,
+    thin and closed), from their own volume and area in every frame. ``faces`` (T, 3) int, ``positions``
+    (N, V, 3), ``components`` (T,) int the piece of every triangle, 0..pieces-1."""
     n = int(components.max()) + 1
     member = csr_matrix((np.ones(len(faces)), (components, np.arange(len(faces)))), shape=(n, len(faces)))
     volume = (member @ tetra_volumes(faces, positions).T).T  # (N, pieces)
     area = (member @ (0.5 * norm(triangle_normals(faces, positions))).T).T
     order = np.argsort(components, kind="stable")
-    return np.array([is_sheet(volume[:, p], area[:, p], breadth(positions[:, np.unique(faces[f])]))
+    return np.array([is_sheet(volume[:, p], area[:, p], breadth(positions[:, np.unique(faces[f])]), sheet)
                      for p, f in enumerate(np.split(order, np.cumsum(np.bincount(components, minlength=n))[:-1]))])
 
 
@@ -64,8 +60,9 @@ class Cell:
         Mesh vertex each cell vertex copies, or -1 for an added vertex (fan centre or shell).
     binding : str
         How a shape follows the cell (:data:`BINDINGS`): ``"cage"``, from inside an offset cage; ``"surface"``
-        for a sheet (:func:`is_sheet`), on the cell's own surface. Decided by :func:`build_cells`; when not
-        given, from the cell itself (its patch is its triangles on copied vertices only).
+        for a sheet (:func:`is_sheet`), on the cell's own surface. Decided by
+        :func:`~.closure.build_cells`; when not given, from the cell itself (its patch is its triangles on
+        copied vertices only) with the default ``Settings.sheet``.
     """
 
     patch: int
@@ -80,7 +77,7 @@ class Cell:
             own = (self.source_vertex[self.faces] >= 0).all(axis=1)
             patch = self.faces[own] if own.any() else self.faces
             area = 0.5 * norm(triangle_normals(patch, x)).sum(axis=-1)
-            sheet = is_sheet(signed_volume(self.faces, x), area, breadth(x[:, np.unique(patch)]))
+            sheet = is_sheet(signed_volume(self.faces, x), area, breadth(x[:, np.unique(patch)]), DEFAULTS.sheet)
             self.binding = "surface" if sheet else "cage"
         elif self.binding not in BINDINGS:
             raise InputError(f"cell {self.patch}: binding {self.binding!r}, not one of {', '.join(BINDINGS)}")

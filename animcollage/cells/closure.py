@@ -4,29 +4,27 @@ A cell is its patch's triangles plus a closure of every boundary loop of the pat
 paper closes each loop by a fan of triangles around one added vertex, the centroid of the
 loop vertices' medial-skeleton points. That suits a band around a limb, but a patch on a
 flank or a torso becomes a shallow cone, and the cones of neighbouring patches leave the
-inside of the body to no cell: on the horse at k=35 the cells held 86 % of its volume. So a
+inside of the body to no cell. So a
 loop that cuts the patch off a neighbour is closed by a ribbon from the loop down to its
 vertices' skeleton points, then a fan from those points to their centroid; the neighbour has
-the very same ribbon, so the cells meet inside the body (the horse's then hold 95 %). A loop on
+the very same ribbon, so the cells meet inside the body. A loop on
 holes of the input only keeps the paper's fan. The added vertices move with the skeleton in
 every frame; the connectivity is the same in every frame. A patch whose closure has (nearly)
 no volume in some frame, e.g. a flat or single-triangle patch, is instead closed as a shell:
 the patch, a copy pushed inward along its normals, and side walls along its loops; a warning
 says so.
 
-A closure must stay near its cut: a loop whose closure takes more than :data:`CLOSURE_AREA` times the
+A closure must stay near its cut: a loop whose closure takes more than ``Settings.closure_area`` times the
 area of a flat fan from the centroid of its own vertices, at some frame, goes less deep, half the way
-to the skeleton, a quarter, an eighth, else it is closed by that flat fan (both sides of a cut make the
-same choice, so their cells still meet). A small patch on a thick body, whose ribbon would be far
+to the skeleton, a quarter, down to ``Settings.closure_shallowest``, else it is closed by that flat fan
+(both sides of a cut make the same choice, so their cells still meet). A small patch on a thick body, whose ribbon would be far
 deeper than the patch is wide, so keeps a cell about as deep as it is wide; a jagged cut across long,
 thin triangles, where the ribbon's pleats grow, is closed flat.
 
 A patch without boundary loops is a closed piece of the input (a feather, an eye, a button):
 its cell is the piece itself, however thin, even in frames where it passes through itself
 (a folding feather). A shell would push a copy of a thin piece inward by more than its
-thickness, through its far side: on the chicken-crossing, four thin closed feathers (mean
-thickness 2 V / A about 1/100 of their length) were shelled so, and their cells lay mostly
-outside the body (0 to 43 % of the cell inside it, against 100 % for the feathers kept whole).
+thickness, through its far side, and the cell would lie mostly outside the body.
 """
 
 import warnings
@@ -38,19 +36,15 @@ from scipy.sparse.csgraph import connected_components
 from ..errors import InputError, InputWarning
 from ..geometry import breadth, cross, norm, signed_volume, tetra_volumes, triangle_normals
 from ..mesh import face_components, face_edges, unique_edges
+from ..settings import DEFAULTS, Settings
 from .cell import Cell, is_sheet, sheet_pieces
 from .skeleton import MedialSkeleton, frame_block, outward_faces, vertex_normals
-
-CLOSURE_AREA = 3.0
-"""Most area a loop's closure may take, as a multiple of a flat fan from the centroid of the loop's vertices."""
-CLOSURE_SHALLOWEST = 0.125
-"""The shallowest closure, a share of the way down to the skeleton, before a flat fan."""
 
 
 def closure_ratios(cell) -> np.ndarray:
     """(N,) float: at every frame, the area of ``cell``'s closure (its area less its patch's) over that of flat
     fans from the centroid of each of its patch's boundary loops; 0 for a closed piece (no loop). A shell's
-    inner layer and side walls are its closure. :func:`build_cells` keeps it within :data:`CLOSURE_AREA`
+    inner layer and side walls are its closure. :func:`build_cells` keeps it within ``Settings.closure_area``
     everywhere but on shells."""
     x = np.asarray(cell.positions, float)
     own = (cell.source_vertex[cell.faces] >= 0).all(axis=1)
@@ -279,8 +273,7 @@ def _shell(patch_faces, loops, outer, depth):
     return faces, np.concatenate([outer, inner], axis=1)
 
 
-def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_volume_ratio: float = 1e-3,
-                shell_thickness: float = 0.05) -> list:
+def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None, reference_frame: int = 0) -> list:
     """Close every patch into a cell with the same connectivity in every frame.
 
     Parameters
@@ -293,13 +286,13 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         computes it where the cells need it (the loop vertices, and the reference frame for shells).
     reference_frame : int
         Frame for the skeleton and for sizes.
-    min_volume_ratio : float
-        A closure whose volume in some frame is at most this times (patch area at the
-        reference frame)^1.5 is degenerate and replaced by a shell (with a warning); a patch
-        with no boundary loop (a closed piece) never is: its cell is the piece.
-    shell_thickness : float
-        Least shell thickness as a fraction of sqrt(patch area); it is otherwise half the
-        vertex's skeleton depth.
+    settings : Settings
+        ``closure_area`` and ``closure_shallowest`` (how deep a loop's closure may go, see the module
+        docstring); ``sheet`` (which patches are sheets, :func:`~.cell.is_sheet`); ``min_volume_ratio`` (a
+        closure whose volume in some frame is at most this times (patch area at the reference frame)^1.5 is
+        degenerate and replaced by a shell, with a warning; a patch with no boundary loop, a closed piece,
+        never is: its cell is the piece) and ``shell_thickness`` (the least shell thickness, a share of
+        sqrt(patch area); it is otherwise half the vertex's skeleton depth).
 
     Returns
     -------
@@ -349,16 +342,16 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
     # whether a patch is a sheet: most of it on a sheet piece of the mesh (a feather cut in two), or thin itself,
     # closed down to the skeleton (the body's depth there: an ear)
     piece = face_components(faces)
-    on_sheet = sheet_pieces(faces, anim.positions, piece)[piece]
+    on_sheet = sheet_pieces(faces, anim.positions, piece, settings.sheet)[piece]
     share = np.bincount(patch_of_face, on_sheet, len(parts)) / np.bincount(patch_of_face, minlength=len(parts))
-    sheets = [share[i] > 0.5 or is_sheet(volumes[:, i], areas[:, i], breadth(anim.positions[:, part[0]]))
+    sheets = [share[i] > 0.5 or is_sheet(volumes[:, i], areas[:, i], breadth(anim.positions[:, part[0]]), settings.sheet)
               for i, part in enumerate(parts)]
     # a loop whose closure takes too much area goes less deep, halving, down to a flat fan
     while True:
-        loose = (depth > 0) & ~(closure <= CLOSURE_AREA * fans).all(axis=0)
+        loose = (depth > 0) & ~(closure <= settings.closure_area * fans).all(axis=0)
         if not loose.any():
             break
-        depth[loose] = np.where(depth[loose] > CLOSURE_SHALLOWEST, depth[loose] / 2, 0.0)
+        depth[loose] = np.where(depth[loose] > settings.closure_shallowest, depth[loose] / 2, 0.0)
         added, owner, volumes, areas, closure, fans = _closures_and_volumes(
             faces, patch_of_face, loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions, skeleton_frames,
             frame_block(anim.n_faces), len(patches))
@@ -370,16 +363,16 @@ def build_cells(anim, face_labels, skeleton=None, reference_frame: int = 0, min_
         cell_faces = _closed_cell(local, patch_loops, ribbons[patch_of_loop == i], len(vertices))
         source = np.concatenate([vertices, np.full(positions.shape[1] - len(vertices), -1)])
         area, volume = areas[reference_frame, i], volumes[:, i]
-        if patch_loops and volume.min() <= min_volume_ratio * area ** 1.5:
+        if patch_loops and volume.min() <= settings.min_volume_ratio * area ** 1.5:
             inward = norm(reference_skeleton()[vertices] - anim.positions[reference_frame, vertices])
-            floor = shell_thickness * np.sqrt(area)
+            floor = settings.shell_thickness * np.sqrt(area)
             cell_faces, shell_positions = _shell(local, patch_loops, anim.positions[:, vertices],
                                                  np.maximum(0.5 * inward, floor))
             positions = shell_positions.astype(np.float32)
             source = np.concatenate([vertices, np.full(len(vertices), -1)])
             shell_volume = signed_volume(cell_faces, shell_positions).min()
             warnings.warn(f"{anim.name}: patch {patch} ({len(local)} triangles) closes to volume {volume.min():.3g} "
-                          f"<= {min_volume_ratio:g} * area^1.5; closed as a shell instead (least volume "
+                          f"<= {settings.min_volume_ratio:g} * area^1.5; closed as a shell instead (least volume "
                           f"{shell_volume:.3g})", InputWarning, stacklevel=2)
         cells.append(Cell(int(patch), cell_faces.astype(np.int32), positions, source.astype(np.int32),
                           "surface" if sheets[i] else "cage"))

@@ -18,8 +18,8 @@ largest empty ball touching the surface at ``v`` from inside. Method:
 4. **Ball-constrained Laplacian smoothing** of ``S_t`` over the mesh edges; after every step a
    point is pulled back into the ball of radius ``ball_fraction * r_v`` around its unsmoothed
    position, so smoothing removes jitter without leaving the medial ball (and thus the shape).
-   Unconstrained smoothing, plain or tangential (normal component removed), pushed 80-90
-   points of the horse out of thin parts after 5 steps. A caller that needs few vertices
+   Unconstrained smoothing, plain or tangential (normal component removed), pushes points
+   out of thin parts within a few steps. A caller that needs few vertices
    (the cells need their boundary loops') gets them from their smoothing rings alone
    (:meth:`MedialSkeleton.at`).
 
@@ -86,13 +86,13 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max
     edges : (E, 2) int
         Pairs of neighbouring points (the mesh edges; repeats are harmless). The ball through
         a point and its neighbour, centred on the inner normal line, bounds the answer from
-        above, so the shrinking starts there instead of at ``max_radius``: the same radii, 3x
-        faster on the subdivided horse (the first queries, from far centres, cost the most).
+        above, so the shrinking starts there instead of at ``max_radius``: the same radii, fewer
+        queries from far centres (the costliest).
     max_radius : float
         Starting (and largest) radius, scene units; points with nothing on their inner side
         (an open sheet) keep it.
     max_iterations : int
-        Cap on shrinking steps (the horse needs ~14).
+        Cap on shrinking steps (a smooth body needs a few tens at most).
 
     Returns
     -------
@@ -108,7 +108,7 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max
         return np.where(along > 0, np.einsum("ij,ij->i", d, d) / np.where(along > 0, along, 1.0), np.inf)
 
     # a centre's nearest samples lie all over its sphere, so the query visits many leaves:
-    # leaves of 64 points make it 1.5x faster than the default 16 on the subdivided horse
+    # leaves of 64 points make it faster than the default 16 (bench/RESULTS.md)
     tree = cKDTree(points, leafsize=64)
     r = np.full(len(points), float(max_radius))
     pairs = np.concatenate([edges, edges[:, ::-1]])
@@ -140,8 +140,7 @@ class MedialSkeleton:
     Construction does the frame-independent work: the medial depths ``r`` (V,) at the
     reference frame, the spike filter and the 1-ring mean. :meth:`frames` then gives the
     skeleton of any range of frames; blocks of :func:`frame_block` frames keep the temporaries
-    cache-sized and the memory at O(block x triangles) (pdance, 201 frames of 7k vertices:
-    0.55 s against 2.0 s for all frames at once). :func:`medial_skeleton` is all frames.
+    cache-sized and the memory at O(block x triangles). :func:`medial_skeleton` is all frames.
     :meth:`at` restricts the work to the few vertices a caller needs.
 
     Parameters

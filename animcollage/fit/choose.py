@@ -10,15 +10,9 @@ import numpy as np
 from scipy import ndimage
 
 from ..geometry import kabsch
-from ..settings import DEFAULTS
+from ..settings import Settings
 from ..voxel import Grid, voxelize
 
-#: Weight of a candidate's protrusion out of the body (share of its volume) against its IoU with the cell.
-PROTRUSION_WEIGHT = 0.5
-#: Share of a shape that may lie outside the body before the fit's scale search counts it against the shape.
-PROTRUSION_TOLERANCE = 0.15
-#: Weight of a candidate's stretch (log of largest / smallest axis scale, over log ``Settings.max_stretch``).
-STRETCH_WEIGHT = 0.05
 _QUALITY_RESOLUTION = 16  # voxels along a cell's longest side when candidates are scored
 _QUALITY_MARGIN = 0.25  # the scoring grid reaches this fraction of the cell's size beyond it
 
@@ -122,12 +116,14 @@ def fit_quality(shape_model, matrix, cell_faces, cell_positions, reference_frame
     return float(np.mean(ious)), float(np.mean(outside)) if outside else 0.0, float(scales.max() / scales.min())
 
 
-def _quality_score(iou, protrusion, stretch):
-    """One number per candidate, larger is better (see :data:`PROTRUSION_WEIGHT`, :data:`STRETCH_WEIGHT`)."""
-    return iou - PROTRUSION_WEIGHT * protrusion - STRETCH_WEIGHT * np.log(stretch) / np.log(DEFAULTS.max_stretch)
+def _quality_score(iou, protrusion, stretch, settings: Settings):
+    """One number per candidate, larger is better: its IoU less ``settings.protrusion_weight`` times its share out
+    of the body and ``settings.stretch_weight`` times its stretch's log over that of ``settings.max_stretch``."""
+    return (iou - settings.protrusion_weight * protrusion
+            - settings.stretch_weight * np.log(stretch) / np.log(settings.max_stretch))
 
 
-def assign_with_variety(scores, shape_of, locked=(), repetition: float = DEFAULTS.repetition, passes: int = 20):
+def assign_with_variety(scores, shape_of, repetition: float, locked=(), passes: int = 20):
     """Choose one candidate per cell: best fit, less a cost for shapes that many other cells use.
 
     Minimises ``sum over cells (best score - chosen score) + repetition * sum over cells of the share

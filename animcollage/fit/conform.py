@@ -13,36 +13,27 @@ from scipy.spatial import cKDTree
 from ..animate.mvc import closest_points
 from ..geometry import thickness
 from ..mesh import vertex_adjacency
-from ..settings import DEFAULTS
+from ..settings import DEFAULTS, Settings
 from ..voxel import voxelize
 from .choose import _QUALITY_RESOLUTION, _occupancy_lookup, _scoring_grid
 from .register import _samples
 
-_CONFORM_STEPS = 3  # steps of conform_shape; each closes the same share of the remaining gap
-_CONFORM_SAMPLES = 750  # surface samples of the shape and of the cell per step
-_CONFORM_NEIGHBOURS = 16  # samples whose pulls a vertex averages: the bend is smooth at that scale
-# (16 of 2 x 750 pairs cover the same share of the surface as 32 of 2 x 1500 did, at 0.57x the time;
-# bench/quality gave the same rows to 0.002)
-_CONFORM_SMOOTHING = 10  # then this many times, each vertex's move is averaged with its neighbours' (halves)
-
-
-def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = DEFAULTS.conform,
-                  seed: int = DEFAULTS.seed, inside_body=None) -> np.ndarray:
+def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, settings: Settings = DEFAULTS,
+                  inside_body=None) -> np.ndarray:
     """Bend a placed shape toward its cell's surface, keeping the shape's own detail.
 
     Beyond the paper, whose shapes keep their form up to an affine map: a library shape rarely
     fills a limb or a torso (a round fruit fills about two thirds of a cylinder), so the
-    collage loses volume and sticks out. In each of :data:`_CONFORM_STEPS` steps, surface samples
+    collage loses volume and sticks out. In each of ``settings.conform_steps`` steps, surface samples
     of shape and cell are paired both ways (each shape sample with its nearest cell sample, each
     cell sample with its nearest shape sample, as in ICP), and every shape vertex moves by a
-    share of the mean pull of its :data:`_CONFORM_NEIGHBOURS` nearest pairs. The motion is
+    share of the mean pull of its ``settings.conform_neighbours`` nearest pairs. The motion is
     smooth at the scale of those neighbours, so bumps, grooves and threads ride along: the
     shape's outline moves toward the cell, its detail stays. The moves are then smoothed over the
-    shape's edges (:data:`_CONFORM_SMOOTHING` times half its own, half its neighbours' mean),
+    shape's edges (``settings.conform_smoothing`` times half its own, half its neighbours' mean),
     which takes out the ripples of the random pairing. Where the shape sticks out of the body
     (``inside_body``), it closes the whole gap instead: a shape may keep its form inside the
-    body, not beyond it (on pdance the two parts that stuck out went from 69 and 74 % inside
-    to 85 and 82 %).
+    body, not beyond it.
 
     Parameters
     ----------
@@ -56,8 +47,9 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
     strength : float
         Share of the gap to the cell closed over all steps, 0..1 (``Settings.conform``): 0 leaves
         the shape as it is, 1 wraps it onto the cell.
-    seed : int
-        Seeds the surface samples.
+    settings : Settings
+        ``conform_steps``, ``conform_samples`` (surface samples of shape and cell per step),
+        ``conform_neighbours``, ``conform_smoothing``, and ``seed`` (of the samples).
     inside_body : callable, optional
         ``inside_body(points (P, 3)) -> (P,)`` occupancy (0..1) of the body at that frame. Each
         vertex's share of the gap is ``strength + (1 - strength) * outside``, with ``outside`` its
@@ -72,80 +64,74 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float = 
     moved = np.asarray(vertices, float).copy()
     if strength <= 0:
         return moved
-    rng = np.random.default_rng(seed)
-    target = _samples(cell_vertices, cell_faces, _CONFORM_SAMPLES, rng)
+    rng = np.random.default_rng(settings.seed)
+    target = _samples(cell_vertices, cell_faces, settings.conform_samples, rng)
     target_tree = cKDTree(target)
     neighbours = vertex_adjacency(np.asarray(faces), len(moved)).astype(float)
     mean_of_neighbours = sp.diags(1.0 / np.maximum(np.asarray(neighbours.sum(axis=1)).ravel(), 1.0)) @ neighbours
     share = np.full(len(moved), min(strength, 1.0))
     if inside_body is not None:  # outside the body, the whole gap
         outside = 1.0 - np.clip(inside_body(moved), 0.0, 1.0)
-        for _ in range(_CONFORM_SMOOTHING):
+        for _ in range(settings.conform_smoothing):
             outside = 0.5 * (outside + mean_of_neighbours @ outside)
         share += (1.0 - share) * np.clip(outside, 0.0, 1.0)  # (the smoothing's rounding may pass 1)
-    step = (1.0 - (1.0 - share) ** (1.0 / _CONFORM_STEPS))[:, None]
-    for _ in range(_CONFORM_STEPS):
-        source = _samples(moved, faces, _CONFORM_SAMPLES, rng)
+    step = (1.0 - (1.0 - share) ** (1.0 / settings.conform_steps))[:, None]
+    for _ in range(settings.conform_steps):
+        source = _samples(moved, faces, settings.conform_samples, rng)
         _, to_cell = target_tree.query(source)
         _, to_shape = cKDTree(source).query(target)
         where = np.concatenate([source, source[to_shape]])
         pull = np.concatenate([target[to_cell] - source, target - source[to_shape]])
-        k = min(_CONFORM_NEIGHBOURS, len(where))
+        k = min(settings.conform_neighbours, len(where))
         _, near = cKDTree(where).query(moved, k)
         # (V, pairs): the mean over each vertex's k nearest pairs
         mean_of_near = sp.csr_matrix((np.full(near.size, 1.0 / k), near.ravel(), np.arange(0, near.size + 1, k)),
                                      shape=(len(moved), len(where)))
         move = mean_of_near @ pull
-        for _ in range(_CONFORM_SMOOTHING):
+        for _ in range(settings.conform_smoothing):
             move = 0.5 * (move + mean_of_neighbours @ move)
         moved += step * move
     return moved
 
 
-def place(shape, fit, cell, strength: float = DEFAULTS.conform, seed: int = DEFAULTS.seed, body=None) -> np.ndarray:
+def place(shape, fit, cell, settings: Settings = DEFAULTS, body=None) -> np.ndarray:
     """(V, 3) float: ``shape``'s vertices as ``fit`` places them in ``cell``: the affine fit, then :func:`conform_shape`.
 
     ``shape`` has ``vertices`` (V, 3) and ``faces``; ``cell`` has ``faces`` and ``positions``
     (N, n, 3); the cell is taken at ``fit.reference_frame``. ``body`` ((T, 3) int, (N, V, 3)
     float), optional, is the animated surface: where the shape sticks out of it, it is bent
     fully onto the cell (:func:`conform_shape`), and the vertices still outside are pressed onto
-    the cell's surface (:func:`~.animate.mvc.closest_points`; not at ``strength`` 0, which keeps the
-    library shape as the paper does). The body is
+    the cell's surface (:func:`~animcollage.animate.mvc.closest_points`; not at ``settings.conform`` 0, which
+    keeps the library shape as the paper does). The body is
     voxelised around the cell as the candidates' scoring grid is (:func:`_scoring_grid`: the cell
     and a quarter of its size around it), with at least :data:`_BODY_VOXELS` voxels across the
-    cell's :func:`~.geometry.thickness` (a strap, a flap) up to :data:`_BODY_RESOLUTION`; beyond
+    cell's :func:`~animcollage.geometry.thickness` (a strap, a flap) up to :data:`_BODY_RESOLUTION`; beyond
     that grid a shape counts as outside. The shape of a sheet (a cell whose binding is "surface", a
-    feather: :func:`~.cells.cell.is_sheet`) is bent all the way onto it and pressed onto it whole, :data:`PRESS_INSET` beneath
-    its surface, whatever ``strength``: nothing with volume fits in a sheet, and the shape's
-    outline then covers the sheet's (on the chicken's 18 sheets, mean :attr:`~.animate.collage.Part.iou`
-    0.75; bent as other shapes are, 0.72).
+    feather: :func:`~animcollage.cells.cell.is_sheet`) is bent all the way onto it and pressed onto it
+    whole, ``settings.press_inset`` of the sheet's thickness beneath its surface, whatever
+    ``settings.conform``: nothing with volume fits in a sheet, and the shape's outline then covers the
+    sheet's.
     """
     placed = np.asarray(shape.vertices, float) @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
     t, inside = fit.reference_frame, None
     cell_vertices = np.asarray(cell.positions[t], float)
     thick = float(thickness(cell.faces, cell_vertices))
     if cell.binding == "surface":  # a sheet: bent all the way, then pressed; no form with volume fits in it
-        moved = conform_shape(placed, shape.faces, cell_vertices, cell.faces, 1.0, seed)
-        return closest_points(moved, cell_vertices, cell.faces, PRESS_INSET * thick)
+        moved = conform_shape(placed, shape.faces, cell_vertices, cell.faces, 1.0, settings)
+        return closest_points(moved, cell_vertices, cell.faces, settings.press_inset * thick)
     if body is not None:  # the body alone, on a grid fine enough to hold the cell's thickness
         longest = np.ptp(cell_vertices, axis=0).max()
         resolution = int(np.clip(np.ceil(_BODY_VOXELS * longest / max(thick, 1e-300)),
                                  _QUALITY_RESOLUTION, _BODY_RESOLUTION))
         grid = _scoring_grid(cell_vertices, resolution)
         inside = _occupancy_lookup(grid, voxelize(body[1][t], body[0], grid, union=True))
-    moved = conform_shape(placed, shape.faces, cell_vertices, cell.faces, strength, seed, inside)
-    if inside is not None and strength > 0:  # what the bending left outside the body is pressed onto the cell
+    moved = conform_shape(placed, shape.faces, cell_vertices, cell.faces, settings.conform, settings, inside)
+    if inside is not None and settings.conform > 0:  # what the bending left outside the body is pressed onto it
         out = inside(moved) < 0.5
         if out.any():
             moved[out] = closest_points(moved[out], cell_vertices, cell.faces)
     return moved
 
 
-#: Depth beneath a sheet's surface of the shape pressed onto it (:func:`place`), a share of the sheet's
-#: thickness: the shape lies in the sheet, not on its surface. With the shapes bent as other shapes are before
-#: they were pressed, the chicken's 18 sheet parts had a mean Part.iou of 0.72 and 4 of its 45 parts stuck out
-#: (bench/quality.py); at 0.15, 0.62 and 5. Pressing the parts of other shapes that stick out of the body
-#: 0.05 deep, not onto the surface, lowered the coverage 0.015 on the horse and the lion.
-PRESS_INSET = 0.05
 _BODY_VOXELS = 4  # place() looks the body up on a grid with this many voxels across the cell's thickness
 _BODY_RESOLUTION = 64  # ... but at most this many along the cell's longest side (as the scoring grid counts)

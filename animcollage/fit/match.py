@@ -10,11 +10,11 @@ from scipy.spatial.distance import pdist, squareform
 
 from ..errors import InputError
 from ..geometry import kabsch
-from ..settings import DEFAULTS
+from ..settings import DEFAULTS, Settings
 from .descriptor import BANDWIDTH, N_SPHERES, RESOLUTION, descriptor_distances, shape_descriptor
 
 
-def representative_frames(positions, r: int, seed: int = 0) -> np.ndarray:
+def representative_frames(positions, r: int, seed: int) -> np.ndarray:
     """Frames that span a cell's range of deformation, by farthest-pose sampling.
 
     Every frame is rigidly aligned to frame 0 (Kabsch), so rigid motion of the whole cell
@@ -51,8 +51,8 @@ def representative_frames(positions, r: int, seed: int = 0) -> np.ndarray:
     return np.sort(chosen)
 
 
-def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = DEFAULTS.representatives, seed: int = 0,
-               n_spheres: int = N_SPHERES, bandwidth: int = BANDWIDTH, resolution: int = RESOLUTION, frames=None):
+def match_cell(cell_faces, cell_positions, shape_descriptors, settings: Settings = DEFAULTS, frames=None,
+               n_spheres: int = N_SPHERES, bandwidth: int = BANDWIDTH, resolution: int = RESOLUTION):
     """Rank shapes for a cell by their summed descriptor distance over the representative frames.
 
     Parameters
@@ -61,12 +61,12 @@ def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = DEFAULTS.
     cell_positions : (N, n, 3) float
     shape_descriptors : (S, q, h) float
         Descriptors of the candidate shapes, made with the same parameters.
-    r, seed : int
-        Representative frames (:func:`representative_frames`).
+    settings : Settings
+        ``representatives`` and ``seed``: the representative frames (:func:`representative_frames`).
+    frames : (r,) int, optional
+        :func:`representative_frames` of the cell, when the caller has them.
     n_spheres, bandwidth, resolution : int
         Descriptor parameters (:func:`~animcollage.fit.descriptor.shape_descriptor`).
-    frames : (r,) int, optional
-        :func:`representative_frames` of the cell with ``r`` and ``seed``, when the caller has them.
 
     Returns
     -------
@@ -74,7 +74,9 @@ def match_cell(cell_faces, cell_positions, shape_descriptors, r: int = DEFAULTS.
         Best first. ``d_glob`` is the sum of the distances (radians) over the frames; ``t_m``
         the representative frame whose pose matches that shape best.
     """
-    frames = representative_frames(cell_positions, r, seed) if frames is None else np.asarray(frames)
+    if frames is None:
+        frames = representative_frames(cell_positions, settings.representatives, settings.seed)
+    frames = np.asarray(frames)
     dist = np.stack([descriptor_distances(shape_descriptor(cell_positions[t], cell_faces, n_spheres, bandwidth,
                                                            resolution), shape_descriptors) for t in frames])
     d_glob = dist.sum(axis=0)

@@ -14,9 +14,8 @@ from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..geometry import cross, kabsch, triangle_areas
-from ..settings import DEFAULTS
+from ..settings import DEFAULTS, Settings
 from ..voxel import Grid, voxelize, voxelize_fine
-from .choose import PROTRUSION_TOLERANCE, PROTRUSION_WEIGHT
 
 #: Principal axes whose variances differ by less than this factor may be swapped by the fit.
 AXIS_TIE = 1.3
@@ -134,10 +133,8 @@ def _cell_model(vertices, faces, resolution: int = 40) -> dict:
             "variances": variances, "axes": axes}
 
 
-def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: str = "axes",
-              fill: float = DEFAULTS.fill,
-              iterations: int = 8, n_samples: int = 400, resolution: int = 40, seed: int = 0,
-              max_stretch: float = DEFAULTS.max_stretch, shape_model=None, cell_model=None,
+def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, settings: Settings = DEFAULTS,
+              scaling: str = "axes", resolution: int = 40, shape_model=None, cell_model=None,
               inside_body=None) -> np.ndarray:
     """Affine placement of a shape into a cell: PCA alignment, ICP, then a volumetric scale search.
 
@@ -158,32 +155,25 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     cell_vertices : (n, 3) float
         The cell at the reference frame.
     cell_faces : (m, 3) int
+    settings : Settings
+        ``fill`` (weight of coverage against precision in the score; 1 is the Dice overlap, larger
+        values inflate the shape to cover more of its cell), ``icp_iterations`` (most ICP iterations; it
+        stops earlier once converged), ``icp_samples`` (surface samples of each mesh for ICP),
+        ``max_stretch`` (with ``"axes"``: the largest per-axis scale is at most this times the smallest,
+        so a shape stays recognisable), ``protrusion_weight`` and ``protrusion_tolerance`` (with
+        ``inside_body``), ``seed``.
     scaling : {"axes", "uniform"}
         ``"axes"``: the shape is scaled along each of its principal axes, then rotated (an
         affine map); ``"uniform"``: a similarity.
-    fill : float
-        Weight of coverage against precision in the score; 1 is the Dice overlap (IoU order),
-        larger values inflate the shape to cover more of its cell.
-    iterations : int
-        Most ICP iterations (it stops earlier once converged). 8: on the horse two thirds of the
-        fits were still lowering the gap by 0.4-1 % per iteration at 10; bench/quality keeps every
-        goal at 8 (at 6, horse/vegetable's coverage fell below its goal).
-    n_samples : int
-        Surface samples of each mesh for ICP (400: 0.6x the k-d tree work of 600, the same
-        bench/quality rows to about 0.01, every goal kept).
     resolution : int
         Voxels along the longest side for the cell's solid and the shape's occupancy.
-    seed : int
-    max_stretch : float
-        With ``"axes"``: the largest per-axis scale is at most this times the smallest, so a
-        shape stays recognisable (an apple is not squashed into a disc).
     shape_model, cell_model : dict, optional
         :func:`_shape_model` of the shape and :func:`_cell_model` of the cell at ``resolution``,
         when the caller fits several shapes into one cell (or one shape into several cells).
     inside_body : callable, optional
         ``inside_body(points (P, 3)) -> (P,)`` occupancy (0..1) of the whole body the cell belongs
-        to. Given, the score of steps 1 and 3 loses :data:`PROTRUSION_WEIGHT` times the share of
-        the shape outside the body beyond :data:`PROTRUSION_TOLERANCE`: a shape may spill into the
+        to. Given, the score of steps 1 and 3 loses ``protrusion_weight`` times the share of
+        the shape outside the body beyond ``protrusion_tolerance``: a shape may spill into the
         neighbouring cells, hardly out of the body.
 
     Returns
@@ -193,7 +183,8 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     """
     if scaling not in ("axes", "uniform"):
         raise InputError(f"scaling must be 'axes' or 'uniform', got {scaling!r}")
-    rng = np.random.default_rng(seed)
+    fill, max_stretch = settings.fill, settings.max_stretch
+    rng = np.random.default_rng(settings.seed)
     shape_vertices = np.asarray(shape_vertices, float)
     sm = shape_model or _shape_model(shape_vertices, shape_faces, resolution)
     cm = cell_model or _cell_model(cell_vertices, cell_faces, resolution)
@@ -226,7 +217,7 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
             rots = np.broadcast_to(rot, (len(d), 3, 3))
             placed = np.concatenate([(interior * e) @ r.T + t for r, e in zip(rots, d)])
             outside = 1.0 - inside_body(placed).reshape(len(d), -1).mean(axis=1)
-            f -= PROTRUSION_WEIGHT * np.maximum(outside - PROTRUSION_TOLERANCE, 0.0)
+            f -= settings.protrusion_weight * np.maximum(outside - settings.protrusion_tolerance, 0.0)
         return f
 
     maps = _axis_maps(var_s, var_c)
@@ -239,11 +230,11 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, scaling: s
     best = int(np.argmax(scores(rots, d, c_c)))
     rot, d, t = rots[best], d[best], c_c
 
-    p = (_samples(shape_vertices, shape_faces, n_samples, rng) - c_s) @ axes_s
-    q = _samples(cell_vertices, cell_faces, n_samples, rng)
+    p = (_samples(shape_vertices, shape_faces, settings.icp_samples, rng) - c_s) @ axes_s
+    q = _samples(cell_vertices, cell_faces, settings.icp_samples, rng)
     tree_q = cKDTree(q)
     energy = np.inf
-    for _ in range(iterations):
+    for _ in range(settings.icp_iterations):
         moved = (p * d) @ rot.T + t
         # Correspondences both ways, so the shape can neither shrink onto part of the cell nor swell past it.
         gap_p, near_q = tree_q.query(moved)

@@ -12,7 +12,7 @@ from threadpoolctl import threadpool_limits
 
 from ..errors import InputError
 from ..parallel import map_cells
-from ..settings import DEFAULTS
+from ..settings import DEFAULTS, Settings
 from .choose import _body_lookup, _quality_grids, _quality_score, assign_with_variety, fit_quality
 from .conform import place
 from .descriptor import cached_descriptor
@@ -52,14 +52,11 @@ class Fit:
     vertices: np.ndarray = None
 
 
-def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFAULTS.seed, assignments=None,
-              cache_dir=None, scaling: str = "axes", fill: float = DEFAULTS.fill,
-              max_stretch: float = DEFAULTS.max_stretch, iou_resolution: int = 32, body=None,
-              candidates: int = DEFAULTS.candidates, repetition: float = DEFAULTS.repetition,
-              conform: float = DEFAULTS.conform) -> list:
+def fit_cells(cells, shapes, settings: Settings = DEFAULTS, assignments=None, cache_dir=None, body=None,
+              scaling: str = "axes", iou_resolution: int = 32) -> list:
     """Match and fit a shape into every cell.
 
-    The ``candidates`` best shapes of the descriptor ranking (:func:`match_cell`) are each fitted
+    The ``settings.candidates`` best shapes of the descriptor ranking (:func:`match_cell`) are each fitted
     (:func:`fit_shape`) and scored by how well they actually fit over the cell's representative
     frames (:func:`fit_quality`: IoU with the cell, protrusion out of ``body``, stretch); the
     choice over all cells then weighs those scores against repetition
@@ -71,27 +68,23 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         Each with ``patch`` (int), ``faces`` (m, 3) and ``positions`` (N, n, 3).
     shapes : list of library.Shape
         Candidates (``name``, ``vertices``, ``faces``); their descriptors are cached.
-    r, seed : int
-        Representative frames per cell and the seed of every random choice.
+    settings : Settings
+        ``representatives`` (frames per cell), ``seed`` (of every random choice), ``candidates``
+        (descriptor candidates fitted per cell; 1: the descriptor's choice, as in the paper), ``repetition``
+        (cost of reusing a shape, :func:`assign_with_variety`; 0 for none), ``conform`` (how far the chosen
+        shape is bent toward its cell, :func:`place`; the candidates are ranked as the library made them),
+        and those of :func:`fit_shape` and :func:`place`.
     assignments : dict[int, str], optional
         Shape name chosen by hand per cell patch; those cells skip the ranking (their
         reference frame is still the representative frame closest to that shape).
     cache_dir : path, optional
         Descriptor cache (:func:`~animcollage.fit.descriptor.cached_descriptor`).
+    body : ((T, 3) int, (N, V, 3) float), optional
+        The animated surface the cells come from: candidates that stick out of it score lower.
     scaling : {"axes", "uniform"}
-    fill, max_stretch : float
         See :func:`fit_shape`.
     iou_resolution : int
         Voxels along the longest side for :attr:`Fit.iou`.
-    body : ((T, 3) int, (N, V, 3) float), optional
-        The animated surface the cells come from: candidates that stick out of it score lower.
-    candidates : int
-        Descriptor candidates fitted per cell (1: the descriptor's choice, as in the paper).
-    repetition : float
-        Cost of reusing a shape (:func:`assign_with_variety`); 0 for none.
-    conform : float
-        How far the chosen shape is bent toward its cell (:func:`conform_shape`; fully where it
-        sticks out of ``body``); the candidates are ranked as the library made them.
 
     Returns
     -------
@@ -120,11 +113,11 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         chosen = names.index(assignments[cell.patch]) if cell.patch in assignments else None
         pool = descriptors if chosen is None else descriptors[chosen:chosen + 1]
         try:
-            frames = representative_frames(cell.positions, r, seed)
-            ranking = match_cell(cell.faces, cell.positions, pool, frames=frames)
+            frames = representative_frames(cell.positions, settings.representatives, settings.seed)
+            ranking = match_cell(cell.faces, cell.positions, pool, settings, frames)
             if chosen is not None:
                 ranking = [(chosen, ranking[0][1], ranking[0][2])]
-            ranking = ranking[:max(int(candidates), 1)]
+            ranking = ranking[:max(int(settings.candidates), 1)]
             if len(ranking) == 1 and body is None:
                 frames = ()  # nothing to score
             # the body where the candidates are fitted (their reference frames), the cell at every frame
@@ -134,13 +127,13 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
                 if t_m not in cell_models:
                     cell_models[t_m] = _cell_model(cell.positions[t_m], cell.faces)
                 shape = shapes[best]
-                matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, scaling=scaling,
-                                   fill=fill, seed=seed, max_stretch=max_stretch, shape_model=model(best),
-                                   cell_model=cell_models[t_m], inside_body=_body_lookup(grids, t_m))
+                matrix = fit_shape(shape.vertices, shape.faces, cell.positions[t_m], cell.faces, settings, scaling,
+                                   shape_model=model(best), cell_model=cell_models[t_m],
+                                   inside_body=_body_lookup(grids, t_m))
                 cell_options.append((best, d_glob, t_m, matrix))
                 if len(ranking) > 1:
-                    cell_scores.append(_quality_score(*fit_quality(model(best), matrix, cell.faces, cell.positions,
-                                                                   t_m, frames, body, grids=grids)))
+                    quality = fit_quality(model(best), matrix, cell.faces, cell.positions, t_m, frames, body, grids=grids)
+                    cell_scores.append(_quality_score(*quality, settings))
                 else:
                     cell_scores.append(0.0)
         except InputError as e:
@@ -150,7 +143,7 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
     def placed(cell, pick):
         best, d_glob, t_m, matrix = pick
         fit = Fit(cell.patch, shapes[best].name, t_m, matrix, d_glob, 0.0)
-        fit.vertices = place(shapes[best], fit, cell, conform, seed, body)
+        fit.vertices = place(shapes[best], fit, cell, settings, body)
         fit.iou = volume_iou(fit.vertices, shapes[best].faces, cell.positions[t_m], cell.faces, iou_resolution)
         return fit
 
@@ -162,5 +155,5 @@ def fit_cells(cells, shapes, r: int = DEFAULTS.representatives, seed: int = DEFA
         scores = [sc for _, sc, _ in results]
         shape_of = [[o[0] for o in opts] for opts in options]
         locked = {i for i, (_, _, lock) in enumerate(results) if lock}
-        picks = assign_with_variety(scores, shape_of, locked, repetition)
+        picks = assign_with_variety(scores, shape_of, settings.repetition, locked)
         return map_cells(placed, cells, [o[p] for o, p in zip(options, picks)], cost=lambda cell, pick: len(cell.faces))

@@ -14,7 +14,7 @@ PALETTE = np.array([
 ])
 
 
-def patch_palette(faces: np.ndarray, face_labels: np.ndarray, seed: int = 0) -> np.ndarray:
+def patch_palette(faces: np.ndarray, face_labels: np.ndarray, seed: int) -> np.ndarray:
     """A colour per patch, neighbouring patches always different (for display).
 
     Greedy graph colouring of the patch adjacency graph (most neighbours first, ties by label)

@@ -14,7 +14,7 @@ include file, with the SDL that builds its ``mesh2``; each frame holds only the 
 positions, as integers (4 digits over the part's extent, exact to 1/10⁴ of it) with the scale and
 offset that place them. POV-Ray computes the shading normals from them on every frame: the sum of
 each vertex's face normals weighted by area (vertices split at Blender's sharp edges keep them
-sharp). That takes it about 0.6 s of parsing for 80,000 triangles.
+sharp).
 
 Library patterns (:data:`animcollage.library.model.PATTERNS`) live in the shape's own coordinates.
 A part's vertices are in scene space and may be deformed, so the texture is carried by the

@@ -143,7 +143,7 @@ def _pieces(analysis, labels: np.ndarray, min_faces: float, k: int) -> np.ndarra
     big = (size >= min_faces) | (np.argsort(np.argsort(-size, kind="stable")) < k)
     big[order[np.r_[True, part[order[1:]] != part[order[:-1]]]]] = True
     patch = np.where(big, np.cumsum(big) - 1, -1)
-    return _fold(analysis.graph, piece, patch, _Costs(analysis.motion, analysis.faces, patch[piece]))
+    return _fold(analysis.graph, piece, patch, _Costs(analysis.motion, analysis.faces, patch[piece], analysis.edges))
 
 
 def _near_pieces(points: np.ndarray, components: np.ndarray, neighbours: int = 8) -> np.ndarray:
@@ -179,7 +179,7 @@ def _near_pieces(points: np.ndarray, components: np.ndarray, neighbours: int = 8
         pairs.append(np.stack([closest, closest[partner]], axis=1))
 
 
-def _links(anim, pieces: np.ndarray) -> np.ndarray:
+def _links(anim, pieces: np.ndarray, sheet: float) -> np.ndarray:
     """(E, 2) int: pairs of vertices that join separate pieces of ``anim``'s mesh (``pieces`` (T,) int) near each
     other (:func:`_near_pieces`), but for closed pieces that are sheets (:func:`~.cells.cell.sheet_pieces`: a feather
     rides its own surface, in a cell of its own, and stays apart; an open piece, a triangle of a soup, has no
@@ -190,7 +190,7 @@ def _links(anim, pieces: np.ndarray) -> np.ndarray:
     edges, side = unique_edges(anim.faces)
     open_edge = np.bincount(side.ravel(), minlength=len(edges)) == 1
     opened = np.bincount(pieces, open_edge[side].any(axis=1), pieces.max() + 1) > 0
-    thin = sheet_pieces(anim.faces, anim.positions, pieces) & ~opened
+    thin = sheet_pieces(anim.faces, anim.positions, pieces, sheet) & ~opened
     return near[~(thin[piece_of_vertex[near[:, 0]]] | thin[piece_of_vertex[near[:, 1]]])]
 
 
@@ -351,9 +351,10 @@ def refine_patches(analysis, face_labels: np.ndarray, n_iter: int, smoothness: f
     """Lower the rigid-fit residual of a segmentation while keeping every patch edge-connected.
 
     Alternates (1) the best rigid motion of every patch from the reference frame to every frame
-    (Kabsch) with (2) moving boundary triangles to the neighbouring patch whose motions fit
-    their corners better, under a boundary-length smoothness term, then (3) folding any piece
-    cut off from its patch into the neighbour that fits it best. Stops when no triangle moves.
+    (Kabsch, weighted as :class:`~.rigid._Costs` says: deep and well-fitting vertices count most)
+    with (2) moving boundary triangles to the neighbouring patch whose motions fit their corners
+    better, under a boundary-length smoothness term, then (3) folding any piece cut off from its
+    patch into the neighbour that fits it best. Stops when no triangle moves.
 
     Parameters
     ----------
@@ -384,7 +385,7 @@ def refine_patches(analysis, face_labels: np.ndarray, n_iter: int, smoothness: f
     every = np.arange(len(labels))
     cost = None
     for _ in range(n_iter):
-        cost = _Costs(analysis.motion, faces, labels, cost)
+        cost = _Costs(analysis.motion, faces, labels, analysis.edges, cost)
         penalty = smoothness * cost(every, labels).mean() / max(mean_edge, 1e-300)
         if _relabel_boundary(neighbours, weights, labels, cost, penalty, priority, min_faces) == 0:
             break

@@ -9,6 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 
 from ..errors import InputError
 from ..geometry import best_rotation
@@ -137,6 +138,30 @@ class _Motion:
         return out
 
 
+def _depth_weights(edges: sp.csr_matrix, faces: np.ndarray, labels: np.ndarray, members: sp.csr_matrix) -> np.ndarray:
+    """(nnz,) float in 0..1: for each (patch, vertex) entry of ``members`` (k, V) CSR, its vertex's depth in the patch.
+
+    The depth of a vertex is its distance along ``edges`` (V, V) sparse (edge lengths, scene units) to the
+    nearest border vertex, one with a triangle in another patch or in none (``labels`` (T,) int, -1: none),
+    over the deepest vertex's of the patch: 0 on the border, 1 at the patch's deepest point, so no length
+    scale is chosen. A patch without depth (a strip one triangle wide, or no border at all: a whole separate
+    piece) keeps weight 1 everywhere.
+    """
+    own = np.repeat(np.asarray(labels, np.int64), 3)
+    low, high = np.full(edges.shape[0], np.iinfo(np.int64).max), np.full(edges.shape[0], -2)
+    np.minimum.at(low, faces.ravel(), own)
+    np.maximum.at(high, faces.ravel(), own)
+    border = np.flatnonzero((high >= -1) & (low != high))
+    depth = (dijkstra(edges, indices=border, min_only=True) if len(border)
+             else np.full(edges.shape[0], np.inf))[members.indices]
+    patch = np.repeat(np.arange(members.shape[0]), np.diff(members.indptr))
+    finite = np.isfinite(depth)
+    deepest = np.zeros(members.shape[0])
+    np.maximum.at(deepest, patch[finite], depth[finite])
+    top = deepest[patch]
+    return np.where(finite & (top > 0), depth / np.where(top > 0, top, 1.0), 1.0)
+
+
 class _Costs:
     """Fit cost of triangles under the current patches' robust rigid motions, each (vertex, patch) computed once, when asked.
 
@@ -146,14 +171,20 @@ class _Costs:
     asked (a patch boundary), not with vertices times patches (tens of thousands of pieces).
     """
 
-    def __init__(self, motion: _Motion, faces: np.ndarray, labels: np.ndarray, previous: "_Costs" = None):
-        """``labels`` (T,) int: the patch of every triangle, -1 for triangles in none.
+    def __init__(self, motion: _Motion, faces: np.ndarray, labels: np.ndarray, edges: sp.csr_matrix,
+                 previous: "_Costs" = None):
+        """``labels`` (T,) int: the patch of every triangle, -1 for triangles in none; ``edges`` (V, V) sparse:
+        the reference pose's edge lengths (:attr:`~.stage.MotionAnalysis.edges`).
 
-        With ``previous`` (the costs of the same patches one refinement round earlier) the fits
-        are reweighted (IRLS, Cauchy weights): a vertex whose squared error under the previous
-        fit was e counts 1 / (1 + e / mean e of its patch), so a blended band between two bones
-        pulls the fit less (cylinder ARI 0.90 -> 0.94; residuals of horse, lion, pdance the same
-        or lower).
+        Each patch's motion is fitted to its vertices weighted by their depth in it (:func:`_depth_weights`):
+        skinning blends a vertex between the bones whose joints are near it, so the vertices far inside a
+        patch follow its bone and those at its border a mix. A plain fit of a patch that is all blend (a
+        sphere's cap) leans towards its neighbour's motion, and the nearer-motion rule then grows the patch
+        past the dominant-bone line, more each refinement round.
+
+        With ``previous`` (the costs of the same patches one refinement round earlier) the fits are also
+        reweighted (IRLS, Geman-McClure weights): a vertex whose squared error under the previous fit was
+        e counts 1 / (1 + e / mean e of its patch)^2, so a blended band between two bones pulls the fit little.
         """
         self.motion, self.faces = motion, faces
         self.n_patches = int(labels.max()) + 1
@@ -164,7 +195,8 @@ class _Costs:
             known = ~np.isnan(error)
             mean = np.bincount(pairs.row[known], error[known], len(members.indptr) - 1)
             mean /= np.maximum(np.bincount(pairs.row[known], minlength=len(mean)), 1)
-            members.data = np.where(known, 1.0 / (1.0 + error / np.maximum(mean[pairs.row], 1e-300)), 1.0)
+            members.data = np.where(known, 1.0 / (1.0 + error / np.maximum(mean[pairs.row], 1e-300)) ** 2, 1.0)
+        members.data *= _depth_weights(edges, faces, labels, members)
         self.fits = _rigid_fits(motion.moments(members))
         self.keys, self.values = np.zeros(0, np.int64), np.zeros(0)
 

@@ -21,7 +21,7 @@ from ..mesh import edge_length_graph
 SCALE_FLOOR = 0.1
 
 
-def sample_vertices(faces: np.ndarray, points: np.ndarray, n_samples: int, seed: int = 0,
+def sample_vertices(faces: np.ndarray, points: np.ndarray, n_samples: int, seed: int,
                     graph: sp.csr_matrix = None) -> np.ndarray:
     """Geodesic farthest-point sampling of the vertices used by triangles.
 
@@ -63,8 +63,8 @@ def pair_motion(positions, samples: np.ndarray):
     """Mean and standard deviation over time of the distance between every pair of samples.
 
     The distances of every frame are summed in two threads, each over half of the frames
-    (scipy's ``pdist`` releases the GIL: on the 201-frame pdance 0.55 -> 0.32 s on 2 cores; the
-    halves are fixed, so the sums do not depend on the core count); the sums of their squares
+    (scipy's ``pdist`` releases the GIL; the halves are fixed, so the sums do not depend on the
+    core count); the sums of their squares
     come from one Gram matrix of the samples' trajectories, each frame centred (float64; a
     variance within the rounding error of these sums, about 1e-15 of the squared size, counts
     as 0). Memory is O(L^2 + L N).
@@ -107,7 +107,7 @@ def pair_motion(positions, samples: np.ndarray):
     return mean, np.sqrt(squares, out=squares)
 
 
-def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int = 7) -> np.ndarray:
+def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int) -> np.ndarray:
     """Affinity of every pair of samples from how much their distance changes over time.
 
     With the pair statistics of :func:`pair_motion` (mean distance mu_ij, standard deviation
@@ -148,7 +148,7 @@ def motion_affinity(mean: np.ndarray, std: np.ndarray, neighbours: int = 7) -> n
     return np.exp(r, out=r)
 
 
-def spectrum(affinity: np.ndarray, m: int, seed: int = 0):
+def spectrum(affinity: np.ndarray, m: int, seed: int):
     """The ``m`` largest eigenpairs of L = D^-1/2 A D^-1/2 (zero diagonal), after Ng, Jordan and Weiss (2002).
 
     Parameters
@@ -187,7 +187,7 @@ def eigengap(values: np.ndarray) -> int:
     return int(np.argmax(gaps)) + 2 if len(gaps) else min(2, len(values))
 
 
-def spectral_clusters(vectors: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+def spectral_clusters(vectors: np.ndarray, k: int, seed: int) -> np.ndarray:
     """k-means of the spectral embedding: the first ``k`` eigenvectors (L, m) as rows, scaled to unit length.
 
     Returns

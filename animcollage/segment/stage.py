@@ -16,7 +16,7 @@ from threadpoolctl import threadpool_limits
 
 from ..errors import InputError, InputWarning
 from ..mesh import edge_length_graph, face_components
-from ..settings import DEFAULTS
+from ..settings import DEFAULTS, Settings
 from .patches import (
     _face_graph,
     _links,
@@ -63,16 +63,6 @@ class Segmentation:
     analysis: "MotionAnalysis"
 
 
-def parse_k(text: str):
-    """A ``-k`` command-line value: ``"auto"``, or an integer (its range is checked by :func:`segment`)."""
-    if text == "auto":
-        return text
-    try:
-        return int(text)
-    except ValueError:
-        raise InputError(f"-k must be an integer or 'auto', got {text!r}") from None
-
-
 def _check_k(k):
     if isinstance(k, str) and k == "auto":
         return None
@@ -98,6 +88,7 @@ class MotionAnalysis:
     nearest : (V,) int, the geodesically nearest sample of every vertex (-1: none on its piece)
     distance : (V,) float, the geodesic distance to it, scene units
     graph : (T, T) sparse float, shared edge lengths of triangles (:func:`_face_graph`) in the reference pose
+    edges : (V, V) sparse float, edge lengths of the reference pose, near pieces linked (:func:`_links`)
     components : (T,) int, the separate piece of the mesh of every triangle, near pieces joined (:func:`_links`)
     motion : _Motion, the frames ready for rigid fits
     kmeans_seed : int
@@ -112,6 +103,7 @@ class MotionAnalysis:
     nearest: np.ndarray
     distance: np.ndarray
     graph: sp.csr_matrix
+    edges: sp.csr_matrix
     components: np.ndarray
     motion: _Motion
     kmeans_seed: int
@@ -124,20 +116,23 @@ class MotionAnalysis:
         return self.spectra[m]
 
 
-def _key(anim, n_samples, seed, reference_frame, neighbours) -> tuple:
-    """:attr:`MotionAnalysis.key`: a digest of ``anim``'s faces (T, 3) and positions (N, V, 3), and the parameters."""
+def _key(anim, settings, reference_frame) -> tuple:
+    """:attr:`MotionAnalysis.key`: a digest of ``anim``'s faces (T, 3) and positions (N, V, 3), and what else
+    the analysis depends on."""
     digest = hashlib.blake2b(memoryview(anim.faces).cast("B"), digest_size=16)  # C-contiguous, as MeshAnimation keeps them
     digest.update(memoryview(anim.positions).cast("B"))
-    return digest.hexdigest(), int(n_samples), int(seed), int(reference_frame), int(neighbours)
+    return (digest.hexdigest(), int(settings.samples), int(settings.seed), int(reference_frame),
+            int(settings.neighbours), float(settings.sheet))
 
 
-def analyse_motion(anim, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS.seed, reference_frame: int = 0,
-                   neighbours: int = 7) -> MotionAnalysis:
+def analyse_motion(anim, settings: Settings = DEFAULTS, reference_frame: int = 0) -> MotionAnalysis:
     """The k-independent part of :func:`segment`: samples, motion affinity, nearest samples, face graph.
 
-    Parameters are those of :func:`segment`. Raises InputError for a bad ``reference_frame``, fewer
+    ``settings``: ``samples``, ``seed``, ``neighbours`` (and ``sheet``: closed thin pieces are not joined to
+    their neighbours, :func:`~.patches._links`). Raises InputError for a bad ``reference_frame``, fewer
     than 2 samples, or an animation without motion (every frame a rigid motion of the reference frame).
     """
+    n_samples, seed = settings.samples, settings.seed
     if not 0 <= reference_frame < anim.n_frames:
         raise InputError(f"reference frame {reference_frame} is outside 0..{anim.n_frames - 1}")
     if int(n_samples) < 2:
@@ -146,7 +141,7 @@ def analyse_motion(anim, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS
     edge_graph, graph = edge_length_graph(anim.faces, points), _face_graph(anim.faces, points)
     pieces = face_components(anim.faces, adjacency=graph)
     if pieces.max() > 0:  # near pieces are neighbours: an eye of its head, each triangle of a soup of the next
-        links = _links(anim, pieces)
+        links = _links(anim, pieces, settings.sheet)
         length = np.maximum(np.linalg.norm(points[links[:, 0]] - points[links[:, 1]], axis=1), 1e-12)
         edge_graph = edge_graph + sp.csr_matrix((np.r_[length, length], (np.r_[links[:, 0], links[:, 1]],
                                                                          np.r_[links[:, 1], links[:, 0]])),
@@ -154,7 +149,8 @@ def analyse_motion(anim, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS
         face_of = np.zeros(anim.n_vertices, np.int64)
         face_of[anim.faces] = np.arange(anim.n_faces)[:, None]
         a, b = face_of[links[:, 0]], face_of[links[:, 1]]  # a link joins a triangle of each end, sharing no side
-        graph = (graph + sp.csr_matrix((np.full(2 * len(a), 1e-12), (np.r_[a, b], np.r_[b, a])), shape=graph.shape)).tocsr()
+        graph = (graph + sp.csr_matrix((np.full(2 * len(a), 1e-12), (np.r_[a, b], np.r_[b, a])),
+                                       shape=graph.shape)).tocsr()
     samples = sample_vertices(anim.faces, points, n_samples, seed, edge_graph)
     mean, std = pair_motion(anim.positions, samples)
     if std.max(initial=0.0) <= RIGID_TOLERANCE * anim.diagonal(reference_frame):
@@ -163,53 +159,36 @@ def analyse_motion(anim, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS
     distance, _, nearest = dijkstra(edge_graph, indices=samples, min_only=True, return_predecessors=True)
     rng = np.random.default_rng(seed)
     rng.uniform(size=len(samples))  # the eigensolver's start vector, drawn by spectrum() from the same seed
-    return MotionAnalysis(_key(anim, n_samples, seed, reference_frame, neighbours), anim.faces, samples,
-                          motion_affinity(mean, std, neighbours), nearest, distance, graph,
+    return MotionAnalysis(_key(anim, settings, reference_frame), anim.faces, samples,
+                          motion_affinity(mean, std, settings.neighbours), nearest, distance, graph, edge_graph.tocsr(),
                           face_components(anim.faces, adjacency=graph), _Motion(anim.positions, reference_frame),
                           int(rng.integers(2**31)))
 
 
-def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = DEFAULTS.seed, reference_frame: int = 0,
-            refine: bool = True, neighbours: int = 7, max_k: int = 40, oversegment: float = 1.5, min_patch: float = 0.2,
-            smoothness: float = 0.25,
-            min_share: float = 0.25, n_iter: int = 6, analysis: MotionAnalysis = None) -> Segmentation:
+def segment(anim, settings: Settings = DEFAULTS, reference_frame: int = 0, refine: bool = True,
+            analysis: MotionAnalysis = None) -> Segmentation:
     """Split an animated mesh into exactly k edge-connected patches that each move almost rigidly.
 
     Parameters
     ----------
     anim : MeshAnimation
-    k : int or "auto"
-        Wanted patch count, 1..L; ``"auto"`` lets the eigengap choose (2..max_k).
-    n_samples : int
-        Sample vertices L whose motion is clustered (clipped to the vertices in use).
-    seed : int
-        Seeds sampling, the eigensolver, k-means and the order of simultaneous moves.
+    settings : Settings
+        ``k`` (the wanted patch count, 1..samples; "auto" lets the eigengap choose, 2..``max_k``),
+        ``samples`` (sample vertices whose motion is clustered, clipped to the vertices in use), ``seed``
+        (sampling, the eigensolver, k-means and the order of simultaneous moves), ``neighbours`` (the
+        affinity's local scale, :func:`~.spectral.motion_affinity`), ``oversegment`` (k-means makes
+        ``oversegment * k`` clusters, whose pieces :func:`~.patches.merge_patches` joins by rigidity down
+        to k), ``min_patch`` (pieces of a cluster with at least this share of a mean patch, and the k
+        largest, are patches; smaller ones fold into the neighbour that fits their motion best), and
+        ``smoothness``, ``min_share``, ``refine_rounds`` (:func:`~.patches.refine_patches`).
     reference_frame : int
         Pose the samples are spread over and the rigid fits start from.
     refine : bool
-        Run :func:`refine_patches` (beyond the paper) after the clustering.
-    neighbours : int
-        Local scale of the affinity, see :func:`motion_affinity`.
-    max_k : int
-        Largest count ``"auto"`` may pick.
-    oversegment : float
-        Clusters per patch: k-means makes ``oversegment * k`` clusters, and :func:`merge_patches`
-        joins their pieces by rigidity down to k. 1.5 was chosen on the horse (k = 17, 35),
-        lion, pdance (k = 11, 17), the creature and the cylinder, seeds 0-1, against 1 and 2:
-        the residual is 9% lower on lion, half on pdance at k = 11, about the same elsewhere.
-    min_patch : float
-        Pieces of a cluster with at least this fraction of the mean patch size (triangles / k),
-        and the k largest, are patches that :func:`merge_patches` may merge; smaller pieces are
-        folded into the neighbour that fits their motion best. 0.2 and 6 rounds (``n_iter``)
-        were chosen on the horse (k = 17, 25, 35), lion, pdance, the creature and the cylinder,
-        seeds 0-2: 0.2 gave the lowest mean residual of 0, 0.1, 0.2, 0.3 and 0.5; 10 rounds
-        lower it by about 1% for 40% more time (a new k on the slider).
-    smoothness, min_share, n_iter : float, float, int
-        Passed to :func:`refine_patches`.
+        Run :func:`~.patches.refine_patches` (beyond the paper) after the clustering.
     analysis : MotionAnalysis, optional
-        ``Segmentation.analysis`` of an earlier call: reused when it was made from the same
-        animation, ``n_samples``, ``seed``, ``reference_frame`` and ``neighbours`` (a new k then
-        costs only the clustering, merging and refinement), else made afresh.
+        ``Segmentation.analysis`` of an earlier call: reused when it was made from the same animation,
+        samples, seed, reference frame and neighbours (a new k then costs only the clustering, merging
+        and refinement), else made afresh.
 
     Returns
     -------
@@ -225,12 +204,13 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
         ``reference_frame``, or an animation without motion (every frame a rigid motion of the
         reference frame, so there is nothing to segment).
     """
+    k, max_k, oversegment = settings.k, settings.max_k, settings.oversegment
     # One thread for BLAS and OpenMP: the matrices are small, and waiting workers on a busy
     # machine (or inside Blender) cost more than they save.
     with threadpool_limits(1):
         requested = _check_k(k)
-        if analysis is None or analysis.key != _key(anim, n_samples, seed, reference_frame, neighbours):
-            analysis = analyse_motion(anim, n_samples, seed, reference_frame, neighbours)
+        if analysis is None or analysis.key != _key(anim, settings, reference_frame):
+            analysis = analyse_motion(anim, settings, reference_frame)
         n = len(analysis.samples)
         if requested is not None and requested > n:
             raise InputError(f"k={requested} is more than the {n} sample vertices "
@@ -241,10 +221,11 @@ def segment(anim, k=DEFAULTS.k, n_samples: int = DEFAULTS.samples, seed: int = D
         sample_labels = spectral_clusters(vectors, min(max(round(oversegment * k_used), k_used), n),
                                           analysis.kmeans_seed)
         labels = faces_from_samples(anim.faces, analysis.nearest, analysis.distance, analysis.samples, sample_labels)
-        labels = _pieces(analysis, labels, min_patch * anim.n_faces / k_used, k_used)
+        labels = _pieces(analysis, labels, settings.min_patch * anim.n_faces / k_used, k_used)
         labels = merge_patches(analysis, labels, k_used)
         if refine:
-            labels = refine_patches(analysis, labels, n_iter, smoothness, min_share, seed)
+            labels = refine_patches(analysis, labels, settings.refine_rounds, settings.smoothness, settings.min_share,
+                                    settings.seed)
         pieces = int(face_components(anim.faces).max()) + 1
         if pieces > k_used:
             split = disconnected_patches(anim.faces, labels)

@@ -12,6 +12,7 @@ from bl_ext.dev.animcollage.animcollage.io import write_npz
 from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
 from bl_ext.dev.animcollage.animcollage.segment.stage import segment
 from bl_ext.dev.animcollage.operators import bake, batch, commands, scene_io
+from bl_ext.dev.animcollage.animcollage.settings import Settings
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +26,7 @@ def inputs(tmp_path_factory):
     scene.frame_start, scene.frame_end = 1, 12
     bpy.ops.wm.save_as_mainfile(filepath=str(folder / "critter.blend"))
     write_npz(folder / "critter.npz", anim)
-    labels = segment(anim, k=6, n_samples=300).face_labels
+    labels = segment(anim, Settings(k=6, samples=300)).face_labels
     np.savez(folder / "seg6.npz", face_labels=labels, k=6)
     np.savez(folder / "short.npz", face_labels=labels[:-1], k=6)
     return folder

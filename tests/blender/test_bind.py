@@ -4,7 +4,6 @@ import warnings
 
 import bpy
 import numpy as np
-import pytest
 import trimesh
 
 from bl_ext.dev.animcollage.animcollage.animate.collage import Collage

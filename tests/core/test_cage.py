@@ -10,6 +10,7 @@ from animcollage.animate.cage import offset_cage
 from animcollage.geometry import signed_volume
 from animcollage.mesh import edge_face_counts, face_components
 from animcollage.animate.mvc import winding_numbers
+from animcollage.settings import DEFAULTS
 
 
 def one_fan_per_vertex(faces, n):
@@ -56,7 +57,7 @@ def box_distance(p, lo, hi):
 def test_sphere_cage_sits_at_the_radius():
     s = trimesh.creation.icosphere(subdivisions=3)
     radius = 0.3
-    cv, cf = offset_cage(s.vertices, s.faces, radius)
+    cv, cf = offset_cage(s.vertices, s.faces, radius, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     check_cage(cv, cf, s.vertices)
     voxel = (2 + 2 * radius) / 64
     assert np.abs(np.linalg.norm(cv, axis=1) - 1 - radius).max() < voxel
@@ -65,7 +66,7 @@ def test_sphere_cage_sits_at_the_radius():
 def test_thin_capsule_is_held_whole():
     cell = trimesh.creation.capsule(height=2.0, radius=0.02, count=[12, 12])  # thinner than a voxel
     radius = 0.1
-    cv, cf = offset_cage(cell.vertices, cell.faces, radius)
+    cv, cf = offset_cage(cell.vertices, cell.faces, radius, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     check_cage(cv, cf, cell.vertices)
     z = np.clip(cv[:, 2], -1, 1)
     distance = np.linalg.norm(cv - np.c_[np.zeros((len(cv), 2)), z], axis=1) - 0.02  # to the capsule
@@ -77,7 +78,7 @@ def test_concave_l_prism():
     v, f = l_prism()
     assert np.all(edge_face_counts(f) == 2) and signed_volume(f, v) > 0
     radius = 0.15
-    cv, cf = offset_cage(v, f, radius)
+    cv, cf = offset_cage(v, f, radius, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     check_cage(cv, cf, v)
     distance = np.minimum(box_distance(cv, [0, 0, 0], [2, 0.5, 0.5]), box_distance(cv, [0, 0, 0], [0.5, 2, 0.5]))
     voxel = (2 + 2 * radius) / 64
@@ -88,28 +89,28 @@ def test_concave_l_prism():
 def test_separate_pieces_get_one_cage():
     s = trimesh.creation.icosphere(subdivisions=2)
     both = trimesh.util.concatenate([s, s.copy().apply_translation([3.0, 0, 0])])
-    cv, cf = offset_cage(both.vertices, both.faces, 0.2)
+    cv, cf = offset_cage(both.vertices, both.faces, 0.2, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     check_cage(cv, cf, both.vertices)
 
 
 def test_budget_pitch_and_small_radius():
     v, f = l_prism()
-    small = offset_cage(v, f, 0.15, max_vertices=150)
+    small = offset_cage(v, f, 0.15, DEFAULTS.cage_resolution, 150)
     check_cage(*small, v, max_vertices=150)
-    fine, coarse = offset_cage(v, f, 0.15, pitch=0.04), offset_cage(v, f, 0.15, pitch=0.12)
+    fine, coarse = offset_cage(v, f, 0.15, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices, pitch=0.04), offset_cage(v, f, 0.15, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices, pitch=0.12)
     assert len(fine[0]) > 3 * len(coarse[0])
     check_cage(*fine, v, max_vertices=10 ** 6)
     check_cage(*coarse, v)
-    tight = offset_cage(v, f, 0.01)  # below a voxel: the cage stands further off but still holds the cell
+    tight = offset_cage(v, f, 0.01, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)  # below a voxel: the cage stands further off but still holds the cell
     check_cage(*tight, v)
 
 
 def test_bad_input():
     v, f = l_prism()
     with pytest.raises(ValueError):
-        offset_cage(v, f, 0.0)
+        offset_cage(v, f, 0.0, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     with pytest.raises(ValueError):
-        offset_cage(v[:, :2], f, 0.1)
+        offset_cage(v[:, :2], f, 0.1, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
 
 
 def test_real_cells_of_the_horse(horse):
@@ -119,15 +120,15 @@ def test_real_cells_of_the_horse(horse):
     labels = np.floor(centroids[:, 0] / np.ptp(centroids[:, 0]) * 6).astype(int)  # six slabs along x
     for cell in cells.build_cells(horse, labels)[::2]:
         v = cell.positions[0].astype(float)
-        cv, cf = offset_cage(v, cell.faces, 0.05 * np.ptp(v, axis=0).max())
+        cv, cf = offset_cage(v, cell.faces, 0.05 * np.ptp(v, axis=0).max(), DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
         check_cage(cv, cf, v)
 
 
 def test_cage_holds_a_shape_bulging_out_of_its_cell():
     cell = trimesh.creation.icosphere(subdivisions=3)
     shape = trimesh.creation.box(extents=[2.6, 0.5, 0.5])  # sticks out of the unit sphere on both sides
-    cv, cf = offset_cage(cell.vertices, cell.faces, 0.1, holds=(shape.vertices, shape.faces))
+    cv, cf = offset_cage(cell.vertices, cell.faces, 0.1, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices, holds=(shape.vertices, shape.faces))
     assert np.all(edge_face_counts(cf) == 2) and signed_volume(cf, cv) > 0
     assert winding_numbers(cv, cf, np.concatenate([cell.vertices, shape.vertices])).min() > 0.5
-    alone, alone_faces = offset_cage(cell.vertices, cell.faces, 0.1)
+    alone, alone_faces = offset_cage(cell.vertices, cell.faces, 0.1, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     assert winding_numbers(alone, alone_faces, shape.vertices).max() < 0.5  # without it, the box ends are outside

@@ -9,11 +9,12 @@ import trimesh
 
 from animcollage import cli, geometry, mesh
 from animcollage.animation import MeshAnimation
-from animcollage.cells.closure import CLOSURE_AREA, boundary_loops, build_cells, closure_ratios
+from animcollage.cells.closure import boundary_loops, build_cells, closure_ratios
 from animcollage.cells.cell import Cell, load_cells, save_cells
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
 from animcollage.cells.skeleton import MedialSkeleton, frame_block, medial_depth, medial_skeleton, vertex_normals
+from animcollage.settings import DEFAULTS, Settings
 
 
 def face_labels_from_vertices(faces, vertex_labels):
@@ -226,7 +227,7 @@ def test_shells_from_the_computed_skeleton_are_closed(cylinder):
     anim, vertex_labels = cylinder
     labels = face_labels_from_vertices(anim.faces, vertex_labels)
     with pytest.warns(InputWarning, match="closed as a shell"):  # every patch counts as degenerate
-        cells = build_cells(anim, labels, min_volume_ratio=1e9)
+        cells = build_cells(anim, labels, Settings(min_volume_ratio=1e9))
     for c in cells:
         assert (c.source_vertex == -1).sum() == (c.source_vertex >= 0).sum()  # an inner copy of every vertex
         assert_closed_cell(c)
@@ -310,7 +311,7 @@ def _pipeline_cells(anim, k):
     from animcollage.segment.stage import segment
 
     welded = clean(anim).mesh
-    return build_cells(welded, segment(welded, k, n_samples=400).face_labels)
+    return build_cells(welded, segment(welded, Settings(k=k, samples=400)).face_labels)
 
 
 def _assert_sound(cell):
@@ -320,7 +321,7 @@ def _assert_sound(cell):
     net = np.bincount(side.ravel(), weights=np.sign(directed[:, 1] - directed[:, 0]), minlength=len(edges))
     assert (net == 0).all()
     assert (geometry.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
-    assert closure_ratios(cell).max() <= CLOSURE_AREA + 1e-9
+    assert closure_ratios(cell).max() <= DEFAULTS.closure_area + 1e-9
 
 
 def test_limbs_cut_across_long_thin_triangles_are_sound_solid_cells():

@@ -298,8 +298,9 @@ def test_a_shape_on_a_bending_sheet_is_pressed_onto_it_and_rides_it():
 def test_a_stiff_part_still_follows_a_thin_cell_that_squashes():
     """A bar squashed to half its thickness (and widened to keep its volume) keeps only the cage's share of
     that motion far from rest (kept_share = bend_share), but where the part would leave the bar by more than
-    STRAY (thickness + offset), it keeps more; a larger offset never keeps more."""
-    from animcollage.animate.collage import STRAY, bend_share, kept_share
+    Settings.stray (thickness + offset), it keeps more; a larger offset never keeps more."""
+    from animcollage.animate.collage import bend_share, kept_share
+    from animcollage.settings import DEFAULTS
     from animcollage.geometry import thickness
 
     bar = trimesh.creation.box(extents=[2.0, 0.3, 0.3]).subdivide_to_size(0.1)
@@ -307,12 +308,12 @@ def test_a_stiff_part_still_follows_a_thin_cell_that_squashes():
     frames = np.stack([bar.vertices * [1.0, s, 1 / s] for s in squash])
     rot, shift = kabsch(frames[0], frames)
     radii = (0.1, 0.3, 0.6)  # 0.4x to 1.7x the bar's breadth
-    shares = [kept_share(frames[0], bar.faces, frames, rot, shift, radius) for radius in radii]
+    shares = [kept_share(frames[0], bar.faces, frames, rot, shift, radius, DEFAULTS.stray) for radius in radii]
     for radius, share in zip(radii, shares):
         assert share[0] == bend_share(frames[0], radius)  # nothing to stray from at rest
         stray = np.sqrt(((frames - frames[0] @ np.swapaxes(rot, -1, -2) - shift[:, None]) ** 2).sum(-1).mean(-1))
         kept = (1 - share) * stray  # what the part leaves out of the cell's motion
-        assert np.all(kept <= STRAY * (thickness(bar.faces, frames[0]) + radius) + 1e-12)
+        assert np.all(kept <= DEFAULTS.stray * (thickness(bar.faces, frames[0]) + radius) + 1e-12)
         assert share[-1] > bend_share(frames[0], radius)
     assert np.all(np.diff(np.stack(shares), axis=0) <= 0)
 

@@ -15,7 +15,7 @@ from animcollage.fit.match import match_cell, representative_frames
 from animcollage.fit.conform import place
 from animcollage.library.catalogue import builtin_shapes
 from animcollage.library.model import select_shapes
-from animcollage.settings import DEFAULTS
+from animcollage.settings import DEFAULTS, Settings
 from animcollage.voxel import Grid, voxelize
 
 
@@ -44,7 +44,7 @@ def test_representative_frames_are_distinct_deterministic_and_span_the_bend():
         assert len(set(frames)) == 3 and list(frames) == sorted(frames)
         assert {0, 9} <= set(frames)  # the straightest and the most bent pose
         assert np.array_equal(frames, representative_frames(positions, 3, seed=seed))
-    assert np.array_equal(representative_frames(positions, 20), np.arange(10))
+    assert np.array_equal(representative_frames(positions, 20, 0), np.arange(10))
 
 
 def test_representative_frames_ignore_rigid_motion():
@@ -60,7 +60,7 @@ def test_match_cell_picks_the_right_primitive():
     library = np.stack([shape_descriptor(m.vertices, m.faces) for m in primitives])
     for i in (0, 1, 4):  # the elongated ones, bent a little as a limb would
         cell = primitives[i]
-        ranking = match_cell(cell.faces, _animated(cell, n_frames=6, bend=0.15, seed=i), library, r=3)
+        ranking = match_cell(cell.faces, _animated(cell, n_frames=6, bend=0.15, seed=i), library, Settings(representatives=3))
         assert ranking[0][0] == i
         assert [d for _, d, _ in ranking] == sorted(d for _, d, _ in ranking)
         assert all(0 <= t < 6 for _, _, t in ranking)
@@ -71,8 +71,7 @@ def test_match_cell_with_the_frames_given_ranks_as_it_would_choose_them():
     positions = _animated(capsule, n_frames=6, bend=0.5, seed=3)
     library = np.stack([shape_descriptor(m.vertices, m.faces) for m in (capsule, trimesh.creation.icosphere(2))])
     frames = representative_frames(positions, 3, seed=1)
-    assert match_cell(capsule.faces, positions, library, frames=frames) == match_cell(capsule.faces, positions, library,
-                                                                                       r=3, seed=1)
+    assert match_cell(capsule.faces, positions, library, frames=frames) == match_cell(capsule.faces, positions, library, Settings(representatives=3, seed=1))
     assert {t for _, _, t in match_cell(capsule.faces, positions, library, frames=[2])} == {2}
 
 
@@ -83,7 +82,7 @@ def test_fit_into_a_moved_scaled_copy_recovers_the_shape(scaling):
         s = shapes[name]
         rotation = Rotation.random(random_state=k).as_matrix()
         target = s.vertices @ rotation.T * (0.5 + k) + [3.0, -1.0, 2.0]
-        m = fit_shape(s.vertices, s.faces, target, s.faces, scaling=scaling, fill=1.0, seed=k)
+        m = fit_shape(s.vertices, s.faces, target, s.faces, Settings(fill=1.0, seed=k), scaling=scaling)
         placed = s.vertices @ m[:3, :3].T + m[:3, 3]
         assert volume_iou(placed, s.faces, target, s.faces) > 0.9, name
 
@@ -94,7 +93,7 @@ def test_per_axis_scaling_fills_a_stretched_cell_better_than_a_similarity():
     target = (s.vertices * [0.5, 1.0, 2.5]) @ rotation.T  # an apple stretched along its own axes
     iou = {}
     for scaling in ("axes", "uniform"):
-        m = fit_shape(s.vertices, s.faces, target, s.faces, scaling=scaling, fill=1.0, max_stretch=np.inf)
+        m = fit_shape(s.vertices, s.faces, target, s.faces, Settings(fill=1.0, max_stretch=np.inf), scaling=scaling)
         iou[scaling] = volume_iou(s.vertices @ m[:3, :3].T + m[:3, 3], s.faces, target, s.faces)
     assert iou["axes"] > 0.9 and iou["uniform"] < 0.6
 
@@ -102,7 +101,7 @@ def test_per_axis_scaling_fills_a_stretched_cell_better_than_a_similarity():
 def test_default_fit_keeps_the_shape_recognisable():
     s = next(x for x in builtin_shapes() if x.name == "apple")
     target = s.vertices * [0.5, 1.0, 2.5]  # would need a stretch of 5
-    m = fit_shape(s.vertices, s.faces, target, s.faces, fill=1.0)
+    m = fit_shape(s.vertices, s.faces, target, s.faces, Settings(fill=1.0))
     scales = np.linalg.svd(m[:3, :3], compute_uv=False)
     assert scales.max() / scales.min() <= DEFAULTS.max_stretch + 1e-9
     assert scales.max() / scales.min() > 1.5  # but it does stretch towards the cell
@@ -113,7 +112,7 @@ def test_larger_fill_covers_more_of_the_cell():
     cell = trimesh.creation.box([0.5, 0.7, 2.0])  # a cucumber does not fill a box
     covered = []
     for fill in (1.0, 2.0, 4.0):
-        m = fit_shape(s.vertices, s.faces, cell.vertices, cell.faces, fill=fill)
+        m = fit_shape(s.vertices, s.faces, cell.vertices, cell.faces, Settings(fill=fill))
         placed = s.vertices @ m[:3, :3].T + m[:3, 3]
         iou = volume_iou(placed, s.faces, cell.vertices, cell.faces)
         shape_volume = abs(np.linalg.det(m[:3, :3])) * trimesh.Trimesh(s.vertices, s.faces).volume
@@ -141,7 +140,7 @@ def two_cells():
 
 def test_fit_cells_matches_and_fits(two_cells, tmp_path):
     cells, shapes = two_cells
-    fits = fit_cells(cells, shapes, r=3, cache_dir=tmp_path)
+    fits = fit_cells(cells, shapes, Settings(representatives=3), cache_dir=tmp_path)
     assert [f.cell for f in fits] == [0, 1]
     assert [f.shape for f in fits] == ["cucumber", "tire"]
     for f, cell in zip(fits, cells):
@@ -159,13 +158,13 @@ def test_conform_bends_a_shape_into_its_cell_and_keeps_its_detail():
     box = trimesh.creation.box((3.0, 1.0, 1.0))
     cell = Cell(0, box.faces.astype(np.int32), box.vertices[None].astype(np.float32), np.arange(8, dtype=np.int32))
     fit = Fit(0, "apple", 0, fit_shape(apple.vertices, apple.faces, box.vertices, box.faces), 0.0, 0.0)
-    affine = place(apple, fit, cell, strength=0.0)
+    affine = place(apple, fit, cell, Settings(conform=0.0))
     np.testing.assert_allclose(affine, apple.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3])
-    ious = [volume_iou(place(apple, fit, cell, strength), apple.faces, box.vertices, box.faces, 32)
+    ious = [volume_iou(place(apple, fit, cell, Settings(conform=strength)), apple.faces, box.vertices, box.faces, 32)
             for strength in (0.0, 0.5, 1.0)]
     assert ious[0] < ious[1] < ious[2] and ious[2] > 0.85
     # the deformation is smooth: neighbouring vertices keep their offsets (edge vectors barely turn or stretch)
-    bent = place(apple, fit, cell, 0.5)
+    bent = place(apple, fit, cell, Settings(conform=0.5))
     edges = apple.faces[:, :2]
     before, after = affine[edges[:, 1]] - affine[edges[:, 0]], bent[edges[:, 1]] - bent[edges[:, 0]]
     change = np.linalg.norm(after - before, axis=1) / np.linalg.norm(before, axis=1)
@@ -186,18 +185,18 @@ def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
         points = grid.points(voxelize(vertices, apple.faces, grid))
         return np.mean(np.all(np.abs(points) <= [1.5, 0.5, 0.5], axis=1))
 
-    plain = place(apple, fit, cell, 0.5)
-    pulled = place(apple, fit, cell, 0.5, body=(box.faces, box.vertices[None]))
+    plain = place(apple, fit, cell, Settings(conform=0.5))
+    pulled = place(apple, fit, cell, Settings(conform=0.5), body=(box.faces, box.vertices[None]))
     assert inside(plain) < 0.7 and inside(pulled) > 0.99 and np.all(np.abs(pulled) <= np.array([1.5, 0.5, 0.5]) + 1e-9)
     big = trimesh.creation.box((30.0, 10.0, 10.0))
-    np.testing.assert_allclose(place(apple, fit, cell, 0.5, body=(big.faces, big.vertices[None])), plain)
-    np.testing.assert_allclose(place(apple, fit, cell, 0.0, body=(box.faces, box.vertices[None])),
-                               place(apple, fit, cell, 0.0))  # strength 0 keeps the library shape (the paper)
+    np.testing.assert_allclose(place(apple, fit, cell, Settings(conform=0.5), body=(big.faces, big.vertices[None])), plain)
+    np.testing.assert_allclose(place(apple, fit, cell, Settings(conform=0.0), body=(box.faces, box.vertices[None])),
+                               place(apple, fit, cell, Settings(conform=0.0)))  # strength 0 keeps the library shape (the paper)
 
 
 def test_assignments_override_matching(two_cells, tmp_path):
     cells, shapes = two_cells
-    fits = fit_cells(cells, shapes, r=3, cache_dir=tmp_path, assignments={1: "screw"})
+    fits = fit_cells(cells, shapes, Settings(representatives=3), cache_dir=tmp_path, assignments={1: "screw"})
     assert [f.shape for f in fits] == ["cucumber", "screw"]
     with pytest.raises(InputError, match="no shape named 'pear'"):
         fit_cells(cells, shapes, cache_dir=tmp_path, assignments={0: "pear"})
@@ -226,10 +225,10 @@ def test_a_cell_that_is_a_library_shape_gets_it_back(tmp_path):
     library = {s.name: s for s in builtin_shapes()}
     shapes = [library[n] for n in ("apple", "banana", "bolt", "can", "gear", "carrot")]
     cells = [_rigid_cell(i, library[n].vertices, library[n].faces, seed=i) for i, n in enumerate(("banana", "gear"))]
-    fits = fit_cells(cells, shapes, r=3, cache_dir=tmp_path, fill=1.0)  # fill 1: the scale search aims at the overlap
+    fits = fit_cells(cells, shapes, Settings(representatives=3, fill=1.0), cache_dir=tmp_path)  # fill 1: the scale search aims at the overlap
     assert [f.shape for f in fits] == ["banana", "gear"]
     assert all(f.iou > 0.9 for f in fits), [f.iou for f in fits]  # voxels (32 across) blur a thin banana a little
-    assert [f.shape for f in fit_cells(cells, shapes, r=3, cache_dir=tmp_path)] == ["banana", "gear"]
+    assert [f.shape for f in fit_cells(cells, shapes, Settings(representatives=3), cache_dir=tmp_path)] == ["banana", "gear"]
 
 
 def test_variety_when_several_shapes_fit_equally(tmp_path):
@@ -238,18 +237,18 @@ def test_variety_when_several_shapes_fit_equally(tmp_path):
     apple = next(s for s in builtin_shapes() if s.name == "apple")
     twins = [dataclasses.replace(apple, name=f"apple{i}") for i in range(3)]  # the same shape three times
     cells = [_rigid_cell(i, apple.vertices, apple.faces, n_frames=3, seed=i) for i in range(6)]
-    names = [f.shape for f in fit_cells(cells, twins, r=2, cache_dir=tmp_path, candidates=3)]
+    names = [f.shape for f in fit_cells(cells, twins, Settings(representatives=2, candidates=3), cache_dir=tmp_path)]
     assert max(names.count(n) for n in set(names)) <= 2, names
-    alone = [f.shape for f in fit_cells(cells, twins, r=2, cache_dir=tmp_path, candidates=3, repetition=0)]
+    alone = [f.shape for f in fit_cells(cells, twins, Settings(representatives=2, candidates=3, repetition=0), cache_dir=tmp_path)]
     assert len(set(alone)) == 1  # without the repetition cost every cell takes the same (first) twin
 
 
 def test_variety_never_trades_a_good_fit_for_a_bad_one():
     scores = [np.array([0.8, 0.3])] * 5
     shape_of = [[0, 1]] * 5
-    assert list(assign_with_variety(scores, shape_of)) == [0] * 5
+    assert list(assign_with_variety(scores, shape_of, DEFAULTS.repetition)) == [0] * 5
     even = [np.array([0.8, 0.79])] * 6
-    picks = assign_with_variety(even, [[0, 1]] * 6)
+    picks = assign_with_variety(even, [[0, 1]] * 6, DEFAULTS.repetition)
     assert sorted(np.bincount(picks, minlength=2)) == [3, 3]
 
 
@@ -260,8 +259,8 @@ def test_locked_cells_are_never_changed(tmp_path):
     twins = [dataclasses.replace(apple, name=f"apple{i}") for i in range(2)]
     cells = [_rigid_cell(i, apple.vertices, apple.faces, n_frames=3, seed=i) for i in range(5)]
     locks = {0: "apple1", 1: "apple1", 2: "apple1", 3: "apple1"}  # apple1 overused by hand
-    fits = fit_cells(cells, twins, r=2, cache_dir=tmp_path, assignments=locks, candidates=2)
+    fits = fit_cells(cells, twins, Settings(representatives=2, candidates=2), cache_dir=tmp_path, assignments=locks)
     assert [f.shape for f in fits][:4] == ["apple1"] * 4
     assert fits[4].shape == "apple0"  # the free cell moves away from the overused shape, the locks stay
-    picks = assign_with_variety([np.array([0.1, 0.9])] * 3, [[0, 1]] * 3, locked={0, 1})
+    picks = assign_with_variety([np.array([0.1, 0.9])] * 3, [[0, 1]] * 3, DEFAULTS.repetition, locked={0, 1})
     assert list(picks[:2]) == [0, 0]

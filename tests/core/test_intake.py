@@ -11,6 +11,7 @@ from animcollage.errors import InputError
 from animcollage.intake import clean
 from animcollage.io import write_npz
 from animcollage.segment.stage import segment
+from animcollage.settings import Settings
 
 
 @pytest.fixture(scope="module")
@@ -105,6 +106,6 @@ def test_a_segmentation_transfers_to_the_same_mesh_split_otherwise(rig):
     """Cells of the welded mesh from labels given on the input's triangles (a --segmentation file)."""
     anim, _ = rig
     intake = clean(flat_shaded(anim))
-    labels = segment(intake.mesh, 3, n_samples=300).face_labels
+    labels = segment(intake.mesh, Settings(k=3, samples=300)).face_labels
     cells = build_cells(intake.mesh, intake.mesh_labels(intake.input_labels(labels)))
     assert len(cells) == 3

@@ -10,6 +10,7 @@ from animcollage.geometry import signed_volume
 from animcollage.animate.mvc import (
     ILL_CONDITIONED, closest_points, deform, mean_value_coordinates, surface_following, winding_numbers
 )
+from animcollage.settings import DEFAULTS
 
 
 def ju_reference(v, f, x):
@@ -151,7 +152,7 @@ def test_affine_maps_of_the_cage_move_points_by_the_same_map():
 def test_rigidly_moving_cell_moves_its_shape_rigidly():
     """The pipeline's chain: cell -> offset cage (outside the cell) -> shape (inside the cage)."""
     cell = trimesh.creation.capsule(height=1.0, radius=0.2, count=[12, 12])
-    cage_v, cage_f = offset_cage(cell.vertices, cell.faces, 0.15)
+    cage_v, cage_f = offset_cage(cell.vertices, cell.faces, 0.15, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     shape = trimesh.creation.icosphere(subdivisions=2).vertices * [0.25, 0.25, 0.6]
     w_cell = mean_value_coordinates(cell.vertices, cell.faces, cage_v)
     w_cage = mean_value_coordinates(cage_v, cage_f, shape)
@@ -250,7 +251,7 @@ def test_a_cage_follows_a_bending_thin_cell_and_keeps_its_volume():
     shrank such cages to a few tens of percent of their volume; attached by local frames the cage
     keeps its volume within 10 % and stays about its offset from the slab."""
     slab, frames = _thin_slab()
-    cage_v, cage_f = offset_cage(slab.vertices, slab.faces, 0.05, resolution=48, max_vertices=300)
+    cage_v, cage_f = offset_cage(slab.vertices, slab.faces, 0.05, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     moved = surface_following(cage_v, slab.vertices, slab.faces, frames)
     volume = np.abs(signed_volume(cage_f, moved)) / abs(signed_volume(cage_f, cage_v))
     assert np.all(np.abs(volume - 1) < 0.10), volume

@@ -17,6 +17,7 @@ from animcollage.segment.spectral import pair_motion, sample_vertices
 from animcollage.output.palette import patch_palette
 from animcollage.segment.rigid import rigid_residual
 from animcollage.segment.stage import segment
+from animcollage.settings import Settings
 
 
 def vertex_labels(faces, face_labels, n_vertices):
@@ -43,19 +44,64 @@ def creature():
 
 def test_cylinder_recovers_the_dominant_bones(cylinder):
     anim, bones = cylinder
-    seg = segment(anim, k=4)
+    seg = segment(anim, Settings(k=4))
     assert seg.k == 4 and seg.requested_k == 4 and seg.eigengap_k is None
     assert adjusted_rand_score(bones, vertex_labels(anim.faces, seg.face_labels, anim.n_vertices)) >= 0.9
-    assert rigid_residual(anim, seg.face_labels) < rigid_residual(anim, segment(anim, k=4, refine=False).face_labels)
+    assert rigid_residual(anim, seg.face_labels) < rigid_residual(anim, segment(anim, Settings(k=4), refine=False).face_labels)
+
+
+def blended_sphere(subdivisions=3, frames=12):
+    """An ico sphere (radius 1) skinned to 3 bones along z (heads -0.9, -0.3, 0.3), every vertex blended.
+
+    Each cap bone's weight falls with |z| as Blender's bone heat gives a UV sphere (bench/corpus.py's
+    uvsphere: 1 at its pole, 0.95 at z = 0.98, 0.59 at 0.71, 0.36 at 0.56, 0.11 at the equator), the middle
+    bone has the rest; bone i turns by the corpus rig's keyed bend. Returns the MeshAnimation and (T,) the
+    dominant bone of each triangle (argmax of the weights summed over its corners, as the corpus's truth).
+    """
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(subdivisions)
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    at = [0, 0.195, 0.383, 0.556, 0.707, 0.831, 0.924, 0.981, 1]
+    near, far = [0.11, 0.16, 0.23, 0.36, 0.59, 0.75, 0.86, 0.95, 1], [0.11, 0.07, 0.05, 0.02, 0, 0, 0, 0, 0]
+    z = v[:, 2]
+    low = np.where(z < 0, np.interp(-z, at, near), np.interp(z, at, far))
+    up = np.where(z > 0, np.interp(z, at, near), np.interp(-z, at, far))
+    weights = np.stack([low, 1 - low - up, up], axis=1)
+    heads = [-0.9, -0.3, 0.3]
+    frames_out = []
+    for frame in range(1, frames + 1):
+        world, moved = np.eye(4), np.zeros_like(v)
+        for i in range(3):  # each bone turns at its head, after its parent
+            turn, head, rest = np.eye(4), np.eye(4), np.eye(4)
+            turn[:3, :3] = Rotation.from_euler("xyz", [0.6 * np.sin(frame / 4 + i), 0,
+                                                       0.3 * np.cos(frame / 5 + i)]).as_matrix()
+            head[2, 3] = heads[i] - (heads[i - 1] if i else 0.0)
+            rest[2, 3] = heads[i]
+            world = world @ head @ turn
+            m = world @ np.linalg.inv(rest)
+            moved += weights[:, i:i + 1] * (v @ m[:3, :3].T + m[:3, 3])
+        frames_out.append(moved)
+    return MeshAnimation(f, np.stack(frames_out), name="sphere"), weights[f].sum(axis=1).argmax(axis=1)
+
+
+def test_a_sphere_whose_caps_are_all_blend_keeps_its_caps_to_their_bones():
+    # Every cap vertex is part middle bone, so a plain fit of a cap patch leans to the middle bone's motion
+    # and refinement grows the caps past the dominant-bone line; depth-weighted fits keep them.
+    anim, bones = blended_sphere()
+    seg = segment(anim, Settings(k=3))
+    assert adjusted_rand_score(bones, seg.face_labels) >= 0.8
+    assert disconnected_patches(anim.faces, seg.face_labels) == 0
+
 
 
 def test_cylinder_auto_k_finds_four_bones(cylinder):
-    seg = segment(cylinder[0], k="auto")
+    seg = segment(cylinder[0], Settings(k="auto"))
     assert seg.eigengap_k == 4 and seg.requested_k is None
 
 
 def test_horse_beats_dem_bones_with_connected_patches(horse):
-    seg = segment(horse, k=17)
+    seg = segment(horse, Settings(k=17))
     labels = seg.face_labels
     assert labels.dtype == np.int32 and labels.shape == (horse.n_faces,)
     assert set(np.unique(labels)) == set(range(seg.k)) and seg.k == 17
@@ -65,29 +111,29 @@ def test_horse_beats_dem_bones_with_connected_patches(horse):
 
 def test_creature_parts_are_recovered(creature):
     n_parts = len(creature.part_names)
-    seg = segment(creature.animation, k=n_parts)
+    seg = segment(creature.animation, Settings(k=n_parts))
     assert adjusted_rand_score(creature.face_labels, seg.face_labels) > 0.95
     assert disconnected_patches(creature.animation.faces, seg.face_labels) == 0
-    auto = segment(creature.animation, k="auto", analysis=seg.analysis)
+    auto = segment(creature.animation, Settings(k="auto"), analysis=seg.analysis)
     assert auto.eigengap_k == auto.k == n_parts
 
 
 @pytest.mark.parametrize("k", [3, 8, 15])
 def test_k_patches_exactly_each_edge_connected(creature, k):
-    seg = segment(creature.animation, k=k, n_samples=500)
+    seg = segment(creature.animation, Settings(k=k, samples=500))
     assert seg.k == k and set(np.unique(seg.face_labels)) == set(range(k))
     assert disconnected_patches(creature.animation.faces, seg.face_labels) == 0
 
 
 def test_a_new_k_reuses_the_motion_analysis_and_gives_what_a_fresh_run_gives(creature):
     anim = creature.animation
-    first = segment(anim, k=12, n_samples=500)
-    again = segment(anim, k=7, n_samples=500, analysis=first.analysis)
+    first = segment(anim, Settings(k=12, samples=500))
+    again = segment(anim, Settings(k=7, samples=500), analysis=first.analysis)
     assert again.analysis is first.analysis and again.k == 7
-    assert np.array_equal(again.face_labels, segment(anim, k=7, n_samples=500).face_labels)
-    assert segment(anim, k=7, n_samples=500, seed=1, analysis=first.analysis).analysis is not first.analysis
+    assert np.array_equal(again.face_labels, segment(anim, Settings(k=7, samples=500)).face_labels)
+    assert segment(anim, Settings(k=7, samples=500, seed=1), analysis=first.analysis).analysis is not first.analysis
     moved = MeshAnimation(anim.faces, anim.positions[::-1].copy())  # another animation: analysed afresh
-    assert segment(moved, k=7, n_samples=500, analysis=first.analysis).analysis is not first.analysis
+    assert segment(moved, Settings(k=7, samples=500), analysis=first.analysis).analysis is not first.analysis
 
 
 def separate_pieces(n_pieces=5, n_frames=6, seed=0):
@@ -106,7 +152,7 @@ def separate_pieces(n_pieces=5, n_frames=6, seed=0):
 def test_more_separate_pieces_than_k_gives_k_patches_that_gather_pieces(tmp_path, capsys):
     anim = separate_pieces()
     with pytest.warns(InputWarning, match="5 separate pieces, more than k=3: [12] patch(es)? gathers? several"):
-        seg = segment(anim, k=3, n_samples=20)
+        seg = segment(anim, Settings(k=3, samples=20))
     assert seg.k == 3 and disconnected_patches(anim.faces, seg.face_labels) in (1, 2)
     assert np.array_equal(seg.face_labels.reshape(-1, 4), seg.face_labels[::4, None].repeat(4, axis=1))  # uncut
     write_npz(tmp_path / "pieces.npz", anim)
@@ -119,28 +165,28 @@ def test_more_separate_pieces_than_k_gives_k_patches_that_gather_pieces(tmp_path
 def test_scale_and_placement_do_not_matter(cylinder):
     anim = cylinder[0]
     moved = MeshAnimation(anim.faces, 250.0 * anim.positions + np.array([1e3, -2e3, 5e2]))
-    assert np.array_equal(segment(anim, k=4).face_labels, segment(moved, k=4).face_labels)
+    assert np.array_equal(segment(anim, Settings(k=4)).face_labels, segment(moved, Settings(k=4)).face_labels)
 
 
 def test_same_seed_same_labels(cylinder):
     anim = cylinder[0]
-    a, b = segment(anim, k=3, n_samples=200, seed=5), segment(anim, k=3, n_samples=200, seed=5)
+    a, b = segment(anim, Settings(k=3, samples=200, seed=5)), segment(anim, Settings(k=3, samples=200, seed=5))
     assert np.array_equal(a.face_labels, b.face_labels)
     assert np.array_equal(a.sample_vertices, b.sample_vertices)
 
 
 def test_rigid_motion_has_nothing_to_segment(cylinder):
     with pytest.raises(InputError, match="no motion"):
-        segment(rigidly_moved(cylinder[0]), k=2)
+        segment(rigidly_moved(cylinder[0]), Settings(k=2))
     still = MeshAnimation(cylinder[0].faces, np.stack([cylinder[0].positions[0]] * 3))
     with pytest.raises(InputError, match="no motion"):
-        segment(still, k="auto")
+        segment(still, Settings(k="auto"))
 
 
 @pytest.mark.parametrize("k", [0, -2, 421, 2.5, True, "four"])
 def test_bad_k_is_an_input_error(cylinder, k):
     with pytest.raises(InputError, match="k"):
-        segment(cylinder[0], k=k)
+        segment(cylinder[0], Settings(k=k))
 
 
 def test_rigid_residual_known_answers(cylinder):
@@ -166,22 +212,22 @@ def test_disconnected_patches_counts_pieces():
 
 def test_every_patch_edge_connected_and_palette_distinct(creature):
     anim = creature.animation
-    seg = segment(anim, k=20, n_samples=600)
+    seg = segment(anim, Settings(k=20, samples=600))
     assert disconnected_patches(anim.faces, seg.face_labels) == 0
-    colours = patch_palette(anim.faces, seg.face_labels)
+    colours = patch_palette(anim.faces, seg.face_labels, 0)
     assert colours.shape == (seg.k, 4) and (colours >= 0).all() and (colours <= 1).all()
     adj = face_adjacency(anim.faces).tocoo()
     a, b = seg.face_labels[adj.row], seg.face_labels[adj.col]
     cross = a != b
     assert (np.abs(colours[a[cross]] - colours[b[cross]]).sum(axis=1) > 0).all()
-    assert np.array_equal(colours, patch_palette(anim.faces, seg.face_labels))
+    assert np.array_equal(colours, patch_palette(anim.faces, seg.face_labels, 0))
 
 
 def test_samples_are_spread_and_statistics_streamed(cylinder):
     anim = cylinder[0]
     s = sample_vertices(anim.faces, anim.positions[0], 50, seed=1)
     assert len(np.unique(s)) == 50
-    assert len(sample_vertices(anim.faces, anim.positions[0], 10**6)) == anim.n_vertices
+    assert len(sample_vertices(anim.faces, anim.positions[0], 10**6, 0)) == anim.n_vertices
     mean, std = pair_motion(iter(anim.positions), s)  # any iterable of frames
     d = np.linalg.norm(anim.positions[:, s[:, None]] - anim.positions[:, s[None, :]], axis=3)
     i, j = np.triu_indices(50, 1)
@@ -236,7 +282,7 @@ def test_a_triangle_soup_segments_by_its_bones_in_memory_that_grows_with_it():
                          (centre + 0.9 * (corners - centre)).reshape(anim.n_frames, -1, 3), name="soup")
     tracemalloc.start()
     with pytest.warns(InputWarning, match=f"{anim.n_faces} separate pieces, more than k=3: [123] patch"):
-        seg = segment(soup, k=3, n_samples=600)
+        seg = segment(soup, Settings(k=3, samples=600))
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     truth = np.array([np.bincount(bone[f], minlength=3).argmax() for f in anim.faces])
@@ -254,7 +300,7 @@ def test_a_piece_that_rides_a_bone_joins_its_patch():
     eye = trimesh.creation.icosphere(subdivisions=2, radius=0.06)
     both = np.concatenate([vertices, eye.vertices + [0.33, 0, 2.5]])
     anim, bone = skin(both, np.concatenate([faces, eye.faces + len(vertices)]))
-    seg = segment(anim, k=3, n_samples=400)
+    seg = segment(anim, Settings(k=3, samples=400))
     labels = seg.face_labels
     main = np.arange(len(faces))
     truth = np.array([np.bincount(bone[f], minlength=3).argmax() for f in faces])
@@ -274,9 +320,9 @@ def test_a_feather_keeps_a_patch_of_its_own_though_it_rides_a_bone():
     feather = trimesh.creation.box(extents=[0.01, 0.4, 0.6]).subdivide_to_size(0.1)
     both = np.concatenate([vertices, feather.vertices + [0.32, 0, 2.5]])
     anim, bone = skin(both, np.concatenate([faces, feather.faces + len(vertices)]))
-    labels = segment(anim, k=3, n_samples=400).face_labels
+    labels = segment(anim, Settings(k=3, samples=400)).face_labels
     assert len(np.unique(labels[len(faces):])) == 1 and labels[len(faces)] not in labels[:len(faces)]
-    labels = segment(anim, k=4, n_samples=400).face_labels
+    labels = segment(anim, Settings(k=4, samples=400)).face_labels
     truth = np.array([np.bincount(bone[f], minlength=3).argmax() for f in faces])
     assert adjusted_rand_score(truth, labels[:len(faces)]) > 0.9
     assert len(np.unique(labels[len(faces):])) == 1 and labels[len(faces)] not in labels[:len(faces)]
