@@ -229,19 +229,21 @@ def add_expert_argument(parser):
 
 
 def _expert(items) -> dict:
-    """``["sheet=0.05", …]`` as {name: value}, each value of its field's type; InputError naming a bad item."""
+    """``["sheet=0.05", …]`` as {name: value}, numbers as floats (:meth:`Settings.check` makes whole ones int);
+    InputError naming a bad item."""
     out = {}
     for item in items:
-        name, _, text = item.partition("=")
-        name = name.strip()
-        if name not in OPTIONS or not text.strip():
+        name, _, text = (part.strip() for part in item.partition("="))
+        if name not in OPTIONS or not text:
             raise InputError(f"--set {item!r}: expected NAME=VALUE with NAME a setting "
                              f"({', '.join(sorted(NAMES))})")
-        default = OPTIONS[name].default
+        if name in ("k", "shapes", "shapes_dir"):
+            out[name] = text
+            continue
         try:
-            out[name] = text.strip() if default is None or isinstance(default, str) else type(default)(text)
+            out[name] = float(text)
         except ValueError:
-            raise InputError(f"--set {item!r}: {name} takes a {type(default).__name__}") from None
+            raise InputError(f"--set {item!r}: {name} takes a number") from None
     return out
 
 

@@ -61,3 +61,23 @@ def test_the_viewport_vertices_flag_reaches_the_settings():
 def test_a_fractional_flag_is_read_as_a_number():
     args = cli.build_parser().parse_args(["collage", "demo", "-k", "8", "--conform", "0.3", "-o", "x.npz"])
     assert from_arguments(args).conform == 0.3
+
+
+def test_any_setting_is_reached_by_set_and_a_bad_one_is_named():
+    parser = cli.build_parser()
+    collage = ["collage", "demo", "-k", "8", "-o", "x.npz"]
+    args = parser.parse_args([*collage, "--set", "sheet=0.05", "--set", "icp_iterations=12", "--set", "offset=0.3"])
+    settings = from_arguments(args)
+    assert (settings.sheet, settings.icp_iterations, settings.offset) == (0.05, 12, 0.3)
+    assert isinstance(settings.icp_iterations, int)
+    for item, message in (("bogus=1", "expected NAME=VALUE"), ("sheet", "expected NAME=VALUE"),
+                          ("sheet=thin", "sheet takes a number"), ("icp_iterations=1.5", "must be a whole number"),
+                          ("sheet=2", "sheet must be 0.0..1.0")):
+        with pytest.raises(InputError, match=message):
+            from_arguments(parser.parse_args([*collage, "--set", item]))
+
+
+def test_a_bad_set_item_exits_2_with_one_line(capsys):
+    assert cli.main(["segment", "demo", "-k", "8", "--set", "sheet=thin", "-o", "x.npz"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "sheet" in err[0]
