@@ -1,32 +1,54 @@
-"""Benchmark of the whole pipeline and the Blender bake (issues 6 and 15 goals).
+"""Benchmark of the whole pipeline and the Blender bake (issues 6, 15 and 30 goals).
 
-    .venv/bin/python bench/collage.py [--cases horse,pdance,horse-sub,pdance-sub] [--no-blender]
+    .venv/bin/python bench/collage.py [--cases horse,pdance,horse-sub,pdance-sub,horse-sub2,pdance-long]
+                                      [--repeat 1] [--large-repeat N] [--dem-bones horse] [--no-blender]
     .venv/bin/python bench/collage.py --input ../shared/data/horse-gallop -k 35   # one sequence of your own
 
-Each sequence runs in a fresh process (so that its peak memory is its own): the seconds of each
-stage (the paper's Table 1 columns), their sum and the peak memory of the whole run (loading
-included; a subdivided proxy is made beforehand and read from an .npz, like any input): the
-proportional set size of the process and its forked workers together, sampled every 0.1 s.
-Then, unless --no-blender, the collage is baked in another fresh process with bpy and
+Each sequence runs in a fresh process (so that its peak memory is its own), ``--repeat`` times
+(the medians are printed; the large rows ``--large-repeat`` times): the seconds of each stage (the paper's Table 1 columns: segment,
+cells, fit, animate), their sum (``sum``, the goal's "four stages"), the whole run (``total``:
+the stages and the pipeline's own work, loading excluded) and the peak memory of the whole run
+(``peak GB``, loading included; a subdivided or lengthened proxy is made beforehand and read
+from an .npz, like any input): the proportional set size of the process and its forked
+workers together, sampled every 0.1 s.
+
+Dem Bones (``py-dem-bones`` 0.13.1: rigid bones, one influence per vertex, 20 iterations, its
+default threads; bench/segment.py's run, in its scratch venv, made on first use) segments the
+``--dem-bones`` cases at the same k in the same run, after each of their pipeline runs, so that
+both see the same load: the second table gives the medians, the stages' sum over Dem Bones'
+seconds and the issue 30 goal (<= 0.6 x on the horse).
+
+Then, unless --no-blender, the horse and pdance collages are baked in another fresh process with bpy and
 the playback rate is measured as the timeline plays it: frame change plus evaluation of every
 part, every frame (median and best of 3 playbacks); with the coverage (share of the input's volume
 inside the union of parts) and precision (share of the parts' volume inside the input), mean over
 12 frames, in the core output and in Blender's evaluated meshes, both as the viewport shows them
 (light viewport meshes) and as renders see them (whole shapes), and the .blend's size.
 
+Last, the cost-growth table (issue 30): the stages' seconds and the peak memory of a larger
+input over those of the smaller one (``x time``, ``x memory``), for triangles x1, x4, x16 (the
+horse, subdivided once and twice) and frames x1, x5 (pdance, and pdance played forward and back
+to 1,005 frames). Goals: no faster than the input grows: at most x5 for x4 triangles (so x25 for
+x16) and x6 for x5 frames, time and memory alike.
+
 The cases: the galloping horse (k=35); pdance, 201 frames (k=20), the long proxy; the horse
 Loop-subdivided once (67k triangles, k=35), the dense proxy; pdance subdivided once (201
 frames, 56k triangles, k=20), long and dense at once (harsher than the goal's 222 frames and 30k
-triangles). Goals (issue 15, on 2 cores): horse stages <= 6 s; long and dense runs <= 15 s and
-<= 1.5 GB; playback >= 48 fps on the horse, >= 30 fps on 200 frames. Segmentation against Dem
-Bones is in bench/segment.py.
+triangles); the two large rows of issue 30: the horse subdivided twice (269k triangles, 48 frames,
+k=35) and pdance played forward and back 2.5 times (1,005 frames, 14k triangles, k=20).
+Goals (issues 15 and 30, on 2 cores): horse stages <= 6 s and <= 0.6 x Dem Bones; long and
+dense runs <= 15 s and <= 1.5 GB; the large rows <= 30 s and <= 2 GB; playback >= 48 fps on the
+horse, >= 30 fps on 200 frames. Segmentation quality against Dem Bones is in bench/segment.py.
+'!' marks a missed goal. The machine may be shared with other work: say so with the numbers.
 """
 
 import argparse
 import importlib
 import importlib.util
 import json
+import math
 import pickle
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -47,15 +69,26 @@ from animcollage.library import builtin_shapes  # noqa: E402
 from animcollage.metrics import coverage_precision  # noqa: E402
 from animcollage.pipeline import make_collage  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402
+from bench.segment import dem_bones  # noqa: E402
 
-# name: (input, base, k, subdivided once, seconds goal of the four stages, playback goal in fps)
+# name: (input, base, k, Loop subdivisions, frames x (played forward and back), seconds goal of the four stages,
+#        peak GB goal, playback goal in fps)
 CASES = {
-    "horse": (DATA / "horse-gallop", None, 35, False, 6.0, 48.0),
-    "pdance": (DATA / "pdance" / "pdance.mdd", DATA / "pdance" / "base.obj", 20, False, 15.0, 30.0),
-    "horse-sub": (DATA / "horse-gallop", None, 35, True, 15.0, None),
-    "pdance-sub": (DATA / "pdance" / "pdance.mdd", DATA / "pdance" / "base.obj", 20, True, None, None),
+    "horse": (DATA / "horse-gallop", None, 35, 0, 1, 6.0, None, 48.0),
+    "pdance": (DATA / "pdance" / "pdance.mdd", DATA / "pdance" / "base.obj", 20, 0, 1, 15.0, 1.5, 30.0),
+    "horse-sub": (DATA / "horse-gallop", None, 35, 1, 1, 15.0, 1.5, None),
+    "pdance-sub": (DATA / "pdance" / "pdance.mdd", DATA / "pdance" / "base.obj", 20, 1, 1, None, None, None),
+    "horse-sub2": (DATA / "horse-gallop", None, 35, 2, 1, 30.0, 2.0, None),
+    "pdance-long": (DATA / "pdance" / "pdance.mdd", DATA / "pdance" / "base.obj", 20, 0, 5, 30.0, 2.0, None),
 }
-MEMORY_GOAL = 1.5  # GB, the long and dense runs
+LARGE = ("horse-sub2", "pdance-long")
+"""The two large rows of issue 30 (minutes each: ``--large-repeat``)."""
+DEM_BONES_GOAL = 0.6  # the horse's four stages over Dem Bones' segmentation alone, at most
+GROWTH = {"triangles": ("horse", "horse-sub", "horse-sub2"), "frames": ("pdance", "pdance-long")}
+"""The cost-growth series: cases of the same input, the first the x1 row."""
+GROWTH_GOAL = {"triangles": (4, 5), "frames": (5, 6)}
+"""Per series (input x, cost x): the most growth of time and memory for that growth of the input, compounded for a
+larger one: x4 triangles at most x5, so x16 at most x25 (5 ** 2); x5 frames at most x6."""
 MEASURED_FRAMES = 12  # frames (evenly spread) where coverage and precision are measured
 PLAYS = 3  # playbacks of the whole timeline; their median and best rate are printed
 
@@ -66,6 +99,22 @@ def subdivided(anim):
 
     frames = [trimesh.remesh.subdivide_loop(p, anim.faces) for p in anim.positions]
     return MeshAnimation(frames[0][1], np.stack([v for v, _ in frames]), name=f"{anim.name}-sub", fps=anim.fps)
+
+
+def played_back(anim, times: int):
+    """``anim`` played forward and back (frames 0 … N-1, N-2 … 1, 0, 1 …) to ``times`` x its frames."""
+    cycle = list(range(anim.n_frames)) + list(range(anim.n_frames - 2, 0, -1))
+    order = [cycle[i % len(cycle)] for i in range(times * anim.n_frames)]
+    return MeshAnimation(anim.faces, anim.positions[order], name=f"{anim.name}-x{times}", fps=anim.fps)
+
+
+def proxy(name):
+    """The animation of case ``name``: its input, subdivided and played back as the case says."""
+    path, base, _, subdivisions, times = CASES[name][:5]
+    anim = load_animation(path, base=base)
+    for _ in range(subdivisions):
+        anim = subdivided(anim)
+    return played_back(anim, times) if times > 1 else anim
 
 
 def _memory_kb(pid: int) -> int:
@@ -190,12 +239,50 @@ def mark(value, goal, at_most=True):
     return f"{value:.2f}" + ("  " if (value <= goal if at_most else value >= goal) else " !")
 
 
+def median_run(runs):
+    """The medians of pipeline runs ``runs`` (dicts of :func:`run_pipeline` with ``peak_gb``)."""
+    first = runs[0]
+    return dict(first, timings={k: statistics.median(r["timings"][k] for r in runs) for k in first["timings"]},
+                total=statistics.median(r["total"] for r in runs),
+                stages=statistics.median(sum(r["timings"].values()) for r in runs),
+                peak_gb=statistics.median(r["peak_gb"] for r in runs))
+
+
+def growth_table(results):
+    """Markdown lines of the cost-growth table over the cases of :data:`GROWTH` that ran (their x1 row too)."""
+    lines = ["| series | case | frames | triangles | x input | stages s | x time | peak GB | x memory | goal |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for series, names in GROWTH.items():
+        ran = [n for n in names if n in results]
+        if names[0] not in ran or len(ran) < 2:
+            continue
+        one = results[names[0]]
+        size = lambda r: r[series]  # noqa: E731
+        for name in ran:
+            r = results[name]
+            grow = size(r) / size(one)
+            step, most = GROWTH_GOAL[series]
+            goal = most ** (math.log(grow) / math.log(step)) if name != names[0] else None
+            limit = "-" if goal is None else f"<= x{goal:.0f}"
+            time_x, memory_x = r["stages"] / one["stages"], r["peak_gb"] / one["peak_gb"]
+            lines.append(f"| {series} | {name} | {r['frames']} | {r['triangles']} | x{grow:.0f} | {r['stages']:.2f} | "
+                         f"x{mark(time_x, goal).rstrip()} | {r['peak_gb']:.2f} | x{mark(memory_x, goal).rstrip()} | "
+                         f"{limit} |")
+    return lines
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", default=",".join(CASES), help=f"comma-separated, of {', '.join(CASES)}")
     ap.add_argument("--input", help="a sequence of your own instead of the cases (folder, .npz, .pc2/.mdd)")
     ap.add_argument("--base", help="base OBJ of a .pc2/.mdd --input")
     ap.add_argument("-k", type=int, default=35, help="patches for --input (default 35)")
+    ap.add_argument("--repeat", type=int, default=1, help="fresh runs of each case; medians printed (default 1)")
+    ap.add_argument("--large-repeat", type=int, help=f"runs of the large rows ({', '.join(LARGE)}; default --repeat)")
+    ap.add_argument("--dem-bones", default="horse",
+                    help="comma-separated cases Dem Bones segments too, in the same run (default horse; '' for none)")
+    ap.add_argument("--dem-bones-venv", type=Path, default=Path("/tmp/dembones-venv"),
+                    help="scratch venv with py-dem-bones (made on first use; default /tmp/dembones-venv)")
     ap.add_argument("--no-blender", action="store_true", help="no bake and playback")
     ap.add_argument("--pipeline", nargs=4, metavar=("INPUT", "BASE", "K", "OUT"), help=argparse.SUPPRESS)
     ap.add_argument("--bake", metavar="PICKLE", help=argparse.SUPPRESS)
@@ -207,41 +294,70 @@ def main():
         return run_bake(args.bake)
 
     if args.input:
-        cases = {Path(args.input).stem: (args.input, args.base, args.k, False, None, None)}
+        cases = {Path(args.input).stem: (args.input, args.base, args.k, 0, 1, None, None, None)}
     else:
         unknown = set(args.cases.split(",")) - set(CASES)
         if unknown:
             sys.exit(f"error: unknown cases {', '.join(sorted(unknown))} (cases: {', '.join(CASES)})")
         cases = {name: CASES[name] for name in args.cases.split(",")}
-    print(f"{'sequence':<16} {'frames':>6} {'triangles':>9} {'k':>3} | {'segment':>7} {'cells':>6} {'fit':>6} "
-          f"{'animate':>7} {'sum':>7} | {'total':>6} {'peak GB':>7}")
-    baked = {}
+    with_dem_bones = set(filter(None, args.dem_bones.split(",")))
+    print(f"| {'sequence':<16} | {'frames':>6} | {'triangles':>9} | {'k':>3} | {'segment':>7} | {'cells':>6} | "
+          f"{'fit':>6} | {'animate':>7} | {'sum':>7} | {'total':>6} | {'peak GB':>7} |\n"
+          f"|{'-' * 18}|{'-' * 7}:|{'-' * 10}:|{'-' * 4}:|{'-' * 8}:|{'-' * 7}:|{'-' * 7}:|{'-' * 8}:|{'-' * 8}:|"
+          f"{'-' * 7}:|{'-' * 8}:|", flush=True)
+    baked, results, compared = {}, {}, {}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, (path, base, k, sub, goal, fps_goal) in cases.items():
+        for name, (path, base, k, subdivisions, times, goal, memory_goal, fps_goal) in cases.items():
             out = Path(tmp) / f"{name}.pickle"
-            if sub:  # made here and read back as a file, like any input: the child's memory is the pipeline's
+            anim = None
+            if subdivisions or times > 1:  # made here and read back as a file, like any input: the child's memory
+                anim = proxy(name)         # is the pipeline's
                 path, base = Path(tmp) / f"{name}.npz", None
-                write_npz(path, subdivided(load_animation(CASES[name][0], base=CASES[name][1])))
-            r = child("--pipeline", path, base or "-", k, out)
+                write_npz(path, anim)
+            runs, dem = [], []
+            for _ in range(max(1, args.large_repeat if name in LARGE and args.large_repeat else args.repeat)):
+                runs.append(child("--pipeline", path, base or "-", k, out))
+                if name in with_dem_bones:  # at once after, on the same machine load
+                    anim = anim or load_animation(path, base=base)
+                    dem.append(dem_bones(args.dem_bones_venv, anim, k)[1])
+            r = results[name] = median_run(runs)
+            if dem:
+                compared[name] = (r["stages"], statistics.median(dem), len(dem))
             t = r["timings"]
-            stages = sum(t.values())
-            memory_goal = MEMORY_GOAL if goal is not None and goal > 6 else None
-            print(f"{name:<16} {r['frames']:>6} {r['triangles']:>9} {k:>3} | {t['segment']:>7.2f} {t['cells']:>6.2f} "
-                  f"{t['fit']:>6.2f} {t['animate']:>7.2f} {mark(stages, goal):>7} | {r['total']:>6.2f} "
-                  f"{mark(r['peak_gb'], memory_goal):>7}", flush=True)
+            print(f"| {name:<16} | {r['frames']:>6} | {r['triangles']:>9} | {k:>3} | {t['segment']:>7.2f} | "
+                  f"{t['cells']:>6.2f} | {t['fit']:>6.2f} | {t['animate']:>7.2f} | {mark(r['stages'], goal):>7} | "
+                  f"{r['total']:>6.2f} | {mark(r['peak_gb'], memory_goal):>7} |", flush=True)
             if not args.no_blender and (fps_goal is not None or args.input):
                 baked[name] = (out, fps_goal)
+            elif not args.no_blender:
+                out.unlink()
+        if compared:
+            print(f"\n| sequence | runs | four stages s | Dem Bones s | stages / Dem Bones | goal |\n"
+                  f"|---|---:|---:|---:|---:|---:|")
+            for name, (stages, seconds, n) in compared.items():
+                goal = DEM_BONES_GOAL if name == "horse" else None
+                print(f"| {name} | {n} | {stages:.2f} | {seconds:.2f} | {mark(stages / seconds, goal).rstrip()} | "
+                      f"{'<= %.1f' % goal if goal else '-'} |", flush=True)
         if baked:
-            print(f"\n{'bake':<16} {'seconds':>7} {'fps':>7} {'best':>6} {'verts: parts':>12} {'viewport':>8} "
-                  f"{'.blend MB':>9} | {'cov/prec: core':>14} {'viewport':>11} {'render':>11}")
+            print(f"\n| {'bake':<16} | {'seconds':>7} | {'fps':>7} | {'best':>6} | {'verts: parts':>12} | "
+                  f"{'viewport':>8} | {'.blend MB':>9} | {'cov/prec: core':>14} | {'viewport':>11} | {'render':>11} |\n"
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         for name, (out, fps_goal) in baked.items():
             b = child("--bake", out)
-            print(f"{name:<16} {b['bake_seconds']:>7.2f} {mark(b['fps'], fps_goal, at_most=False):>7} "
-                  f"{b['best_fps']:>6.1f} {b['part_vertices']:>12} {b['viewport_vertices']:>8} {b['blend_mb']:>9.1f} | "
-                  + "".join(f"{'%.3f/%.3f' % tuple(b[key]):>{w}}" for key, w in (("core", 14), ("viewport", 12),
-                                                                                 ("render", 12))), flush=True)
-    print(f"\n'!' marks a missed goal: stages <= 6 s (horse), <= 15 s and <= {MEMORY_GOAL} GB (long, dense); "
-          "playback >= 48 fps (horse), >= 30 fps (200 frames).")
+            print(f"| {name:<16} | {b['bake_seconds']:>7.2f} | {mark(b['fps'], fps_goal, at_most=False):>7} | "
+                  f"{b['best_fps']:>6.1f} | {b['part_vertices']:>12} | {b['viewport_vertices']:>8} | "
+                  f"{b['blend_mb']:>9.1f} | "
+                  + " | ".join(f"{'%.3f/%.3f' % tuple(b[key]):>{w}}" for key, w in (("core", 14), ("viewport", 11),
+                                                                                    ("render", 11))) + " |",
+                  flush=True)
+    growth = growth_table(results)
+    if len(growth) > 2:
+        print("\n" + "\n".join(growth))
+    print(f"\n'!' marks a missed goal: stages <= 6 s (horse), <= 15 s and <= 1.5 GB (long, dense), <= 30 s and "
+          f"<= 2 GB (large rows); stages <= {DEM_BONES_GOAL} x Dem Bones (horse); playback >= 48 fps (horse), "
+          ">= 30 fps (200 frames); growth <= x5 for x4 triangles (x25 for x16), <= x6 for x5 frames. "
+          f"Medians of {max(1, args.repeat)} run(s) a case"
+          + (f", {args.large_repeat} of the large rows." if args.large_repeat else "."))
 
 
 if __name__ == "__main__":
