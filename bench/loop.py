@@ -1,6 +1,7 @@
 """Benchmark of the panel's edit loop (issue 30), through the installed extension in bpy.
 
     .venv/bin/python bench/loop.py [--dist /tmp/wt-bench30-dist] [--repeat 3] [--input ../shared/data/horse-gallop] [-k 35]
+                                   [--precisions 3,5]
 
 The extension's zip for this machine (built by ``make extension DIST=…`` when ``--dist`` holds
 none) is installed as Get Extensions > Install from Disk does (``bpy.ops.extensions.package_install_files``),
@@ -19,7 +20,8 @@ operator, ``bpy.ops.animcollage.*``, run to its end: the collage then is at full
   left out is put back, untimed, first), then Match, then Bake.
 
 The first table: per step its seconds (the median of ``--repeat`` runs; Run All and the import
-run once), the seconds of its Match and Bake, and the goal of the issue (``!`` on a miss):
+run once), the seconds of its Match and Bake, the cells whose fit changed (shape or placement;
+after a new Stiffness every cage is new) and those of them that got another shape (medians), and the goal of the issue (``!`` on a miss):
 stiffness -> Bake <= 3 s, tag out -> Match + Bake <= 5 s (the issue measured 15.0 s and 17.1 s, and
 Run All 19.3 s).
 
@@ -53,6 +55,9 @@ time, worker rows scaled by the animate step's wall over the workers' sum. The r
   (``bake.bind``'s own time) and the frame changes to each reference frame (``bake.bind_parts``);
 - old collage aside and deleted (``jobs.Backup``), framing (``render.frame_subject``, ``bake.collage_points``);
 - untimed rest: the operator's wall time less all the above.
+
+With ``--precisions``, the Bake once more at each MeshDeform precision given (the panel's Precision): its
+seconds and those of ``meshdeform_bind``.
 
 The machine is shared while benchmarks run: read the medians.
 """
@@ -318,6 +323,8 @@ def main():
     parser.add_argument("--input", type=Path, default=DATA / "horse-gallop", help="OBJ frame folder (default the horse)")
     parser.add_argument("-k", type=int, default=35, help="patches (default 35)")
     parser.add_argument("--repeat", type=int, default=3, help="runs of each loop step (default 3; at most 5)")
+    parser.add_argument("--precisions", default="",
+                        help="also Bake once at each of these MeshDeform precisions (comma-separated, e.g. 3,5)")
     parser.add_argument("--json", type=Path, help="also write every run's seconds and split here")
     args = parser.parse_args()
     repeat = max(1, min(args.repeat, len(STIFFNESS)))
@@ -350,6 +357,8 @@ def main():
           f"{len(list((cache / 'descriptors').glob('*.npy')))} cached descriptors", flush=True)
 
     runs = collections.defaultdict(list)  # step -> [(wall, {operator: (wall, seconds)})]
+    changed = collections.defaultdict(list)  # step -> [cells whose fit (shape or placement) changed, per run]
+    reshaped = collections.defaultdict(list)  # step -> [cells that got another shape, per run]
     wall, seconds = run(timers, "run_all")
     runs["Run All"].append((wall, {"run_all": (wall, seconds)}))
     print(f"Run All: {wall:.2f} s, {len(s.cells)} cells", flush=True)
@@ -364,21 +373,29 @@ def main():
         if left_out is not None:
             assert bpy.ops.animcollage.toggle_tag(tag=left_out) == {'FINISHED'}  # back in, untimed
         left_out = tags[i % len(tags)]
+        before = {e.cell: (e.shape, tuple(e.matrix)) for e in s.cells}
         start = time.perf_counter()
         assert bpy.ops.animcollage.toggle_tag(tag=left_out) == {'FINISHED'}
         match = run(timers, "match")
+        changed["tag out -> Match + Bake"].append(sum(before.get(e.cell) != (e.shape, tuple(e.matrix))
+                                                      for e in s.cells))
+        reshaped["tag out -> Match + Bake"].append(sum(before.get(e.cell, ("",))[0] != e.shape for e in s.cells))
         baked = run(timers, "bake")
         wall = time.perf_counter() - start
         runs["tag out -> Match + Bake"].append((wall, {"match": match, "bake": baked}))
         print(f"tag {left_out!r} out -> Match {match[0]:.2f} s + Bake {baked[0]:.2f} s = {wall:.2f} s", flush=True)
 
-    print(f"\n| step | runs | seconds | Match s | Bake s | goal | issue measured |\n|---|---:|---:|---:|---:|---:|---:|")
+    changed["stiffness -> Bake"] = [len(s.cells)] * repeat  # every cage is made anew at the new offset
+    reshaped["stiffness -> Bake"] = [0] * repeat
+    print(f"\n| step | runs | seconds | Match s | Bake s | cells refitted / reshaped | goal | issue measured |\n"
+          f"|---|---:|---:|---:|---:|---:|---:|---:|")
     for step, done in runs.items():
         median = statistics.median(w for w, _ in done)
         ops = {op: statistics.median(r[op][0] for _, r in done) for op in done[0][1]}
         print(f"| {step} | {len(done)} | {fmt(median, GOALS.get(step))} | "
               f"{fmt(ops['match']) if 'match' in ops else '-'} | {fmt(ops['bake']) if 'bake' in ops else '-'} | "
-              f"{GOALS.get(step, '-')} | {ISSUE.get(step, '-')} |")
+              f"{'/'.join(str(statistics.median(x[step])) for x in (changed, reshaped)) if step in changed else '-'}"
+              f" of {len(s.cells)} | {GOALS.get(step, '-')} | {ISSUE.get(step, '-')} |")
 
     columns = [("Run All", "run_all"), ("stiffness -> Bake", "bake"), ("tag out -> Match + Bake", "match"),
                ("tag out -> Match + Bake", "bake")]
@@ -401,6 +418,17 @@ def main():
     print("| operator wall time | " + " | ".join(f"{splits[key][1]:.2f}" for key in columns) + " |")
     print(f"\n'!' marks a missed goal: stiffness -> Bake <= {GOALS['stiffness -> Bake']} s, "
           f"tag out -> Match + Bake <= {GOALS['tag out -> Match + Bake']} s. Machine shared with other work.")
+    sweep = [int(p) for p in args.precisions.split(",") if p]
+    if sweep:
+        print("\nBake at other MeshDeform precisions (the panel's Precision; the default is "
+              f"{installed.load('operators.preferences').get().precision}), once each:\n\n"
+              "| precision | Bake s | meshdeform_bind s | binds |\n|---:|---:|---:|---:|")
+        for precision in sweep:
+            s.precision = precision
+            wall, seconds = run(timers, "bake")
+            print(f"| {precision} | {wall:.2f} | {seconds.get(('binding: meshdeform_bind', 'main'), 0.0):.2f} | "
+                  f"{len(s.cells)} |", flush=True)
+        s.precision = 0
     if args.json:
         args.json.write_text(json.dumps({step: [(w, {op: (ow, {f"{c}|{where}": v for (c, where), v in sec.items()})
                                                      for op, (ow, sec) in r.items()}) for w, r in done]

@@ -23,7 +23,11 @@ Blender's exporters with the bake's own arguments (``operators.collage_export``)
 changed at a time (Alembic: ``normals``, ``uvs``, ``orcos`` (generated coordinates),
 ``export_custom_properties`` off; USD: ``export_normals``, ``export_uvmaps``, ``export_materials``,
 ``export_custom_properties`` off), then all of them off together (what is left: positions, topology,
-transforms): each variant's size and its ``x positions``.
+transforms), then none off but every shape smooth-shaded (its sharp edges cleared, so that its normals
+are the points', not the face corners': the baked shapes have sharp edges, ``materials.SHARP_ANGLE``):
+each variant's size and its ``x positions``. A file can be smaller than the positions: both formats
+store a sample equal to an earlier one once (the horse repeats 5 of its 48 poses exactly, and a cell
+its own pose more often).
 """
 
 import argparse
@@ -83,6 +87,23 @@ def measure(blend, out, options):
                                           evaluation_mode='RENDER', convert_world_material=False,
                                           **compat.usd_texture_export(), **flags)
                 result["variants"].setdefault(kind, []).append((" + ".join(off) or "as baked", path.stat().st_size))
+        for obj in parts:  # every option on again, the shapes smooth: their normals on the points, not the corners
+            obj.data.shade_smooth()
+            if "sharp_edge" in obj.data.attributes:
+                obj.data.attributes.remove(obj.data.attributes["sharp_edge"])
+        domains = {obj.data.normals_domain for obj in parts}
+        for kind in options:
+            path = Path(out) / kind / "smooth" / ("x.abc" if kind == "alembic" else "x.usdc")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            if kind == "alembic":
+                bpy.ops.wm.alembic_export(filepath=str(path), selected=True, start=scene.frame_start,
+                                          end=scene.frame_end, evaluation_mode='RENDER', as_background_job=False)
+            else:
+                bpy.ops.wm.usd_export(filepath=str(path), selected_objects_only=True, export_animation=True,
+                                      evaluation_mode='RENDER', convert_world_material=False,
+                                      **compat.usd_texture_export())
+            result["variants"][kind].append((f"none; shapes smooth (normals on the {'/'.join(domains).lower()}s)",
+                                             path.stat().st_size))
     print(json.dumps(result), flush=True)
 
 
