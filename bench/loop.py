@@ -422,7 +422,7 @@ def main():
     if sweep:
         print("\nBake at other MeshDeform precisions (the panel's Precision; the default is "
               f"{installed.load('operators.preferences').get().precision}), once each:\n\n"
-              "| precision | Bake s | meshdeform_bind s | binds |\n|---:|---:|---:|---:|")
+              "| precision | Bake s | meshdeform_bind s | parts bound |\n|---:|---:|---:|---:|")
         for precision in sweep:
             s.precision = precision
             wall, seconds = run(timers, "bake")
