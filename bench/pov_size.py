@@ -41,6 +41,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
+from bench.collage import blender_module  # noqa: E402  (the extension's Blender layer: operators.compat)
+
 SEQUENCES = {"demo": (["demo", "-k", "auto"], ("pov",)),
              "horse": ([str(DATA / "horse-gallop"), "-k", "35"], ("pov", "alembic", "usd")),
              "cow": ([str(DATA / "pcow" / "pcow.abc"), "-k", "12"], ("alembic", "usd"))}
@@ -58,8 +60,6 @@ def measure(blend, out, options):
     """In bpy: the parts' vertices and frames of the baked ``blend``; with ``options``, the sizes of the exports
     with each option of :data:`OPTIONS` off (into folder ``out``). Prints one JSON line."""
     import bpy
-
-    from bench.collage import blender_module
 
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     scene = bpy.context.scene
