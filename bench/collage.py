@@ -332,8 +332,8 @@ def main():
             elif not args.no_blender:
                 out.unlink()
         if compared:
-            print(f"\n| sequence | runs | four stages s | Dem Bones s | stages / Dem Bones | goal |\n"
-                  f"|---|---:|---:|---:|---:|---:|")
+            print("\n| sequence | runs | four stages s | Dem Bones s | stages / Dem Bones | goal |\n"
+                  "|---|---:|---:|---:|---:|---:|")
             for name, (stages, seconds, n) in compared.items():
                 goal = DEM_BONES_GOAL if name == "horse" else None
                 print(f"| {name} | {n} | {stages:.2f} | {seconds:.2f} | {mark(stages / seconds, goal).rstrip()} | "

@@ -81,9 +81,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data"
-CORE = {"pipeline": "animcollage.pipeline", "collage": "animcollage.collage", "descriptor": "animcollage.descriptor",
-        "fit": "animcollage.fit"}
-"""The installed core's modules this bench times or reads (in the extension's package: bl_ext.<repo>.animcollage.…)."""
+CORE = ("animcollage.pipeline", "animcollage.fit.stage", "animcollage.fit.descriptor", "animcollage.fit.match",
+        "animcollage.fit.choose", "animcollage.fit.register", "animcollage.fit.conform", "animcollage.animate.collage",
+        "animcollage.animate.cage", "animcollage.animate.mvc")
+"""The installed core's modules this bench times or reads (in the extension's package: bl_ext.<repo>.animcollage.…);
+a timed function is wrapped in every one of them that holds it, as each module calls its own name."""
 GOALS = {"stiffness -> Bake": 3.0, "tag out -> Match + Bake": 5.0}
 """Seconds (issue 30) of the loop's steps, at full quality."""
 ISSUE = {"Run All": 19.3, "stiffness -> Bake": 15.0, "tag out -> Match + Bake": 17.1}
@@ -199,31 +201,33 @@ def instrument(installed, timers):
     load = installed.load
     stages, bake = load("operators.stages"), load("operators.bake")
     scene_io, materials, render, jobs = (load(f"operators.{m}") for m in ("scene_io", "materials", "render", "jobs"))
-    pipeline, collage, fit = load(CORE["pipeline"]), load(CORE["collage"]), load(CORE["fit"])
+    core = [load(name) for name in CORE]
+
+    def wrap_core(name, category):
+        function = next(getattr(m, name) for m in core if hasattr(m, name))
+        for module in core:
+            if getattr(module, name, None) is function:
+                timers.wrap(module, name, category)
+
     timers.wrap_generator(scene_io, "read_steps", "read the source")
-    timers.wrap(pipeline.Pipeline, "__init__", "pipeline (intake)")
+    timers.wrap(load("animcollage.pipeline").Pipeline, "__init__", "pipeline (intake)")
     timers.wrap(stages, "_digest", "digest of cells")
-    timers.wrap(pipeline, "segment", "segment")
-    timers.wrap(pipeline, "build_cells", "build cells")
-    timers.wrap(pipeline, "fit_cells", MATCH_WALL)
-    timers.wrap(fit, "cached_descriptor", "match: library descriptors")
-    for name in ("match_cell", "representative_frames"):
-        timers.wrap(fit, name, "match: cell descriptors, ranking (match_cell)")
-    timers.wrap(fit, "_quality_grids", "match: quality grids")
-    for name in ("fit_shape", "_shape_model", "_cell_model"):
-        timers.wrap(fit, name, "match: fit_shape, models")
-    timers.wrap(fit, "fit_quality", "match: fit_quality")
-    timers.wrap(fit, "volume_iou", "match: volume_iou")
-    timers.wrap(fit, "assign_with_variety", "match: rest of fit_cells")
-    timers.wrap(fit, "place", "match: place (conform)")
-    timers.wrap(pipeline, "animate_parts", ANIMATE_WALL)
+    for name, category in (("segment", "segment"), ("build_cells", "build cells"), ("fit_cells", MATCH_WALL),
+                           ("cached_descriptor", "match: library descriptors"),
+                           ("match_cell", "match: cell descriptors, ranking (match_cell)"),
+                           ("representative_frames", "match: cell descriptors, ranking (match_cell)"),
+                           ("_quality_grids", "match: quality grids"), ("fit_shape", "match: fit_shape, models"),
+                           ("_shape_model", "match: fit_shape, models"), ("_cell_model", "match: fit_shape, models"),
+                           ("fit_quality", "match: fit_quality"), ("volume_iou", "match: volume_iou"),
+                           ("assign_with_variety", "match: rest of fit_cells"), ("animate_parts", ANIMATE_WALL),
+                           ("animate_part", "rest of animate_part"), ("offset_cage", "cage building (offset_cage)"),
+                           ("surface_following", "cage MVC (surface_following)"),
+                           ("mean_value_coordinates", "shape MVC (mean_value_coordinates)"),
+                           ("part_iou", "IoU (part_iou, probes)"), ("_interior_points", "IoU (part_iou, probes)")):
+        wrap_core(name, category)
+    fit_stage, collage = load("animcollage.fit.stage"), load("animcollage.animate.collage")
+    timers.wrap(fit_stage, "place", "match: place (conform)")  # place in the match stage and in animate apart
     timers.wrap(collage, "place", "place (fit -> vertices)")
-    timers.wrap(collage, "animate_part", "rest of animate_part")
-    timers.wrap(collage, "offset_cage", "cage building (offset_cage)")
-    timers.wrap(collage, "surface_following", "cage MVC (surface_following)")
-    timers.wrap(collage, "mean_value_coordinates", "shape MVC (mean_value_coordinates)")
-    for name in ("part_iou", "_interior_points"):
-        timers.wrap(collage, name, "IoU (part_iou, probes)")
     timers.wrap(scene_io, "animation_to_object", "objects: cages' shape keys")
     timers.wrap(bake, "_viewport_copy", "objects: viewport meshes")
     timers.wrap(materials, "assign", "objects: looks")
@@ -337,7 +341,7 @@ def main():
     start = time.perf_counter()
     installed = install(zip_path, ext_id, cache)
     install_seconds = time.perf_counter() - start
-    known = installed.load(CORE["descriptor"]).user_cache_dir() / "descriptors"  # copied, never written
+    known = installed.load("animcollage.fit.descriptor").user_cache_dir() / "descriptors"  # copied, never written
     if known.is_dir():
         shutil.copytree(known, cache / "descriptors")
     timers = Timers()
@@ -387,8 +391,8 @@ def main():
 
     changed["stiffness -> Bake"] = [len(s.cells)] * repeat  # every cage is made anew at the new offset
     reshaped["stiffness -> Bake"] = [0] * repeat
-    print(f"\n| step | runs | seconds | Match s | Bake s | cells refitted / reshaped | goal | issue measured |\n"
-          f"|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("\n| step | runs | seconds | Match s | Bake s | cells refitted / reshaped | goal | issue measured |\n"
+          "|---|---:|---:|---:|---:|---:|---:|---:|")
     for step, done in runs.items():
         median = statistics.median(w for w, _ in done)
         ops = {op: statistics.median(r[op][0] for _, r in done) for op in done[0][1]}
