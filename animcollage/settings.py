@@ -95,13 +95,18 @@ class Settings:
                                     "neighbour", "of a mean patch", 0.0, 1.0,
                                chosen="horse (k=17, 25, 35), lion, pdance, creature, cylinder, seeds 0-2, against 0, "
                                       "0.1, 0.3 and 0.5")
-    smoothness: float = _option(0.25, "price of patch boundary in refinement: a mean edge length of it costs this share "
-                                      "of a triangle's mean fit cost", "", 0.0, None,
-                                chosen="horse, lion, pdance, creature, cylinder")
+    smoothness: float = _option(0.1, "price of patch boundary in refinement: a mean edge length of it costs this share "
+                                     "of a triangle's mean fit cost", "", 0.0, None,
+                                chosen="cylinder, creature, six quadrupeds, the corpus, horse k=17/35, lion, cat, "
+                                       "against 0.05, 0.15, 0.25 (the cylinder's ARI is the same from 0.05 to 0.15)")
     min_share: float = _option(0.25, "refinement never shrinks a patch below this share of a mean patch",
                                "of a mean patch", 0.0, 1.0, chosen="horse, lion, pdance, creature, cylinder")
-    refine_rounds: int = _option(6, "most rounds of rigid fits and boundary moves in refinement", "rounds", 0, None,
-                                 chosen="with min_patch, against 10")
+    merge_rounds: int = _option(2, "most rounds of refinement of the clusters' pieces before they merge down to k "
+                                   "(their borders onto the joints)", "rounds", 0, None,
+                                chosen="six generated quadrupeds, corpus animal/character/icosphere, horse k=17 and 35, "
+                                       "cylinder: 2 as good as 6, against 0")
+    refine_rounds: int = _option(4, "most rounds of rigid fits and boundary moves in refinement", "rounds", 0, None,
+                                 chosen="with min_patch, against 10; 4 after merge_rounds as good as 6 on its rows")
     # cells (animcollage.cells)
     sheet: float = _option(0.07, "a patch thinner than this share of its breadth is a sheet (rides its cell's "
                                  "surface)", "of the breadth", 0.0, 1.0,

@@ -1,11 +1,15 @@
-"""Rigid segmentation benchmark (issues 3 and 13): k patches exactly, rigidity, connectivity, ground truth, time.
+"""Rigid segmentation benchmark (issues 3, 13 and 29): k patches exactly, rigidity, connectivity, ground truth, time.
 
 One row each for horse-gallop at k=35 and k=17, the bending cylinder (k=4; ground-truth skinning),
-the demo creature (k = its parts; ground-truth parts), lion-poses and pdance (k=auto): the patch
-count (it must equal k, or the eigengap's choice), the rigid residual (RMS Kabsch fit error of
+the demo creature (k = its parts; ground-truth parts), four generated quadrupeds (tests/core/rigs.py
+``quadruped``: 2 or 3 bones a leg, blends 0.2 to 0.5 of the local thickness, k = their bones; ground-truth
+skinning), lion-poses and pdance (k=auto), and with ``--corpus`` every robustness corpus case
+(bench/corpus.py, from its cache; k = the rig's bones, the mesh cleaned as the bake cleans it): the
+patch count (it must equal k, or the eigengap's choice), the rigid residual (RMS Kabsch fit error of
 the patches over all frames, a fraction of the bounding-box diagonal), the patches that are
 not edge-connected, the adjusted Rand index against the ground truth (per triangle: the
-dominant bone of most of its corners; per vertex: the patch of most of its triangles), the
+dominant bone of most of its corners, the quadrupeds' and the corpus's of the weights summed over
+its corners, over the corpus's main piece; per vertex: the patch of most of its triangles), the
 seconds of :func:`animcollage.segment.stage.segment` (loading excluded; the median of ``--repeat``
 fresh runs after a warm-up), and the live-k seconds (another k from the run's cached
 :class:`~animcollage.segment.stage.MotionAnalysis`: the median over k-2, k-1, k+1 and k+2).
@@ -17,9 +21,10 @@ labels by the majority of the corners, measured with the same residual.
 
 Goals: horse residual below Dem Bones' (k=35 < 0.00478, k=17 < 0.00788 in ../shared/data/README.md)
 with 0 disconnected and patches = k; live k <= 0.3 s on the horse; cylinder ARI per triangle
->= 0.95; time (``ours/DB``) <= 0.25 x Dem Bones' on the horse and <= 0.5 x on pdance (long).
+>= 0.95, corpus ARI >= 0.8 (issue 29); time (``ours/DB``) <= 0.25 x Dem Bones' on the horse and <= 0.5 x
+on pdance (long).
 
-    .venv/bin/python bench/segment.py [--repeat 3] [--no-dem-bones] [--dem-bones-venv DIR]
+    .venv/bin/python bench/segment.py [--repeat 3] [--no-dem-bones] [--dem-bones-venv DIR] [--corpus]
 """
 
 import argparse
@@ -35,15 +40,22 @@ from sklearn.metrics import adjusted_rand_score
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests" / "core"))  # rigs.quadruped
 DATA = ROOT.parent / "shared" / "data"
 
 from animcollage.animation import MeshAnimation  # noqa: E402
 from animcollage.data.creature import make_creature
-from animcollage.io import load_animation, read_obj  # noqa: E402
+from animcollage.intake import clean  # noqa: E402
+from animcollage.io import load_animation, read_npz, read_obj  # noqa: E402
 from animcollage.segment.patches import disconnected_patches
 from animcollage.segment.rigid import rigid_residual
 from animcollage.segment.stage import segment
 from animcollage.settings import Settings  # noqa: E402
+from bench.corpus import CASES, MATCH, corpus_rows, stamp  # noqa: E402
+from rigs import quadruped  # noqa: E402
+
+QUADRUPEDS = [(3, 0.3, 0), (2, 0.3, 1), (3, 0.5, 2), (2, 0.5, 5)]
+"""(bones a leg, blend, seed) of the generated quadrupeds' rows."""
 
 DEM_BONES_README = {35: 0.00478, 17: 0.00788}  # horse residuals in ../shared/data/README.md
 DEM_BONES_RUN = """
@@ -66,6 +78,23 @@ def load_cylinder():
     values = (d / "weights.DMAT").read_text().split()
     weights = np.array(values[2:], float).reshape(int(values[0]), int(values[1]))
     return anim, weights.argmax(axis=0)
+
+
+def corpus_cases():
+    """The corpus's cases as rows: (name, cleaned mesh, k, ARI of the mesh's labels on the main piece or None)."""
+    corpus_rows()  # makes missing or stale cases (in a subprocess with bpy)
+    rows = []
+    for case in CASES:
+        info = stamp(case)
+        if info is None:
+            continue  # a case Blender failed to make
+        intake = clean(read_npz(case.folder / "animation.npz"), Settings())
+        truth = np.load(case.folder / "truth.npz")
+        bone, main = truth["face_bone"], truth["main"]
+        score = (None if info["match"] > MATCH else
+                 lambda labels, i=intake, b=bone, m=main: adjusted_rand_score(b[m], i.input_labels(labels)[m]))
+        rows.append((f"corpus/{case.name}", intake.mesh, info["k"], score))
+    return rows
 
 
 def majority(faces, vertex_labels):
@@ -124,32 +153,42 @@ def main():
     parser.add_argument("--no-dem-bones", action="store_true", help="skip Dem Bones")
     parser.add_argument("--dem-bones-venv", type=Path, default=Path("/tmp/dembones-venv"),
                         help="scratch venv with py-dem-bones (made on first use; default /tmp/dembones-venv)")
+    parser.add_argument("--corpus", action="store_true", help="add the robustness corpus's cases (bench/corpus.py)")
     args = parser.parse_args()
 
     horse = load_animation(DATA / "horse-gallop")
     cylinder, bones = load_cylinder()
     creature = make_creature()
     pdance = load_animation(DATA / "pdance" / "pdance.mdd", base=DATA / "pdance" / "base.obj")
+    triangle_bones = majority(cylinder.faces, bones)
     cases = [("horse k=35", horse, 35, None, True), ("horse k=17", horse, 17, None, True),
-             ("cylinder k=4", cylinder, 4, majority(cylinder.faces, bones), False),
+             ("cylinder k=4", cylinder, 4, lambda labels: adjusted_rand_score(triangle_bones, labels), False),
              (f"creature k={len(creature.part_names)}", creature.animation, len(creature.part_names),
-              creature.face_labels, False),
-             ("lion-poses k=auto", load_animation(DATA / "lion-poses"), "auto", None, False),
-             ("pdance k=auto", pdance, "auto", None, True)]
-    print(f"{'sequence':<18} {'patches':>7} {'residual':>9} {'discon.':>7} {'ARI tri/vert':>12} {'seconds':>8} "
+              lambda labels: adjusted_rand_score(creature.face_labels, labels), False)]
+    for legs, blend, seed in QUADRUPEDS:
+        animal, truth, n_bones = quadruped(leg_bones=legs, blend=blend, seed=seed)
+        cases.append((f"quadruped {legs}/{blend}/{seed} k={n_bones}", animal, n_bones,
+                      lambda labels, t=truth: adjusted_rand_score(t, labels), False))
+    cases += [("lion-poses k=auto", load_animation(DATA / "lion-poses"), "auto", None, False),
+              ("pdance k=auto", pdance, "auto", None, True)]
+    if args.corpus:
+        cases += [(name, anim, k, score, False) for name, anim, k, score in corpus_cases()]
+    width = max(len(c[0]) for c in cases)
+    print(f"{'sequence':<{width}} {'patches':>7} {'residual':>9} {'discon.':>7} {'ARI tri/vert':>12} {'seconds':>8} "
           f"{'live k s':>8} | {'Dem Bones: residual':>19} {'discon.':>7} {'seconds':>8} {'ours/DB':>7}")
-    for name, anim, k, truth, compare in cases:
+    for name, anim, k, score, compare in cases:
         seg, seconds = timed(anim, k, args.repeat)
         live = live_seconds(anim, seg)
         ari = "-"
-        if truth is not None:
+        if score is not None:
             per_vertex = (adjusted_rand_score(bones, vertex_labels(anim.faces, seg.face_labels, anim.n_vertices))
                           if anim is cylinder else None)
-            per_triangle = adjusted_rand_score(truth, seg.face_labels)
-            ari = (f"{per_triangle:.3f}" + ("!" if anim is cylinder and per_triangle < 0.95 else "")
+            per_triangle = score(seg.face_labels)
+            goal = 0.95 if anim is cylinder else 0.8 if name.startswith("corpus/") else 0.0
+            ari = (f"{per_triangle:.3f}" + ("!" if per_triangle < goal else "")
                    + (f"/{per_vertex:.3f}" if per_vertex else ""))
         shown = f"{seg.k}" + (f" (eigengap {seg.eigengap_k})" if seg.eigengap_k else "")
-        row = (f"{name:<18} {shown:>7} {rigid_residual(anim, seg.face_labels):>9.5f} "
+        row = (f"{name:<{width}} {shown:>7} {rigid_residual(anim, seg.face_labels):>9.5f} "
                f"{disconnected_patches(anim.faces, seg.face_labels):>7} {ari:>12} {seconds:>8.2f} {live:>8.3f}"
                + ("!" if anim is horse and live > 0.3 else ""))
         if compare and not args.no_dem_bones:
@@ -159,7 +198,7 @@ def main():
             row += (f" | {rigid_residual(anim, labels):>10.5f}{readme:>9} {disconnected_patches(anim.faces, labels):>7} "
                     f"{dem_seconds:>8.2f} {ratio:>7.2f}" + ("!" if ratio > ratio_goal else ""))
         print(row, flush=True)
-    print("'!' marks a missed goal: cylinder ARI per triangle >= 0.95, live k <= 0.3 s (horse), "
+    print("'!' marks a missed goal: cylinder ARI per triangle >= 0.95, corpus ARI >= 0.8, live k <= 0.3 s (horse), "
           "ours/DB <= 0.25 (horse), <= 0.5 (pdance)")
 
 

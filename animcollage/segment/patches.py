@@ -1,10 +1,11 @@
 """Patches from clusters (paper Sect. 4, and beyond it): triangles to samples, pieces, merges to k, refinement.
 
 Triangles take the cluster of their geodesically nearest samples; every edge-connected piece
-becomes a patch, small ones folded into the neighbour whose motion fits them best; neighbouring
-patches merge, the pair whose union moves most rigidly first, until there are exactly k; then
-boundary triangles move to the neighbour whose rigid motion explains them better, under a
-boundary-length smoothness term, every patch staying edge-connected.
+becomes a patch, small ones folded into the neighbour whose motion fits them best; their borders
+are refined onto the joints; neighbouring patches merge, the pair whose motions disagree least (per
+vertex) first, until there are exactly k; then boundary triangles move to the neighbour whose rigid
+motion explains them better, under a boundary-length smoothness term, every patch staying
+edge-connected.
 """
 
 import heapq
@@ -195,16 +196,21 @@ def _links(anim, pieces: np.ndarray, sheet: float) -> np.ndarray:
 
 
 def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
-    """Merge patches, two at a time, until there are ``k``: each time the pair whose union moves most rigidly.
+    """Merge patches, two at a time, until there are ``k``: each time the pair whose motions disagree least.
 
     The candidate pairs are neighbours in the face graph: patches that share an edge, or that lie on
-    separate pieces of the mesh near each other (:func:`_links`: an eye and its head). Of
-    those, the merge taken is the one whose union's best rigid motion (Kabsch, reference frame to every
-    frame) adds least squared fit error to the two patches' own: a piece riding a neighbour's motion joins
-    it, one moving on its own (a flapping feather) stays apart. Union fits come from summed moments (a
-    vertex on both patches counts twice, as in :func:`rigid_residual`), so a pair costs O(N), not O(its
-    vertices); the candidates wait in a heap, so memory and time grow with the pairs, not with the square
-    of the patches.
+    separate pieces of the mesh near each other (:func:`_links`: an eye and its head). A pair's price
+    is the squared fit error its union's best rigid motion (Kabsch, reference frame to every frame)
+    adds to the two patches' own, per vertex: ``growth * (1/n_p + 1/n_q)``, n the patches' vertex
+    counts. The growth is Ward's: for two groups it is about ``n_p n_q / (n_p + n_q)`` times the mean
+    squared distance by which their two motions carry a vertex apart, so a big patch (a torso) whose
+    halves disagree a little along their blended borders would cost more to join than two small bones
+    that turn at a joint; divided by that size factor, the price is the disagreement itself, which is
+    large across a joint whatever the vertex counts (and the same on a finer mesh). A piece riding a
+    neighbour's motion joins it, one moving on its own (a flapping feather) stays apart. Union fits
+    come from summed moments (a vertex on both patches counts twice, as in :func:`rigid_residual`), so
+    a pair costs O(N), not O(its vertices); the candidates wait in a heap, so memory and time grow
+    with the pairs, not with the square of the patches.
 
     Parameters
     ----------
@@ -241,18 +247,19 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
         for s in range(0, len(first), step):
             i, j = first[s:s + step], second[s:s + step]
             growth = _fit_errors(moments.take(i) + moments.take(j)) - error[i] - error[j]
-            for a, b, g in zip(i.tolist(), j.tolist(), growth.tolist()):
-                heapq.heappush(heap, (g, a, b, version[a], version[b]))
+            cost = growth * (1.0 / moments.count[i] + 1.0 / moments.count[j])
+            for a, b, c, g in zip(i.tolist(), j.tolist(), cost.tolist(), growth.tolist()):
+                heapq.heappush(heap, (c, g, a, b, version[a], version[b]))
 
     price(pairs[:, 0], pairs[:, 1])
     parent = np.arange(n)
     for _ in range(n - k):  # a loop over merges
-        while heap and not (alive[heap[0][1]] and alive[heap[0][2]] and heap[0][3] == version[heap[0][1]]
-                            and heap[0][4] == version[heap[0][2]]):
+        while heap and not (alive[heap[0][2]] and alive[heap[0][3]] and heap[0][4] == version[heap[0][2]]
+                            and heap[0][5] == version[heap[0][3]]):
             heapq.heappop(heap)  # a merged patch, or an old price
         if not heap:
             break
-        growth, p, q, _, _ = heapq.heappop(heap)
+        _, growth, p, q, _, _ = heapq.heappop(heap)
         error[p] += error[q] + growth
         for a in moments:
             a[p] += a[q]

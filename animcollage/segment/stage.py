@@ -177,14 +177,16 @@ def segment(anim, settings: Settings = DEFAULTS, reference_frame: int = 0, refin
         ``samples`` (sample vertices whose motion is clustered, clipped to the vertices in use), ``seed``
         (sampling, the eigensolver, k-means and the order of simultaneous moves), ``neighbours`` (the
         affinity's local scale, :func:`~.spectral.motion_affinity`), ``oversegment`` (k-means makes
-        ``oversegment * k`` clusters, whose pieces :func:`~.patches.merge_patches` joins by rigidity down
-        to k), ``min_patch`` (pieces of a cluster with at least this share of a mean patch, and the k
+        ``oversegment * k`` clusters, whose pieces :func:`~.patches.merge_patches` joins down to k, the
+        pair whose motions disagree least first), ``min_patch`` (pieces of a cluster with at least this share of a mean patch, and the k
         largest, are patches; smaller ones fold into the neighbour that fits their motion best), and
-        ``smoothness``, ``min_share``, ``refine_rounds`` (:func:`~.patches.refine_patches`).
+        ``smoothness``, ``min_share``, ``merge_rounds`` and ``refine_rounds`` (:func:`~.patches.refine_patches`
+        of the pieces before the merges, and of the k patches after them).
     reference_frame : int
         Pose the samples are spread over and the rigid fits start from.
     refine : bool
-        Run :func:`~.patches.refine_patches` (beyond the paper) after the clustering.
+        Run :func:`~.patches.refine_patches` (beyond the paper) on the clusters' pieces before they merge
+        (k-means cuts across joints, and a piece straddling one misleads the merges) and on the k patches.
     analysis : MotionAnalysis, optional
         ``Segmentation.analysis`` of an earlier call: reused when it was made from the same animation,
         samples, seed, reference frame and neighbours (a new k then costs only the clustering, merging
@@ -222,10 +224,12 @@ def segment(anim, settings: Settings = DEFAULTS, reference_frame: int = 0, refin
                                           analysis.kmeans_seed)
         labels = faces_from_samples(anim.faces, analysis.nearest, analysis.distance, analysis.samples, sample_labels)
         labels = _pieces(analysis, labels, settings.min_patch * anim.n_faces / k_used, k_used)
+        refinement = (settings.smoothness, settings.min_share, settings.seed)
+        if refine and settings.merge_rounds:  # k-means cuts across joints: borders onto them before the merges
+            labels = refine_patches(analysis, labels, settings.merge_rounds, *refinement)
         labels = merge_patches(analysis, labels, k_used)
         if refine:
-            labels = refine_patches(analysis, labels, settings.refine_rounds, settings.smoothness, settings.min_share,
-                                    settings.seed)
+            labels = refine_patches(analysis, labels, settings.refine_rounds, *refinement)
         pieces = int(face_components(anim.faces).max()) + 1
         if pieces > k_used:
             split = disconnected_patches(anim.faces, labels)

@@ -12,11 +12,11 @@ from animcollage.cli import main
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
 from animcollage.mesh import face_adjacency
-from animcollage.segment.patches import disconnected_patches
+from animcollage.segment.patches import disconnected_patches, merge_patches
 from animcollage.segment.spectral import pair_motion, sample_vertices
 from animcollage.output.palette import patch_palette
 from animcollage.segment.rigid import rigid_residual
-from animcollage.segment.stage import segment
+from animcollage.segment.stage import analyse_motion, segment
 from animcollage.settings import Settings
 
 
@@ -42,11 +42,21 @@ def creature():
     return make_creature()
 
 
+@pytest.fixture(scope="module")
+def quadruped():
+    from rigs import quadruped
+
+    return quadruped(leg_bones=3, blend=0.3, seed=0)
+
+
 def test_cylinder_recovers_the_dominant_bones(cylinder):
     anim, bones = cylinder
     seg = segment(anim, Settings(k=4))
     assert seg.k == 4 and seg.requested_k == 4 and seg.eigengap_k is None
     assert adjusted_rand_score(bones, vertex_labels(anim.faces, seg.face_labels, anim.n_vertices)) >= 0.9
+    corner = bones[anim.faces]  # a triangle's bone: most of its corners' (bench/segment.py's goal)
+    assert adjusted_rand_score(np.where(corner[:, 1] == corner[:, 2], corner[:, 1], corner[:, 0]),
+                               seg.face_labels) >= 0.95
     assert rigid_residual(anim, seg.face_labels) < rigid_residual(anim, segment(anim, Settings(k=4), refine=False).face_labels)
 
 
@@ -93,6 +103,28 @@ def test_a_sphere_whose_caps_are_all_blend_keeps_its_caps_to_their_bones():
     assert adjusted_rand_score(bones, seg.face_labels) >= 0.8
     assert disconnected_patches(anim.faces, seg.face_labels) == 0
 
+
+
+def test_a_quadruped_at_k_bones_finds_its_bones_in_k_connected_patches(quadruped):
+    # 17 bones; the body, half the triangles, blends into six joints. Pieces that straddle a joint, or a
+    # merge price that grows with the patches' size, split the body and join bones across joints instead.
+    anim, bones, n_bones = quadruped
+    seg = segment(anim, Settings(k=n_bones))
+    assert seg.k == n_bones and set(np.unique(seg.face_labels)) == set(range(n_bones))
+    assert disconnected_patches(anim.faces, seg.face_labels) == 0
+    assert adjusted_rand_score(bones, seg.face_labels) >= 0.9
+
+
+@pytest.mark.parametrize("cut", [25, 50, 75])
+def test_merging_rejoins_a_body_cut_in_two_rather_than_bones_at_a_joint(quadruped, cut):
+    # The quadruped's bones, its body cut across at a percentile of its length: one merge down to the bone
+    # count must give the bones back (the body's halves disagree only along their blended borders).
+    anim, bones, n_bones = quadruped
+    x = anim.positions[0][anim.faces].mean(axis=1)[:, 0]
+    labels = bones.copy()
+    labels[(bones == 0) & (x > np.percentile(x[bones == 0], cut))] = n_bones
+    merged = merge_patches(analyse_motion(anim, Settings(k=n_bones)), labels, n_bones)
+    assert adjusted_rand_score(bones, merged) == 1.0
 
 
 def test_cylinder_auto_k_finds_four_bones(cylinder):
