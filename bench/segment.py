@@ -33,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,7 @@ DATA = ROOT.parent / "shared" / "data"
 
 from animcollage.animation import MeshAnimation  # noqa: E402
 from animcollage.data.creature import make_creature
+from animcollage.errors import InputWarning  # noqa: E402
 from animcollage.intake import clean  # noqa: E402
 from animcollage.io import load_animation, read_npz, read_obj  # noqa: E402
 from animcollage.segment.patches import disconnected_patches
@@ -127,7 +129,9 @@ def live_seconds(anim, seg):
     runs = []
     for k in (seg.k - 2, seg.k - 1, seg.k + 1, seg.k + 2):
         start = time.perf_counter()
-        other = segment(anim, Settings(k=k), analysis=seg.analysis)
+        with warnings.catch_warnings():  # a k below a corpus case's separate pieces says so: not this table's news
+            warnings.simplefilter("ignore", InputWarning)
+            other = segment(anim, Settings(k=k), analysis=seg.analysis)
         runs.append(time.perf_counter() - start)
         assert other.k == k and other.analysis is seg.analysis
     return statistics.median(runs)
