@@ -59,10 +59,12 @@ class Settings:
     shapes_dir: object = _option(None, "folder of user shapes (OBJ, glTF, PLY, STL or OFF files) added to the "
                                        "built-in library", "", None, None,
                                  "--shapes-dir")
-    conform: float = _option(0.7, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
+    conform: float = _option(0.5, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
                                   "library shape as it is (the paper), 1 wraps it onto the cell; above 0, "
                                   "fully where the shape sticks out of the body",
-                             "share of the gap", 0.0, 1.0, "--conform")
+                             "share of the gap", 0.0, 1.0, "--conform",
+                             chosen="horse, cat, pcow and the corpus's cylinder, animal and torus, against 0, 0.3, "
+                                    "0.35 and 0.7: the most coverage with the non-affine deviation R at most 0.1")
     fill: float = _option(3.0, "weight of coverage against precision in the fit's scale search", "", 0.0, None,
                           chosen="every bench/quality row, with candidates")
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",
@@ -71,6 +73,9 @@ class Settings:
                               "shapes", 1, None, chosen="every bench/quality row, with fill")
     repetition: float = _option(0.5, "cost of reusing a shape, times the share of cells already using it "
                                       "(variety; 0: none)", "", 0.0, None)
+    max_share: float = _option(0.3, "share of the cells one shape may take while the cells have other candidates "
+                                    "(beyond it, each further cell costs a whole IoU)", "of the cells", 0.0, 1.0,
+                               chosen="the collage's variety goal (issue 29: dominant shape share <= 30 %)")
     cage_resolution: int = _option(48, "voxels along a cell's longest side when its offset cage is built",
                                    "voxels", 8, 512)
     cage_vertices: int = _option(300, "vertex budget of an offset cage (weights and binding cost grow with it)",
@@ -120,10 +125,17 @@ class Settings:
                                   chosen="the horse's fits, and every bench/quality row against 6 and 10")
     icp_samples: int = _option(400, "surface samples of the shape and of the cell for ICP", "samples", 10, None,
                                chosen="every bench/quality row, against 600")
-    protrusion_weight: float = _option(0.5, "weight of a candidate's share outside the body against its IoU with "
-                                            "its cell", "", 0.0, None)
-    protrusion_tolerance: float = _option(0.15, "share of a shape that may lie outside the body before the fit's "
-                                                "scale search counts it against the shape", "", 0.0, 1.0)
+    protrusion_weight: float = _option(1.0, "weight of a shape's share outside the body: against its IoU with its cell "
+                                            "when candidates are ranked, against the fill score in the fit's scale "
+                                            "search", "", 0.0, None,
+                                       chosen="with spill and protrusion_tolerance, against 0.5 and 2")
+    spill: float = _option(0.5, "share of the fit's precision measured against the body rather than the cell: a shape "
+                                "may reach into the neighbouring cells (they then overlap), hardly out of the body",
+                           "", 0.0, 1.0, chosen="horse, cat, pcow and the corpus's cylinder, animal and torus, against "
+                                                "0 and 1")
+    protrusion_tolerance: float = _option(0.0, "share of a shape that may lie outside the body before the fit's "
+                                                "scale search counts it against the shape", "", 0.0, 1.0,
+                                          chosen="with spill, against 0.05 and 0.15")
     stretch_weight: float = _option(0.05, "weight of a candidate's stretch (log of largest / smallest axis scale, over "
                                           "log max_stretch)", "", 0.0, None)
     press_inset: float = _option(0.05, "depth a sheet's shape is pressed beneath its surface", "of its thickness",

@@ -8,6 +8,7 @@ the body, stretch), and the choice over all cells pays a repetition cost
 
 import numpy as np
 from scipy import ndimage
+from scipy.optimize import linear_sum_assignment
 
 from ..geometry import kabsch
 from ..settings import Settings
@@ -123,13 +124,16 @@ def _quality_score(iou, protrusion, stretch, settings: Settings):
             - settings.stretch_weight * np.log(stretch) / np.log(settings.max_stretch))
 
 
-def assign_with_variety(scores, shape_of, repetition: float, locked=(), passes: int = 20):
+def assign_with_variety(scores, shape_of, repetition: float, max_share: float, locked=()):
     """Choose one candidate per cell: best fit, less a cost for shapes that many other cells use.
 
-    Minimises ``sum over cells (best score - chosen score) + repetition * sum over cells of the share
-    of the other cells using the same shape`` by coordinate descent (cells in order, until no cell
-    changes), starting from every cell's best. A shape that fits nearly as well as the one most
-    cells use thus takes some of its cells; a much worse one never does.
+    Minimises ``sum over cells (best score - chosen score) + sum over shapes of their use costs``,
+    exactly, as an assignment of cells to copies of shapes (:func:`scipy.optimize.linear_sum_assignment`).
+    The j-th cell (from 0) that uses a shape costs ``repetition * j / (cells - 1)``, at most
+    ``repetition``: a shape that fits nearly as well as the one most cells use thus takes some of its
+    cells; one that fits worse by more than ``repetition`` never does. Beyond ``max(1, floor(max_share * cells))`` cells a further use costs 1 more (a whole IoU,
+    the scores' unit): a shape exceeds its share only where every other candidate of the cell fits
+    worse than not at all, or where the cell has no other candidate.
 
     Parameters
     ----------
@@ -137,11 +141,11 @@ def assign_with_variety(scores, shape_of, repetition: float, locked=(), passes: 
         Per cell, the scores of its candidates (larger is better).
     shape_of : list of (c_i,) int
         Per cell, the shape of each candidate.
+    repetition : float
+    max_share : float
+        Share of the cells one shape may take before its uses cost a whole IoU each (1: no bound).
     locked : set of int
         Cells (indices into ``scores``) whose choice is fixed to their candidate 0.
-    repetition : float
-    passes : int
-        Most sweeps over the cells.
 
     Returns
     -------
@@ -149,24 +153,35 @@ def assign_with_variety(scores, shape_of, repetition: float, locked=(), passes: 
         The chosen candidate of each cell.
     """
     n = len(scores)
-    choice = np.array([0 if i in locked else int(np.argmax(s)) for i, s in enumerate(scores)])
-    if n < 2 or repetition <= 0:
-        return choice
-    counts = {}
-    for i in range(n):
-        counts[shape_of[i][choice[i]]] = counts.get(shape_of[i][choice[i]], 0) + 1
-    for _ in range(passes):
-        changed = False
-        for i in range(n):
-            if i in locked or len(scores[i]) < 2:
-                continue
-            counts[shape_of[i][choice[i]]] -= 1
-            cost = [max(scores[i]) - s + repetition * counts.get(shape, 0) / (n - 1)
-                    for s, shape in zip(scores[i], shape_of[i])]
-            best = int(np.argmin(cost))
-            changed |= best != choice[i]
-            choice[i] = best
-            counts[shape_of[i][best]] = counts.get(shape_of[i][best], 0) + 1
-        if not changed:
-            break
+    shapes = sorted({shape for row in shape_of for shape in row})
+    column = {shape: i for i, shape in enumerate(shapes)}
+    cap = max(1, int(np.floor(max_share * n + 1e-9)))
+    uses = np.arange(n)
+    use_cost = repetition * uses / max(n - 1, 1) + (uses >= cap)  # (n,) the j-th use of a shape
+    big = 1e6  # a candidate the cell does not have
+    cost = np.full((n, len(shapes), n), big)
+    for i, (row, shape_row) in enumerate(zip(scores, shape_of)):
+        row = np.asarray(row, float)
+        options = [0] if i in locked else range(len(row))
+        for c in options:
+            j = column[shape_row[c]]
+            cost[i, j] = np.minimum(cost[i, j], row.max() - row[c] + use_cost)
+    cells, copies = linear_sum_assignment(cost.reshape(n, -1))
+    choice = np.zeros(n, int)
+    for i, flat in zip(cells, copies):
+        shape = shapes[flat // n]
+        row = np.asarray(scores[i], float)
+        options = [0] if i in locked else range(len(row))
+        choice[i] = max((c for c in options if shape_of[i][c] == shape), key=lambda c: row[c])
     return choice
+
+
+def over_share(choice, shape_of, max_share: float) -> list:
+    """Cells (indices) whose chosen shape more than ``max(1, floor(max_share * cells))`` cells use.
+
+    ``choice`` (cells,) int and ``shape_of`` as :func:`assign_with_variety` takes and returns them.
+    """
+    n = len(choice)
+    cap = max(1, int(np.floor(max_share * n + 1e-9)))
+    used = [shape_of[i][c] for i, c in enumerate(choice)]
+    return [i for i, shape in enumerate(used) if used.count(shape) > cap]

@@ -11,8 +11,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..animate.mvc import closest_points
-from ..geometry import thickness
-from ..mesh import vertex_adjacency
+from ..geometry import cross, thickness
+from ..mesh import vertex_adjacency, vertex_face_incidence
 from ..settings import DEFAULTS, Settings
 from ..voxel import voxelize
 from .choose import _QUALITY_RESOLUTION, _occupancy_lookup, _scoring_grid
@@ -31,9 +31,10 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, s
     smooth at the scale of those neighbours, so bumps, grooves and threads ride along: the
     shape's outline moves toward the cell, its detail stays. The moves are then smoothed over the
     shape's edges (``settings.conform_smoothing`` times half its own, half its neighbours' mean),
-    which takes out the ripples of the random pairing. Where the shape sticks out of the body
-    (``inside_body``), it closes the whole gap instead: a shape may keep its form inside the
-    body, not beyond it.
+    which takes out the ripples of the random pairing. With the body (``inside_body``), a shape
+    inside it only grows toward its cell (the inward part of a move is dropped: a shape that reaches
+    into a neighbouring cell keeps covering it), and where it sticks out of the body it closes the
+    whole gap instead: a shape may keep its form inside the body, not beyond it.
 
     Parameters
     ----------
@@ -69,12 +70,15 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, s
     target_tree = cKDTree(target)
     neighbours = vertex_adjacency(np.asarray(faces), len(moved)).astype(float)
     mean_of_neighbours = sp.diags(1.0 / np.maximum(np.asarray(neighbours.sum(axis=1)).ravel(), 1.0)) @ neighbours
-    share = np.full(len(moved), min(strength, 1.0))
-    if inside_body is not None:  # outside the body, the whole gap
+    faces = np.asarray(faces)
+    incidence = vertex_face_incidence(faces, len(moved))
+    outside = np.zeros(len(moved))  # (V,) share of each vertex outside the body, smoothed over the edges
+    if inside_body is not None:
         outside = 1.0 - np.clip(inside_body(moved), 0.0, 1.0)
         for _ in range(settings.conform_smoothing):
             outside = 0.5 * (outside + mean_of_neighbours @ outside)
-        share += (1.0 - share) * np.clip(outside, 0.0, 1.0)  # (the smoothing's rounding may pass 1)
+        outside = np.clip(outside, 0.0, 1.0)  # (the smoothing's rounding may pass 1)
+    share = strength + (1.0 - strength) * outside  # outside the body, the whole gap
     step = (1.0 - (1.0 - share) ** (1.0 / settings.conform_steps))[:, None]
     for _ in range(settings.conform_steps):
         source = _samples(moved, faces, settings.conform_samples, rng)
@@ -90,6 +94,14 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, s
         move = mean_of_near @ pull
         for _ in range(settings.conform_smoothing):
             move = 0.5 * (move + mean_of_neighbours @ move)
+        if inside_body is not None:
+            # inside the body a shape only grows toward its cell: pulled in there, it would uncover the
+            # neighbouring cell it reaches into; out of the body the whole move stays
+            tri = moved[faces]
+            normals = incidence @ cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # outward, area-weighted
+            normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+            inward = np.minimum(np.einsum("ij,ij->i", move, normals), 0.0)
+            move -= ((1.0 - outside) * inward)[:, None] * normals
         moved += step * move
     return moved
 

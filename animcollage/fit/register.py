@@ -145,7 +145,9 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, settings: 
        and scales.
     3. The scales are searched (uniformly, then per axis) for the best score
        ``F_fill = (1 + fill²) C P / (fill² P + C)`` of coverage ``C`` (share of the cell inside
-       the shape) and precision ``P`` (share of the shape inside the cell).
+       the shape) and precision ``P`` (share of the shape inside the cell; with the body,
+       ``spill`` of it is the share inside the body instead, so the shape grows until it fills
+       its cell, reaching into the neighbouring cells rather than out of the body).
 
     Parameters
     ----------
@@ -160,7 +162,7 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, settings: 
         values inflate the shape to cover more of its cell), ``icp_iterations`` (most ICP iterations; it
         stops earlier once converged), ``icp_samples`` (surface samples of each mesh for ICP),
         ``max_stretch`` (with ``"axes"``: the largest per-axis scale is at most this times the smallest,
-        so a shape stays recognisable), ``protrusion_weight`` and ``protrusion_tolerance`` (with
+        so a shape stays recognisable), ``spill``, ``protrusion_weight`` and ``protrusion_tolerance`` (with
         ``inside_body``), ``seed``.
     scaling : {"axes", "uniform"}
         ``"axes"``: the shape is scaled along each of its principal axes, then rotated (an
@@ -172,9 +174,9 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, settings: 
         when the caller fits several shapes into one cell (or one shape into several cells).
     inside_body : callable, optional
         ``inside_body(points (P, 3)) -> (P,)`` occupancy (0..1) of the whole body the cell belongs
-        to. Given, the score of steps 1 and 3 loses ``protrusion_weight`` times the share of
-        the shape outside the body beyond ``protrusion_tolerance``: a shape may spill into the
-        neighbouring cells, hardly out of the body.
+        to. Given, precision counts the body (``spill``), and the score of steps 1 and 3 loses
+        ``protrusion_weight`` times the share of the shape outside the body beyond
+        ``protrusion_tolerance``: a shape may spill into the neighbouring cells, hardly out of the body.
 
     Returns
     -------
@@ -212,13 +214,14 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, settings: 
         index = (np.concatenate(local) - grid_s.origin) / grid_s.pitch
         coverage = ndimage.map_coordinates(occupancy_s, index.T, order=1).reshape(len(d), -1).mean(axis=1)
         precision = coverage * vol_c / (vol_s * np.prod(d, axis=1))
-        f = weight * coverage * precision / np.maximum(fill ** 2 * precision + coverage, 1e-30)
+        outside = 0.0
         if inside_body is not None:
             rots = np.broadcast_to(rot, (len(d), 3, 3))
             placed = np.concatenate([(interior * e) @ r.T + t for r, e in zip(rots, d)])
             outside = 1.0 - inside_body(placed).reshape(len(d), -1).mean(axis=1)
-            f -= settings.protrusion_weight * np.maximum(outside - settings.protrusion_tolerance, 0.0)
-        return f
+            precision = (1 - settings.spill) * precision + settings.spill * np.minimum(1.0 - outside, 1.0)
+        f = weight * coverage * precision / np.maximum(fill ** 2 * precision + coverage, 1e-30)
+        return f - settings.protrusion_weight * np.maximum(outside - settings.protrusion_tolerance, 0.0)
 
     maps = _axis_maps(var_s, var_c)
     order = np.abs(maps).argmax(axis=2)  # (k, 3): cell axis j takes shape axis order[:, j]

@@ -13,7 +13,7 @@ from threadpoolctl import threadpool_limits
 from ..errors import InputError
 from ..parallel import map_cells
 from ..settings import DEFAULTS, Settings
-from .choose import _body_lookup, _quality_grids, _quality_score, assign_with_variety, fit_quality
+from .choose import _body_lookup, _quality_grids, _quality_score, assign_with_variety, fit_quality, over_share
 from .conform import place
 from .descriptor import cached_descriptor
 from .match import match_cell, representative_frames
@@ -71,7 +71,8 @@ def fit_cells(cells, shapes, settings: Settings = DEFAULTS, assignments=None, ca
     settings : Settings
         ``representatives`` (frames per cell), ``seed`` (of every random choice), ``candidates``
         (descriptor candidates fitted per cell; 1: the descriptor's choice, as in the paper), ``repetition``
-        (cost of reusing a shape, :func:`assign_with_variety`; 0 for none), ``conform`` (how far the chosen
+        (cost of reusing a shape, :func:`assign_with_variety`; 0 for none), ``max_share`` (share of the cells
+        one shape may take: the cells of a shape beyond it get their next candidates fitted too), ``conform`` (how far the chosen
         shape is bent toward its cell, :func:`place`; the candidates are ranked as the library made them),
         and those of :func:`fit_shape` and :func:`place`.
     assignments : dict[int, str], optional
@@ -108,17 +109,24 @@ def fit_cells(cells, shapes, settings: Settings = DEFAULTS, assignments=None, ca
             models[index] = _shape_model(shapes[index].vertices, shapes[index].faces)
         return models[index]
 
-    def candidates_of(cell):
-        """The fitted candidates of one cell and their scores; whether the cell is locked."""
+    def candidates_of(cell, ranking=None):
+        """The cell's descriptor ranking, its fitted candidates with their scores, and whether it is locked.
+
+        The candidates are the best ``settings.candidates`` of the ranking, or ``ranking`` (a further
+        slice of it) when given.
+        """
         chosen = names.index(assignments[cell.patch]) if cell.patch in assignments else None
         pool = descriptors if chosen is None else descriptors[chosen:chosen + 1]
         try:
             frames = representative_frames(cell.positions, settings.representatives, settings.seed)
-            ranking = match_cell(cell.faces, cell.positions, pool, settings, frames)
-            if chosen is not None:
-                ranking = [(chosen, ranking[0][1], ranking[0][2])]
-            ranking = ranking[:max(int(settings.candidates), 1)]
-            if len(ranking) == 1 and body is None:
+            full = None
+            if ranking is None:
+                full = match_cell(cell.faces, cell.positions, pool, settings, frames)
+                if chosen is not None:
+                    full = [(chosen, full[0][1], full[0][2])]
+                ranking = full[:max(int(settings.candidates), 1)]
+            ranked = chosen is None and int(settings.candidates) > 1  # candidates to score against each other
+            if not ranked and body is None:
                 frames = ()  # nothing to score
             # the body where the candidates are fitted (their reference frames), the cell at every frame
             grids = _quality_grids(cell.faces, cell.positions, frames, body, body_frames={t for _, _, t in ranking})
@@ -131,14 +139,14 @@ def fit_cells(cells, shapes, settings: Settings = DEFAULTS, assignments=None, ca
                                    shape_model=model(best), cell_model=cell_models[t_m],
                                    inside_body=_body_lookup(grids, t_m))
                 cell_options.append((best, d_glob, t_m, matrix))
-                if len(ranking) > 1:
+                if ranked:
                     quality = fit_quality(model(best), matrix, cell.faces, cell.positions, t_m, frames, body, grids=grids)
                     cell_scores.append(_quality_score(*quality, settings))
                 else:
                     cell_scores.append(0.0)
         except InputError as e:
             raise InputError(f"cell {cell.patch}: {e}") from None
-        return cell_options, np.array(cell_scores), chosen is not None
+        return full, cell_options, cell_scores, chosen is not None
 
     def placed(cell, pick):
         best, d_glob, t_m, matrix = pick
@@ -151,9 +159,23 @@ def fit_cells(cells, shapes, settings: Settings = DEFAULTS, assignments=None, ca
         # here, not in worker processes: the memory cache keeps them for the next fit
         descriptors = np.stack([cached_descriptor(s.vertices, s.faces, cache_dir) for s in shapes])
         results = map_cells(candidates_of, cells, cost=lambda cell: len(cell.faces))
-        options = [o for o, _, _ in results]
-        scores = [sc for _, sc, _ in results]
+        rankings = [r[0] for r in results]
+        options = [r[1] for r in results]
+        scores = [r[2] for r in results]
         shape_of = [[o[0] for o in opts] for opts in options]
-        locked = {i for i, (_, _, lock) in enumerate(results) if lock}
-        picks = assign_with_variety(scores, shape_of, settings.repetition, locked)
+        locked = {i for i, r in enumerate(results) if r[3]}
+        step = max(int(settings.candidates), 1)
+        while True:  # a shape over its share: the cells that use it get their next candidates, while any are left
+            picks = assign_with_variety(scores, shape_of, settings.repetition, settings.max_share, locked)
+            crowded = [i for i in over_share(picks, shape_of, settings.max_share)
+                       if step > 1 and i not in locked and len(options[i]) < len(rankings[i])]
+            if not crowded:
+                break
+            more = map_cells(lambda cell, ranking: candidates_of(cell, ranking)[1:3], [cells[i] for i in crowded],
+                             [rankings[i][len(options[i]):len(options[i]) + step] for i in crowded],
+                             cost=lambda cell, ranking: len(cell.faces))
+            for i, (extra, extra_scores) in zip(crowded, more):
+                options[i] += extra
+                scores[i] += extra_scores
+                shape_of[i] += [o[0] for o in extra]
         return map_cells(placed, cells, [o[p] for o, p in zip(options, picks)], cost=lambda cell, pick: len(cell.faces))

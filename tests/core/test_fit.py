@@ -13,6 +13,7 @@ from animcollage.fit.choose import assign_with_variety
 from animcollage.fit.register import fit_shape, volume_iou
 from animcollage.fit.match import match_cell, representative_frames
 from animcollage.fit.conform import place
+from animcollage.geometry import signed_volume
 from animcollage.library.catalogue import builtin_shapes
 from animcollage.library.model import select_shapes
 from animcollage.settings import DEFAULTS, Settings
@@ -174,7 +175,7 @@ def test_conform_bends_a_shape_into_its_cell_and_keeps_its_detail():
 def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
     """Where the body is the cell itself, the parts of an apple outside it are bent fully onto it, and what
     the bending leaves outside is pressed onto its surface: no vertex ends outside; inside a body far larger
-    than the apple, the body changes nothing."""
+    than the apple, the apple only grows toward the cell."""
     apple = select_shapes(builtin_shapes(), "apple")[0]
     box = trimesh.creation.box((3.0, 1.0, 1.0))
     cell = Cell(0, box.faces.astype(np.int32), box.vertices[None].astype(np.float32), np.arange(8, dtype=np.int32))
@@ -189,7 +190,15 @@ def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
     pulled = place(apple, fit, cell, Settings(conform=0.5), body=(box.faces, box.vertices[None]))
     assert inside(plain) < 0.7 and inside(pulled) > 0.99 and np.all(np.abs(pulled) <= np.array([1.5, 0.5, 0.5]) + 1e-9)
     big = trimesh.creation.box((30.0, 10.0, 10.0))
-    np.testing.assert_allclose(place(apple, fit, cell, Settings(conform=0.5), body=(big.faces, big.vertices[None])), plain)
+    grown = place(apple, fit, cell, Settings(conform=0.5), body=(big.faces, big.vertices[None]))
+    affine = apple.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
+    # inside a body far larger than the apple, the bend only grows the apple toward the box: the grown apple
+    # holds the placed one
+    both = np.concatenate([affine, grown])
+    grid = Grid.fitting(np.array([both.min(0), both.max(0)]), 64)
+    held = voxelize(affine, apple.faces, grid)
+    assert np.count_nonzero(held & voxelize(grown, apple.faces, grid)) > 0.98 * np.count_nonzero(held)
+    assert signed_volume(apple.faces, grown) >= signed_volume(apple.faces, affine)
     np.testing.assert_allclose(place(apple, fit, cell, Settings(conform=0.0), body=(box.faces, box.vertices[None])),
                                place(apple, fit, cell, Settings(conform=0.0)))  # strength 0 keeps the library shape (the paper)
 
@@ -239,17 +248,39 @@ def test_variety_when_several_shapes_fit_equally(tmp_path):
     cells = [_rigid_cell(i, apple.vertices, apple.faces, n_frames=3, seed=i) for i in range(6)]
     names = [f.shape for f in fit_cells(cells, twins, Settings(representatives=2, candidates=3), cache_dir=tmp_path)]
     assert max(names.count(n) for n in set(names)) <= 2, names
-    alone = [f.shape for f in fit_cells(cells, twins, Settings(representatives=2, candidates=3, repetition=0), cache_dir=tmp_path)]
-    assert len(set(alone)) == 1  # without the repetition cost every cell takes the same (first) twin
+    alone = [f.shape for f in fit_cells(cells, twins, Settings(representatives=2, candidates=3, repetition=0,
+                                                                max_share=1), cache_dir=tmp_path)]
+    assert len(set(alone)) == 1  # without the repetition cost and the share bound every cell takes the same (first) twin
 
 
 def test_variety_never_trades_a_good_fit_for_a_bad_one():
-    scores = [np.array([0.8, 0.3])] * 5
+    scores = [np.array([0.8, 0.8 - 1.1 * DEFAULTS.repetition])] * 5  # worse by more than the repetition cost
     shape_of = [[0, 1]] * 5
-    assert list(assign_with_variety(scores, shape_of, DEFAULTS.repetition)) == [0] * 5
+    assert list(assign_with_variety(scores, shape_of, DEFAULTS.repetition, 1.0)) == [0] * 5
     even = [np.array([0.8, 0.79])] * 6
-    picks = assign_with_variety(even, [[0, 1]] * 6, DEFAULTS.repetition)
+    picks = assign_with_variety(even, [[0, 1]] * 6, DEFAULTS.repetition, 1.0)
     assert sorted(np.bincount(picks, minlength=2)) == [3, 3]
+
+
+def test_no_shape_takes_more_than_its_share_while_cells_have_other_candidates():
+    rng = np.random.default_rng(0)
+    scores = [np.sort(rng.uniform(0.5, 0.9, 5))[::-1] for _ in range(10)]  # shape 0 the best fit everywhere
+    shape_of = [list(range(5))] * 10
+    picks = assign_with_variety(scores, shape_of, DEFAULTS.repetition, 0.3)
+    assert np.bincount(picks, minlength=5).max() == 3  # floor(0.3 * 10)
+    loss = sum(s[0] - s[p] for s, p in zip(scores, picks))
+    for _ in range(200):  # no other assignment within the bound costs less (the assignment is exact)
+        other = rng.integers(0, 5, 10)
+        if np.bincount(other, minlength=5).max() <= 3:
+            assert sum(s[0] - s[p] for s, p in zip(scores, other)) + _use_cost(other, 10) >= loss + _use_cost(picks, 10) - 1e-9
+    only = assign_with_variety([np.array([0.9])] * 4, [[0]] * 4, DEFAULTS.repetition, 0.3)
+    assert list(only) == [0] * 4  # no other candidate: the shape exceeds its share
+
+
+def _use_cost(picks, n):
+    """The repetition cost of :func:`assign_with_variety` of the choice ``picks`` of ``n`` cells."""
+    counts = np.bincount(picks)
+    return DEFAULTS.repetition * (counts * (counts - 1) / 2).sum() / (n - 1)
 
 
 def test_locked_cells_are_never_changed(tmp_path):
@@ -262,5 +293,5 @@ def test_locked_cells_are_never_changed(tmp_path):
     fits = fit_cells(cells, twins, Settings(representatives=2, candidates=2), cache_dir=tmp_path, assignments=locks)
     assert [f.shape for f in fits][:4] == ["apple1"] * 4
     assert fits[4].shape == "apple0"  # the free cell moves away from the overused shape, the locks stay
-    picks = assign_with_variety([np.array([0.1, 0.9])] * 3, [[0, 1]] * 3, DEFAULTS.repetition, locked={0, 1})
+    picks = assign_with_variety([np.array([0.1, 0.9])] * 3, [[0, 1]] * 3, DEFAULTS.repetition, 1.0, locked={0, 1})
     assert list(picks[:2]) == [0, 0]
