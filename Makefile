@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: demo test test-core test-blender test-releases povray extension clean
+.PHONY: demo test test-fast test-core test-blender test-releases povray extension clean
 
 $(VENV)/.installed: requirements.txt
 	$(PYTHON) -c 'import sys; assert sys.version_info[:2] == (3, 11), "Python 3.11 is needed for bpy 5.0.1, found " + sys.version' 
@@ -19,18 +19,22 @@ demo: $(VENV)/.installed
 
 # `make test`: the whole suite on the pinned Blender (bpy 5.0.1), and on every other supported
 # release (RELEASES) the core, the bad-input cases and the extension's install with Run All, two
-# at a time. `make test-core`: the Blender-free core only (tests/core, quick); `make test-blender`:
+# at a time. `make test-core`: the Blender-free core only (tests/core); `make test-blender`:
 # the Blender layer (tests/blender, the extension linked into bpy). The pinned suite is those two,
 # run as two processes so that both cores stay busy. The extension zips are built once
-# (`make extension`) and every Blender installs the same zip.
+# (`make extension`) and every Blender installs the same zip. `make test-fast`: the core without
+# the tests marked slow (pyproject.toml has the markers), for the edit-test loop.
 test:
 	$(MAKE) --no-print-directory -j2 -Otarget test-blender test-core test-releases
 
+test-fast: $(VENV)/.installed
+	$(PY) -m pytest -q -m "not slow" tests/core
+
 test-core: $(VENV)/.installed
-	$(PY) -m pytest -q -p no:cacheprovider tests/core
+	$(PY) -m pytest -q tests/core
 
 test-blender: $(VENV)/.installed povray extension
-	ANIMCOLLAGE_DIST=$(DIST) $(PY) -m pytest -q -p no:cacheprovider tests/blender
+	ANIMCOLLAGE_DIST=$(DIST) $(PY) -m pytest -q tests/blender
 
 # The other supported Blenders, each its bpy release from PyPI in a venv of its own, .venv-bpy-<release>
 # (made once, reused): the pinned requirements with that bpy, and the numpy the Blender ships.
@@ -71,7 +75,7 @@ test-releases: $(RELEASES:%=test-bpy-%)
 
 test-bpy-%: .venv-bpy-%/.installed extension
 	@echo "Blender $* (bpy from .venv-bpy-$*):"
-	ANIMCOLLAGE_DIST=$(DIST) .venv-bpy-$*/bin/python -m pytest -q -p no:cacheprovider $(RELEASE_TESTS_$*)
+	ANIMCOLLAGE_DIST=$(DIST) .venv-bpy-$*/bin/python -m pytest -q $(RELEASE_TESTS_$*)
 
 # Debian's POV-Ray, which the POV-Ray export tests render with (installed as root when missing).
 povray:
@@ -89,7 +93,7 @@ WHEEL_PLATFORMS := manylinux_2_28_x86_64 win_amd64 macosx_12_0_arm64
 # Blender's Pythons: 3.11 (Blender 4.2 to 5.0) and 3.13 (Blender 5.2).
 WHEEL_PYTHONS := 3.11 3.13
 DIST ?= dist
-# dist==version of every wheel the manifest lists (tests/test_extension.py checks them against requirements.txt).
+# dist==version of every wheel the manifest lists (tests/blender/test_extension.py checks them against requirements.txt).
 WHEEL_PINS = $(shell sed -n 's|^ *"\./wheels/\([^-]*\)-\([^-]*\)-.*|\1==\2|p' blender_manifest.toml | sort -u)
 
 wheels/.downloaded: blender_manifest.toml $(VENV)/.installed

@@ -4,8 +4,9 @@
     python animcollage_cli.py -- bake INPUT -k 35 -o OUT.blend          (the bpy module)
     blender -c animcollage bake INPUT -k 35 -o OUT.blend                (the extension installed: no checkout)
 
-Everything after ``--`` is what ``python -m animcollage`` takes (which runs ``bake`` through
-this script). Blender's Python needs the core's packages (scipy, scikit-learn, trimesh,
+Everything after ``--`` is one command line of the extension's ``operators.commands``: ``bake``
+(which ``python -m animcollage bake`` hands to this script), ``batch``, or any command of
+``python -m animcollage``. Blender's Python needs the core's packages (scipy, scikit-learn, trimesh,
 scikit-image): installing the extension (``make extension``) brings them, or ``pip install``
 them into Blender's Python. This folder is loaded as the extension package it is.
 """

@@ -1,15 +1,16 @@
 """Command line: ``python -m animcollage COMMAND …``.
 
 Each command is a function ``cmd_<name>(args)`` registered in :func:`build_parser`; the
-options of the pipeline come from :mod:`.settings`. Error contract: bad input raises
-:class:`InputError`; :func:`main` prints ``error: <message>`` on stderr and returns 2.
+options of the pipeline come from :mod:`.settings`. Error contract (:func:`run`): bad input
+raises :class:`InputError`, which is one line ``error: <message>`` on stderr and exit code 2.
 Outputs are written atomically (``io.atomic_output``), so nothing is left half-written.
 An :class:`InputWarning` (e.g. a mesh with more separate pieces than k) is one ``warning: …``
 line on stderr.
 
-``bake`` needs Blender. Its implementation is Blender code (the extension's
-``operators.commands``), which passes it to :func:`main`; the core on its own runs ``bake``
-through the Blender-side entry script ``animcollage_cli.py`` beside this package.
+``bake`` needs Blender, and lives on the Blender side (the extension's ``operators.commands``,
+which builds its parser from :func:`add_pipeline_arguments` and runs it through :func:`run`):
+here it is an entry that hands its whole argument list to the Blender-side entry script
+``animcollage_cli.py`` beside this package (:func:`run_in_blender`).
 """
 
 import argparse
@@ -19,10 +20,11 @@ from pathlib import Path
 
 from . import settings as options
 from .errors import InputError, input_warnings
-from .io import SCENE_FILES
 
 ENTRY_SCRIPT = Path(__file__).resolve().parents[1] / "animcollage_cli.py"
 """The Blender-side command line (source tree only): runs every command, ``bake`` included."""
+INPUTS = "OBJ frame folder, .npz, .pc2 or .mdd (with --base)"
+"""What an INPUT of the command line may be (:func:`read_input`), besides 'demo'."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -32,22 +34,24 @@ class Parser(argparse.ArgumentParser):
         raise InputError(f"{self.prog}: {message}")
 
 
-def _add_input(p, scene_files=False):
-    more = f", a scene file ({', '.join(SCENE_FILES)}) read through Blender" if scene_files else ""
-    p.add_argument("input", help=f"OBJ frame folder, .npz, .pc2 or .mdd (with --base){more}, or 'demo' for the demo creature")
+def add_input_arguments(p, inputs=INPUTS):
+    """Add a command's INPUT (``inputs``: what it may be, besides 'demo') and its ``--base`` and ``--fps``."""
+    p.add_argument("input", help=f"{inputs}, or 'demo' for the demo creature")
     p.add_argument("--base", help="base OBJ giving the faces of a .pc2/.mdd point cache")
     p.add_argument("--fps", type=float, default=24.0, help="frames per second for formats without it (default 24)")
 
 
-def load(args):
-    """The animation ``args.input`` names (``args.base``, ``args.fps``): a file or folder the core reads, or 'demo'."""
+def read_input(name, base=None, fps=None):
+    """The animation an INPUT names: 'demo' (the demo creature), or a file or folder the core reads
+    (:func:`.io.load_animation`, with ``base`` for a point cache and ``fps`` for formats without it; None: its
+    default)."""
     from .io import load_animation
 
-    if args.input == "demo":
+    if name == "demo":
         from .data.creature import make_creature
 
         return make_creature().animation
-    return load_animation(args.input, base=args.base, fps=args.fps)
+    return load_animation(name, base=base) if fps is None else load_animation(name, base=base, fps=fps)
 
 
 def write_json(path, data):
@@ -61,7 +65,7 @@ def write_json(path, data):
 def cmd_info(args):
     from .intake import clean
 
-    anim = load(args)
+    anim = read_input(args.input, args.base, args.fps)
     lo, hi = anim.bounds()
     report = anim.manifold_report()
     intake = clean(anim)
@@ -87,7 +91,7 @@ def cmd_segment(args):
     from .segment.stage import segment
 
     s = options.from_arguments(args)
-    anim = load(args)
+    anim = read_input(args.input, args.base, args.fps)
     start = time.perf_counter()
     intake = clean(anim)
     seg = segment(intake.mesh, k=s.k, n_samples=s.samples, seed=s.seed)
@@ -101,8 +105,6 @@ def cmd_segment(args):
 
 
 def cmd_library(args):
-    from pathlib import Path
-
     from .io import write_obj
     from .library.load import library_shapes
     from .library.model import select_shapes
@@ -144,7 +146,7 @@ def cmd_cells(args):
     from .intake import clean
     from .io import read_segmentation
 
-    anim = load(args)
+    anim = read_input(args.input, args.base, args.fps)
     labels = read_segmentation(args.segmentation, anim)
     start = time.perf_counter()
     intake = clean(anim)
@@ -156,9 +158,11 @@ def cmd_cells(args):
     print(f"{len(cells)} cells over {anim.n_frames} frames in {seconds:.2f} s -> {args.output}")
 
 
-def _add_pipeline(p, scene_files=False):
-    """Options shared by the commands that run the whole pipeline (collage, bake)."""
-    _add_input(p, scene_files)
+def add_pipeline_arguments(p, inputs=INPUTS):
+    """Add the input and options of a command that runs the whole pipeline (collage; bake, on the Blender side):
+    :func:`add_input_arguments`, ``-k`` or ``--segmentation``, the pipeline's settings, ``--assign``, ``--timings``
+    and ``--quiet``."""
+    add_input_arguments(p, inputs)
     given = p.add_mutually_exclusive_group(required=True)
     options.add_arguments(given, ("k",), required=("k",))
     given.add_argument("--segmentation", metavar="SEG.npz",
@@ -228,8 +232,8 @@ class Progress:
         self.close(done=kind is None)
 
 
-def _assignments(items):
-    """``["3=pear", …]`` as {3: "pear", …}."""
+def parse_assignments(items):
+    """``--assign`` items ``["3=pear", …]`` as {3: "pear", …}."""
     out = {}
     for item in items:
         cell, _, shape = item.partition("=")
@@ -239,11 +243,15 @@ def _assignments(items):
     return out
 
 
-def collage_from_arguments(args, progress=None, read=load):
-    """Run the pipeline for parsed ``args`` (collage, bake); returns (animation, collage, shapes by name, settings).
+def run_pipeline(anim, settings, segmentation=None, assignments=None, progress=None):
+    """The whole pipeline on ``anim`` as the command lines run it; returns (collage, the shapes used by name).
 
-    ``read(args)`` gives the animation (:func:`load` by default); ``progress(stage, fraction)``
-    is told the stages as they run.
+    The shapes are the library's that ``settings`` choose (``shapes`` of the built-in ones and
+    ``shapes_dir``'s); the patch labels of the file ``segmentation`` (a ``segment`` output) are
+    used instead of segmenting; ``assignments`` ({cell: shape name}) chooses cells' shapes by
+    hand. ``progress(stage, fraction)`` is told the stages as they run, and its ``note(text)``
+    (a :class:`Progress`'s) the intake's line. Shape descriptors are cached in
+    :func:`.fit.descriptor.user_cache_dir`.
     """
     from .fit.descriptor import user_cache_dir
     from .io import read_segmentation
@@ -251,13 +259,11 @@ def collage_from_arguments(args, progress=None, read=load):
     from .library.model import select_shapes
     from .pipeline import make_collage
 
-    s = options.from_arguments(args)
-    shapes = select_shapes(library_shapes(s.shapes_dir), s.shapes)
-    anim = read(args)
-    labels = None if args.segmentation is None else read_segmentation(args.segmentation, anim)
-    collage = make_collage(anim, shapes, s, assignments=_assignments(args.assign), cache_dir=user_cache_dir(),
+    shapes = select_shapes(library_shapes(settings.shapes_dir), settings.shapes)
+    labels = None if segmentation is None else read_segmentation(segmentation, anim)
+    collage = make_collage(anim, shapes, settings, assignments=assignments or {}, cache_dir=user_cache_dir(),
                            face_labels=labels, progress=progress, note=getattr(progress, "note", None))
-    return anim, collage, {shape.name: shape for shape in shapes}, s
+    return collage, {shape.name: shape for shape in shapes}
 
 
 def print_summary(collage, output):
@@ -269,40 +275,28 @@ def print_summary(collage, output):
 def cmd_collage(args):
     from .animate.collage import save_collage
 
+    settings = options.from_arguments(args)
     with Progress(args.quiet) as progress:
-        _, collage, _, _ = collage_from_arguments(args, progress)
+        anim = read_input(args.input, args.base, args.fps)
+        collage, _ = run_pipeline(anim, settings, args.segmentation, parse_assignments(args.assign), progress)
     save_collage(args.output, collage)
     if args.timings:
         write_json(args.timings, collage.timings)
     print_summary(collage, args.output)
 
 
-def check_bake_arguments(args):
-    """The checks of ``bake`` that need no Blender (output kinds, --frame with --render, --object with a scene file)."""
-    if not str(args.output).endswith(".blend"):
-        raise InputError(f"{args.output}: the output of bake must be a .blend file")
-    if args.frame is not None and args.render is None:
-        raise InputError("--frame goes with --render PNG")
-    if args.object is not None and Path(args.input).suffix.lower() not in SCENE_FILES:
-        raise InputError(f"--object goes with a scene file ({', '.join(SCENE_FILES)}), not {args.input}")
-    if args.alembic is not None and not args.alembic.lower().endswith(".abc"):
-        raise InputError(f"{args.alembic}: --alembic writes an .abc file")
-    if args.usd is not None and Path(args.usd).suffix.lower() not in (".usd", ".usdc", ".usda"):
-        raise InputError(f"{args.usd}: --usd writes a .usd, .usdc or .usda file")
-
-
 def run_in_blender(args):
-    """``bake`` when the core runs on its own: the Blender-side entry script runs it with this Python."""
+    """``bake``: its whole argument list goes to the Blender side's command line, the entry script
+    :data:`ENTRY_SCRIPT` run with this Python (which needs the bpy module); its exit code."""
     import importlib.util
     import subprocess
 
-    check_bake_arguments(args)
     if importlib.util.find_spec("bpy") is None:  # the core itself never imports Blender
         raise InputError("this command needs Blender: run it with the bpy module installed, "
                          "or as blender -b --python animcollage_cli.py -- ...")
     if not ENTRY_SCRIPT.is_file():
         raise InputError(f"{ENTRY_SCRIPT}: missing; run bake from the source tree or with Blender")
-    return subprocess.run([sys.executable, str(ENTRY_SCRIPT), "--", *args.argv]).returncode
+    return subprocess.run([sys.executable, str(ENTRY_SCRIPT), "--", "bake", *args.arguments]).returncode
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -310,11 +304,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     p = sub.add_parser("info", help="frames, vertices, triangles, bounds and manifold report of an animation")
-    _add_input(p)
+    add_input_arguments(p)
     p.set_defaults(run=cmd_info)
 
     p = sub.add_parser("segment", help="split the animation into edge-connected, near-rigid patches (.npz)")
-    _add_input(p)
+    add_input_arguments(p)
     options.add_arguments(p, ("k", "samples", "seed"), required=("k",))
     p.add_argument("-o", "--output", required=True, help="segmentation .npz to write: face_labels (T,) int32 and k")
     p.add_argument("--timings", help="write {\"segment\": seconds} as JSON here")
@@ -335,51 +329,40 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=cmd_match)
 
     p = sub.add_parser("cells", help="close every patch of a segmentation into a volume cell per frame (.npz)")
-    _add_input(p)
+    add_input_arguments(p)
     p.add_argument("--segmentation", required=True, help="segmentation .npz with face_labels (T,) and k")
     p.add_argument("-o", "--output", required=True, help="cells .npz to write")
     p.add_argument("--timings", help="write {\"cells\": seconds} as JSON here")
     p.set_defaults(run=cmd_cells)
 
     p = sub.add_parser("collage", help="the whole pipeline: segment, cells, fit and animate shapes (.npz)")
-    _add_pipeline(p)
+    add_pipeline_arguments(p)
     p.add_argument("-o", "--output", required=True, help="collage .npz to write")
     p.set_defaults(run=cmd_collage)
 
-    p = sub.add_parser("bake", help="the whole pipeline baked into a .blend (MeshDeform on offset cages, "
-                                    "Surface Deform on sheets); needs bpy")
-    _add_pipeline(p, scene_files=True)
-    p.add_argument("--object", metavar="NAME",
-                   help="the animated mesh of a scene file (default: its only animated mesh)")
-    options.add_arguments(p, ("precision", "viewport_vertices"))
-    p.add_argument("--z-up", action="store_true", help="the input is Z-up already (default: Y-up, as OBJ files)")
-    p.add_argument("-o", "--output", required=True, help=".blend file to write")
-    p.add_argument("--render", help="also render one frame with Cycles to this PNG")
-    p.add_argument("--frame", type=int, help="frame to render, 1..N (default 1)")
-    p.add_argument("--render-animation", metavar="DIR", help="render every frame with Cycles to DIR/frame_0001.png …")
-    p.add_argument("--pov", metavar="DIR", help="export every frame as a POV-Ray scene, with DIR/collage.ini")
-    p.add_argument("--alembic", metavar="OUT.abc", help="export the collage's parts, deformed on every frame, as Alembic")
-    p.add_argument("--usd", metavar="OUT.usdc", help="export the collage's parts, deformed on every frame, as USD")
+    # every argument of bake, its options too, is passed on as it is: the Blender side parses them (bake --help)
+    p = sub.add_parser("bake", add_help=False, prefix_chars="\0",
+                       help="the whole pipeline baked into a .blend (MeshDeform on offset cages, Surface Deform on "
+                            "sheets); needs bpy; its options: bake --help")
+    p.add_argument("arguments", nargs=argparse.REMAINDER)
     p.set_defaults(run=run_in_blender)
 
     return parser
 
 
-def main(argv=None, commands=None) -> int:
-    """Run one command; returns the exit code: 0 ok, 2 bad input, 1 an internal failure, 130 interrupted.
+def run(parser, argv) -> int:
+    """Parse ``argv`` with ``parser`` and run the command it names (``args.run(args)``); returns the exit code:
+    0 ok, 2 bad input, 1 an internal failure, 130 interrupted.
 
-    ``commands`` maps command names to the functions that run them in place of the core's own
-    (the Blender side passes ``{"bake": …}``). Every failure is one ``error: …`` line on
-    stderr; set ANIMCOLLAGE_DEBUG=1 to get the traceback of an internal failure instead.
+    Every failure is one ``error: …`` line on stderr, every :class:`InputWarning` one ``warning: …``
+    line; set ANIMCOLLAGE_DEBUG=1 to get the traceback of an internal failure instead.
     """
     import os
 
-    argv = sys.argv[1:] if argv is None else list(argv)
     try:
         with input_warnings(lambda message: print(f"warning: {message}", file=sys.stderr)):
-            args = build_parser().parse_args(argv)
-            args.argv = argv
-            code = (commands or {}).get(args.command, args.run)(args)
+            args = parser.parse_args(argv)
+            code = args.run(args)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -393,3 +376,9 @@ def main(argv=None, commands=None) -> int:
               file=sys.stderr)
         return 1
     return code or 0
+
+
+def main(argv=None) -> int:
+    """``python -m animcollage COMMAND …`` on ``argv`` (default: the process's arguments); returns the exit code
+    (see :func:`run`)."""
+    return run(build_parser(), sys.argv[1:] if argv is None else list(argv))

@@ -100,7 +100,7 @@ def run_pipeline(path, base, k, out):
 
 
 def blender_module(name):
-    """A module of the extension's Blender layer (e.g. "operators.bake"), the repo root loaded as the package."""
+    """A module of the extension's Blender layer (e.g. "operators.bake_file"), the repo root loaded as the package."""
     if "animcollage_extension" not in sys.modules:
         spec = importlib.util.spec_from_file_location("animcollage_extension", ROOT / "__init__.py",
                                                       submodule_search_locations=[str(ROOT)])
@@ -113,7 +113,7 @@ def run_bake(pickled):
     """Bake the pickled collage with bpy, play it, measure it; prints a JSON line."""
     import bpy
 
-    bake = blender_module("operators.bake")
+    bake_file, collages = blender_module("operators.bake_file"), blender_module("operators.collages")
     evaluated_mesh = blender_module("operators.scene_io").evaluated_mesh
     with open(pickled, "rb") as f:
         anim, collage = pickle.load(f)
@@ -121,11 +121,11 @@ def run_bake(pickled):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench.blend"
         start = time.perf_counter()
-        bake.bake_to_blend(anim, collage, {s.name: s for s in builtin_shapes()}, path)
+        bake_file.bake_to_blend(anim, collage, {s.name: s for s in builtin_shapes()}, path)
         bake_seconds = time.perf_counter() - start
         blend_mb = path.stat().st_size / 1e6
     scene = bpy.context.scene
-    parts = list(bake.collage_root(bpy.context.scene).objects)
+    parts = list(collages.collage_root(bpy.context.scene).objects)
     source = bpy.data.collections["Source Animation"].objects[0]
     rates = []
     for _ in range(PLAYS):
@@ -151,7 +151,7 @@ def run_bake(pickled):
         return np.mean(out, axis=0).tolist()
 
     viewport = measured()
-    with bake.whole_in_viewport(parts):  # as renders see them
+    with collages.whole_in_viewport(parts):  # as renders see them
         render = measured()
     core = [coverage_precision(anim.positions[f], anim.faces, [(p.positions[f], p.faces) for p in collage.parts])
             for f in frames]

@@ -112,7 +112,7 @@ truth. Between EXACT and MATCH the exporter changed the motion itself (glTF keep
 GOALS = {"ari": 0.8, "closure": 3.0}
 """ARI at least, worst closure ratio at most; and every part bound, and the bake succeeding."""
 BAKE_TIMEOUT = 900
-"""Seconds after which a bake counts as hung (the corpus bakes take 4-9 s each on 2 cores)."""
+"""Seconds after which a bake counts as hung: far beyond any corpus bake's time (bench/RESULTS.md)."""
 Y_UP = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], float)
 """Y-up file coordinates (x, y, z) to Blender's Z-up (x, -z, y): how the OBJ exporter's Y up, -Z forward is undone."""
 

@@ -66,19 +66,19 @@ def measure(name, out):
     import bpy
     from PIL import Image
 
-    bake, render = blender_module("operators.bake"), blender_module("operators.render")
+    bake_file, collages, render = (blender_module(f"operators.{module}") for module in ("bake_file", "collages", "render"))
     load, k = SEQUENCES[name]
     anim = load()
     shapes = builtin_shapes()
     start = time.perf_counter()
     collage = make_collage(anim, shapes, Settings(k=k))
     blend = out / f"{name}.blend"
-    bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, blend)
+    bake_file.bake_to_blend(anim, collage, {s.name: s for s in shapes}, blend)
     seconds = time.perf_counter() - start
     scene = bpy.context.scene
     camera = scene.camera
-    points = np.concatenate([p.positions for p in collage.parts], axis=1) @ bake.Y_UP[:3, :3].T
-    parts = [o for o in bake.collage_root(bpy.context.scene).objects]
+    points = np.concatenate([p.positions for p in collage.parts], axis=1) @ bake_file.Y_UP[:3, :3].T
+    parts = [o for o in collages.collage_root(bpy.context.scene).objects]
     for obj in parts:  # the camera alone is evaluated per frame: the parts' exact positions are the core's
         obj.modifiers["MeshDeform"].show_viewport = False
     fill, margin = framing.fill_and_margin(render.picture_coordinates(scene, points))

@@ -1,4 +1,4 @@
-"""Bytes per frame of the POV-Ray export (issue 14: at most 1.5 MB a frame; 6.6 MB on the horse before).
+"""Bytes per frame of the POV-Ray export (issue 14: at most 1.5 MB a frame).
 
     .venv/bin/python bench/pov_size.py [--only demo,horse] [--out out/bench-pov]
 

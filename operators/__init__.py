@@ -10,8 +10,6 @@ import bpy
 from . import (collage_export, commands, import_obj_sequence, pov_export, preferences, shapes, stage_operators,
                state, thumbnails)
 
-COMMAND = "animcollage"
-"""The extension's command line in Blender: ``blender -c animcollage COMMAND …``."""
 _command = []  # its handle, between register() and unregister()
 
 classes = (
@@ -33,7 +31,7 @@ def register():
     bpy.types.TOPBAR_MT_file_import.append(import_obj_sequence.menu_func_import)
     bpy.types.TOPBAR_MT_file_export.append(pov_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_export.append(collage_export.menu_func_export)
-    _command.append(bpy.utils.register_cli_command(COMMAND, commands.command))
+    _command.append(bpy.utils.register_cli_command(commands.COMMAND, commands.command))
 
 
 def unregister():

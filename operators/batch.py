@@ -8,13 +8,14 @@ asks to render). A failing job is reported with one ``error:`` line and the othe
 """
 
 import json
+import sys
 import time
 from pathlib import Path
 
 import bpy
 
-from . import bake, render, scene_io
 from .. import animcollage
+from . import bake, bake_file, collages, render, scene_io
 
 
 def bake_job(source, style, output, render_png=None):
@@ -32,7 +33,8 @@ def bake_job(source, style, output, render_png=None):
         (``k`` is then unused).
     style : dict
         Settings by name (``k``, ``shapes``, ``shapes_dir``, ``offset``, ``samples``, ``seed``,
-        ``precision``, ``viewport_vertices``, …; see :class:`animcollage.Settings`), and ``render_frame``.
+        ``precision``, ``viewport_vertices``, …; see :class:`animcollage.Settings`), ``render_frame``,
+        and the ``name`` that error messages give it.
     output : Path
         The .blend to write; with ``render_png`` also a still of ``render_frame`` (default 1).
 
@@ -43,57 +45,45 @@ def bake_job(source, style, output, render_png=None):
 
     A .blend input is opened, the object's collage is added beside it (the object, and every other
     collage of the file, are not changed) and the result is saved as ``output``; the input file is
-    never written.
+    never written. Any other input is baked into a new .blend as ``bake`` does
+    (:func:`bake_file.bake_input`).
     """
     style = dict(style)
     frame = style.pop("render_frame", 1)
-    where = f"style {style.pop('name', '?')!r}"
+    where = f"style {style.pop('name')!r}" if "name" in style else "style"
     settings = animcollage.Settings.from_mapping(style, where)
     if isinstance(frame, bool) or not isinstance(frame, int):
         raise animcollage.InputError(f"{where}: render_frame must be a whole number, got {frame!r}")
-    library = animcollage.library
-    shapes = library.select_shapes(library.library_shapes(settings.shapes_dir), settings.shapes)
-    cache = animcollage.fit.descriptor.user_cache_dir()
     if "blend" in source:
-        blend = Path(source["blend"])
-        if not blend.is_file():
-            raise animcollage.InputError(f"{blend}: no such .blend file")
-        bpy.ops.wm.open_mainfile(filepath=str(blend))
-        obj = bpy.data.objects.get(source.get("object", ""))
-        if obj is None:
-            raise animcollage.InputError(f"{blend}: no object named {source.get('object')!r}")
-        scene = bpy.context.scene
-        anim = scene_io.read_object_animation(scene, obj)
-        collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache,
-                                                    face_labels=_labels(source, anim))
-        start = time.perf_counter()
-        bake.bake_collage(scene, collage, {s.name: s for s in shapes}, precision=settings.precision,
-                          viewport_vertices=settings.viewport_vertices, source=obj)
-        render.frame_subject(scene, bake.collage_points(scene, obj))
-        scene.frame_set(frame)
-        bake.save_blend(output, copy=True)
-        if render_png is not None:
-            with animcollage.io.atomic_output(render_png) as tmp:
-                render.render_still(scene, tmp, frame)
-    else:
-        scene_file = Path(source["path"]).suffix.lower() in animcollage.io.SCENE_FILES
-        if scene_file:
-            anim = scene_io.read_scene_file(source["path"], source.get("object"))
-        else:
-            anim = animcollage.io.load_animation(source["path"], base=source.get("base"))
-        collage = animcollage.pipeline.make_collage(anim, shapes, settings, cache_dir=cache,
-                                                    face_labels=_labels(source, anim))
-        start = time.perf_counter()
-        bake.bake_to_blend(anim, collage, {s.name: s for s in shapes}, output, precision=settings.precision,
-                           viewport_vertices=settings.viewport_vertices, y_up=not scene_file, render_png=render_png,
-                           render_frame=frame)
+        return _bake_beside(source, settings, output, render_png, frame)
+    collage = bake_file.bake_input(source["path"], output, settings, object_name=source.get("object"),
+                                   base=source.get("base"), segmentation=source.get("segmentation"),
+                                   render_png=render_png, render_frame=frame)
+    return dict(collage.timings, parts=len(collage.parts))
+
+
+def _bake_beside(source, settings, output, render_png, frame):
+    """:func:`bake_job` of an object of a .blend: its collage baked beside it, the file saved as ``output``."""
+    blend = Path(source["blend"])
+    if not blend.is_file():
+        raise animcollage.InputError(f"{blend}: no such .blend file")
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    obj = bpy.data.objects.get(source.get("object", ""))
+    if obj is None:
+        raise animcollage.InputError(f"{blend}: no object named {source.get('object')!r}")
+    scene = bpy.context.scene
+    anim = scene_io.read_object_animation(scene, obj)
+    collage, shapes = animcollage.cli.run_pipeline(anim, settings, source.get("segmentation"))
+    start = time.perf_counter()
+    bake.bake_collage(scene, collage, shapes, precision=settings.precision,
+                      viewport_vertices=settings.viewport_vertices, source=obj)
+    render.frame_subject(scene, collages.collage_points(scene, obj))
+    scene.frame_set(frame)
+    bake_file.save_blend(output, copy=True)
+    if render_png is not None:
+        with animcollage.io.atomic_output(render_png) as tmp:
+            render.render_still(scene, tmp, frame)
     return dict(collage.timings, bake=time.perf_counter() - start, parts=len(collage.parts))
-
-
-def _labels(source, anim):
-    """The face labels (T,) int of the source's ``segmentation`` file, or None without one."""
-    path = source.get("segmentation")
-    return None if path is None else animcollage.io.read_segmentation(path, anim)
 
 
 def _name(source):
@@ -132,7 +122,8 @@ def run_jobs(jobs_path, log=print):
     failed = 0
     for i, (source, style) in enumerate(jobs, 1):
         style = dict(style)
-        name = f"{_name(source)}-{style.pop('name', f'style{i}')}"
+        style.setdefault("name", f"style{i}")
+        name = f"{_name(source)}-{style['name']}"
         png = output / f"{name}.png" if style.pop("render", False) else None
         start = time.perf_counter()
         try:
@@ -152,8 +143,6 @@ def run_jobs(jobs_path, log=print):
 def main(argv, prog="animcollage_batch.py"):
     """Command line of ``animcollage_batch.py`` (and ``blender -c animcollage batch``, as ``prog``); returns the exit
     code (0, or 2 on bad input / a failed job)."""
-    import sys
-
     parser = animcollage.cli.Parser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("jobs_file", nargs="?", metavar="JOBS.json", help="JSON job list (inputs × styles)")
     parser.add_argument("--jobs", help="the same as JOBS.json")

@@ -14,14 +14,14 @@ from bpy_extras.io_utils import ExportHelper
 
 from . import compat
 from .. import animcollage
-from .bake import collage_parts
+from .collages import collage_parts
 from .needs import Needs
 
 USD_SUFFIXES = (".usd", ".usdc", ".usda")
 
 
 def export_collage(scene, path, source=None):
-    """Write the parts of the collage of ``source`` (:func:`bake.collage_root`) as Alembic (``.abc``) or USD
+    """Write the parts of the collage of ``source`` (:func:`collages.collage_root`) as Alembic (``.abc``) or USD
     (``.usd``, ``.usdc``, ``.usda``), atomically.
 
     Every part is written with its mesh as evaluated (render settings) on each frame of the
@@ -93,7 +93,7 @@ class ANIMCOLLAGE_OT_export_usd(bpy.types.Operator, _ExportCollage):
     bl_label = "Export Collage to USD"
 
     filename_ext = ".usdc"
-    filter_glob: StringProperty(default="*.usd;*.usdc;*.usda", options={'HIDDEN'})
+    filter_glob: StringProperty(default=";".join(f"*{suffix}" for suffix in USD_SUFFIXES), options={'HIDDEN'})
 
 
 classes = (ANIMCOLLAGE_OT_export_alembic, ANIMCOLLAGE_OT_export_usd)

@@ -21,7 +21,7 @@ from concurrent.futures import Future
 
 import bpy
 
-from . import bake
+from . import collages
 from .. import animcollage
 
 SUFFIX = " (previous)"
@@ -109,9 +109,9 @@ def _load(group, values):
 def _remove(idblock):
     try:
         if isinstance(idblock, bpy.types.Collection):
-            bake.remove_tree(idblock)
+            collages.remove_tree(idblock)
         elif isinstance(idblock, bpy.types.Object):
-            bake.remove_objects([idblock])
+            collages.remove_objects([idblock])
         else:  # a material, world, camera, node group…
             idblock.user_clear()
             kind = "node_group" if isinstance(idblock, bpy.types.NodeTree) else idblock.bl_rna.identifier.lower()

@@ -1,13 +1,13 @@
 """Cycles materials for library shapes: a Principled BSDF with the shape's procedural pattern or texture.
 
 Patterns are evaluated in the shape's own library coordinates, stored on each part's mesh as
-the point attribute ``shape_co``, so they stick to the surface while MeshDeform moves it.
+the point attribute :data:`names.SHAPE_COORDINATES`, so they stick to the surface while MeshDeform moves it.
 The pattern names and their meaning are those of ``animcollage.library.model.PATTERNS``, the extent
 of their marks that of ``animcollage.output.pov.PATTERN_MARK``, so Cycles and POV-Ray agree. Each
-Blender material keeps its library material as JSON in the custom property ``animcollage_material``
+Blender material keeps its library material as JSON in the custom property :data:`names.MATERIAL`
 (read back by :func:`library_material_of`, e.g. for the POV-Ray export). A user shape's texture is an
 image packed into the .blend, so the file renders on its own. Both are made once per shape and found
-again by the shape's name in their custom property :data:`SHAPE` (an artist's material or image
+again by the shape's name in their custom property :data:`names.SHAPE` (an artist's material or image
 named like them is left alone).
 """
 
@@ -19,12 +19,8 @@ import bpy
 import numpy as np
 
 from .. import animcollage
-from . import compat
+from . import compat, names
 
-ATTRIBUTE = "shape_co"
-PROPERTY = "animcollage_material"
-SHAPE = "animcollage_shape"
-"""Custom property of the materials and images made for a shape: the shape's name."""
 SHARP_ANGLE = math.radians(40)
 """Edges whose faces meet at a sharper angle than this shade sharp (gear teeth, nut edges); the rest smooth."""
 
@@ -59,8 +55,8 @@ def _pattern_mask(nodes, links, pattern, scale, coords):
 
 
 def _made_for(datablocks, name):
-    """The one of ``datablocks`` (materials or images) made for the shape ``name`` (:data:`SHAPE`), or None."""
-    return next((d for d in datablocks if d.get(SHAPE) == name), None)
+    """The one of ``datablocks`` (materials or images) made for the shape ``name`` (:data:`names.SHAPE`), or None."""
+    return next((d for d in datablocks if d.get(names.SHAPE) == name), None)
 
 
 def library_material(name, material):
@@ -68,9 +64,9 @@ def library_material(name, material):
     existing = _made_for(bpy.data.materials, name)
     if existing is not None:
         return existing
-    mat = bpy.data.materials.new(f"AC {name}")
-    mat[SHAPE] = name
-    mat[PROPERTY] = json.dumps(dataclasses.asdict(material))
+    mat = bpy.data.materials.new(names.material_name(name))
+    mat[names.SHAPE] = name
+    mat[names.MATERIAL] = json.dumps(dataclasses.asdict(material))
     tree = compat.node_tree(mat)
     nodes, links = tree.nodes, tree.links
     bsdf = nodes.get("Principled BSDF")
@@ -83,7 +79,7 @@ def library_material(name, material):
         bsdf.inputs["Base Color"].default_value = base
         return mat
     coords = nodes.new("ShaderNodeAttribute")
-    coords.attribute_name = ATTRIBUTE
+    coords.attribute_name = names.SHAPE_COORDINATES
     mix = nodes.new("ShaderNodeMix")
     mix.data_type = 'RGBA'
     mix.inputs["A"].default_value = base
@@ -104,8 +100,8 @@ def library_material_of(mat):
     """
     if mat is None:
         return animcollage.library.model.Material((0.8, 0.8, 0.8), 0.5)
-    if PROPERTY in mat:
-        fields = json.loads(mat[PROPERTY])
+    if names.MATERIAL in mat:
+        fields = json.loads(mat[names.MATERIAL])
         return animcollage.library.model.Material(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
     bsdf = next((n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled"), None) \
         if mat.node_tree else None
@@ -125,8 +121,8 @@ def texture_image(name, texture):
     image = _made_for(bpy.data.images, name)
     if image is None:
         rows, cols = texture.shape[:2]
-        image = bpy.data.images.new(f"AC {name}", cols, rows, alpha=True)
-        image[SHAPE] = name
+        image = bpy.data.images.new(names.material_name(name), cols, rows, alpha=True)
+        image[names.SHAPE] = name
         image.pixels.foreach_set((np.flipud(texture).astype(np.float32) / 255).ravel())  # Blender's rows go up
         image.pack()
     return image
@@ -173,7 +169,7 @@ def image_pixels(image):
 def assign(obj, shape):
     """Give part ``obj`` (the mesh of ``shape``, triangle for triangle) the looks of a library ``Shape``.
 
-    Its (V, 3) library coordinates become the point attribute ``shape_co``; corner texture
+    Its (V, 3) library coordinates become the point attribute :data:`names.SHAPE_COORDINATES`; corner texture
     coordinates (``shape.uv``) the UV map "UVMap". The material is the library material of the
     shape, with its texture when it has one; a shape with materials of its own (a User Shapes
     object's: ``shape.material_names``, and ``shape.slots`` (T,) its triangles' slots) keeps those. The mesh
@@ -181,7 +177,7 @@ def assign(obj, shape):
     """
     mesh = obj.data
     mesh.set_sharp_from_angle(angle=SHARP_ANGLE)
-    attribute = mesh.attributes.new(ATTRIBUTE, 'FLOAT_VECTOR', 'POINT')
+    attribute = mesh.attributes.new(names.SHAPE_COORDINATES, 'FLOAT_VECTOR', 'POINT')
     attribute.data.foreach_set("vector", np.asarray(shape.vertices, np.float32).ravel())
     if shape.uv is not None and len(mesh.polygons) == len(shape.faces):
         mesh.uv_layers.new(name="UVMap").data.foreach_set("uv", np.asarray(shape.uv, np.float32).ravel())

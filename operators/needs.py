@@ -5,7 +5,7 @@ An operator takes :class:`Needs` as a base and lists its needs, names of :data:`
 (``poll_message_set``), which is also the error a script calling the operator gets.
 """
 
-from . import bake, jobs, stages
+from . import collages, jobs, stages
 
 NEEDS = {
     "idle": ("Wait for the running collage job to end (Esc cancels it)", lambda context: not jobs.busy()),
@@ -14,7 +14,7 @@ NEEDS = {
     "segmentation": ("Run Segment first", lambda context: stages.segmented(context.scene.animcollage)),
     "match": ("Run Match first", lambda context: len(context.scene.animcollage.cells) > 0),
     "collage": ("Bake the collage first",
-                lambda context: bake.collage_root(context.scene, context.scene.animcollage.source) is not None),
+                lambda context: collages.collage_root(context.scene, context.scene.animcollage.source) is not None),
     "part": ("Select a part of the collage in the viewport", lambda context: bool(stages.picked_parts(context))),
 }
 """Per need: the message when it is missing, and its test ``met(context) -> bool``."""

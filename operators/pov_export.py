@@ -12,9 +12,9 @@ import numpy as np
 from bpy.props import IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
-from . import materials, scene_io
+from . import materials, names, scene_io
 from .. import animcollage
-from .bake import collage_parts, whole_in_viewport
+from .collages import collage_parts, whole_in_viewport
 from .needs import Needs
 
 SCENES = "frame_####.pov"
@@ -53,9 +53,9 @@ def _part(obj, depsgraph, folder):
         corner_normals = np.empty(3 * len(mesh.loops), np.float32)
         mesh.corner_normals.foreach_get("vector", corner_normals)
         shape_co = None
-        if materials.ATTRIBUTE in mesh.attributes:
+        if names.SHAPE_COORDINATES in mesh.attributes:
             shape_co = np.empty(3 * len(mesh.vertices), np.float32)
-            mesh.attributes[materials.ATTRIBUTE].data.foreach_get("vector", shape_co)
+            mesh.attributes[names.SHAPE_COORDINATES].data.foreach_get("vector", shape_co)
             shape_co = shape_co.reshape(-1, 3)
         first = mesh.materials[0] if len(mesh.materials) else None
         material = materials.library_material_of(first)
@@ -121,7 +121,7 @@ def _size(scene):
 def export_pov(scene, folder, frames=None, name: str = "collage", source=None):
     """Write the baked collage of ``source`` in ``scene`` as POV-Ray 3.7 scenes, one per frame, and ``NAME.ini``.
 
-    Each ``frame_NNNN.pov`` holds every render-visible part of the collage (:func:`bake.collage_root`) as a
+    Each ``frame_NNNN.pov`` holds every render-visible part of the collage (:func:`collages.collage_root`) as a
     ``mesh2`` (its evaluated mesh as renders see it, the whole shape, with Blender's shading
     normals and the colours of its first material: library texture, or an image map written
     beside as PNG through its UV map), the

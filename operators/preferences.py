@@ -12,14 +12,14 @@ from types import SimpleNamespace
 import bpy
 from bpy.props import IntProperty, StringProperty
 
-from . import bake
 from .. import animcollage
 
 ADDON = __package__.rpartition(".")[0]
 """The extension's package (e.g. ``bl_ext.user_default.animcollage``)."""
 
-DEFAULTS = SimpleNamespace(cache_folder="", precision=bake.DEFAULT_PRECISION)
 PRECISION = animcollage.settings.OPTIONS["precision"]
+DEFAULTS = SimpleNamespace(cache_folder="", precision=PRECISION.default)
+"""The preferences where the extension is not enabled (:func:`get`)."""
 
 
 class ANIMCOLLAGE_AP_preferences(bpy.types.AddonPreferences):
@@ -30,7 +30,7 @@ class ANIMCOLLAGE_AP_preferences(bpy.types.AddonPreferences):
         description="Where shape descriptors and library thumbnails are kept (empty: the extension's own "
                     "folder among Blender's user extensions, removed with it)")
     precision: IntProperty(
-        name="Default Precision", default=bake.DEFAULT_PRECISION, min=PRECISION.metadata["low"],
+        name="Default Precision", default=PRECISION.default, min=PRECISION.metadata["low"],
         max=PRECISION.metadata["high"],
         description=f"Default of new parts when the scene asks for none: {PRECISION.metadata['help']}")
 

@@ -8,12 +8,8 @@ import numpy as np
 from mathutils import Matrix, Vector
 
 from .. import animcollage
-from . import compat
+from . import compat, names
 
-CAMERA = "Collage Camera"
-FRAMING = "animcollage_framing"
-"""Custom property of the camera the extension made: a digest of its lens, orientation and path as made.
-A camera whose digest no longer matches was changed by the artist, and re-baking keeps it."""
 LIGHTS = (("Key", (1.0, 1.0, 1.2), 3.0), ("Fill", (-1.2, 0.8, 0.5), 1.0), ("Rim", (0.0, -1.4, 1.0), 2.0))
 """Sun lights: name, place (to the camera's right, towards it, up) in sizes of the subject, strength W/m²."""
 WORLD_COLOR = (0.05, 0.05, 0.06)
@@ -44,20 +40,21 @@ def _state(camera) -> str:
 
 def _our_camera(scene):
     """The camera the extension made in ``scene`` (the active one if it is ours), or None."""
-    if scene.camera is not None and FRAMING in scene.camera:
+    if scene.camera is not None and names.FRAMING in scene.camera:
         return scene.camera
-    return next((o for o in scene.objects if o.type == 'CAMERA' and FRAMING in o), None)
+    return next((o for o in scene.objects if o.type == 'CAMERA' and names.FRAMING in o), None)
 
 
 def frame_subject(scene, points, remake: bool = False, track=None):
     """Make the scene's camera frame ``points`` on every frame (see :func:`animcollage.output.framing.frame_subject`).
 
-    The camera "Collage Camera" (made if missing, in the scene's master collection) gets the
+    The camera :data:`names.CAMERA` (made if missing, in the scene's master collection) gets the
     shot's lens and orientation and, when it follows the subject, one location key per frame
     from ``scene.frame_start``; it becomes the scene's camera. A scene without lights gets a
     key, fill and rim sun parented to the camera (they travel with it and light what it sees);
     a scene without a world gets one of :data:`WORLD_COLOR`. Unless ``remake``, a scene camera
-    the artist made or changed by hand (see :data:`FRAMING`) is kept and nothing changes.
+    the artist made or changed by hand (its :data:`names.FRAMING` digest no longer matches it) is
+    kept and nothing changes.
 
     Parameters
     ----------
@@ -74,14 +71,14 @@ def frame_subject(scene, points, remake: bool = False, track=None):
     bpy.types.Object or None
         The camera framing the subject, None when the artist's camera was kept.
     """
-    if not remake and scene.camera is not None and scene.camera.get(FRAMING) != _state(scene.camera):
+    if not remake and scene.camera is not None and scene.camera.get(names.FRAMING) != _state(scene.camera):
         return None
     points = np.asarray(points, float)
     shot = animcollage.output.framing.frame_subject(points, _aspect(scene), scene.render.fps / scene.render.fps_base)
     track = track or (lambda idblock: None)
     camera = _our_camera(scene)
     if camera is None:
-        camera = bpy.data.objects.new(CAMERA, bpy.data.cameras.new(CAMERA))
+        camera = bpy.data.objects.new(names.CAMERA, bpy.data.cameras.new(names.CAMERA))
         scene.collection.objects.link(camera)
         track(camera)
     old = camera.animation_data.action if camera.animation_data else None
@@ -96,7 +93,7 @@ def frame_subject(scene, points, remake: bool = False, track=None):
     start[:3, :3], start[:3, 3] = shot.rotation, shot.locations[0]
     camera.matrix_world = Matrix(start.tolist())
     if shot.follows:
-        action = bpy.data.actions.new(f"{CAMERA} Path")
+        action = bpy.data.actions.new(f"{names.CAMERA} Path")
         camera.animation_data_create().action = action
         frames = scene.frame_start + np.arange(len(shot.locations))
         for axis in range(3):
@@ -116,7 +113,7 @@ def frame_subject(scene, points, remake: bool = False, track=None):
         track(scene.world)
         scene.world.color = WORLD_COLOR
         compat.node_tree(scene.world).nodes["Background"].inputs["Color"].default_value = (*WORLD_COLOR, 1.0)
-    camera[FRAMING] = _state(camera)
+    camera[names.FRAMING] = _state(camera)
     return camera
 
 

@@ -201,8 +201,8 @@ def play_frames(obj, positions, frame_start: int = 1):
     (``use_relative`` off, linear interpolation) and one F-curve moves the key's evaluation time from
     key to key, reaching key i on scene frame ``frame_start + i - 1``, so playback (and sub-frames)
     interpolate positions linearly between neighbouring frames. A frame change evaluates one F-curve
-    and blends two keys, however long the animation (20 cages of 201 relative keys, one F-curve each,
-    played at 25 frames/s; as absolute keys at over 1,000).
+    and blends two keys, however long the animation (relative keys, one F-curve each, would evaluate
+    them all: ``bench/RESULTS.md`` has the rates).
     """
     for i, frame in enumerate(positions):
         block = obj.shape_key_add(name=f"frame_{i + 1:04d}", from_mix=False)

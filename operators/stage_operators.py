@@ -2,7 +2,7 @@
 
 Stage operators are :class:`.jobs.JobOperator` s over :mod:`.stages`: progress, Esc to cancel,
 the scene put back on failure or cancel, one undo step. A part is picked by selecting its
-object in the viewport (parts carry ``animcollage_cell`` and ``animcollage_shape``). Every
+object in the viewport (parts carry :data:`names.CELL` and :data:`names.SHAPE`). Every
 operator's button is greyed out, its tooltip saying why, until what it needs is there (:mod:`.needs`).
 """
 
@@ -11,7 +11,7 @@ import random
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from . import bake, render, shapes, stages
+from . import collages, names, render, shapes, stages
 from .. import animcollage
 from .jobs import JobOperator
 from .needs import Needs
@@ -102,7 +102,7 @@ def _picked(context, cell):
     """Cell labels to act on: ``cell`` if >= 0, else those of the selected (and active) part objects."""
     if cell >= 0:
         return [cell]
-    cells = sorted({o["animcollage_cell"] for o in stages.picked_parts(context)})
+    cells = sorted({o[names.CELL] for o in stages.picked_parts(context)})
     if not cells:
         raise animcollage.InputError("no part picked: select a part of the collage in the viewport")
     return cells
@@ -124,9 +124,9 @@ class ANIMCOLLAGE_OT_swap_shape(_Stage, bpy.types.Operator):
         cell = self.cell
         if cell < 0:
             active = bpy.context.active_object
-            if active is None or "animcollage_cell" not in active:
+            if active is None or names.CELL not in active:
                 raise animcollage.InputError("no part picked: make a part of the collage the active object")
-            cell = active["animcollage_cell"]
+            cell = active[names.CELL]
         shape = self.shape or job.settings.picked_shape
         if not shape:
             raise animcollage.InputError("no shape chosen: pick one in the shape picker")
@@ -193,7 +193,7 @@ class ANIMCOLLAGE_OT_frame_subject(Needs, bpy.types.Operator):
     def execute(self, context):
         try:
             scene = context.scene
-            camera = render.frame_subject(scene, bake.collage_points(scene, scene.animcollage.source), remake=True)
+            camera = render.frame_subject(scene, collages.collage_points(scene, scene.animcollage.source), remake=True)
         except animcollage.InputError as e:
             self.report({'ERROR'}, f"{self.bl_label}: {e}")
             return {'CANCELLED'}
@@ -281,12 +281,12 @@ class ANIMCOLLAGE_OT_toggle_tag(_Setting):
 
     def execute(self, context):
         settings = context.scene.animcollage
-        names = [s.name for s in shapes.library(settings)[0] if self.tag in s.tags]
-        if not names:
+        tagged = [s.name for s in shapes.library(settings)[0] if self.tag in s.tags]
+        if not tagged:
             self.report({'ERROR'}, f"{self.bl_label}: no shape has the tag {self.tag!r}")
             return {'CANCELLED'}
-        on = all(shapes.is_included(settings, n) for n in names)
-        shapes.set_included(settings, names, not on)
+        on = all(shapes.is_included(settings, n) for n in tagged)
+        shapes.set_included(settings, tagged, not on)
         return {'FINISHED'}
 
 

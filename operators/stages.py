@@ -22,76 +22,14 @@ import bpy
 import numpy as np
 from mathutils import Matrix
 
-from . import bake as baking
 from .. import animcollage
-from . import compat, jobs, preferences, render, scene_io, shapes
+from . import bake as baking
+from . import collages, compat, live_k, names, preferences, render, scene_io, shapes
 from .jobs import Work
 from .state import IDENTITY
 
-LABELS = "animcollage_patch"
-"""Int face attribute of the segmentation preview: the patch label of every triangle."""
-CELL = "animcollage_cell"
-"""Int face attribute of the cells preview: the cell of every triangle."""
-COLOURS = "Patches"
-"""Face colour attribute of both previews (sRGB bytes), read by their material."""
-VIEWPORT_COLOURS = "Patches Viewport"
-"""The same colours on the face corners: the active colour attribute, shown by solid-mode views."""
-PREVIEW_MATERIAL = "Collage Patches"
-PREVIEW, PREVIEWS = "Collage Preview", "previews"
-"""Name and kind (:data:`bake.OWNER`) of the collection of the segmentation and cells previews."""
-FOLLOW = "Follow Source"
-"""Name of the segmentation preview's geometry-nodes modifier that makes it follow the source, and of its group."""
-
-
-_cache = {}
-"""The last Segment's motion analysis: ``key`` (:func:`analysis_key`), ``source`` and ``motion`` (the
-animations read) and ``analysis``. One entry, replaced when what it depends on changes."""
 _cells = {}
 """The cells built last: ``key`` (a digest of the animation and the labels) and ``cells``."""
-
-
-def analysis_key(scene, settings) -> tuple:
-    """What the cached motion analysis depends on: the source, the labels' source, frame range, samples, seed."""
-    names = tuple("" if obj is None else obj.name_full for obj in (settings.source, settings.segmentation_source))
-    return names + (scene.frame_start, scene.frame_end, settings.samples, settings.seed)
-
-
-def live_ready(scene) -> bool:
-    """Whether a new k can be segmented from the cache: Segment ran, and nothing the cache depends on changed since."""
-    settings = scene.animcollage
-    return settings.segmentation is not None and _cache.get("key") == analysis_key(scene, settings)
-
-
-SETTLE = 0.3
-"""Seconds the k slider rests before a new k re-segments (a drag re-segments once, at its end)."""
-_waiting = []
-"""The name of the scene whose new k waits to be segmented (:func:`resegment_soon`)."""
-
-
-def resegment_soon(scene):
-    """Re-segment ``scene`` for its new k :data:`SETTLE` seconds from now (from now again if one waits already)."""
-    _waiting[:] = [scene.name]
-    if bpy.app.timers.is_registered(resegment_now):
-        bpy.app.timers.unregister(resegment_now)
-    bpy.app.timers.register(resegment_now, first_interval=SETTLE)
-
-
-def resegment_now():
-    """The waiting re-segmentation (a timer): Segment from the cached analysis as its button does, in the background
-    (modal, the viewport live) in a window showing the scene. Returns None, or :data:`SETTLE` to try again while
-    another job runs."""
-    if jobs.busy():
-        return SETTLE
-    scene = bpy.data.scenes.get(_waiting.pop()) if _waiting else None
-    window = next((w for w in bpy.context.window_manager.windows if w.scene == scene), None)
-    if scene is None or not live_ready(scene) or (window is None and bpy.context.scene != scene):
-        return None
-    with bpy.context.temp_override(**({"window": window} if window is not None else {})):
-        try:
-            bpy.ops.animcollage.segment('INVOKE_DEFAULT', live=True)
-        except RuntimeError:  # the operator has reported why; the slider keeps its value
-            pass
-    return None
 
 
 class Job:
@@ -118,7 +56,7 @@ class Job:
         self.scene, self.settings, self.backup = context.scene, context.scene.animcollage, backup
         self.view_layer = context.view_layer
         self.span = (0.0, 1.0)
-        self.live = live and live_ready(self.scene)
+        self.live = live and live_k.ready(self.scene)
         self.anim = self.motion = self._library = self._pipeline = None
 
     def progress(self, fraction, text):
@@ -129,13 +67,13 @@ class Job:
         """Job steps reading :attr:`anim` (and with ``motion`` also :attr:`motion`), each once."""
         if self.anim is None:
             if self.live:
-                self.anim = _cache["source"]
+                self.anim = live_k.cache["source"]
             else:
                 self.anim = yield from self._read(self.settings.source)
         if motion and self.motion is None:
             other = self.settings.segmentation_source
             if self.live:
-                self.motion = _cache["motion"]
+                self.motion = live_k.cache["motion"]
             elif other is None:
                 self.motion = self.anim
             else:
@@ -182,7 +120,7 @@ class Job:
                 anim, list(library.values()), core_settings(s),
                 candidates=[x.name for x in shapes.included(s, library.values())],
                 cache_dir=preferences.cache_dir(), face_labels=labels, choices=choices,
-                analysis=_cache.get("analysis"))  # used only if made from the same motion, samples and seed
+                analysis=live_k.cache.get("analysis"))  # used only if made from the same motion, samples and seed
         return self._pipeline
 
     def face_labels(self):
@@ -232,7 +170,7 @@ def stored_labels(settings, n_faces=None):
     Raises InputError when there is no segmentation, or it has another triangle count than ``n_faces``.
     """
     obj = settings.segmentation
-    attribute = obj.data.attributes.get(LABELS) if obj is not None and obj.type == 'MESH' else None
+    attribute = obj.data.attributes.get(names.LABELS) if obj is not None and obj.type == 'MESH' else None
     if attribute is None:
         raise animcollage.InputError("no segmentation yet: run Segment first")
     labels = np.empty(len(attribute.data), np.int32)
@@ -261,15 +199,15 @@ def flat(matrix):
 # ----------------------------------------------------------------------------- previews
 
 def previews(scene):
-    """The collection of the segmentation and cells previews of ``scene`` (kind :data:`PREVIEWS`), or None."""
-    return baking.owned(scene.collection.children, PREVIEWS)
+    """The collection of the segmentation and cells previews of ``scene`` (kind :data:`names.PREVIEWS`), or None."""
+    return collages.owned(scene.collection.children, names.PREVIEWS)
 
 
 def _preview_collection(job):
     """:func:`previews`, made if missing (never rendered), and shown in the viewport."""
     collection = previews(job.scene)
     if collection is None:
-        collection = baking.new_collection(PREVIEW, PREVIEWS, job.scene.collection)
+        collection = collages.new_collection(names.PREVIEW_COLLECTION, names.PREVIEWS, job.scene.collection)
         collection.hide_render = True
         job.backup.track(collection)
     layer = job.view_layer.layer_collection.children.get(collection.name)
@@ -279,15 +217,15 @@ def _preview_collection(job):
 
 
 def _preview_material(job):
-    """A material showing the face colours of :data:`COLOURS` (in Material Preview and renders)."""
-    mat = baking.owned(bpy.data.materials, "patches")
+    """A material showing the face colours of :data:`names.COLOURS` (in Material Preview and renders)."""
+    mat = collages.owned(bpy.data.materials, names.PATCHES_MATERIAL)
     if mat is None:
-        mat = bpy.data.materials.new(PREVIEW_MATERIAL)
-        mat[baking.OWNER] = "patches"
+        mat = bpy.data.materials.new(names.PREVIEW_MATERIAL)
+        mat[names.OWNER] = names.PATCHES_MATERIAL
         job.backup.track(mat)
         tree = compat.node_tree(mat)
         attribute = tree.nodes.new("ShaderNodeAttribute")
-        attribute.attribute_name = COLOURS
+        attribute.attribute_name = names.COLOURS
         tree.links.new(attribute.outputs["Color"], tree.nodes["Principled BSDF"].inputs["Base Color"])
     return mat
 
@@ -298,12 +236,12 @@ def _enabled(sockets, name):
 
 
 def _follow_group(job):
-    """The geometry-nodes group :data:`FOLLOW` (made once): it moves each vertex of the geometry to the place of the
+    """The geometry-nodes group :data:`names.FOLLOW` (made once): it moves each vertex of the geometry to the place of the
     vertex of the same index of its input "Source" as evaluated, relative to the modified object."""
-    group = baking.owned(bpy.data.node_groups, "follow")
+    group = collages.owned(bpy.data.node_groups, names.FOLLOW_GROUP)
     if group is None:
-        group = bpy.data.node_groups.new(FOLLOW, 'GeometryNodeTree')
-        group[baking.OWNER] = "follow"
+        group = bpy.data.node_groups.new(names.FOLLOW, 'GeometryNodeTree')
+        group[names.OWNER] = names.FOLLOW_GROUP
         job.backup.track(group)
         group.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
         group.interface.new_socket("Source", in_out='INPUT', socket_type='NodeSocketObject')
@@ -334,13 +272,13 @@ def _preview_object(job, vertices, faces, face_groups, colours, name, kind, attr
                                      f"triangles were dropped; the preview cannot show the {kind}")
     mesh.attributes.new(attribute, 'INT', 'FACE').data.foreach_set("value", face_groups.astype(np.int32))
     face_colours = colours[face_groups].astype(np.float32)
-    mesh.color_attributes.new(COLOURS, 'BYTE_COLOR', 'FACE').data.foreach_set("color_srgb", face_colours.ravel())
+    mesh.color_attributes.new(names.COLOURS, 'BYTE_COLOR', 'FACE').data.foreach_set("color_srgb", face_colours.ravel())
     # solid-mode views show only point or corner colours: the same colours per corner
-    corner = mesh.color_attributes.new(VIEWPORT_COLOURS, 'BYTE_COLOR', 'CORNER')
+    corner = mesh.color_attributes.new(names.VIEWPORT_COLOURS, 'BYTE_COLOR', 'CORNER')
     corner.data.foreach_set("color_srgb", np.repeat(face_colours, 3, axis=0).ravel())
     mesh.color_attributes.active_color = corner
     mesh.materials.append(_preview_material(job))
-    obj["animcollage_preview"] = kind
+    obj[names.PREVIEW] = kind
     obj.show_in_front = True  # over the source it shows
     return obj
 
@@ -361,7 +299,7 @@ def segment(job):
     yield job.progress(0.05, f"segmenting {motion.name} ({motion.n_frames} frames, {motion.n_faces} triangles)")
     yield Work(p.segment, motion)
     seg = p.segmentation
-    _cache.update(key=analysis_key(job.scene, s), source=anim, motion=motion, analysis=p.analysis)
+    live_k.cache.update(key=live_k.analysis_key(job.scene, s), source=anim, motion=motion, analysis=p.analysis)
     yield job.progress(0.9, "showing the patches")
     if old is None or not np.array_equal(old, seg.face_labels):
         dropped = [i for i, e in enumerate(s.cells) if e.cell not in p.choices]
@@ -376,8 +314,8 @@ def segment(job):
         job.backup.set_aside(s.segmentation)
     palette = animcollage.output.palette.patch_palette(anim.faces, seg.face_labels, s.seed)
     s.segmentation = _preview_object(job, anim.positions[0], anim.faces, seg.face_labels, palette,
-                                     f"{anim.name} patches", "segmentation", LABELS)
-    follow = s.segmentation.modifiers.new(FOLLOW, 'NODES')  # the patches play with the source
+                                     f"{anim.name} patches", "segmentation", names.LABELS)
+    follow = s.segmentation.modifiers.new(names.FOLLOW, 'NODES')  # the patches play with the source
     follow.node_group = _follow_group(job)
     compat.set_modifier_input(follow, "Source", s.source)
     s.patches = seg.k
@@ -404,8 +342,8 @@ def cells_preview(job):
     if s.cells_preview is not None:
         job.backup.set_aside(s.cells_preview)
     s.cells_preview = _preview_object(job, vertices, faces, which, palette, f"{anim.name} cells",
-                                      "cells", CELL)
-    s.cells_preview["animcollage_frame"] = job.scene.frame_current
+                                      "cells", names.CELL)
+    s.cells_preview[names.PREVIEW_FRAME] = job.scene.frame_current
     s.cells_input = s.segment_version
     return f"{len(cells)} cells at frame {job.scene.frame_current}"
 
@@ -494,10 +432,10 @@ def _bind(job, objects, lo, hi):
 def _apply_offsets(job, root):
     """Put the parts the artist moved back where they were and rebind them (job steps)."""
     known = entries(job.settings)
-    moved = [obj for obj in root.objects if "animcollage_cell" in obj and obj["animcollage_cell"] in known
-             and not np.allclose(known[obj["animcollage_cell"]].offset, IDENTITY)]
+    moved = [obj for obj in root.objects if names.CELL in obj and obj[names.CELL] in known
+             and not np.allclose(known[obj[names.CELL]].offset, IDENTITY)]
     for obj in moved:
-        obj.matrix_world = Matrix(matrix_of(known[obj["animcollage_cell"]].offset).tolist())
+        obj.matrix_world = Matrix(matrix_of(known[obj[names.CELL]].offset).tolist())
     yield from _bind(job, moved, 0.95, 1.0)
     return len(moved)
 
@@ -516,8 +454,8 @@ def bake(job):
     yield job.progress(0.05, "building cells")
     cells = yield from job.cells()
     parts = yield from _animate(job, cells, 0.1, 0.75)
-    first = not baking.collages(job.scene)
-    old = baking.collage_of(job.scene, s.source)
+    first = not collages.collages(job.scene)
+    old = collages.collage_of(job.scene, s.source)
     if old is not None:
         job.backup.set_aside(old)
     collage = animcollage.animate.collage.Collage(parts, job.face_labels())
@@ -529,11 +467,11 @@ def bake(job):
             yield job.progress(0.75 + 0.2 * fraction, f"binding parts ({round(fraction * len(parts))}/{len(parts)})")
     finally:
         steps.close()
-        root = baking.collage_of(job.scene, s.source)
+        root = collages.collage_of(job.scene, s.source)
         if root is not None:
             job.backup.track(root)
     moved = yield from _apply_offsets(job, root)
-    framed = render.frame_subject(job.scene, baking.collage_points(job.scene, s.source), track=job.backup.track)
+    framed = render.frame_subject(job.scene, collages.collage_points(job.scene, s.source), track=job.backup.track)
     _write_ious(s, parts)
     for obj in {s.source, s.segmentation_source} - {None}:
         job.backup.change(obj, "hide_render", True)
@@ -551,11 +489,11 @@ def bake(job):
 # ----------------------------------------------------------------------------- per part
 
 def part_objects(scene, cells=None):
-    """The part objects of the collage of the scene's Source (:func:`bake.collage_root`): all, or those of the given
+    """The part objects of the collage of the scene's Source (:func:`collages.collage_root`): all, or those of the given
     cell labels."""
-    root = baking.collage_root(scene, scene.animcollage.source)
+    root = collages.collage_root(scene, scene.animcollage.source)
     return [o for o in (root.objects if root is not None else ())
-            if "animcollage_cell" in o and (cells is None or o["animcollage_cell"] in cells)]
+            if names.CELL in o and (cells is None or o[names.CELL] in cells)]
 
 
 def swap(job, cell_label, shape_name, rebake_all=False):
@@ -579,25 +517,25 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     _write_fit(entry, fit)
     entry.chosen, entry.offset, entry.iou_mean, entry.iou_min = True, IDENTITY, 0.0, 0.0
     s.match_version += 1
-    root = baking.collage_of(job.scene, s.source)
+    root = collages.collage_of(job.scene, s.source)
     if root is None:
         return f"cell {cell_label}: {shape_name} (not baked yet)"
     if rebake_all:
         job.span = (0.3, 1.0)
         return f"cell {cell_label}: {shape_name}; " + (yield from bake(job))
-    cages = baking.cages_of(root)
+    cages = collages.cages_of(root)
     if cages is None:
         raise animcollage.InputError("the collage has no cages collection: bake it again")
     parts = yield from _animate(job, [cell], 0.3, 0.8)
     for old in part_objects(job.scene, {cell_label}):
-        helpers = baking.helpers(old)
+        helpers = collages.helpers(old)
         job.backup.set_aside(old)
         for helper in helpers:
             job.backup.set_aside(helper)
     core = job.pipeline().settings
     obj = baking.add_part(parts[0], library[shape_name], root, cages, core.precision,
                           frame_start=job.scene.frame_start, viewport_vertices=core.viewport_vertices)
-    for made in (obj, *baking.helpers(obj)):
+    for made in (obj, *collages.helpers(obj)):
         job.backup.track(made)
     yield from _bind(job, [obj], 0.8, 1.0)
     _write_ious(s, parts)
@@ -616,7 +554,7 @@ def picked_parts(context):
     objects = list(context.selected_objects or ())
     if context.active_object is not None and context.active_object not in objects:
         objects.append(context.active_object)
-    return [o for o in objects if "animcollage_cell" in o]
+    return [o for o in objects if names.CELL in o]
 
 
 def rebind(job, objects):
@@ -625,16 +563,16 @@ def rebind(job, objects):
         raise animcollage.InputError("no part of the collage picked: select parts of the source's collage")
     known = entries(job.settings)
     for obj in objects:
-        if obj["animcollage_cell"] not in known:
+        if obj[names.CELL] not in known:
             raise animcollage.InputError(f"{obj.name}: its cell has no entry; run Match and Bake again")
     yield from _bind(job, objects, 0.0, 1.0)
     for obj in objects:
-        known[obj["animcollage_cell"]].offset = flat(obj.matrix_world)
+        known[obj[names.CELL]].offset = flat(obj.matrix_world)
     return f"{len(objects)} part{'s' * (len(objects) != 1)} rebound where they are"
 
 
 def apply_collage(job, shape_keys=False):
-    """Copy the parts of the collage of the scene's Source (:func:`bake.collage_root`) as plain meshes, whole as
+    """Copy the parts of the collage of the scene's Source (:func:`collages.collage_root`) as plain meshes, whole as
     renders show them, with their looks, into a new collection "<collage> Applied"; then hide the live collage.
 
     A copy has no modifiers: it is the part as it is at the current frame, or with ``shape_keys``
@@ -642,15 +580,15 @@ def apply_collage(job, shape_keys=False):
     frame (:func:`scene_io.play_frames`).
     """
     scene = job.scene
-    root = baking.collage_root(scene, job.settings.source)
-    parts = [o for o in root.objects if "animcollage_cell" in o]
+    root = collages.collage_root(scene, job.settings.source)
+    parts = [o for o in root.objects if names.CELL in o]
     frames = list(range(scene.frame_start, scene.frame_end + 1)) if shape_keys else [scene.frame_current]
-    target = bpy.data.collections.new(f"{root.name} Applied")
+    target = bpy.data.collections.new(names.applied_name(root.name))
     scene.collection.children.link(target)
     job.backup.track(target)
     copies, positions = [], {}
     current = scene.frame_current
-    with baking.whole_in_viewport(parts):
+    with collages.whole_in_viewport(parts):
         try:
             for i, frame in enumerate(frames):
                 yield job.progress(i / len(frames), f"applying frame {frame}")
@@ -700,7 +638,7 @@ DONE, STALE, TODO = 'CHECKMARK', 'ERROR', 'RADIOBUT_OFF'
 def segmented(settings) -> bool:
     """Whether Segment has run: the segmentation preview holds the patch labels."""
     seg = settings.segmentation
-    return seg is not None and seg.type == 'MESH' and LABELS in seg.data.attributes
+    return seg is not None and seg.type == 'MESH' and names.LABELS in seg.data.attributes
 
 
 def stage_states(settings):
@@ -715,7 +653,7 @@ def stage_states(settings):
         states["cells"] = (TODO, "Cells")
     else:
         current = labelled and settings.cells_input == settings.segment_version
-        frame = settings.cells_preview.get("animcollage_frame", "?")
+        frame = settings.cells_preview.get(names.PREVIEW_FRAME, "?")
         states["cells"] = (DONE if current else STALE, f"Cells (frame {frame})")
     cells = {e.cell for e in settings.cells}
     if not cells:
@@ -725,7 +663,7 @@ def stage_states(settings):
         states["match"] = (DONE if complete else STALE, f"Match ({len(cells)}/{settings.patches})")
     scene = settings.id_data
     parts = part_objects(scene)
-    if baking.collage_root(scene, settings.source) is None:
+    if collages.collage_root(scene, settings.source) is None:
         states["bake"] = (TODO, "Bake")
     else:
         current = settings.bake_input == settings.match_version

@@ -1,7 +1,7 @@
 """The collage's state in the .blend, ``scene.animcollage``: settings, stage results, per-cell choices.
 
 Stage results live where they survive save and reload: the patch labels as the int face
-attribute of the segmentation preview object (:data:`stages.LABELS`), cells are rebuilt from
+attribute of the segmentation preview object (:data:`names.LABELS`), cells are rebuilt from
 them when needed, and every cell's shape, fit and the artist's edits are an entry of
 ``cells``. The source object itself is never written to. Version counters let the panel tell
 a stage whose input changed since it ran.
@@ -12,7 +12,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        IntProperty, PointerProperty, StringProperty)
 
 from .. import animcollage
-from . import bake, shapes
+from . import collages, jobs, live_k, names, shapes
 
 IDENTITY = tuple(float(i == j) for i in range(4) for j in range(4))
 
@@ -28,30 +28,28 @@ def _core(setting, **changes):
 
 
 def _is_source(self, obj):
-    """A mesh that is not one of the extension's own objects (those of its collections: :data:`bake.OWNER`)."""
-    return obj.type == 'MESH' and not any(c.get(bake.OWNER) for c in obj.users_collection)
+    """A mesh that is not one of the extension's own objects (those of its collections: :data:`names.OWNER`)."""
+    return obj.type == 'MESH' and not any(c.get(names.OWNER) for c in obj.users_collection)
 
 
 def _resegment(self, context):
     """A new k (or Auto) re-segments from the cached motion analysis once Segment has run, when the slider has
-    rested (:func:`stages.resegment_soon`): the update itself returns at once.
+    rested (:func:`live_k.resegment_soon`): the update itself returns at once.
 
     Not while a job runs (a restore of the settings sets k too), nor for the k segmented already.
     """
-    from . import jobs, stages
-
-    if not jobs.busy() and stages.live_ready(context.scene) and (self.auto_k or self.k != self.patches):
-        stages.resegment_soon(context.scene)
+    if not jobs.busy() and live_k.ready(context.scene) and (self.auto_k or self.k != self.patches):
+        live_k.resegment_soon(context.scene)
 
 
 def _select_part(self, context):
     """Picking a cell in the list selects its part in the viewport, when it is baked."""
     if not 0 <= self.active_cell < len(self.cells):
         return
-    root = bake.collage_root(context.scene, self.source)
+    root = collages.collage_root(context.scene, self.source)
     cell = self.cells[self.active_cell].cell
     for obj in root.objects if root is not None else ():
-        if obj.get("animcollage_cell") == cell and obj.name in context.view_layer.objects:
+        if obj.get(names.CELL) == cell and obj.name in context.view_layer.objects:
             for other in context.selected_objects:
                 other.select_set(False)
             obj.select_set(True)

@@ -10,7 +10,7 @@ toggles), Cells (the per-cell list) and Part (swap, lock and rebind the picked p
 import bpy
 
 from .. import animcollage
-from ..operators import preferences, render, shapes, stages, thumbnails
+from ..operators import names, preferences, render, shapes, stages, thumbnails
 
 
 class _Collage:
@@ -146,8 +146,8 @@ class ANIMCOLLAGE_PT_part(_Collage, bpy.types.Panel):
         layout = self.layout
         s = context.scene.animcollage
         obj = context.active_object
-        picked = obj is not None and "animcollage_cell" in obj
-        entry = stages.entries(s).get(obj["animcollage_cell"]) if picked else None
+        picked = obj is not None and names.CELL in obj
+        entry = stages.entries(s).get(obj[names.CELL]) if picked else None
         if entry is None:
             layout.label(text="Select a part of the collage in the viewport", icon='RESTRICT_SELECT_OFF')
             return

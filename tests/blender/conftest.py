@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent.parent
 HOME = tempfile.mkdtemp(prefix="animcollage-blender-")
 for _kind in ("RESOURCES", "CONFIG", "SCRIPTS", "EXTENSIONS", "DATAFILES"):
     os.environ[f"BLENDER_USER_{_kind}"] = os.path.join(HOME, _kind.lower())
@@ -59,6 +60,13 @@ def pytest_unconfigure(config):
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(_exit_status)
+
+
+def pytest_collection_modifyitems(items):
+    """Every test of this folder needs bpy: it is marked ``blender`` (``pytest -m "not blender"`` leaves them out)."""
+    for item in items:
+        if HERE in item.path.resolve().parents:
+            item.add_marker(pytest.mark.blender)
 
 
 @pytest.fixture

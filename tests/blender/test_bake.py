@@ -11,9 +11,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from bl_ext.dev.animcollage.operators.commands import main
+from bl_ext.dev.animcollage.animcollage import cli
+from bl_ext.dev.animcollage.animcollage.errors import InputError
 from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
-from bl_ext.dev.animcollage.operators import bake, scene_io
+from bl_ext.dev.animcollage.animcollage.settings import OPTIONS, from_arguments
+from bl_ext.dev.animcollage.operators import bake, collages, commands, names, scene_io
+from bl_ext.dev.animcollage.operators.commands import main
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -42,18 +45,18 @@ def test_bake_writes_a_playing_collage(baked):
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, 48)
-    parts = list(bake.collage_root(bpy.context.scene).objects)
-    cages = bake.cages_of(bake.collage_root(scene))
+    parts = list(collages.collage_root(bpy.context.scene).objects)
+    cages = collages.cages_of(collages.collage_root(scene))
     helpers = list(cages.objects)
     assert len(parts) >= 10
-    assert sorted(o.name for p in parts for o in bake.helpers(p)) == sorted(o.name for o in helpers)
+    assert sorted(o.name for p in parts for o in collages.helpers(p)) == sorted(o.name for o in helpers)
     assert cages.hide_render
-    light = [obj for obj in parts if bake.viewport_mesh(obj) is not None]
+    light = [obj for obj in parts if collages.viewport_mesh(obj) is not None]
     assert light and all(len(obj.data.vertices) > bake.VIEWPORT_VERTICES for obj in light)
     for obj in parts:
         deform = obj.modifiers["MeshDeform"]
         assert deform.is_bound and deform.object.name.endswith("_cage") and obj.material_slots[0].material is not None
-        viewport = bake.viewport_mesh(obj)
+        viewport = collages.viewport_mesh(obj)
         if viewport is not None:  # a light copy bound to the same cage, the whole shape in renders only
             light_deform = viewport.modifiers["MeshDeform"]
             assert light_deform.is_bound and light_deform.object == deform.object and not light_deform.use_dynamic_bind
@@ -69,7 +72,7 @@ def test_bake_writes_a_playing_collage(baked):
         scene.frame_set(frame)
         v, t = evaluated(source)
         meshes = [evaluated(o) for o in parts]
-        with bake.whole_in_viewport(parts):
+        with collages.whole_in_viewport(parts):
             whole = [evaluated(o) for o in parts]
         assert sum(len(m[0]) for m in meshes) < sum(len(m[0]) for m in whole)
         for shown in (meshes, whole):
@@ -79,6 +82,7 @@ def test_bake_writes_a_playing_collage(baked):
     assert np.linalg.norm(centres[1] - centres[0]) > 1e-3
 
 
+@pytest.mark.render
 def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
     """Cycles, denoised, the source's frames, output beside the .blend; the collage framed on every frame
     (its parts projected) and on the first, middle and last frame rendered (film transparent, 64×48)."""
@@ -92,16 +96,16 @@ def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
     scene = bpy.context.scene
     assert (scene.render.engine, scene.cycles.samples, scene.cycles.use_denoising) == ('CYCLES', render.SAMPLES, True)
     assert scene.render.filepath == "//demo_" and (scene.frame_start, scene.frame_end) == (1, 48)
-    assert scene.camera.name == render.CAMERA and scene.camera.data.lens == framing.LENS
+    assert scene.camera.name == names.CAMERA and scene.camera.data.lens == framing.LENS
     scene.render.resolution_x, scene.render.resolution_y = 64, 48
-    assert render.frame_subject(scene, bake.collage_points(scene)) == scene.camera  # framed for 64×48
+    assert render.frame_subject(scene, collages.collage_points(scene)) == scene.camera  # framed for 64×48
     frames = (1, 24, 48)
-    parts = list(bake.collage_root(bpy.context.scene).objects)
+    parts = list(collages.collage_root(bpy.context.scene).objects)
     shown = []
     for frame in frames:
         scene.frame_set(frame)
         shown.append(np.concatenate([evaluated(o)[0] for o in parts]))
-    every = render.picture_coordinates(scene, bake.collage_points(scene))
+    every = render.picture_coordinates(scene, collages.collage_points(scene))
     fill, margin = framing.fill_and_margin(render.picture_coordinates(scene, np.stack(shown), frames))
     assert min(fill) >= framing.FILL and min(margin) > 0, (fill, margin)
     assert framing.fill_and_margin(every)[1].min() >= 1 - framing.MARGIN - 1e-3  # the parts' boxes: inside on all 48 frames
@@ -113,6 +117,7 @@ def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
         assert abs(rendered[0] - f) < 0.06, (frame, rendered, f)
 
 
+@pytest.mark.render
 def test_the_saved_scene_renders_without_the_addon(baked, tmp_path):
     """``blender -b OUT.blend -a`` semantics in a fresh bpy with empty user folders (no extension): two frames
     beside the .blend."""
@@ -155,15 +160,39 @@ def test_rebake_replaces_only_the_sources_collage_and_keeps_other_objects(baked)
     other = bpy.data.objects.new("other", None)  # another source, with a collage of its own
     scene.collection.objects.link(other)
     theirs = bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape}, source=other)
-    mine = bpy.data.collections.new(bake.collage_of(scene, source).name)  # the artist's, named like a collage
+    mine = bpy.data.collections.new(collages.collage_of(scene, source).name)  # the artist's, named like a collage
     scene.collection.children.link(mine)
-    others = {o.name for o in bpy.data.objects} - {o.name for o in bake.collage_of(scene, source).all_objects}
+    others = {o.name for o in bpy.data.objects} - {o.name for o in collages.collage_of(scene, source).all_objects}
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape}, source=source)
-    assert len(bake.collage_of(scene, source).objects) == 1 and bake.collage_of(scene, other) == theirs
-    assert len(bake.collages(scene)) == 2 and mine.name in scene.collection.children
+    assert len(collages.collage_of(scene, source).objects) == 1 and collages.collage_of(scene, other) == theirs
+    assert len(collages.collages(scene)) == 2 and mine.name in scene.collection.children
     assert len(shape.vertices) > bake.VIEWPORT_VERTICES  # so it has a viewport mesh
     made = {o.name for o in bpy.data.objects} - others
-    assert made == {o.name for o in bake.collage_of(scene, source).all_objects} and len(made) == 3  # part, cage, copy
+    assert made == {o.name for o in collages.collage_of(scene, source).all_objects} and len(made) == 3  # part, cage, copy
+
+
+def test_bake_takes_collages_pipeline_options_and_its_own_from_the_settings(capsys):
+    """bake's parser (the Blender side's) has collage's pipeline options as they are, its input a scene file too,
+    and its own settings' flags with their defaults; ``--help`` shows them all."""
+    parser = commands.bake_parser()
+    ours = {a.dest: a for a in parser._actions}
+    collage = next(a for a in cli.build_parser()._actions if a.dest == "command").choices["collage"]
+    for theirs in collage._actions:
+        if theirs.dest not in ("input", "output"):
+            mine = ours[theirs.dest]
+            assert (mine.option_strings, mine.default, mine.help) == (theirs.option_strings, theirs.default, theirs.help)
+    assert ".fbx" in ours["input"].help and "'demo'" in ours["input"].help
+    assert (ours["precision"].default, ours["viewport_vertices"].default) == (4, 400)
+    argv = ["demo", "-k", "8", "-o", "x.blend"]
+    assert from_arguments(parser.parse_args([*argv, "--viewport-vertices", "150"])).viewport_vertices == 150
+    with pytest.raises(InputError, match="viewport_vertices must be >= 20, got 5"):
+        from_arguments(parser.parse_args([*argv, "--viewport-vertices", "5"]))
+    with pytest.raises(InputError, match="--viewport-vertices: invalid int value"):
+        parser.parse_args([*argv, "--viewport-vertices", "many"])
+    assert commands.command(["bake", "--help"]) == 0
+    shown = capsys.readouterr().out
+    assert shown.startswith("usage: blender -c animcollage bake ")
+    assert all(flag in shown for flag in ("--render", "--pov", "--usd", "--object", OPTIONS["conform"].metadata["cli"]))
 
 
 def test_bake_errors(tmp_path, capsys):
@@ -176,6 +205,7 @@ def test_bake_errors(tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.render
 def test_bake_renders_a_still_and_exports_povray(tmp_path):
     from PIL import Image
 
@@ -195,8 +225,8 @@ def test_bake_renders_a_still_and_exports_povray(tmp_path):
     assert parts and all("mesh2" in p.read_text() for p in parts) and (pov / "collage.ini").is_file()
     assert (pov / "frame_0003.pov").read_text().count("#include") == len(parts)
     bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "s.blend"))  # --viewport-vertices: the viewport's budget
-    for obj in bake.collage_root(bpy.context.scene).objects:
-        assert len(obj.data.vertices) > 150 and len(bake.viewport_mesh(obj).data.vertices) <= 1.1 * 150
+    for obj in collages.collage_root(bpy.context.scene).objects:
+        assert len(obj.data.vertices) > 150 and len(collages.viewport_mesh(obj).data.vertices) <= 1.1 * 150
 
 
 def test_the_viewport_budget_decides_which_parts_play_as_light_copies():
@@ -216,10 +246,10 @@ def test_the_viewport_budget_decides_which_parts_play_as_light_copies():
     largest = max(len(s.vertices) for s in shapes.values())
     for budget, light in ((100, True), (largest, False)):
         bake.bake_collage(scene, Collage(parts, np.zeros(0, np.int64)), shapes, viewport_vertices=budget)
-        objects = list(bake.collage_root(bpy.context.scene).objects)
-        assert len(objects) == 2 and all((bake.viewport_mesh(obj) is not None) == light for obj in objects)
+        objects = list(collages.collage_root(bpy.context.scene).objects)
+        assert len(objects) == 2 and all((collages.viewport_mesh(obj) is not None) == light for obj in objects)
         if light:
-            assert all(len(bake.viewport_mesh(obj).data.vertices) <= 1.1 * budget for obj in objects)
+            assert all(len(collages.viewport_mesh(obj).data.vertices) <= 1.1 * budget for obj in objects)
 
 
 def test_collage_plays_on_the_frames_the_source_was_read_from():
@@ -237,8 +267,14 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
     mine = bpy.data.materials.new(f"AC {shape.name}")  # the artist's, named like the shape's
     bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape})
     assert (scene.frame_start, scene.frame_end) == (10, 13)
-    obj = bake.collage_root(bpy.context.scene).objects[0]
+    root = collages.collage_root(bpy.context.scene)
+    obj = root.objects[0]
     assert obj.data.materials[0] != mine and mine.name == f"AC {shape.name}" and not mine.keys()
+    # the names files hold (saved files are found again by them): the collection's kind, the part's keys
+    assert (root.name, root["animcollage"], collages.cages_of(root).name) == ("Collage", "collage", "Collage Cages")
+    assert obj.name == f"00_{shape.name}" and collages.deform_modifier(obj).object.name == f"00_{shape.name}_cage"
+    keys = ("animcollage_cell", "animcollage_shape", "animcollage_reference_frame", "animcollage_frame_start")
+    assert [obj[key] for key in keys] == [0, shape.name, 2, 10]
     centres = []
     for f in range(4):
         scene.frame_set(10 + f)
@@ -276,15 +312,15 @@ def test_a_sheet_part_rides_its_cell_by_surface_deform():
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     bake.bake_collage(scene, Collage([part], np.zeros(len(sheet.faces), np.int32)), {apple.name: apple})
-    obj = bake.collage_root(bpy.context.scene).objects[0]
-    deform = bake.deform_modifier(obj)
+    obj = collages.collage_root(bpy.context.scene).objects[0]
+    deform = collages.deform_modifier(obj)
     assert deform.type == 'SURFACE_DEFORM' and deform.is_bound and deform.target.name == f"{obj.name}_cage"
-    light = bake.deform_modifier(bake.viewport_mesh(obj))  # its light copy rides the same cell
+    light = collages.deform_modifier(collages.viewport_mesh(obj))  # its light copy rides the same cell
     assert light.type == 'SURFACE_DEFORM' and light.is_bound and light.target == deform.target
-    assert "MeshDeform" not in obj.modifiers and bake.helpers(obj)[0] == deform.target
+    assert "MeshDeform" not in obj.modifiers and collages.helpers(obj)[0] == deform.target
     for f in range(4):
         scene.frame_set(1 + f)
-        with bake.whole_in_viewport([obj]):
+        with collages.whole_in_viewport([obj]):
             played = evaluated(obj)[0]
         assert np.abs(played - part.positions[f]).max() < 0.2 * 0.02, f
         assert np.mean(winding_numbers(frames[f], sheet.faces, played) > 0.5) > 0.99, f

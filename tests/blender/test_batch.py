@@ -11,7 +11,7 @@ from bl_ext.dev.animcollage.animcollage.data.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.io import write_npz
 from bl_ext.dev.animcollage.animcollage.metrics import coverage_precision
 from bl_ext.dev.animcollage.animcollage.segment.stage import segment
-from bl_ext.dev.animcollage.operators import bake, batch, commands, scene_io
+from bl_ext.dev.animcollage.operators import batch, collages, commands, scene_io
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def test_object_of_a_blend_is_baked_beside_it(inputs, capsys):
                        "-o", str(out)]) == 0
     assert "parts" in capsys.readouterr().out and digest(blend) == before
     bpy.ops.wm.open_mainfile(filepath=str(out))
-    parts = bake.collage_root(bpy.context.scene).objects
+    parts = collages.collage_root(bpy.context.scene).objects
     assert len(parts) >= 8 and all(p.modifiers["MeshDeform"].is_bound for p in parts)
     source = bpy.data.objects["Critter"]
     assert not source.modifiers and len(source.data.shape_keys.key_blocks) == 12  # untouched
@@ -80,8 +80,8 @@ def test_job_list_runs_every_job_and_reports_failures(inputs):
     assert written == ["Critter-fruit.blend", "critter-fruit.blend"]
     for name in written:  # a viewport budget above every shape: no part plays as a light copy
         bpy.ops.wm.open_mainfile(filepath=str(inputs / "results" / name))
-        parts = bake.collage_root(bpy.context.scene).objects
-        assert parts and not any(bake.viewport_mesh(p) for p in parts)
+        parts = collages.collage_root(bpy.context.scene).objects
+        assert parts and not any(collages.viewport_mesh(p) for p in parts)
 
 
 def test_bad_job_list_is_one_error(inputs, capsys):
@@ -100,14 +100,18 @@ def test_unknown_option_is_one_error(capsys):
 
 def test_blenders_command_runs_job_lists_and_their_named_styles(inputs, capsys):
     """``blender -c animcollage batch JOBS.json`` (the command the extension registers); a style may be just the
-    name of a named style (its shapes), an unknown one is one error."""
+    name of a named style (its shapes), an unknown one is one error; a style's bad setting is named by the style."""
     jobs = inputs / "named.json"
     jobs.write_text(json.dumps({"output": "named", "inputs": [{"path": "nowhere"}],
-                                "styles": ["fruit+vegetable", {"name": "steel", "shapes": "industrial"}]}))
-    assert commands.command(["batch", str(jobs)]) == 2  # the input is missing: both jobs fail, by their styles' names
+                                "styles": ["fruit+vegetable", {"name": "steel", "shapes": "industrial"},
+                                           {"name": "wild", "samples": 1}, {"samples": 1}]}))
+    assert commands.command(["batch", str(jobs)]) == 2  # the input is missing: the jobs fail, by their styles' names
     lines = capsys.readouterr().out.splitlines()
-    assert [line.split(":")[0] for line in lines[:2]] == ["[1/2] nowhere-fruit+vegetable", "[2/2] nowhere-steel"]
-    assert lines[-1] == "batch: 0 of 2 jobs done, 2 failed"
+    assert [line.split(":")[0] for line in lines[:4]] == ["[1/4] nowhere-fruit+vegetable", "[2/4] nowhere-steel",
+                                                          "[3/4] nowhere-wild", "[4/4] nowhere-style4"]
+    assert lines[2].endswith("error: style 'wild': samples must be >= 2, got 1")
+    assert lines[3].endswith("error: style 'style4': samples must be >= 2, got 1")
+    assert lines[-1] == "batch: 0 of 4 jobs done, 4 failed"
     jobs.write_text(json.dumps({"inputs": [{"path": "nowhere"}], "styles": ["steel"]}))
     assert commands.command(["batch", str(jobs)]) == 2
     err = capsys.readouterr().err

@@ -9,18 +9,19 @@ import trimesh
 
 from bl_ext.dev.animcollage.animcollage.animate.collage import Collage
 from bl_ext.dev.animcollage.animcollage.errors import InputWarning
-from bl_ext.dev.animcollage.operators import bake, scene_io
+from bl_ext.dev.animcollage.operators import bake, collages, names, scene_io
 
 
 def played(obj, scene, frame):
     """Part ``obj``'s vertices as renders see them at scene frame ``frame``, world space."""
     scene.frame_set(frame)
-    with bake.whole_in_viewport([obj]):
+    with collages.whole_in_viewport([obj]):
         return scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())[0]
 
 
-def bake_with_failures(collage, shapes, failures, monkeypatch):
-    """Bake ``collage`` in an empty scene where the first ``failures`` bind attempts fail; (scene, parts, warnings)."""
+def bake_with_failures(collage, shapes, failures, monkeypatch, precision=bake.DEFAULT_PRECISION):
+    """Bake ``collage`` (MeshDeform at ``precision``) in an empty scene where the first ``failures`` bind attempts
+    fail; (scene, parts, warnings)."""
     real, calls = bake._bind_modifier, []
 
     def failing(target, modifier):
@@ -32,36 +33,41 @@ def bake_with_failures(collage, shapes, failures, monkeypatch):
     scene = bpy.context.scene
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", InputWarning)
-        bake.bake_collage(scene, collage, shapes)
-    parts = sorted(bake.collage_root(scene).objects, key=lambda o: o["animcollage_cell"])
+        bake.bake_collage(scene, collage, shapes, precision=precision)
+    parts = sorted(collages.collage_root(scene).objects, key=lambda o: o[names.CELL])
     return scene, parts, [str(w.message) for w in caught if issubclass(w.category, InputWarning)]
 
 
 def test_a_part_whose_first_bind_fails_binds_at_the_next_precision(toy_collage, monkeypatch):
+    """Baked at the lowest precision (3; each step up costs about 8 times the bind's time)."""
     collage, shapes = toy_collage
-    scene, parts, said = bake_with_failures(collage, shapes, 1, monkeypatch)
+    scene, parts, said = bake_with_failures(collage, shapes, 1, monkeypatch, precision=3)
     first = parts[0]
-    assert len(said) == 1 and said[0].startswith(first.name) and "precision 5" in said[0], said
-    assert bake.deform_modifier(first).is_bound and bake.deform_modifier(first).precision == 5
-    assert all(bake.deform_modifier(p).is_bound and bake.deform_modifier(p).precision == 4 for p in parts[1:])
+    assert len(said) == 1 and said[0].startswith(first.name) and "precision 4" in said[0], said
+    assert collages.deform_modifier(first).is_bound and collages.deform_modifier(first).precision == 4
+    assert all(collages.deform_modifier(p).is_bound and collages.deform_modifier(p).precision == 3 for p in parts[1:])
     for f in range(4):
         np.testing.assert_allclose(played(first, scene, 1 + f), collage.parts[0].positions[f], atol=0.02)
 
 
 def test_a_part_that_binds_nowhere_plays_frames_of_its_own(toy_collage, monkeypatch):
     """Every MeshDeform attempt fails for the first part (precisions 4..10, then the coarser cage): it plays the
-    core's frames by shape keys, without a modifier or a cage left behind; the others bind as usual."""
+    core's frames by shape keys, without a modifier or a cage left behind; the others bind as usual; binding it
+    again does nothing and says nothing."""
     collage, shapes = toy_collage
     attempts = 1 + 6 + 1  # its precision, the six above it, the coarser cage
     scene, parts, said = bake_with_failures(collage, shapes, attempts, monkeypatch)
     first = parts[0]
     assert len(said) == 1 and said[0].startswith(first.name) and "frames of its own" in said[0], said
-    assert bake.deform_modifier(first) is None and not bake.helpers(first)
-    assert not [o for o in bake.cages_of(bake.collage_root(scene)).objects if o.name.startswith(first.name)]
-    assert all(bake.deform_modifier(p).is_bound for p in parts[1:])
+    assert collages.deform_modifier(first) is None and not collages.helpers(first)
+    assert not [o for o in collages.cages_of(collages.collage_root(scene)).objects if o.name.startswith(first.name)]
+    assert all(collages.deform_modifier(p).is_bound for p in parts[1:])
     for f in range(4):
         np.testing.assert_allclose(played(first, scene, 1 + f), collage.parts[0].positions[f], atol=1e-4)
-    bake.bind(first)  # a rebind has nothing to do
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", InputWarning)
+        bake.bind(first)
+    assert caught == [] and collages.deform_modifier(first) is None and len(first.data.shape_keys.key_blocks) == 4
 
 
 def sheet_part(sliver: bool):
@@ -103,7 +109,7 @@ def test_surface_deform_on_a_cell_with_a_degenerate_triangle_binds_without_it(mo
     scene, (obj,), said = bake_with_failures(Collage([part], np.zeros(1, np.int32)), {apple.name: apple}, 0,
                                              monkeypatch)
     assert len(said) == 1 and "without its degenerate triangles" in said[0], said
-    deform = bake.deform_modifier(obj)
+    deform = collages.deform_modifier(obj)
     assert deform.type == 'SURFACE_DEFORM' and deform.is_bound
     assert len(deform.target.data.polygons) == len(part.cage_faces) - 1
     for f in range(4):
@@ -117,7 +123,7 @@ def test_surface_deform_that_fails_on_a_sound_cell_binds_to_a_remeshed_copy(monk
     scene, (obj,), said = bake_with_failures(Collage([part], np.zeros(1, np.int32)), {apple.name: apple}, 1,
                                              monkeypatch)
     assert len(said) == 1 and "remeshed copy" in said[0], said
-    deform = bake.deform_modifier(obj)
+    deform = collages.deform_modifier(obj)
     assert deform.is_bound and len(deform.target.data.vertices) != part.cage_positions.shape[1]
     for f in range(4):
         np.testing.assert_allclose(played(obj, scene, 1 + f), part.positions[f], atol=2 * 2.0 / 64)

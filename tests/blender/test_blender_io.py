@@ -10,7 +10,7 @@ import pytest
 from bl_ext.dev.animcollage.animcollage.animation import MeshAnimation
 from bl_ext.dev.animcollage.animcollage.errors import InputError
 from bl_ext.dev.animcollage.animcollage.io import write_obj, write_pc2
-from bl_ext.dev.animcollage.operators.bake import Y_UP
+from bl_ext.dev.animcollage.operators.bake_file import Y_UP
 from bl_ext.dev.animcollage.operators.scene_io import animation_to_object, read_object_animation
 
 

@@ -10,7 +10,8 @@ from PIL import Image
 from bl_ext.dev.animcollage.animcollage.output import framing
 from bl_ext.dev.animcollage.animcollage.animate.collage import Collage, Part
 from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
-from bl_ext.dev.animcollage.operators import bake, render
+from bl_ext.dev.animcollage.animcollage.errors import InputError
+from bl_ext.dev.animcollage.operators import bake, collages, render
 
 SIZE = (64, 48)
 FRAMES = 40
@@ -62,9 +63,10 @@ def walker_scene():
     return scene, collage
 
 
+@pytest.mark.render
 def test_walker_crossing_twenty_body_lengths_is_followed_and_framed_on_every_frame(walker_scene, tmp_path):
     scene, collage = walker_scene
-    camera = render.frame_subject(scene, bake.collage_points(scene))
+    camera = render.frame_subject(scene, collages.collage_points(scene))
     assert scene.camera == camera and camera.animation_data is not None
     fill, margin = framing.fill_and_margin(render.picture_coordinates(scene, part_points(collage)))
     assert fill.min() >= framing.FILL and margin.min() > 0.05, (fill.min(), margin.min())
@@ -85,23 +87,23 @@ def test_walker_crossing_twenty_body_lengths_is_followed_and_framed_on_every_fra
 
 def test_a_camera_the_artist_changed_survives_a_rebake(walker_scene):
     scene, collage = walker_scene
-    camera = render.frame_subject(scene, bake.collage_points(scene))
-    assert render.frame_subject(scene, bake.collage_points(scene)) == camera  # untouched: framed again
+    camera = render.frame_subject(scene, collages.collage_points(scene))
+    assert render.frame_subject(scene, collages.collage_points(scene)) == camera  # untouched: framed again
     camera.data.lens = 35.0
     collage, shapes = walker_collage(lengths=5.0)
     bake.bake_collage(scene, collage, shapes)
-    assert render.frame_subject(scene, bake.collage_points(scene)) is None and camera.data.lens == 35.0
-    assert render.frame_subject(scene, bake.collage_points(scene), remake=True) == camera
+    assert render.frame_subject(scene, collages.collage_points(scene)) is None and camera.data.lens == 35.0
+    assert render.frame_subject(scene, collages.collage_points(scene), remake=True) == camera
     assert camera.data.lens == framing.LENS
     theirs = bpy.data.objects.new("Their Camera", bpy.data.cameras.new("Their Camera"))
     scene.collection.objects.link(theirs)
     scene.camera = theirs
-    assert render.frame_subject(scene, bake.collage_points(scene)) is None and scene.camera == theirs
-    assert render.frame_subject(scene, bake.collage_points(scene), remake=True) == camera == scene.camera
+    assert render.frame_subject(scene, collages.collage_points(scene)) is None and scene.camera == theirs
+    assert render.frame_subject(scene, collages.collage_points(scene), remake=True) == camera == scene.camera
     assert theirs.name in scene.objects and len([o for o in scene.objects if o.type == 'LIGHT']) == 3
 
 
 def test_a_scene_without_a_collage_cannot_be_framed():
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    with pytest.raises(bake.animcollage.InputError):
-        bake.collage_points(bpy.context.scene)
+    with pytest.raises(InputError):
+        collages.collage_points(bpy.context.scene)

@@ -247,7 +247,7 @@ def test_run_all_leaves_a_scene_ready_for_f12_and_the_artists_things_alone(insta
     made or used only the collage renders; the exports wait for a collage; the cache is the extension's own
     folder."""
     scene = _tube_scene(installed)
-    s, bake = scene.animcollage, installed.load("operators.bake")
+    s, collages = scene.animcollage, installed.load("operators.collages")
     tube = s.source
     mine = bpy.data.collections.new("Collage")
     scene.collection.children.link(mine)
@@ -261,7 +261,7 @@ def test_run_all_leaves_a_scene_ready_for_f12_and_the_artists_things_alone(insta
         bpy.ops.animcollage.export_alembic(filepath="never.abc")
 
     assert bpy.ops.animcollage.run_all() == {'FINISHED'}
-    first = bake.collage_of(scene, tube)
+    first = collages.collage_of(scene, tube)
     assert first.name == "Tube Collage" and len(first.objects) >= 3
     assert all(p.modifiers["MeshDeform"].is_bound for p in first.objects)
     cache = Path(bpy.utils.user_resource('EXTENSIONS'), ".user", installed.repo, MANIFEST["id"], "cache")
@@ -273,8 +273,8 @@ def test_run_all_leaves_a_scene_ready_for_f12_and_the_artists_things_alone(insta
 
     kept = set(first.objects)
     assert bpy.ops.animcollage.bake() == {'FINISHED'}  # a re-bake: the tube's collage anew, the artist's as it was
-    again = bake.collage_of(scene, tube)
-    assert bake.collages(scene) == [again] and not set(again.objects) & kept
+    again = collages.collage_of(scene, tube)
+    assert collages.collages(scene) == [again] and not set(again.objects) & kept
     assert list(mine.objects) == [chair] and rendered(scene) == set(again.objects) | {chair}
 
 
@@ -297,14 +297,14 @@ def test_the_registered_command_bakes_from_the_installed_extension(installed, tm
 
 def test_a_new_k_returns_at_once_and_the_patches_follow(installed):
     scene = _tube_scene(installed)
-    s, stages = scene.animcollage, installed.load("operators.stages")
+    s, stages, live_k = scene.animcollage, installed.load("operators.stages"), installed.load("operators.live_k")
     assert bpy.ops.animcollage.segment() == {'FINISHED'} and s.patches == 3
     start = time.perf_counter()
     s.k = 4  # the slider's update
     assert time.perf_counter() - start < 0.1 and s.patches == 3
-    assert bpy.app.timers.is_registered(stages.resegment_now)
-    bpy.app.timers.unregister(stages.resegment_now)
-    stages.resegment_now()  # what the timer does once the slider rests
+    assert bpy.app.timers.is_registered(live_k.resegment_now)
+    bpy.app.timers.unregister(live_k.resegment_now)
+    live_k.resegment_now()  # what the timer does once the slider rests
     assert s.patches == 4 == stages.stored_labels(s).max() + 1
 
 

@@ -17,7 +17,7 @@ from bl_ext.dev.animcollage import animcollage, operators
 from bl_ext.dev.animcollage import panels
 from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 from bl_ext.dev.animcollage.animcollage.output.thumbnail import render_thumbnail
-from bl_ext.dev.animcollage.operators import preferences, shapes, stages, thumbnails
+from bl_ext.dev.animcollage.operators import names, preferences, shapes, stages, thumbnails
 
 UI = bpy.types.UILayout.bl_rna
 ICONS = set(UI.functions["label"].parameters["icon"].enum_items.keys())
@@ -112,7 +112,7 @@ def test_panel_properties_take_defaults_ranges_and_help_from_the_core_settings()
         option = options[setting]
         assert props[prop].default == option.default and props[prop].hard_min == option.metadata["low"], prop
         assert props[prop].description.lower() == option.metadata["help"].lower()
-    assert props["auto_k"].default == (animcollage.settings.DEFAULTS.k == "auto")
+    assert props["auto_k"].default is True  # the core's k is "auto"
     assert props["k"].hard_min == options["k"].metadata["low"]
     assert props["precision"].hard_max == options["precision"].metadata["high"]
     assert props["viewport_vertices"].default == options["viewport_vertices"].default
@@ -169,7 +169,9 @@ def test_every_panel_draws_before_anything_ran(scene):
     assert {b["op"].values["tag"] for n, b in picker if n == "operator" and "tag" in b["op"].values} >= {"fruit",
                                                                                                         "industrial"}
 
-    draw(panels.ANIMCOLLAGE_PT_cells, context)
+    cells = draw(panels.ANIMCOLLAGE_PT_cells, context)
+    assert [(n, b["listtype_name"], b["propname"]) for n, b in cells] == [("template_list", "ANIMCOLLAGE_UL_cells",
+                                                                           "cells")]
     part = draw(panels.ANIMCOLLAGE_PT_part, context)
     assert texts(part, "label") == ["Select a part of the collage in the viewport"]
 
@@ -181,7 +183,7 @@ def test_panels_draw_a_picked_part_and_its_cell_row(scene):
         entry.cell, entry.shape, entry.iou = cell, shape, 0.5
     s.cells[1].locked = True
     part = _cube(scene, "01_gear")
-    part["animcollage_cell"] = 1
+    part[names.CELL] = 1
     context = SimpleNamespace(scene=scene, active_object=part)
     calls = draw(panels.ANIMCOLLAGE_PT_part, context)
     assert texts(calls, "label")[0] == "Cell 1: gear"
@@ -325,7 +327,7 @@ def test_preferences_are_the_enabled_extensions_and_the_cache_is_blenders_folder
     extension, keep the command line's ($ANIMCOLLAGE_CACHE)."""
     prefs = preferences.get()
     assert preferences.ADDON == "bl_ext.dev.animcollage" and prefs is not preferences.DEFAULTS
-    assert prefs.precision == preferences.DEFAULTS.precision == animcollage.settings.DEFAULTS.precision
+    assert prefs.precision == preferences.DEFAULTS.precision == 4  # the core's MeshDeform precision
     own = Path(bpy.utils.user_resource('EXTENSIONS'), ".user", "dev", "animcollage", "cache")
     monkeypatch.setenv("ANIMCOLLAGE_CACHE", str(tmp_path / "cli"))
     assert preferences.cache_dir() == own

@@ -94,6 +94,7 @@ def test_ini_renders_consecutive_frames_through_a_driver(tmp_path):
     assert not (tmp_path / "bad.ini").exists()
 
 
+@pytest.mark.render
 def test_compact_frames_render_as_the_full_mesh(povray, tmp_path):
     """A part's faces written once as an include, then the part moved: only its positions are in the frame, and it
     renders as the same mesh written in full (POV-Ray's normals from the positions: the area-weighted ones)."""
@@ -118,6 +119,7 @@ def test_scene_rejects_mismatched_normals(tmp_path):
     assert not (tmp_path / "s.pov").exists()
 
 
+@pytest.mark.render
 def test_camera_and_axes_land_where_a_pinhole_puts_them(povray, tmp_path):
     """Red ball at +x, green at +z, seen from -y, z up: red right of centre, green above, at the projected pixels."""
     red, green = Material((0.8, 0.02, 0.02), 0.6), Material((0.02, 0.8, 0.02), 0.6)
@@ -135,6 +137,7 @@ def test_camera_and_axes_land_where_a_pinhole_puts_them(povray, tmp_path):
         assert np.allclose((cols.mean() + 0.5, rows.mean() + 0.5), expected, atol=1.5), (cols.mean(), rows.mean())
 
 
+@pytest.mark.render
 def test_lights_follow_cycles_units(povray, tmp_path):
     """A white matte plane facing the light: a sun of strength S gives S/π, a point light of P watts P cosθ/(4π²r²).
 
@@ -154,6 +157,7 @@ def test_lights_follow_cycles_units(povray, tmp_path):
         assert np.allclose(image, 0.9 * expected, atol=0.006)
 
 
+@pytest.mark.render
 def test_every_pattern_shows_in_povray(povray, tmp_path):
     """One shape per pattern, turned and moved: each pattern changes about its share of the shape's pixels.
 
@@ -189,6 +193,7 @@ def test_every_pattern_shows_in_povray(povray, tmp_path):
         assert 0.5 < changed[mask].mean() / expected < 1.6, (name, changed[mask].mean(), expected)
 
 
+@pytest.mark.render
 def test_pattern_follows_the_shape(povray, tmp_path):
     """A gas cylinder (rings along its own z) laid along scene x, then along z: its rings cross its length."""
     s = next(s for s in builtin_shapes() if s.name == "gas_cylinder")
@@ -212,6 +217,7 @@ def test_pattern_follows_the_shape(povray, tmp_path):
 
 # ----------------------------------------------------------------------------- Blender export
 
+@pytest.mark.render
 @pytest.mark.usefixtures("addon")
 def test_export_renders_the_collage_in_povray(povray, baked, toy_collage, tmp_path):
     """Frame scenes show the parts exactly where Blender's camera sees them; the .ini renders the animation."""

@@ -10,7 +10,7 @@ from PIL import Image
 
 from bl_ext.dev.animcollage.animcollage.library.model import PATTERNS
 from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
-from bl_ext.dev.animcollage.operators import bake, materials, render
+from bl_ext.dev.animcollage.operators import bake, bake_file, collages, materials, render, scene_io
 
 SIZE = (96, 64)
 
@@ -39,8 +39,8 @@ def masks(scene, point_sets, shape=SIZE[::-1]):
 
 
 def part_masks(scene, collage, frame):
-    """The masks of the parts of a collage baked Z-up (``bake.Y_UP``), at 0-based ``frame``."""
-    return masks(scene, [part.positions[frame] @ bake.Y_UP[:3, :3].T for part in collage.parts])
+    """The masks of the parts of a collage baked Z-up (``bake_file.Y_UP``), at 0-based ``frame``."""
+    return masks(scene, [part.positions[frame] @ bake_file.Y_UP[:3, :3].T for part in collage.parts])
 
 
 def grow(mask, steps=2):
@@ -86,12 +86,13 @@ def baked(toy_collage):
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = SIZE
-    bake.bake_collage(scene, collage, shapes, matrix=bake.Y_UP)
-    render.frame_subject(scene, bake.collage_points(scene))
+    bake.bake_collage(scene, collage, shapes, matrix=bake_file.Y_UP)
+    render.frame_subject(scene, collages.collage_points(scene))
     assert scene.camera.animation_data is None  # rising a little in place: a still camera
     return scene
 
 
+@pytest.mark.render
 def test_still_shows_the_collage(baked, toy_collage, tmp_path):
     render.render_still(baked, tmp_path / "still.png", 1, samples=8, resolution=SIZE)
     image = read_png(tmp_path / "still.png")
@@ -100,6 +101,7 @@ def test_still_shows_the_collage(baked, toy_collage, tmp_path):
     assert baked.frame_current == 1
 
 
+@pytest.mark.render
 def test_animation_plays_the_cages(baked, toy_collage, tmp_path):
     """Two frames: both written, and the parts are where their cages took them at each."""
     baked.frame_end = 2
@@ -129,9 +131,11 @@ def test_library_materials_round_trip():
 
 SHARE = {"seeds": (0.01, 0.15), "speckles": (0.08, 0.4), "stripes": (0.35, 0.65), "staves": (0.015, 0.15),
          "rings": (0.35, 0.75)}
-"""Expected share of a shape's pixels that its pattern changes (measured: 0.04, 0.19, 0.50, 0.037, 0.56)."""
+"""The range of the share of a shape's pixels that its pattern changes in Cycles: about the share of the surface
+its marks cover (:data:`animcollage.output.pov.PATTERN_MARK`), widened for the few samples' noise."""
 
 
+@pytest.mark.render
 def test_every_pattern_shows(tmp_path):
     """One shape per pattern in a row: rendering them plain instead changes about the pattern's share of pixels."""
     by_pattern = {}
@@ -143,7 +147,7 @@ def test_every_pattern_shows(tmp_path):
     row = [(by_pattern[p], by_pattern[p].vertices + (1.1 * i, 0, 0)) for i, p in enumerate(PATTERNS)]
     objects = []
     for shape, vertices in row:
-        objects.append(bake.scene_io.mesh_object(vertices, shape.faces, scene.collection, shape.name))
+        objects.append(scene_io.mesh_object(vertices, shape.faces, scene.collection, shape.name))
         materials.assign(objects[-1], shape)
     render.frame_subject(scene, np.concatenate([v for _, v in row])[None])
     render.render_still(scene, tmp_path / "patterned.png", 1, samples=8, resolution=size)

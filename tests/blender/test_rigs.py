@@ -3,7 +3,7 @@
 import bpy
 
 from bench import rigs
-from bl_ext.dev.animcollage.operators import bake
+from bl_ext.dev.animcollage.operators import collages, names
 
 
 def test_run_all_bakes_a_rigged_cylinder_with_every_part_bound(addon):
@@ -15,8 +15,8 @@ def test_run_all_bakes_a_rigged_cylinder_with_every_part_bound(addon):
     s = bpy.context.scene.animcollage
     s.source, s.auto_k, s.k = arm, False, 3
     assert bpy.ops.animcollage.run_all() == {'FINISHED'}
-    parts = [o for o in bpy.data.objects if "animcollage_cell" in o]
+    parts = [o for o in bpy.data.objects if names.CELL in o]
     assert len(parts) == 3
     for part in parts:
-        deform = bake.deform_modifier(part)
+        deform = collages.deform_modifier(part)
         assert deform is not None and deform.is_bound, part.name

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bl_ext.dev.animcollage.operators import bake, batch, scene_io
+from bl_ext.dev.animcollage.operators import batch, collages, scene_io
 from bl_ext.dev.animcollage.operators.commands import main
 from test_extension import _rigged_tube
 
@@ -71,9 +71,9 @@ def _parts_at(frames):
     """{part name: (V, 3) world positions} of the open file's collage (whole shapes, as rendered) at each scene
     frame of ``frames``."""
     scene = bpy.context.scene
-    parts = bake.collage_parts(scene)
+    parts = collages.collage_parts(scene)
     out = []
-    with bake.whole_in_viewport(parts):
+    with collages.whole_in_viewport(parts):
         for frame in frames:
             scene.frame_set(frame)
             dg = bpy.context.evaluated_depsgraph_get()
@@ -117,7 +117,7 @@ def test_export_operators(baked, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(baked / "rig.blend"))
     assert bpy.ops.animcollage.export_usd(filepath=str(tmp_path / "c.usda")) == {'FINISHED'}
     text = (tmp_path / "c.usda").read_text()
-    assert "timeSamples" in text and all(o.name in text for o in bake.collage_parts(bpy.context.scene))
+    assert "timeSamples" in text and all(o.name in text for o in collages.collage_parts(bpy.context.scene))
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     assert not bpy.ops.animcollage.export_alembic.poll()  # greyed out, saying why:
     with pytest.raises(RuntimeError, match="Bake the collage first"):

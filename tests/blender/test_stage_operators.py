@@ -14,7 +14,7 @@ import pytest
 from bl_ext.dev.animcollage import animcollage, operators
 from bl_ext.dev.animcollage.animcollage.data.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.mesh import face_adjacency
-from bl_ext.dev.animcollage.operators import bake, jobs, render, scene_io, stages
+from bl_ext.dev.animcollage.operators import bake, collages, jobs, live_k, names, render, scene_io, stages
 from bl_ext.dev.animcollage.operators.state import IDENTITY
 
 K, SAMPLES, FRAMES = 8, 400, 12
@@ -81,7 +81,7 @@ def pick(scene, cell):
 
 def assert_patch_colours(preview, labels, faces):
     """The preview's face colours: one per patch, different across every patch boundary."""
-    colour = preview.data.attributes[stages.COLOURS]
+    colour = preview.data.attributes[names.COLOURS]
     assert colour.domain == 'FACE' and len(colour.data) == len(faces)
     rgba = np.empty(4 * len(colour.data), np.float32)
     colour.data.foreach_get("color_srgb", rgba)
@@ -132,7 +132,7 @@ def test_buttons_wait_for_what_they_need_and_say_what_it_is(creature):
         "segment": None, "run_all": None, **dict.fromkeys(("cells_preview", "match", "bake", "swap_shape"),
                                                           "Run Segment first")}
     labels = scene_io.mesh_object(creature.positions[0], creature.faces, scene.collection, "labels")
-    labels.data.attributes.new(stages.LABELS, 'INT', 'FACE')
+    labels.data.attributes.new(names.LABELS, 'INT', 'FACE')
     s.segmentation = labels  # what Segment leaves
     reasons = waiting_for(scene)
     assert "cells_preview" not in reasons and "match" not in reasons
@@ -142,9 +142,9 @@ def test_buttons_wait_for_what_they_need_and_say_what_it_is(creature):
     assert not {"bake", "swap_shape", "lock_cell"} & set(reasons)
     assert reasons["rebind"] == "Select a part of the collage in the viewport"
     part = scene_io.mesh_object(creature.positions[0], creature.faces, scene.collection, "part")
-    part["animcollage_cell"] = 0
+    part[names.CELL] = 0
     part.select_set(True)
-    bake.new_collection("Collage", bake.COLLAGE, scene.collection)[bake.SOURCE] = s.source  # what Bake leaves
+    collages.new_collection("Collage", names.COLLAGE, scene.collection)[names.SOURCE] = s.source  # what Bake leaves
     assert waiting_for(scene) == {}
 
     bpy.context.view_layer.objects.active = s.source
@@ -214,10 +214,9 @@ def test_segment_colours_patches_on_a_preview_and_leaves_the_source_alone(creatu
     np.testing.assert_allclose(shown, playing, atol=1e-5)
     assert np.abs(playing - creature.positions[0]).max() > 0.01 and state_of(source) == before
 
-    # auto: the eigengap's choice is recorded; the same labels again keep the entries
-    s.auto_k = True
+    s.auto_k = True  # the eigengap's choice is made and recorded: the creature's 12 rigid parts
     assert bpy.ops.animcollage.segment() == {'FINISHED'}
-    assert s.eigengap_k >= 2
+    assert s.eigengap_k == s.patches == 12
 
 
 def test_resegmenting_keeps_the_entries_of_cells_that_did_not_change(baked, capsys):
@@ -232,7 +231,7 @@ def test_resegmenting_keeps_the_entries_of_cells_that_did_not_change(baked, caps
     assert stages.stage_states(s)["match"][0] == stages.DONE and stages.stage_states(s)["bake"][0] == stages.DONE
     # pretend the previous segmentation had patches 0 and 1 as one: re-segmenting changes just those two
     merged = np.where(labels == 1, 0, labels)
-    s.segmentation.data.attributes[stages.LABELS].data.foreach_set("value", merged)
+    s.segmentation.data.attributes[names.LABELS].data.foreach_set("value", merged)
     assert bpy.ops.animcollage.segment() == {'FINISHED'}
     np.testing.assert_array_equal(stages.stored_labels(s), labels)
     assert [(e.cell, e.shape, e.locked, tuple(e.matrix)) for e in s.cells] == entries[2:]
@@ -245,28 +244,28 @@ def test_a_new_k_resegments_once_the_slider_rests_from_the_cached_motion_analysi
     scene = fresh_scene(creature)
     s = scene.animcollage
     s.k = 9  # nothing segmented yet: the slider just sets k
-    assert s.segmentation is None and not stages.live_ready(scene)
+    assert s.segmentation is None and not live_k.ready(scene)
     assert bpy.ops.animcollage.segment() == {'FINISHED'}
-    assert s.patches == 9 and stages.live_ready(scene)
-    analysis = stages._cache["analysis"]
+    assert s.patches == 9 and live_k.ready(scene)
+    analysis = live_k.cache["analysis"]
     start = time.perf_counter()
     for k in (8, 7):  # a drag on the slider: each step's update returns at once
         s.k = k
     assert time.perf_counter() - start < 0.1 and s.patches == 9
-    assert bpy.app.timers.is_registered(stages.resegment_now)
-    bpy.app.timers.unregister(stages.resegment_now)
-    assert stages.resegment_now() is None  # what the timer does once the slider rests: new patches and colours
+    assert bpy.app.timers.is_registered(live_k.resegment_now)
+    bpy.app.timers.unregister(live_k.resegment_now)
+    assert live_k.resegment_now() is None  # what the timer does once the slider rests: new patches and colours
     labels = stages.stored_labels(s, creature.n_faces)
-    assert s.patches == labels.max() + 1 == 7 and stages._cache["analysis"] is analysis
+    assert s.patches == labels.max() + 1 == 7 and live_k.cache["analysis"] is analysis
     assert stages.stage_states(s)["segment"][0] == stages.DONE
     assert_patch_colours(s.segmentation, labels, creature.faces)
-    stages._cache.clear()  # the same k from scratch gives the same labels
+    live_k.cache.clear()  # the same k from scratch gives the same labels
     assert bpy.ops.animcollage.segment() == {'FINISHED'}
     np.testing.assert_array_equal(stages.stored_labels(s), labels)
     s.seed = 3  # the cache no longer fits: a new k waits for Segment
-    assert not stages.live_ready(scene)
+    assert not live_k.ready(scene)
     s.k = 8
-    assert not bpy.app.timers.is_registered(stages.resegment_now)
+    assert not bpy.app.timers.is_registered(live_k.resegment_now)
     assert s.patches == 7 and stages.stage_states(s)["segment"][0] == stages.STALE
 
 
@@ -311,29 +310,29 @@ def test_cells_preview_is_closed_and_one_cell_per_patch(creature):
     np.testing.assert_array_equal(forward[0], backward[0])  # closed: each edge as often both ways
     np.testing.assert_array_equal(forward[1], backward[1])
     cell = np.empty(len(mesh.polygons), np.int32)
-    mesh.attributes[stages.CELL].data.foreach_get("value", cell)
+    mesh.attributes[names.CELL].data.foreach_get("value", cell)
     assert sorted(set(cell.tolist())) == list(range(s.patches))
-    assert s.cells_preview["animcollage_frame"] == 5 and stages.stage_states(s)["cells"][0] == stages.DONE
+    assert s.cells_preview[names.PREVIEW_FRAME] == 5 and stages.stage_states(s)["cells"][0] == stages.DONE
     with pytest.raises(RuntimeError, match="Run Match first"):
         bpy.ops.animcollage.bake()
-    assert stages.previews(scene) is not None and not bake.collages(scene)
+    assert stages.previews(scene) is not None and not collages.collages(scene)
 
 
 def test_run_all_fills_the_entries_and_bakes_a_bound_collage(baked):
     scene = open_baked(baked)
     s = scene.animcollage
-    names = {shape.name for shape in operators.shapes.library(s)[0]}
+    library = {shape.name for shape in operators.shapes.library(s)[0]}
     assert [e.cell for e in s.cells] == list(range(s.patches))
     for e in s.cells:
-        assert e.shape in names and not e.locked and not e.chosen and 0 <= e.reference_frame < FRAMES
+        assert e.shape in library and not e.locked and not e.chosen and 0 <= e.reference_frame < FRAMES
         assert not np.allclose(e.matrix, IDENTITY) and e.iou > 0
     parts = stages.part_objects(scene)
-    assert sorted(o["animcollage_cell"] for o in parts) == list(range(s.patches))
+    assert sorted(o[names.CELL] for o in parts) == list(range(s.patches))
     for obj in parts:
-        entry = s.cells[obj["animcollage_cell"]]
-        assert obj["animcollage_shape"] == entry.shape
+        entry = s.cells[obj[names.CELL]]
+        assert obj[names.SHAPE] == entry.shape
         assert obj.modifiers["MeshDeform"].is_bound
-        iou = np.array(obj["animcollage_iou"])  # the part's IoU with its cell at every frame, on its entry too
+        iou = np.array(obj[names.IOU])  # the part's IoU with its cell at every frame, on its entry too
         assert len(iou) == FRAMES and 0 < iou.min() <= iou.max() <= 1
         assert np.isclose(entry.iou_mean, iou.mean()) and np.isclose(entry.iou_min, iou.min())
     assert {state for state, _ in stages.stage_states(s).values()} == {stages.DONE}
@@ -347,21 +346,21 @@ def test_swap_changes_the_picked_part_only(baked, monkeypatch):
     assert bpy.ops.animcollage.cells_preview() == {'FINISHED'}  # the cells built once in the session
     monkeypatch.setattr(animcollage.pipeline.Pipeline, "build_cells", lambda self: pytest.fail("cells built again"))
     obj = pick(scene, 0)
-    new = "apple" if obj["animcollage_shape"] != "apple" else "pear"
+    new = "apple" if obj[names.SHAPE] != "apple" else "pear"
     others = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects(scene) if o is not obj}
     assert bpy.ops.animcollage.swap_shape(shape=new) == {'FINISHED'}
     part = stages.part_objects(scene, {0})
-    assert len(part) == 1 and part[0]["animcollage_shape"] == new and part[0].modifiers["MeshDeform"].is_bound
+    assert len(part) == 1 and part[0][names.SHAPE] == new and part[0].modifiers["MeshDeform"].is_bound
     assert s.cells[0].shape == new and s.cells[0].chosen
     assert bpy.context.view_layer.objects.active == part[0]
     now = {o.name: np.array([v.co[:] for v in o.data.vertices]) for o in stages.part_objects(scene) if o is not part[0]}
     assert now.keys() == others.keys() and all(np.array_equal(now[n], others[n]) for n in now)
-    helpers = sorted(o.name for p in stages.part_objects(scene) for o in bake.helpers(p))  # no cage left over
-    cages = bake.cages_of(bake.collage_of(scene, s.source))
+    helpers = sorted(o.name for p in stages.part_objects(scene) for o in collages.helpers(p))  # no cage left over
+    cages = collages.cages_of(collages.collage_of(scene, s.source))
     assert helpers == sorted(o.name for o in cages.objects) and len(helpers) >= s.patches
     assert stages.stage_states(s)["bake"][0] == stages.DONE
     s.active_cell = 4  # picking a row of the cell list picks the part in the viewport
-    assert bpy.context.view_layer.objects.active["animcollage_cell"] == 4
+    assert bpy.context.view_layer.objects.active[names.CELL] == 4
 
 
 def test_locked_and_chosen_cells_survive_rematching(baked):
@@ -369,7 +368,7 @@ def test_locked_and_chosen_cells_survive_rematching(baked):
     s = scene.animcollage
     assert bpy.ops.animcollage.lock_cell(cell=1) == {'FINISHED'} and s.cells[1].locked
     assert bpy.ops.animcollage.swap_shape(shape="dumbbell", cell=2, rebake='ALL') == {'FINISHED'}
-    assert stages.part_objects(scene, {2})[0]["animcollage_shape"] == "dumbbell"
+    assert stages.part_objects(scene, {2})[0][names.SHAPE] == "dumbbell"
     assert stages.stage_states(s)["bake"][0] == stages.DONE and len(stages.part_objects(scene)) == s.patches
     locked = (s.cells[1].shape, tuple(s.cells[1].matrix), s.cells[1].reference_frame)
     bpy.ops.animcollage.toggle_shape(name=locked[0])  # the matcher may not pick it for unlocked cells
@@ -395,8 +394,8 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
     assert bpy.ops.animcollage.rebind() == {'FINISHED'}
     np.testing.assert_allclose(stages.matrix_of(s.cells[3].offset), moved, atol=1e-6)
     scene.frame_set(s.cells[3].reference_frame + 1)  # at t_m the bound part sits exactly where it was put
-    light = bake.viewport_mesh(obj)
-    with bake.whole_in_viewport([obj]):
+    light = collages.viewport_mesh(obj)
+    with collages.whole_in_viewport([obj]):
         v, _ = scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())
     shown, _ = scene_io.evaluated_mesh(obj, bpy.context.evaluated_depsgraph_get())  # its viewport mesh
     for mesh, now in ((obj.data, v), (light.data, shown)):
@@ -410,7 +409,7 @@ def test_rebind_keeps_a_move_and_rebaking_reapplies_it_and_save_reload_keeps_sta
     again = stages.part_objects(scene, {3})[0]
     np.testing.assert_allclose(np.array(again.matrix_world), moved, atol=1e-6)
     assert again.modifiers["MeshDeform"].is_bound
-    assert not any(bake.viewport_mesh(obj) for obj in stages.part_objects(scene))
+    assert not any(collages.viewport_mesh(obj) for obj in stages.part_objects(scene))
 
     state = snapshot(scene)
     path = tmp_path / "edited.blend"
@@ -431,7 +430,7 @@ def test_rebake_keeps_a_camera_the_artist_moved_and_frame_subject_remakes_it(bak
     scene = open_baked(baked)
     scene.render.engine = 'BLENDER_WORKBENCH'
     camera = scene.camera
-    assert camera.name == render.CAMERA and camera.animation_data is None  # the creature stays in place
+    assert camera.name == names.CAMERA and camera.animation_data is None  # the creature stays in place
     framed = np.array(camera.matrix_world)
     assert bpy.ops.animcollage.bake() == {'FINISHED'}  # untouched: framed again, the same way
     np.testing.assert_allclose(np.array(camera.matrix_world), framed, atol=1e-2)
@@ -453,12 +452,12 @@ def test_apply_collage_copies_the_parts_as_plain_meshes(baked):
     """At the current frame, or playing by shape keys: the whole shapes as renders show them, with their materials,
     no modifiers; the live collage hidden."""
     scene = open_baked(baked)
-    root = bake.collage_of(scene, scene.animcollage.source)
-    parts = sorted(stages.part_objects(scene), key=lambda o: o["animcollage_cell"])
+    root = collages.collage_of(scene, scene.animcollage.source)
+    parts = sorted(stages.part_objects(scene), key=lambda o: o[names.CELL])
 
     def whole(frame):
         scene.frame_set(frame)
-        with bake.whole_in_viewport(parts):
+        with collages.whole_in_viewport(parts):
             return [scene_io.evaluated_mesh(o, bpy.context.evaluated_depsgraph_get())[0] for o in parts]
 
     at = {frame: whole(frame) for frame in (3, 9)}
@@ -467,7 +466,7 @@ def test_apply_collage_copies_the_parts_as_plain_meshes(baked):
         applied = bpy.data.collections[f"{root.name} Applied" + (".001" if mode == 'FRAME' else "")]
         copies = sorted(applied.objects, key=lambda o: o.name)
         assert [c.name.split(".")[0] for c in copies] == [p.name for p in parts]
-        assert not any(c.modifiers or "animcollage_cell" in c for c in copies)
+        assert not any(c.modifiers or names.CELL in c for c in copies)
         assert [c.data.materials[0] for c in copies] == [p.data.materials[0] for p in parts]
         assert bool(copies[0].data.shape_keys) == (mode == 'SHAPE_KEYS')
         for frame in frames:

@@ -10,7 +10,7 @@ from bl_ext.dev.animcollage.animcollage.animate.collage import Collage, Part
 from bl_ext.dev.animcollage.animcollage.data.creature import make_creature
 from bl_ext.dev.animcollage.animcollage.io import write_npz
 from bl_ext.dev.animcollage.animcollage.library.load import load_shapes_dir
-from bl_ext.dev.animcollage.operators import bake, compat, materials, render, shapes, thumbnails
+from bl_ext.dev.animcollage.operators import bake, collages, compat, materials, names, render, shapes, thumbnails
 from bl_ext.dev.animcollage.operators.commands import main
 from bl_ext.dev.animcollage.operators.pov_export import export_pov
 from test_pov import povray, render_pov  # noqa: F401 (povray: fixture)
@@ -31,6 +31,7 @@ def one_part(shape, frames=3):
                          (shape.vertices[None] * 1.3 + rise).astype(np.float32))], np.zeros(0, np.int64))
 
 
+@pytest.mark.render
 def test_textured_obj_keeps_its_image_in_the_blend_its_renders_and_thumbnail(textured_shapes, povray, tmp_path):
     folder, image, _ = textured_shapes
     out = tmp_path / "textured.blend"
@@ -39,8 +40,8 @@ def test_textured_obj_keeps_its_image_in_the_blend_its_renders_and_thumbnail(tex
                  "--shapes", "Checker", "-o", str(out), "--quiet"]) == 0
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
-    parts = list(bake.collage_root(bpy.context.scene).objects)
-    assert parts and all(o["animcollage_shape"] == "Checker" for o in parts)
+    parts = list(collages.collage_root(bpy.context.scene).objects)
+    assert parts and all(o[names.SHAPE] == "Checker" for o in parts)
     for obj in parts:
         packed = materials.image_of(obj.material_slots[0].material)
         assert packed is not None and packed.packed_file is not None  # in the .blend, not beside it
@@ -82,7 +83,7 @@ def test_user_shapes_object_keeps_its_own_materials_in_the_bake_and_thumbnail(tm
     (brick,) = [s for s in library if s.name == "brick"]
     assert brick.material_names == ("Brick Red", "Brick Blue") and brick.uv.shape == (12, 3, 2)
     bake.bake_collage(scene, one_part(brick), {brick.name: brick})
-    (part,) = bake.collage_root(bpy.context.scene).objects
+    (part,) = collages.collage_root(bpy.context.scene).objects
     assert [m.name for m in part.data.materials] == ["Brick Red", "Brick Blue"]  # the object's own
     slots = np.empty(len(part.data.polygons), np.int32)
     part.data.polygons.foreach_get("material_index", slots)

@@ -112,6 +112,7 @@ def test_bad_input():
         offset_cage(v[:, :2], f, 0.1)
 
 
+@pytest.mark.slow
 def test_real_cells_of_the_horse(horse):
     from animcollage import cells
 

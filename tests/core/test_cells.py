@@ -91,6 +91,7 @@ def test_skeleton_blocks_are_the_whole_skeleton(cylinder):
         np.testing.assert_array_equal(blocks.frames(start, stop), whole[start:stop])
 
 
+@pytest.mark.slow
 def test_skeleton_at_a_few_vertices_is_the_same_as_everywhere(horse):
     few = np.array([4000, 17, 8000, 18])  # any order; neighbours share their rings
     for medial in (MedialSkeleton(horse), MedialSkeleton(horse, smoothing_iterations=0)):
@@ -156,6 +157,7 @@ def test_non_manifold_fin_is_closed_as_a_chain():
     assert (geometry.signed_volume(cell.faces, cell.positions.astype(float)) > 0).all()
 
 
+@pytest.mark.slow
 def test_horse_cells_are_closed_including_its_holes(horse):
     from sklearn.cluster import KMeans
 
@@ -171,8 +173,7 @@ def test_horse_cells_are_closed_including_its_holes(horse):
     assert sorted(len(loop) for loop in boundary_loops(horse.faces)) == [3, 16]
     # neighbours share the ribbon of their cut, down to the skeleton, so the cells nearly add up to
     # the whole body (its holes fanned) in every frame, though these patches are not bands around
-    # limbs; only the fans between the skeleton points leave a little out (fans from the loops
-    # themselves left 17 % of the body out here, ribbons 3 %)
+    # limbs; only the fans between the skeleton points leave a little out
     (whole,) = build_cells(horse, np.zeros(horse.n_faces, int))
     total = sum(geometry.signed_volume(c.faces, c.positions.astype(float)) for c in cells)
     share = total / geometry.signed_volume(whole.faces, whole.positions.astype(float))

@@ -48,6 +48,7 @@ def test_a_rigidly_moving_cell_moves_its_shape_rigidly():
         np.testing.assert_allclose(r, rotation([1, 2, 3], 0.3 * (t - 2)), atol=1e-4)
 
 
+@pytest.mark.slow
 def test_a_part_computes_its_frames_only_when_asked_and_its_hull_bounds_them(demo):
     _, collage = demo
     for part in collage.parts[:4]:
@@ -60,6 +61,7 @@ def test_a_part_computes_its_frames_only_when_asked_and_its_hull_bounds_them(dem
         assert (bounds[:, 1] >= bounds[:, 0]).all() and bounds.shape == (len(part.cage_positions), 2, 3)
 
 
+@pytest.mark.slow
 def test_demo_collage_rebuilds_the_creature(demo):
     creature, collage = demo
     anim = creature.animation
@@ -74,6 +76,7 @@ def test_demo_collage_rebuilds_the_creature(demo):
         assert coverage > 0.75 and precision > 0.65, (frame, coverage, precision)
 
 
+@pytest.mark.slow
 def test_collage_file_round_trip(demo, tmp_path):
     _, collage = demo
     save_collage(tmp_path / "c.npz", collage)
@@ -83,6 +86,7 @@ def test_collage_file_round_trip(demo, tmp_path):
     np.testing.assert_array_equal(back.face_labels, collage.face_labels)
 
 
+@pytest.mark.slow
 def test_collage_command_writes_the_documented_file(tmp_path, capsys):
     out, timings = tmp_path / "c.npz", tmp_path / "t.json"
     assert main(["collage", "demo", "-k", "6", "--samples", "400", "--shapes", "fruit", "--assign", "2=pear",
@@ -145,6 +149,7 @@ def test_collage_command_errors(tmp_path, capsys, argv, message):
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_collage_on_the_labels_of_another_sequence_of_the_same_mesh(tmp_path, cylinder, capsys):
     anim = cylinder[0]
     write_npz(tmp_path / "bend.npz", anim)
@@ -180,6 +185,7 @@ def test_collage_with_bad_segmentation_exits_2_without_output(tmp_path, cylinder
     assert "not allowed with" in capsys.readouterr().err and not out.exists()
 
 
+@pytest.mark.slow
 def test_every_part_lies_inside_its_cage(demo):
     from animcollage.animate.mvc import winding_numbers
 
@@ -190,6 +196,7 @@ def test_every_part_lies_inside_its_cage(demo):
         assert inside.mean() > 0.995, (part.shape, inside.mean())
 
 
+@pytest.mark.slow
 def test_imperfect_real_world_mesh_still_gives_a_finite_collage():
     from animcollage.animation import MeshAnimation
 
@@ -216,6 +223,23 @@ def test_bake_without_blender_says_what_to_do(monkeypatch, tmp_path, capsys):
     assert "needs Blender" in capsys.readouterr().err and not (tmp_path / "x.blend").exists()
 
 
+def test_bake_hands_its_whole_argument_list_to_the_blender_side(monkeypatch):
+    """Options and ``--help`` included, as they are, to the entry script run with this Python; its exit code."""
+    import importlib.util
+    import subprocess
+    import sys
+    from types import SimpleNamespace
+
+    from animcollage.cli import ENTRY_SCRIPT
+
+    real, runs = importlib.util.find_spec, []
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: object() if name == "bpy" else real(name, *a))
+    monkeypatch.setattr(subprocess, "run", lambda argv: runs.append(argv) or SimpleNamespace(returncode=3))
+    given = ["demo", "-k", "8", "--help", "-o", "x.blend", "--", "--frame"]
+    assert main(["bake", *given]) == 3
+    assert runs == [[sys.executable, str(ENTRY_SCRIPT), "--", "bake", *given]]
+
+
 def _bending_bar(n_frames=5, angle=1.0, ripple=0.0):
     """A bar along x (length 2) bending about z more and more over the frames, as a cell; its skin
     ripples by ``ripple`` (a wave running along it), the small non-rigid motion a stiff part ignores."""
@@ -235,6 +259,7 @@ def _bending_bar(n_frames=5, angle=1.0, ripple=0.0):
     return cell, shape
 
 
+@pytest.mark.slow
 def test_a_larger_cage_offset_makes_a_stiffer_part():
     from animcollage.metrics import non_rigidity
 
@@ -258,6 +283,7 @@ def test_part_iou_follows_the_part_over_every_frame(tmp_path):
     np.testing.assert_allclose(load_collage(tmp_path / "c.npz").parts[0].iou, part.iou, rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_a_shape_on_a_bending_sheet_is_pressed_onto_it_and_rides_it():
     """A sheet 1/100 as thick as long (an ear, a fin, a feather) bent by up to 70 degrees: no cage keeps a
     shape with volume inside it, so a fitted apple is pressed onto it (fit.place) and rides the cell's own
@@ -317,6 +343,7 @@ def test_a_stiff_part_still_follows_a_thin_cell_that_squashes():
     assert np.all(np.diff(np.stack(shares), axis=0) <= 0)
 
 
+@pytest.mark.slow
 def test_a_collage_file_keeps_each_parts_binding(tmp_path):
     from animcollage.animate.collage import Collage
     from animcollage.errors import InputError

@@ -79,6 +79,7 @@ def test_weights_rigid_away_from_joints_and_match_labels(creature):
     assert majority.mean() > 0.99
 
 
+@pytest.mark.slow
 def test_deterministic_and_seeded(creature):
     again = make_creature()
     assert np.array_equal(again.animation.faces, creature.animation.faces)
@@ -123,6 +124,7 @@ def test_every_part_turns_relative_to_its_neighbours(creature):
         assert angle > 10, (PART_NAMES[a], PART_NAMES[b], angle)
 
 
+@pytest.mark.slow
 def test_cli_info_reports_closed_demo(capsys):
     from animcollage.cli import main
 

@@ -86,6 +86,7 @@ def test_cli_match_ranks_a_moved_shape_first(tmp_path, monkeypatch, capsys, libr
     assert {r["shape"] for r in ranking} == fruit | {"screw"}
 
 
+@pytest.mark.slow
 def test_cli_match_user_shapes_join_the_library(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("ANIMCOLLAGE_CACHE", str(tmp_path / "cache"))
     torus = trimesh.creation.torus(1.0, 0.25)

@@ -139,6 +139,7 @@ def two_cells():
     return cells, select_shapes(builtin_shapes(), "cucumber,tire,apple,screw")
 
 
+@pytest.mark.slow
 def test_fit_cells_matches_and_fits(two_cells, tmp_path):
     cells, shapes = two_cells
     fits = fit_cells(cells, shapes, r=3, cache_dir=tmp_path)
@@ -222,6 +223,7 @@ def _rigid_cell(patch, mesh_vertices, faces, n_frames=4, seed=0):
                 np.arange(len(mesh_vertices), dtype=np.int32))
 
 
+@pytest.mark.slow
 def test_a_cell_that_is_a_library_shape_gets_it_back(tmp_path):
     library = {s.name: s for s in builtin_shapes()}
     shapes = [library[n] for n in ("apple", "banana", "bolt", "can", "gear", "carrot")]
@@ -232,6 +234,7 @@ def test_a_cell_that_is_a_library_shape_gets_it_back(tmp_path):
     assert [f.shape for f in fit_cells(cells, shapes, r=3, cache_dir=tmp_path)] == ["banana", "gear"]
 
 
+@pytest.mark.slow
 def test_variety_when_several_shapes_fit_equally(tmp_path):
     import dataclasses
 
@@ -253,6 +256,7 @@ def test_variety_never_trades_a_good_fit_for_a_bad_one():
     assert sorted(np.bincount(picks, minlength=2)) == [3, 3]
 
 
+@pytest.mark.slow
 def test_locked_cells_are_never_changed(tmp_path):
     import dataclasses
 

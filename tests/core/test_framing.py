@@ -43,6 +43,7 @@ def test_a_travelling_subject_is_followed_smoothly_at_one_distance():
     assert abs(view[1]) < abs(view[0]) and view[1] > 0 and view[2] > 0
 
 
+@pytest.mark.slow
 def test_a_subject_in_place_gets_a_still_camera():
     points = make_creature(n_frames=12).animation.positions[:, ::3] @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]]).T
     for aspect in (16 / 9, 0.75):

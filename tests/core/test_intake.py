@@ -83,6 +83,7 @@ def test_nothing_usable_is_one_error(tmp_path, capsys):
     assert err.startswith("error: ") and "zero area" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_a_flat_shaded_export_segments_as_the_smooth_mesh_and_its_labels_stay_the_input_s(rig, tmp_path, capsys):
     """The CLI runs the stages on the welded mesh: the labels of a flat-shaded copy are the smooth mesh's, one per
     input triangle, and that segmentation file builds the copy's cells."""

@@ -27,6 +27,7 @@ def write_frames(folder, anim):
     return folder
 
 
+@pytest.mark.slow
 def test_horse_sequence_reads_with_its_known_size(horse):
     assert (horse.n_frames, horse.n_vertices, horse.n_faces) == (48, 8431, 16843)
     report = horse.manifold_report()
@@ -165,6 +166,7 @@ def test_failed_write_leaves_no_file(tmp_path):
     assert os.listdir(tmp_path) == ["out.npz"]
 
 
+@pytest.mark.slow
 def test_cli_info_reports_the_horse(shared_data, capsys):
     assert main(["info", str(shared_data / "horse-gallop")]) == 0
     out = capsys.readouterr().out

@@ -72,6 +72,7 @@ def _digest(shapes) -> str:
     return h.hexdigest()
 
 
+@pytest.mark.slow
 def test_shapes_are_deterministic_read_only_constants():
     """The catalogue is the same, bit for bit, in another process with another hash seed (no unseeded randomness,
     no set order), and a caller can change neither the shapes nor the library's list."""

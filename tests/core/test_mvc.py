@@ -73,6 +73,7 @@ def test_far_outside_stays_finite_and_accurate():
             assert np.abs(w @ v - x).max() < tolerance * distance
 
 
+@pytest.mark.slow
 def test_matches_the_papers_formula():
     v, f = blob()
     x = np.array([[0.1, -0.2, 0.3], [0.0, 0.0, 0.0], [2.0, 0.5, -0.4], [0.3, 1.6, 0.2]])
@@ -209,8 +210,7 @@ def test_surface_following_tames_ill_conditioned_rows():
     largest = np.linalg.norm(wobble, axis=1).max()
     assert np.linalg.norm(plain @ wobble, axis=1).max() > 2 * largest
     moved = surface_following(around.vertices, pipe.vertices, pipe.faces, pipe.vertices + wobble)
-    # local frames tilt with the noise of the triangles they ride (the harmonic fill used before stayed
-    # under 1.5x on this wobble, but had nothing to fill from around thin cells, where every row is bad)
+    # local frames tilt with the noise of the triangles they ride
     assert np.linalg.norm(moved - around.vertices, axis=1).max() < 2 * largest
 
 
@@ -230,6 +230,7 @@ def _thin_slab(n_frames=5, bend=1.2):
     return slab, np.stack(frames)
 
 
+@pytest.mark.slow
 def test_a_thin_cell_moved_rigidly_moves_its_cage_rigidly():
     """Nearly every mean value coordinate row of a cage around a thin slab is ill-conditioned: those
     vertices ride the slab by local frames, which follow a rigid motion (and a uniform scaling) exactly."""
@@ -245,6 +246,7 @@ def test_a_thin_cell_moved_rigidly_moves_its_cage_rigidly():
     np.testing.assert_allclose(got[1], 1.7 * cage.vertices @ r.T, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_a_cage_follows_a_bending_thin_cell_and_keeps_its_volume():
     """A slab 1/100 as thick as long, bent by 70 degrees: raw mean value coordinates (all rows bad)
     shrank such cages to a few tens of percent of their volume; attached by local frames the cage

@@ -42,6 +42,7 @@ def test_kept_cells_are_those_with_exactly_the_same_triangles():
     assert kept_cells(old, np.array([0, 0, 1, 1, 3, 3, 2])) == {0, 1}  # 2 and 3 swapped names
 
 
+@pytest.mark.slow
 def test_make_collage_is_the_pipeline_run_once(creature, shapes):
     collage = make_collage(creature, shapes, SETTINGS, assignments={2: "pear"})
     assert list(collage.timings) == list(STAGES)
@@ -52,12 +53,14 @@ def test_make_collage_is_the_pipeline_run_once(creature, shapes):
     assert all(np.array_equal(a.positions, b.positions) for a, b in zip(again.parts, collage.parts))
 
 
+@pytest.mark.slow
 def test_resegmenting_with_the_same_settings_keeps_every_choice(fitted, creature, shapes):
     p = Pipeline(creature, shapes, SETTINGS, face_labels=fitted.face_labels,
                  choices={c: Choice(fit=f) for c, f in fitted.fits.items()})
     assert p.segment() == set() and p.fits == fitted.fits
 
 
+@pytest.mark.slow
 def test_resegmenting_drops_the_choices_of_changed_cells_only(fitted, creature, shapes):
     labels = fitted.face_labels.copy()
     moved = np.flatnonzero(labels == 1)[:5]
@@ -68,6 +71,7 @@ def test_resegmenting_drops_the_choices_of_changed_cells_only(fitted, creature, 
     assert set(p.fits) == set(fitted.fits) - {1, 2}
 
 
+@pytest.mark.slow
 def test_a_locked_cell_keeps_its_fit_and_a_hand_picked_shape_is_refitted(fitted, creature):
     library = select_shapes(builtin_shapes(), "fruit,gear")
     locked = fitted.fits[0]
@@ -82,6 +86,7 @@ def test_a_locked_cell_keeps_its_fit_and_a_hand_picked_shape_is_refitted(fitted,
     assert fit.shape == "apple" and p.choices[0].locked and p.fits[0] is fit
 
 
+@pytest.mark.slow
 def test_bad_choices_and_missing_stages_are_input_errors(fitted, creature, shapes):
     with pytest.raises(InputError, match="no shape named 'anvil'"):
         Pipeline(creature, shapes, SETTINGS, choices={1: Choice(shape="anvil")})
@@ -95,6 +100,7 @@ def test_bad_choices_and_missing_stages_are_input_errors(fitted, creature, shape
         p.animate()
 
 
+@pytest.mark.slow
 def test_fits_read_back_without_their_vertices_animate_the_same(fitted, creature, shapes):
     """A fit from a file or a scene has no placed vertices: animate remakes them as the fit stage made them
     (bent onto the cell where they stick out of the body too)."""

@@ -54,6 +54,7 @@ def test_cylinder_auto_k_finds_four_bones(cylinder):
     assert seg.eigengap_k == 4 and seg.requested_k is None
 
 
+@pytest.mark.slow
 def test_horse_beats_dem_bones_with_connected_patches(horse):
     seg = segment(horse, k=17)
     labels = seg.face_labels
@@ -63,6 +64,7 @@ def test_horse_beats_dem_bones_with_connected_patches(horse):
     assert rigid_residual(horse, labels) < 0.00788  # Dem Bones at k=17, see shared/data/README.md
 
 
+@pytest.mark.slow
 def test_creature_parts_are_recovered(creature):
     n_parts = len(creature.part_names)
     seg = segment(creature.animation, k=n_parts)
@@ -79,6 +81,7 @@ def test_k_patches_exactly_each_edge_connected(creature, k):
     assert disconnected_patches(creature.animation.faces, seg.face_labels) == 0
 
 
+@pytest.mark.slow
 def test_a_new_k_reuses_the_motion_analysis_and_gives_what_a_fresh_run_gives(creature):
     anim = creature.animation
     first = segment(anim, k=12, n_samples=500)
@@ -164,6 +167,7 @@ def test_disconnected_patches_counts_pieces():
     assert disconnected_patches(faces, np.array([0, 1, 1, 0])) == 1
 
 
+@pytest.mark.slow
 def test_every_patch_edge_connected_and_palette_distinct(creature):
     anim = creature.animation
     seg = segment(anim, k=20, n_samples=600)
@@ -220,6 +224,7 @@ def test_cli_no_motion_exits_2_without_output(tmp_path, cylinder, capsys):
     assert "no motion" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_triangle_soup_segments_by_its_bones_in_memory_that_grows_with_it():
     """A rig whose every triangle is a piece of its own, shrunk a little so that no vertex welds (2,048 pieces): k
     patches follow the bones, each gathering the pieces near it, in memory that grows with the pieces, not with

@@ -12,13 +12,13 @@ def _parser(command):
     return sub.choices[command]
 
 
-@pytest.mark.parametrize("command", ["segment", "collage", "bake"])
+@pytest.mark.parametrize("command", ["segment", "collage"])
 def test_command_line_options_take_the_settings_defaults_and_help(command):
     parser = _parser(command)
     actions = {a.dest: a for a in parser._actions}
     named = [name for name in OPTIONS if name in actions]
     assert {"k", "samples", "seed"} <= set(named)
-    # collage and bake need -k or --segmentation (labels to use instead), not both
+    # collage needs -k or --segmentation (labels to use instead), not both
     either = {a.dest for g in parser._mutually_exclusive_groups if g.required for a in g._group_actions}
     assert either == ({"k", "segmentation"} if command != "segment" else set())
     for name in named:
@@ -45,17 +45,6 @@ def test_values_are_checked_and_named():
 def test_the_offset_is_relative_to_the_data_unless_given():
     assert DEFAULTS.offset_radius(2.0) == 2.0 * DEFAULTS.offset_share
     assert DEFAULTS.replace(offset=0.3).offset_radius(2.0) == 0.3
-
-
-def test_the_viewport_vertices_flag_reaches_the_settings():
-    parser = cli.build_parser()
-    bake = ["bake", "demo", "-k", "8", "-o", "x.blend"]
-    assert from_arguments(parser.parse_args(bake)).viewport_vertices == DEFAULTS.viewport_vertices
-    assert from_arguments(parser.parse_args([*bake, "--viewport-vertices", "150"])).viewport_vertices == 150
-    with pytest.raises(InputError, match="viewport_vertices must be >= 20, got 5"):
-        from_arguments(parser.parse_args([*bake, "--viewport-vertices", "5"]))
-    with pytest.raises(InputError, match="--viewport-vertices: invalid int value"):
-        parser.parse_args([*bake, "--viewport-vertices", "many"])
 
 
 def test_a_fractional_flag_is_read_as_a_number():
