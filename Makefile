@@ -18,14 +18,17 @@ demo: $(VENV)/.installed
 	$(PY) -m animcollage bake demo -k auto -o out/demo.blend --render out/demo.png --frame 12
 
 # `make test`: the whole suite on the pinned Blender (bpy 5.0.1), and on every other supported
-# release (RELEASES) the core, the bad-input cases and the extension's install with Run All, two
-# at a time. `make test-core`: the Blender-free core only (tests/core); `make test-blender`:
-# the Blender layer (tests/blender, the extension linked into bpy). The pinned suite is those two,
-# run as two processes so that both cores stay busy. The extension zips are built once
-# (`make extension`) and every Blender installs the same zip. `make test-fast`: the core without
-# the tests marked slow (pyproject.toml has the markers), for the edit-test loop.
+# release (RELEASES) the bad-input cases and the extension's install with Run All (on 5.2 the core
+# too), two jobs at a time. `make test-core`: the Blender-free core only (tests/core); `make
+# test-blender`: the Blender layer (tests/blender, the extension linked into bpy). The pinned suite
+# is those two, run as two processes so that both cores stay busy. The jobs start in the order of
+# TEST_JOBS as a core frees: each long one (the pinned Blender layer, the cores) beside short ones,
+# so that both cores end about together. The extension zips are built once (`make extension`) and
+# every Blender installs the same zip. `make test-fast`: the core without the tests marked slow
+# (pyproject.toml has the markers), for the edit-test loop.
+TEST_JOBS := test-blender test-core test-bpy-4.2 test-core-5.2 test-bpy-4.5 test-bpy-5.2
 test:
-	$(MAKE) --no-print-directory -j2 -Otarget test-blender test-core test-releases
+	$(MAKE) --no-print-directory -j2 -Otarget $(TEST_JOBS)
 
 test-fast: $(VENV)/.installed
 	$(PY) -m pytest -q -m "not slow" tests/core
@@ -38,8 +41,7 @@ test-blender: $(VENV)/.installed povray extension
 
 # The other supported Blenders, each its bpy release from PyPI in a venv of its own, .venv-bpy-<release>
 # (made once, reused): the pinned requirements with that bpy, and the numpy the Blender ships.
-# 5.2 first: its run is the longest (the core too), so that make -j2 ends the shorter ones beside the pinned run.
-RELEASES := 5.2 4.2 4.5
+RELEASES := 4.2 4.5 5.2
 BPY_4.2 := bpy==4.2.23 numpy==1.26.4
 BPY_4.5 := bpy==4.5.17 numpy==1.26.4
 BPY_5.2 := bpy==5.2.3
@@ -48,18 +50,20 @@ PYTHON_4.5 := $(PYTHON)
 PYTHON_5.2 = $(shell pyenv prefix 3.13.0 2>/dev/null || echo /python-3.13-not-found)/bin/python3.13
 # Bad input, the extension installed from its zip (Run All leaving a scene ready for F12, its registered
 # command's bake, a new k, Esc, an upright import), a baked .blend opened again by the Blender that wrote it, a
-# sheet part on Surface Deform, the binds' fallbacks and Run All on an artist's first rig; on 5.2 the core
-# too (Python 3.13, numpy 2). 4.2 and 4.5 have the pinned run's Python, numpy and other packages, so the
-# Blender-free core would only repeat that run.
-BLENDER_RELEASE_TESTS := tests/blender/test_extension.py tests/blender/test_bake.py::test_bake_errors \
+# sheet part on Surface Deform, the binds' fallbacks and Run All on an artist's first rig. The zips' contents
+# are checked once, by the pinned run (they are the same files whichever Blender reads them).
+BLENDER_RELEASE_TESTS := tests/blender/test_extension.py \
+  --deselect tests/blender/test_extension.py::test_one_validated_zip_per_platform_with_only_the_addon \
+  --deselect tests/blender/test_extension.py::test_bundled_wheels_are_the_pins_and_cover_their_dependencies \
+  tests/blender/test_bake.py::test_bake_errors \
   tests/blender/test_bind.py::test_surface_deform_on_a_cell_with_a_degenerate_triangle_binds_without_it \
   tests/blender/test_rigs.py \
   tests/blender/test_batch.py::test_unknown_option_is_one_error \
   tests/blender/test_bake.py::test_bake_writes_a_playing_collage \
   tests/blender/test_bake.py::test_a_sheet_part_rides_its_cell_by_surface_deform
-RELEASE_TESTS_4.2 := $(BLENDER_RELEASE_TESTS)
-RELEASE_TESTS_4.5 := $(BLENDER_RELEASE_TESTS)
-RELEASE_TESTS_5.2 := tests/core $(BLENDER_RELEASE_TESTS)
+# The core on the releases whose Python or numpy differ from the pinned run's: 5.2 (Python 3.13, numpy 2).
+# 4.2 and 4.5 have the pinned run's Python, numpy and other packages, so there it would only repeat that run.
+CORE_RELEASES := 5.2
 
 .venv-bpy-%/.installed: requirements.txt
 	rm -rf .venv-bpy-$*
@@ -69,13 +73,17 @@ RELEASE_TESTS_5.2 := tests/core $(BLENDER_RELEASE_TESTS)
 	.venv-bpy-$*/bin/python -m pip install --quiet $(BPY_$*) -r .venv-bpy-$*/requirements.txt
 	touch $@
 
-test-releases: $(RELEASES:%=test-bpy-%)
+test-releases: $(RELEASES:%=test-bpy-%) $(CORE_RELEASES:%=test-core-%)
 
 .PRECIOUS: .venv-bpy-%/.installed
 
 test-bpy-%: .venv-bpy-%/.installed extension
 	@echo "Blender $* (bpy from .venv-bpy-$*):"
-	ANIMCOLLAGE_DIST=$(DIST) .venv-bpy-$*/bin/python -m pytest -q $(RELEASE_TESTS_$*)
+	ANIMCOLLAGE_DIST=$(DIST) .venv-bpy-$*/bin/python -m pytest -q $(BLENDER_RELEASE_TESTS)
+
+test-core-%: .venv-bpy-%/.installed
+	@echo "The core with Blender $*'s Python and packages (.venv-bpy-$*):"
+	.venv-bpy-$*/bin/python -m pytest -q tests/core
 
 # Debian's POV-Ray, which the POV-Ray export tests render with (installed as root when missing).
 povray:

@@ -27,15 +27,20 @@ def evaluated(obj):
 
 @pytest.fixture(scope="module")
 def baked(tmp_path_factory):
-    """``python -m animcollage bake`` as a user runs it (the core hands bake to the Blender-side script)."""
+    """``python -m animcollage bake`` as a user runs it (the core hands bake to the Blender-side script), on the
+    demo creature walking 12 frames."""
+    from bl_ext.dev.animcollage.animcollage.data.creature import make_creature
+    from bl_ext.dev.animcollage.animcollage.io import write_npz
+
     folder = tmp_path_factory.mktemp("bake")
+    write_npz(folder / "walk.npz", make_creature(n_frames=12).animation)
     out = folder / "demo.blend"
-    run = subprocess.run([sys.executable, "-m", "animcollage", "bake", "demo", "-k", "10", "--samples", "400",
-                          "-o", str(out), "--timings", str(folder / "t.json")], cwd=ROOT, capture_output=True,
-                         text=True, timeout=300)
+    run = subprocess.run([sys.executable, "-m", "animcollage", "bake", str(folder / "walk.npz"), "-k", "10",
+                          "--samples", "400", "-o", str(out), "--timings", str(folder / "t.json")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     assert "parts; segment" in run.stdout.splitlines()[-1]
-    assert sorted(p.name for p in folder.iterdir()) == ["demo.blend", "t.json"]  # no temporary or backup files
+    assert sorted(p.name for p in folder.iterdir()) == ["demo.blend", "t.json", "walk.npz"]  # no temporary files
     return out, json.loads((folder / "t.json").read_text())
 
 
@@ -44,7 +49,7 @@ def test_bake_writes_a_playing_collage(baked):
     assert set(timings) == {"segment", "cells", "fit", "animate", "bake"}
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
-    assert (scene.frame_start, scene.frame_end) == (1, 48)
+    assert (scene.frame_start, scene.frame_end) == (1, 12)
     parts = list(collages.collage_root(bpy.context.scene).objects)
     cages = collages.cages_of(collages.collage_root(scene))
     helpers = list(cages.objects)
@@ -63,12 +68,12 @@ def test_bake_writes_a_playing_collage(baked):
             assert len(viewport.data.vertices) <= 1.1 * bake.VIEWPORT_VERTICES and viewport.parent == obj
             assert (deform.show_viewport, deform.show_render) == (False, True)
     source = bpy.data.collections["Source Animation"].objects[0]
-    assert source.data.shape_keys is not None and len(source.data.shape_keys.key_blocks) == 48
+    assert source.data.shape_keys is not None and len(source.data.shape_keys.key_blocks) == 12
 
     # the parts follow the source: the collage fills the creature at frames far apart, and moves, in the
     # viewport (light copies) as in renders (whole shapes)
     centres = []
-    for frame in (1, 13, 30):
+    for frame in (1, 5, 10):
         scene.frame_set(frame)
         v, t = evaluated(source)
         meshes = [evaluated(o) for o in parts]
@@ -95,11 +100,11 @@ def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(out))
     scene = bpy.context.scene
     assert (scene.render.engine, scene.cycles.samples, scene.cycles.use_denoising) == ('CYCLES', render.SAMPLES, True)
-    assert scene.render.filepath == "//demo_" and (scene.frame_start, scene.frame_end) == (1, 48)
+    assert scene.render.filepath == "//demo_" and (scene.frame_start, scene.frame_end) == (1, 12)
     assert scene.camera.name == names.CAMERA and scene.camera.data.lens == framing.LENS
     scene.render.resolution_x, scene.render.resolution_y = 64, 48
     assert render.frame_subject(scene, collages.collage_points(scene)) == scene.camera  # framed for 64×48
-    frames = (1, 24, 48)
+    frames = (1, 6, 12)
     parts = list(collages.collage_root(bpy.context.scene).objects)
     shown = []
     for frame in frames:
@@ -108,7 +113,7 @@ def test_bake_saves_a_framed_scene_ready_to_render(baked, tmp_path):
     every = render.picture_coordinates(scene, collages.collage_points(scene))
     fill, margin = framing.fill_and_margin(render.picture_coordinates(scene, np.stack(shown), frames))
     assert min(fill) >= framing.FILL and min(margin) > 0, (fill, margin)
-    assert framing.fill_and_margin(every)[1].min() >= 1 - framing.MARGIN - 1e-3  # the parts' boxes: inside on all 48 frames
+    assert framing.fill_and_margin(every)[1].min() >= 1 - framing.MARGIN - 1e-3  # the parts' boxes: inside on every frame
     scene.render.film_transparent = True
     for frame, f in zip(frames, fill):
         render.render_still(scene, tmp_path / f"{frame}.png", frame, samples=1, resolution=(64, 48))
