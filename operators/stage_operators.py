@@ -17,25 +17,36 @@ from .jobs import JobOperator
 from .needs import Needs
 
 
-def _show_face_colours(context):
-    """Solid-mode 3D views show attribute colours, so the previews' patches are visible."""
-    space = context.space_data
-    if space is not None and space.type == 'VIEW_3D' and space.shading.type == 'SOLID':
-        space.shading.color_type = 'ATTRIBUTE'
-
-
 class _Stage(Needs, JobOperator):
+    """An operator running the job generator of :mod:`.stages` named ``stage`` (its subclass says which)."""
+
     needs = ("idle", "object_mode", "source")
+    stage = ""
 
     def make_job(self, context, backup):
         return stages.Job(context, backup)
 
+    def run(self, job):
+        return (yield from getattr(stages, self.stage)(job))
 
-class ANIMCOLLAGE_OT_segment(_Stage, bpy.types.Operator):
+
+class _Preview(_Stage):
+    """A stage that shows a preview coloured by patch: solid-mode 3D views are switched to attribute colours
+    when it starts, so that the patches are visible."""
+
+    def invoke(self, context, event):
+        space = context.space_data
+        if space is not None and space.type == 'VIEW_3D' and space.shading.type == 'SOLID':
+            space.shading.color_type = 'ATTRIBUTE'
+        return super().invoke(context, event)
+
+
+class ANIMCOLLAGE_OT_segment(_Preview, bpy.types.Operator):
     """Cut the source animation into near-rigid patches and show them on a preview copy"""
 
     bl_idname = "animcollage.segment"
     bl_label = "Segment"
+    stage = "segment"
 
     live: BoolProperty(name="Live", options={'HIDDEN', 'SKIP_SAVE'},
                        description="Take the animations from the cache of the last Segment (a new k on the slider)")
@@ -43,27 +54,14 @@ class ANIMCOLLAGE_OT_segment(_Stage, bpy.types.Operator):
     def make_job(self, context, backup):
         return stages.Job(context, backup, live=self.live)
 
-    def invoke(self, context, event):
-        _show_face_colours(context)
-        return super().invoke(context, event)
 
-    def run(self, job):
-        return (yield from stages.segment(job))
-
-
-class ANIMCOLLAGE_OT_cells_preview(_Stage, bpy.types.Operator):
+class ANIMCOLLAGE_OT_cells_preview(_Preview, bpy.types.Operator):
     """Show the closed animation cells of the current frame as one preview object"""
 
     bl_idname = "animcollage.cells_preview"
     bl_label = "Cells"
     needs = (*_Stage.needs, "segmentation")
-
-    def invoke(self, context, event):
-        _show_face_colours(context)
-        return super().invoke(context, event)
-
-    def run(self, job):
-        return (yield from stages.cells_preview(job))
+    stage = "cells_preview"
 
 
 class ANIMCOLLAGE_OT_match(_Stage, bpy.types.Operator):
@@ -72,9 +70,7 @@ class ANIMCOLLAGE_OT_match(_Stage, bpy.types.Operator):
     bl_idname = "animcollage.match"
     bl_label = "Match"
     needs = (*_Stage.needs, "segmentation")
-
-    def run(self, job):
-        return (yield from stages.match(job))
+    stage = "match"
 
 
 class ANIMCOLLAGE_OT_bake(_Stage, bpy.types.Operator):
@@ -83,9 +79,7 @@ class ANIMCOLLAGE_OT_bake(_Stage, bpy.types.Operator):
     bl_idname = "animcollage.bake"
     bl_label = "Bake"
     needs = (*_Stage.needs, "segmentation", "match")
-
-    def run(self, job):
-        return (yield from stages.bake(job))
+    stage = "bake"
 
 
 class ANIMCOLLAGE_OT_run_all(_Stage, bpy.types.Operator):
@@ -93,9 +87,7 @@ class ANIMCOLLAGE_OT_run_all(_Stage, bpy.types.Operator):
 
     bl_idname = "animcollage.run_all"
     bl_label = "Run All"
-
-    def run(self, job):
-        return (yield from stages.run_all(job))
+    stage = "run_all"
 
 
 def _picked(context, cell):

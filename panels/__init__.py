@@ -143,9 +143,7 @@ class ANIMCOLLAGE_PT_part(_Collage, bpy.types.Panel):
     bl_parent_id = "ANIMCOLLAGE_PT_main"
 
     def draw(self, context):
-        layout = self.layout
-        s = context.scene.animcollage
-        obj = context.active_object
+        layout, s, obj = self.layout, context.scene.animcollage, context.active_object
         picked = obj is not None and names.CELL in obj
         entry = stages.entries(s).get(obj[names.CELL]) if picked else None
         if entry is None:

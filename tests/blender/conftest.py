@@ -138,3 +138,28 @@ def toy_collage():
                           move(shapes[name].vertices @ stand.T, center)[0],
                           cage.faces.astype(np.int32), move(cage.vertices, center)))
     return Collage(parts, np.zeros(0, np.int64)), shapes
+
+
+@pytest.fixture(scope="session")
+def povray():
+    """Path of the povray binary."""
+    path = shutil.which("povray")
+    if path is None:
+        pytest.fail("POV-Ray is missing: `make test` installs Debian's povray (or apt-get install povray)")
+    return path
+
+
+@pytest.fixture(scope="module")
+def baked(toy_collage, request):
+    """The toy collage baked Z-up in an empty scene with a camera and lights, its pictures of the requesting
+    module's ``SIZE`` (width, height); returns the scene."""
+    from bl_ext.dev.animcollage.operators import bake, bake_file, collages, render
+
+    collage, shapes = toy_collage
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = request.module.SIZE
+    bake.bake_collage(scene, collage, shapes, matrix=bake_file.Y_UP)
+    render.frame_subject(scene, collages.collage_points(scene))
+    assert scene.camera.animation_data is None  # rising a little in place: a still camera
+    return scene

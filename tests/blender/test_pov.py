@@ -4,7 +4,6 @@ POV-Ray 3.7 is Debian's ``povray``, installed by the set-up (``make test``).
 POV-Ray reads and writes only below its working directory (and /tmp), so renders run in the scene's folder.
 """
 
-import shutil
 import subprocess
 
 import bpy
@@ -17,16 +16,7 @@ from bl_ext.dev.animcollage.animcollage.errors import InputError
 from bl_ext.dev.animcollage.animcollage.library.model import PATTERNS, Material
 from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
 from bl_ext.dev.animcollage.operators.pov_export import export_pov
-from test_render import SIZE, baked, check_colours, check_picture, part_masks, read_png  # noqa: F401 (baked: fixture)
-
-
-@pytest.fixture(scope="session")
-def povray():
-    """Path of the povray binary."""
-    path = shutil.which("povray")
-    if path is None:
-        pytest.fail("POV-Ray is missing: `make test` installs Debian's povray (or apt-get install povray)")
-    return path
+from test_render import SIZE, check_colours, check_picture, part_masks, read_png
 
 
 def run_povray(povray, folder, arguments):

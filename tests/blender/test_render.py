@@ -10,7 +10,7 @@ from PIL import Image
 
 from bl_ext.dev.animcollage.animcollage.library.model import PATTERNS
 from bl_ext.dev.animcollage.animcollage.library.catalogue import builtin_shapes
-from bl_ext.dev.animcollage.operators import bake, bake_file, collages, materials, render, scene_io
+from bl_ext.dev.animcollage.operators import bake_file, materials, render, scene_io
 
 SIZE = (96, 64)
 
@@ -77,19 +77,6 @@ def check_colours(colours):
     assert watermelon.argmax() == 1, watermelon
     assert min(banana[:2]) > 1.5 * banana[2], banana
     assert min(np.abs(a - b).max() for i, a in enumerate(colours) for b in colours[i + 1:]) > 0.1
-
-
-@pytest.fixture(scope="module")
-def baked(toy_collage):
-    """The toy collage baked Z-up in an empty scene with a camera (96×64 aspect) and lights; returns the scene."""
-    collage, shapes = toy_collage
-    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
-    scene = bpy.context.scene
-    scene.render.resolution_x, scene.render.resolution_y = SIZE
-    bake.bake_collage(scene, collage, shapes, matrix=bake_file.Y_UP)
-    render.frame_subject(scene, collages.collage_points(scene))
-    assert scene.camera.animation_data is None  # rising a little in place: a still camera
-    return scene
 
 
 @pytest.mark.render

@@ -13,7 +13,7 @@ from bl_ext.dev.animcollage.animcollage.library.load import load_shapes_dir
 from bl_ext.dev.animcollage.operators import bake, collages, compat, materials, names, render, shapes, thumbnails
 from bl_ext.dev.animcollage.operators.commands import main
 from bl_ext.dev.animcollage.operators.pov_export import export_pov
-from test_pov import povray, render_pov  # noqa: F401 (povray: fixture)
+from test_pov import render_pov
 pytestmark = pytest.mark.usefixtures("addon")  # the thumbnails' preview collection
 
 

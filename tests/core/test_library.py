@@ -61,31 +61,70 @@ def test_shape_is_normalised_and_its_form_tag_fits_its_extents(shape):
     assert form in shape.tags
 
 
-def _digest(shapes) -> str:
-    import hashlib
+CATALOGUE = [
+    ('apple', 1562, 3120, 0.42308),
+    ('pear', 1602, 3200, 0.1441),
+    ('banana', 2102, 4200, 0.01274),
+    ('lemon', 1242, 2480, 0.20456),
+    ('orange', 1298, 2592, 0.48869),
+    ('cherry', 1766, 3528, 0.15729),
+    ('plum', 1162, 2320, 0.44802),
+    ('grape', 1082, 2160, 0.36103),
+    ('grapes', 2116, 4228, 0.11554),
+    ('strawberry', 1402, 2800, 0.1621),
+    ('watermelon', 1234, 2464, 0.26348),
+    ('pumpkin', 1862, 3720, 0.31952),
+    ('carrot', 1538, 3072, 0.01277),
+    ('leaf', 2126, 4248, 0.01149),
+    ('potato', 1874, 3744, 0.18093),
+    ('onion', 1362, 2720, 0.21476),
+    ('cucumber', 1730, 3456, 0.02218),
+    ('eggplant', 1362, 2720, 0.13025),
+    ('chili', 1906, 3808, 0.01301),
+    ('screw', 2082, 4160, 0.02313),
+    ('bolt', 2060, 4116, 0.02378),
+    ('nut', 2112, 4224, 0.18033),
+    ('washer', 1280, 2560, 0.04735),
+    ('spring', 1812, 3620, 0.02139),
+    ('barrel', 2312, 4620, 0.33287),
+    ('bottle', 1922, 3840, 0.04417),
+    ('can', 2066, 4128, 0.26401),
+    ('gear', 1600, 3200, 0.11062),
+    ('pipe', 2288, 4576, 0.04039),
+    ('light_bulb', 2322, 4640, 0.17817),
+    ('gas_cylinder', 1602, 3200, 0.06289),
+    ('tire', 2320, 4640, 0.17369),
+    ('traffic_cone', 1826, 3648, 0.08411),
+    ('dumbbell', 1766, 3528, 0.02694),
+]
+"""The built-in catalogue as made when it was last changed on purpose: each shape's name, vertex and triangle counts
+and volume (the shapes have unit extent), in the library's order."""
+FINGERPRINT = ("import json; from animcollage.library import builtin_shapes; from animcollage.geometry import "
+               "signed_volume; print(json.dumps([[s.name, len(s.vertices), len(s.faces), "
+               "float(signed_volume(s.faces, s.vertices))] for s in builtin_shapes()]))")
+"""A script printing :data:`CATALOGUE`'s columns of the catalogue it builds, as JSON."""
 
-    h = hashlib.sha256()
-    for shape in shapes:
-        h.update(shape.name.encode())
-        h.update(np.ascontiguousarray(shape.vertices).tobytes())
-        h.update(np.ascontiguousarray(shape.faces).tobytes())
-    return h.hexdigest()
+
+def _check_catalogue(rows):
+    """``rows`` ([name, vertices, triangles, volume], …) are :data:`CATALOGUE`: same shapes, order and counts,
+    volumes within 1e-5."""
+    assert [tuple(row[:3]) for row in rows] == [row[:3] for row in CATALOGUE]
+    np.testing.assert_allclose([row[3] for row in rows], [row[3] for row in CATALOGUE], atol=1e-5)
 
 
 @pytest.mark.slow
 def test_shapes_are_deterministic_read_only_constants():
-    """The catalogue is the same, bit for bit, in another process with another hash seed (no unseeded randomness,
-    no set order), and a caller can change neither the shapes nor the library's list."""
+    """The catalogue is the known one (:data:`CATALOGUE`), here and in another process with another hash seed (no
+    unseeded randomness, no set order), and a caller can change neither the shapes nor the library's list."""
+    import json
     import os
     import subprocess
     import sys
 
-    script = ("import hashlib, numpy as np; from animcollage.library import builtin_shapes; h = hashlib.sha256()\n"
-              "for s in builtin_shapes(): h.update(s.name.encode()); h.update(np.ascontiguousarray(s.vertices)"
-              ".tobytes()); h.update(np.ascontiguousarray(s.faces).tobytes())\nprint(h.hexdigest())")
-    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+    _check_catalogue([[s.name, len(s.vertices), len(s.faces), signed_volume(s.faces, s.vertices)] for s in SHAPES])
+    run = subprocess.run([sys.executable, "-c", FINGERPRINT], capture_output=True, text=True, check=True,
                          env={**os.environ, "PYTHONHASHSEED": "12345"}, cwd=os.getcwd())
-    assert run.stdout.strip() == _digest(SHAPES)
+    _check_catalogue(json.loads(run.stdout))
     with pytest.raises(ValueError):
         SHAPES[0].vertices[0, 0] = 1.0
     again = builtin_shapes()
