@@ -175,7 +175,7 @@ def run_bake(pickled):
         blend_mb = path.stat().st_size / 1e6
     scene = bpy.context.scene
     parts = list(collages.collage_root(bpy.context.scene).objects)
-    source = bpy.data.collections["Source Animation"].objects[0]
+    source = bpy.data.collections[blender_module("operators.names").SOURCE_ANIMATION].objects[0]
     rates = []
     for _ in range(PLAYS):
         start = time.perf_counter()

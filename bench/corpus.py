@@ -42,7 +42,7 @@ bones, k
     The rig's bones, and k, as many: separate pieces (Suzanne's eyes, the character's eyes and ears) join
     the patch they ride with.
 parts bound
-    Parts of the baked .blend (objects with ``animcollage_cell``) whose MeshDeform or Surface
+    Parts of the baked .blend (objects with ``operators.names.CELL``) whose MeshDeform or Surface
     Deform is bound, or that have no such modifier and move; of all parts. Goal: all.
 ARI
     Adjusted Rand index of the segmentation (the bake's own segment stage, in this process, at
@@ -70,8 +70,6 @@ fails the .blend cases; to bake them with 4.2, generate with it:
 """
 
 import argparse
-import importlib
-import importlib.util
 import json
 import os
 import shutil
@@ -96,6 +94,7 @@ from animcollage.library.load import library_shapes
 from animcollage.mesh import face_components  # noqa: E402
 from animcollage.pipeline import Pipeline  # noqa: E402
 from animcollage.settings import DEFAULTS, Settings  # noqa: E402
+from bench.collage import blender_module  # noqa: E402  (the extension's Blender layer)
 from bench.rigs import BODIES, FRAMES, rig, scale  # noqa: E402
 
 CACHE = Path(os.environ.get("ANIMCOLLAGE_CORPUS", "~/.cache/animcollage/corpus")).expanduser()
@@ -157,17 +156,6 @@ QUICK = ("cylinder-blend-1", "cylinder-fbx-1", "cylinder-glb-flat-1", "torus-abc
 
 
 # ----------------------------------------------------------------------------- generation (bpy)
-
-def _scene_io():
-    """``operators.scene_io``, from the repo root loaded as the extension package (as ``animcollage_cli.py`` does)."""
-    name = "animcollage_extension"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "__init__.py",
-                                                      submodule_search_locations=[str(ROOT)])
-        sys.modules[name] = module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-    return importlib.import_module(f"{name}.operators.scene_io")
-
 
 def _bone_weights(body, names) -> np.ndarray:
     """(V, B) float: each vertex's weight in the vertex group of each bone of ``names``.
@@ -255,7 +243,7 @@ def generate(case):
     """Make ``case``'s folder afresh (see the module docstring); ``case.json`` is written last."""
     import bpy
 
-    scene_io = _scene_io()
+    scene_io = blender_module("operators.scene_io")
     shutil.rmtree(case.folder, ignore_errors=True)
     case.folder.mkdir(parents=True)
     with scene_io._silenced():  # Blender's operators and exporters talk on stdout and stderr
@@ -321,7 +309,7 @@ def scene_animation(path, name=None):
 
 def _read_scene(path, out, name=None):
     """Write the animation of scene file ``path`` (object ``name``) as the bake reads it to ``out`` (.npz)."""
-    scene_io = _scene_io()
+    scene_io = blender_module("operators.scene_io")
     with scene_io._silenced():
         anim = scene_io.read_scene_file(path, name)
     np.savez_compressed(out, positions=anim.positions, faces=anim.faces.astype(np.int32), name=anim.name, fps=anim.fps)
@@ -334,9 +322,10 @@ import json, sys
 import bpy
 import numpy as np
 bpy.ops.wm.open_mainfile(filepath=sys.argv[1], load_ui=False)
+cell = sys.argv[2]  # the parts' key, operators.names.CELL
 scene = bpy.context.scene
 depsgraph = bpy.context.evaluated_depsgraph_get()
-parts = [o for o in bpy.data.objects if "animcollage_cell" in o]
+parts = [o for o in bpy.data.objects if cell in o]
 def positions(obj):
     mesh = obj.evaluated_get(depsgraph).to_mesh()
     co = np.empty(3 * len(mesh.vertices), np.float32)
@@ -384,7 +373,8 @@ def bake(case, info, python, keep):
         result.update(error=f"error: no result after {BAKE_TIMEOUT} s", warnings=[])
     result["seconds"] = time.perf_counter() - start
     if result["error"] is None:
-        check = subprocess.run([python, "-c", CHECK_PARTS, str(out)], capture_output=True, text=True)
+        check = subprocess.run([python, "-c", CHECK_PARTS, str(out), blender_module("operators.names").CELL],
+                               capture_output=True, text=True)
         line = next((ln for ln in check.stdout.splitlines() if ln.startswith("CORPUS ")), None)
         if line is None:
             result["error"] = f"error: out.blend unreadable ({(check.stderr.strip().splitlines() or ['?'])[-1]})"

@@ -63,7 +63,8 @@ def measure(blend, out, options):
 
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     scene = bpy.context.scene
-    parts = [o for o in scene.objects if o.type == 'MESH' and "animcollage_cell" in o and not o.hide_render]
+    cell = blender_module("operators.names").CELL
+    parts = [o for o in scene.objects if o.type == 'MESH' and cell in o and not o.hide_render]
     result = dict(parts=len(parts), vertices=sum(len(o.data.vertices) for o in parts),
                   frames=scene.frame_end - scene.frame_start + 1, variants={})
     if options:

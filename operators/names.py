@@ -29,7 +29,7 @@ MATERIAL = "animcollage_material"
 FRAMING = "animcollage_framing"
 """Of the camera the extension made: a digest of its lens, orientation and path as made."""
 PREVIEW = "animcollage_preview"
-"""Of a preview object: what it shows, "segmentation" or "cells"."""
+"""Of a preview object: what it shows, :data:`SEGMENTATION_PREVIEW` or :data:`CELLS_PREVIEW`."""
 PREVIEW_FRAME = "animcollage_frame"
 """Of the cells preview: the scene frame it shows."""
 
@@ -37,6 +37,8 @@ PREVIEW_FRAME = "animcollage_frame"
 
 COLLAGE, CAGES, PREVIEWS = "collage", "cages", "previews"
 """The kinds of a collage's collection, of its child collection of cages and viewport meshes, and of the previews'."""
+SEGMENTATION_PREVIEW, CELLS_PREVIEW = "segmentation", "cells"
+"""The kinds of the two previews (values of :data:`PREVIEW`): the patches on a copy of the source, the cells."""
 VIEWPORT_GROUP, FOLLOW_GROUP, PATCHES_MATERIAL = "viewport", "follow", "patches"
 """The kinds of the node groups :data:`VIEWPORT_MESH` and :data:`FOLLOW` and of the material :data:`PREVIEW_MATERIAL`."""
 
@@ -79,6 +81,16 @@ def cages_name(collage_name):
 def applied_name(collage_name):
     """The name of the collection of the plain copies of the collage ``collage_name`` (Apply Collage)."""
     return f"{collage_name} Applied"
+
+
+def segmentation_preview_name(source_name):
+    """The name of the segmentation preview of the animation ``source_name``."""
+    return f"{source_name} patches"
+
+
+def cells_preview_name(source_name):
+    """The name of the cells preview of the animation ``source_name``."""
+    return f"{source_name} cells"
 
 
 def part_name(cell, shape):

@@ -298,10 +298,10 @@ def segment(job):
     old = p.face_labels
     yield job.progress(0.05, f"segmenting {motion.name} ({motion.n_frames} frames, {motion.n_faces} triangles)")
     yield Work(p.segment, motion)
-    seg = p.segmentation
+    seg, labels = p.segmentation, p.face_labels  # labels: of the source's own triangles (seg's: the cleaned mesh's)
     live_k.cache.update(key=live_k.analysis_key(job.scene, s), source=anim, motion=motion, analysis=p.analysis)
     yield job.progress(0.9, "showing the patches")
-    if old is None or not np.array_equal(old, seg.face_labels):
+    if old is None or not np.array_equal(old, labels):
         dropped = [i for i, e in enumerate(s.cells) if e.cell not in p.choices]
         for i in reversed(dropped):
             s.cells.remove(i)
@@ -312,9 +312,10 @@ def segment(job):
             job.backup.set_aside(s.cells_preview)
     if s.segmentation is not None:
         job.backup.set_aside(s.segmentation)
-    palette = animcollage.output.palette.patch_palette(anim.faces, seg.face_labels, s.seed)
-    s.segmentation = _preview_object(job, anim.positions[0], anim.faces, seg.face_labels, palette,
-                                     f"{anim.name} patches", "segmentation", names.LABELS)
+    palette = animcollage.output.palette.patch_palette(p.mesh.faces, p.labels, s.seed)  # patches as the core sees them
+    s.segmentation = _preview_object(job, anim.positions[0], anim.faces, labels, palette,
+                                     names.segmentation_preview_name(anim.name), names.SEGMENTATION_PREVIEW,
+                                     names.LABELS)
     follow = s.segmentation.modifiers.new(names.FOLLOW, 'NODES')  # the patches play with the source
     follow.node_group = _follow_group(job)
     compat.set_modifier_input(follow, "Source", s.source)
@@ -338,11 +339,12 @@ def cells_preview(job):
     vertices = np.concatenate([c.positions[frame] for c in cells])
     faces = np.concatenate([c.faces + start for c, start in zip(cells, starts)])
     which = np.concatenate([np.full(len(c.faces), c.patch) for c in cells])
-    palette = animcollage.output.palette.patch_palette(anim.faces, job.face_labels(), s.seed)
+    p = job.pipeline()
+    palette = animcollage.output.palette.patch_palette(p.mesh.faces, p.labels, s.seed)
     if s.cells_preview is not None:
         job.backup.set_aside(s.cells_preview)
-    s.cells_preview = _preview_object(job, vertices, faces, which, palette, f"{anim.name} cells",
-                                      "cells", names.CELL)
+    s.cells_preview = _preview_object(job, vertices, faces, which, palette, names.cells_preview_name(anim.name),
+                                      names.CELLS_PREVIEW, names.CELL)
     s.cells_preview[names.PREVIEW_FRAME] = job.scene.frame_current
     s.cells_input = s.segment_version
     return f"{len(cells)} cells at frame {job.scene.frame_current}"

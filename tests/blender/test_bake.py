@@ -67,7 +67,7 @@ def test_bake_writes_a_playing_collage(baked):
             assert light_deform.is_bound and light_deform.object == deform.object and not light_deform.use_dynamic_bind
             assert len(viewport.data.vertices) <= 1.1 * bake.VIEWPORT_VERTICES and viewport.parent == obj
             assert (deform.show_viewport, deform.show_render) == (False, True)
-    source = bpy.data.collections["Source Animation"].objects[0]
+    source = bpy.data.collections[names.SOURCE_ANIMATION].objects[0]
     assert source.data.shape_keys is not None and len(source.data.shape_keys.key_blocks) == 12
 
     # the parts follow the source: the collage fills the creature at frames far apart, and moves, in the
@@ -161,7 +161,7 @@ def test_rebake_replaces_only_the_sources_collage_and_keeps_other_objects(baked)
     cage = np.stack([sphere.vertices + [0, 0, 0.1 * f] for f in range(3)]).astype(np.float32)
     part = Part(0, shape.name, 0, shape.faces.astype(np.int32), shape.vertices.astype(np.float32),
                 sphere.faces.astype(np.int32), cage)
-    source = bpy.data.collections["Source Animation"].objects[0]
+    source = bpy.data.collections[names.SOURCE_ANIMATION].objects[0]
     other = bpy.data.objects.new("other", None)  # another source, with a collage of its own
     scene.collection.objects.link(other)
     theirs = bake.bake_collage(scene, Collage([part], np.zeros(1, np.int32)), {shape.name: shape}, source=other)
@@ -276,9 +276,9 @@ def test_collage_plays_on_the_frames_the_source_was_read_from():
     obj = root.objects[0]
     assert obj.data.materials[0] != mine and mine.name == f"AC {shape.name}" and not mine.keys()
     # the names files hold (saved files are found again by them): the collection's kind, the part's keys
-    assert (root.name, root["animcollage"], collages.cages_of(root).name) == ("Collage", "collage", "Collage Cages")
+    assert (root.name, root[names.OWNER], collages.cages_of(root).name) == ("Collage", names.COLLAGE, "Collage Cages")
     assert obj.name == f"00_{shape.name}" and collages.deform_modifier(obj).object.name == f"00_{shape.name}_cage"
-    keys = ("animcollage_cell", "animcollage_shape", "animcollage_reference_frame", "animcollage_frame_start")
+    keys = (names.CELL, names.SHAPE, names.REFERENCE_FRAME, names.FRAME_START)
     assert [obj[key] for key in keys] == [0, shape.name, 2, 10]
     centres = []
     for f in range(4):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bl_ext.dev.animcollage.operators import batch, collages, scene_io
+from bl_ext.dev.animcollage.operators import batch, collages, names, scene_io
 from bl_ext.dev.animcollage.operators.commands import main
 from test_extension import _rigged_tube
 
@@ -85,7 +85,7 @@ def test_fbx_bake_plays_the_rig_on_the_actions_frames(baked):
     bpy.ops.wm.open_mainfile(filepath=str(baked / "rig.blend"))
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, 8)
-    source = bpy.data.collections["Source Animation"].objects[0]
+    source = bpy.data.collections[names.SOURCE_ANIMATION].objects[0]
     assert source.name == "Tube" and len(source.data.shape_keys.key_blocks) == 8
     first, last = _parts_at((1, 8))
     top = [name for name in first if first[name][:, 2].mean() > 1.1]
@@ -135,7 +135,7 @@ def test_batch_jobs_take_scene_files(files):
     assert lines[0].startswith("[1/2] rig-s: ok") and "2 animated meshes (Flag, Tube)" in lines[1], lines
     bpy.ops.wm.open_mainfile(filepath=str(files / "batch" / "rig-s.blend"))
     assert (bpy.context.scene.frame_start, bpy.context.scene.frame_end) == (1, 8)
-    assert bpy.data.collections["Source Animation"].objects[0].name == "Tube"
+    assert bpy.data.collections[names.SOURCE_ANIMATION].objects[0].name == "Tube"
 
 
 def test_scene_file_errors(files, tmp_path, capsys):

@@ -187,6 +187,51 @@ def test_segment_reports_the_cores_warning_of_patches_in_pieces(capsys):
     assert reports[1] == "Warning: Segment: 2 patches (1 warning)"
 
 
+def _split_tube(frames=6):
+    """A capped tube (radius 0.3, z 0..2) whose two halves meet at z=1 in two copies of the ring there (a seam, as
+    an OBJ's UV seam may leave it); the top half turns about the x axis by 0.15 rad a frame, the seam ring half as
+    far, so its copies coincide in every frame. Returns the MeshAnimation."""
+    ring = 12
+    angles = 2 * np.pi * np.arange(ring) / ring
+    circle = 0.3 * np.column_stack([np.cos(angles), np.sin(angles)])
+    heights = (0.0, 0.5, 1.0, 1.0, 1.5, 2.0)  # rings 2 and 3: the seam's two copies
+    vertices = np.concatenate([np.column_stack([circle, np.full(ring, z)]) for z in heights] + [[[0, 0, 0], [0, 0, 2]]])
+    faces = []
+    for lo in (0, 1, 3, 4):  # the quads between consecutive rings of one half
+        for i in range(ring):
+            a, b, c, d = lo * ring + i, lo * ring + (i + 1) % ring, (lo + 1) * ring + (i + 1) % ring, (lo + 1) * ring + i
+            faces += [(a, b, c), (a, c, d)]
+    bottom, top = 6 * ring, 6 * ring + 1
+    faces += [(bottom, (i + 1) % ring, i) for i in range(ring)]
+    faces += [(top, 5 * ring + i, 5 * ring + (i + 1) % ring) for i in range(ring)]
+    weight = np.where(vertices[:, 2] > 1, 1.0, np.where(vertices[:, 2] == 1, 0.5, 0.0))
+    positions = []
+    for f in range(frames):
+        angle = 0.15 * f * weight
+        y, z = vertices[:, 1], vertices[:, 2] - 1
+        positions.append(np.column_stack([vertices[:, 0], y * np.cos(angle) - z * np.sin(angle),
+                                          1 + y * np.sin(angle) + z * np.cos(angle)]))
+    return animcollage.MeshAnimation(np.array(faces), np.array(positions, np.float32), name="tube")
+
+
+def test_segment_colours_patches_apart_where_they_meet_only_across_a_seam():
+    """A tube in two pieces welded by the intake at their seam: the two patches meet only there, and the preview
+    colours them apart (its palette is the cleaned mesh's, whose labels the stages segment)."""
+    tube = _split_tube()
+    mesh = animcollage.intake.clean(tube).mesh
+    assert (tube.n_vertices - mesh.n_vertices, mesh.n_faces) == (12, tube.n_faces)  # the seam welded, nothing dropped
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 1, tube.n_frames
+    s = scene.animcollage
+    s.source = scene_io.animation_to_object(tube, scene.collection, "tube")
+    s.auto_k, s.k, s.samples = False, 2, 100
+    assert bpy.ops.animcollage.segment() == {'FINISHED'}
+    labels = stages.stored_labels(s, tube.n_faces)
+    assert s.patches == 2 and len(set(labels[tube.faces.min(axis=1) < 2 * 12])) == 1  # the bottom's faces: one patch
+    assert_patch_colours(s.segmentation, labels, mesh.faces)
+
+
 def test_segment_colours_patches_on_a_preview_and_leaves_the_source_alone(creature):
     scene = fresh_scene(creature)
     source = scene.animcollage.source
