@@ -13,7 +13,7 @@ operator, ``bpy.ops.animcollage.*``, run to its end: the collage then is at full
 
 - import: File > Import > OBJ Sequence of ``--input`` (it becomes the Source), Patches ``-k`` (Auto off);
 - Run All: Segment, Cells, Match, Bake;
-- stiffness -> Bake: a new Stiffness (``offset_radius``: 2.0 %, 2.5 %, 3.0 %, … of the source's
+- stiffness -> Bake: a new Stiffness (``offset`` with Auto off: 2.0 %, 2.5 %, 3.0 %, … of the source's
   bounding-box diagonal, one value per repeat; the default is 1.5 %), then Bake;
 - tag out -> Match + Bake: one shape tag left out in the Shapes panel (``toggle_tag``; per repeat
   another tag, of those the collage uses the one on the fewest library shapes first; the last tag
@@ -369,7 +369,7 @@ def main():
     tags = used_tags(scene, installed)
     left_out = None
     for i in range(repeat):
-        s.offset_radius = STIFFNESS[i] * diagonal
+        s.auto_offset, s.offset = False, STIFFNESS[i] * diagonal
         wall, seconds = run(timers, "bake")
         runs["stiffness -> Bake"].append((wall, {"bake": (wall, seconds)}))
         print(f"stiffness {100 * STIFFNESS[i]:.1f} % of the diagonal -> Bake: {wall:.2f} s", flush=True)

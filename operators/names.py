@@ -83,14 +83,10 @@ def applied_name(collage_name):
     return f"{collage_name} Applied"
 
 
-def segmentation_preview_name(source_name):
-    """The name of the segmentation preview of the animation ``source_name``."""
-    return f"{source_name} patches"
-
-
-def cells_preview_name(source_name):
-    """The name of the cells preview of the animation ``source_name``."""
-    return f"{source_name} cells"
+def preview_name(kind, source_name):
+    """The name of the preview of kind ``kind`` (:data:`SEGMENTATION_PREVIEW`, :data:`CELLS_PREVIEW`) of the
+    animation ``source_name``."""
+    return f"{source_name} {'patches' if kind == SEGMENTATION_PREVIEW else kind}"
 
 
 def part_name(cell, shape):

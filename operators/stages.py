@@ -158,8 +158,8 @@ def _digest(*arrays) -> str:
 def core_settings(settings):
     """The core :class:`animcollage.Settings` of the scene's ``animcollage`` settings."""
     return animcollage.Settings(k="auto" if settings.auto_k else settings.k, samples=settings.samples,
-                                seed=settings.seed, representatives=settings.frames,
-                                offset=settings.offset_radius or None, conform=settings.conform,
+                                seed=settings.seed, representatives=settings.representatives,
+                                offset=None if settings.auto_offset else settings.offset, conform=settings.conform,
                                 precision=settings.precision or preferences.get().precision,
                                 viewport_vertices=settings.viewport_vertices)
 
@@ -314,8 +314,8 @@ def segment(job):
         job.backup.set_aside(s.segmentation)
     palette = animcollage.output.palette.patch_palette(p.mesh.faces, p.labels, s.seed)  # patches as the core sees them
     s.segmentation = _preview_object(job, anim.positions[0], anim.faces, labels, palette,
-                                     names.segmentation_preview_name(anim.name), names.SEGMENTATION_PREVIEW,
-                                     names.LABELS)
+                                     names.preview_name(names.SEGMENTATION_PREVIEW, anim.name),
+                                     names.SEGMENTATION_PREVIEW, names.LABELS)
     follow = s.segmentation.modifiers.new(names.FOLLOW, 'NODES')  # the patches play with the source
     follow.node_group = _follow_group(job)
     compat.set_modifier_input(follow, "Source", s.source)
@@ -343,8 +343,9 @@ def cells_preview(job):
     palette = animcollage.output.palette.patch_palette(p.mesh.faces, p.labels, s.seed)
     if s.cells_preview is not None:
         job.backup.set_aside(s.cells_preview)
-    s.cells_preview = _preview_object(job, vertices, faces, which, palette, names.cells_preview_name(anim.name),
-                                      names.CELLS_PREVIEW, names.CELL)
+    s.cells_preview = _preview_object(job, vertices, faces, which, palette,
+                                      names.preview_name(names.CELLS_PREVIEW, anim.name), names.CELLS_PREVIEW,
+                                      names.CELL)
     s.cells_preview[names.PREVIEW_FRAME] = job.scene.frame_current
     s.cells_input = s.segment_version
     return f"{len(cells)} cells at frame {job.scene.frame_current}"

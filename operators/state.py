@@ -18,13 +18,24 @@ IDENTITY = tuple(float(i == j) for i in range(4) for j in range(4))
 
 
 def _core(setting, **changes):
-    """Keyword arguments of the property for core setting ``setting``: its default, range and help, then ``changes``."""
+    """Keyword arguments of the property for core setting ``setting``: its default, range and help, then ``changes``.
+
+    A setting whose core default is not a number (None or "auto": the core chooses) has an Auto toggle beside its
+    property (:func:`_auto`); the number starts at the range's low end and counts only with Auto off.
+    """
     option = animcollage.settings.OPTIONS[setting]
     low, high = option.metadata["low"], option.metadata["high"]
-    keywords = dict(default=option.default, description=option.metadata["help"].capitalize())
+    automatic = option.default is None or option.default == "auto"
+    keywords = dict(default=low if automatic else option.default, description=option.metadata["help"].capitalize())
     keywords.update({k: v for k, v in (("min", low), ("max", high)) if v is not None})
     keywords.update(changes)
     return keywords
+
+
+def _auto(setting, **changes):
+    """Keyword arguments of the Auto toggle of core setting ``setting``: on when the core's default is to choose."""
+    default = animcollage.settings.OPTIONS[setting].default
+    return dict(dict(name="Auto", default=default is None or default == "auto"), **changes)
 
 
 def _is_source(self, obj):
@@ -40,6 +51,14 @@ def _resegment(self, context):
     """
     if not jobs.busy() and live_k.ready(context.scene) and (self.auto_k or self.k != self.patches):
         live_k.resegment_soon(context.scene)
+
+
+def _auto_k_switched(self, context):
+    """Auto switched off starts the slider at the patch count segmented last (the eigengap's choice); then as a new
+    k (:func:`_resegment`). Not while a job runs (a restore of the settings sets both)."""
+    if not jobs.busy() and not self.auto_k and self.patches:
+        self.k = self.patches
+    _resegment(self, context)
 
 
 def _select_part(self, context):
@@ -88,23 +107,23 @@ class ANIMCOLLAGE_PG_settings(bpy.types.PropertyGroup):
     segmentation_source: PointerProperty(name="Labels From", type=bpy.types.Object, poll=_is_source,
                                          description="Another object with the same mesh whose motion is "
                                                      "segmented (Segment copies its labels); empty: the source")
-    k: IntProperty(**_core("k", name="Patches", default=17, soft_min=2, soft_max=60, update=_resegment,
-                           description="Number of rigid patches to cut the animation into (the slider's "
-                                       "start: with Auto on, the eigengap chooses; once segmented, a new "
-                                       "value re-segments at once)"))
-    auto_k: BoolProperty(name="Auto", default=animcollage.settings.DEFAULTS.k == "auto", update=_resegment,
-                         description="Let the eigengap of the motion spectrum choose the number of patches")
+    k: IntProperty(**_core("k", name="Patches", soft_min=2, soft_max=60, update=_resegment,
+                           description="Number of rigid patches to cut the animation into (with Auto on, the "
+                                       "eigengap chooses; once segmented, a new value re-segments at once)"))
+    auto_k: BoolProperty(**_auto("k", update=_auto_k_switched,
+                                 description="Let the eigengap of the motion spectrum choose the number of patches"))
     eigengap_k: IntProperty(name="Eigengap Choice", description="Patch count the eigengap chose at the last auto run")
     patches: IntProperty(name="Patches Made", description="Patch count of the current segmentation")
     samples: IntProperty(**_core("samples", name="Samples", soft_max=5000))
     seed: IntProperty(**_core("seed", name="Seed"))
-    offset_radius: FloatProperty(**_core("offset", name="Stiffness", default=0.0, subtype='DISTANCE', precision=4,
-                                         step=0.1, description="Offset of the cages from the cells (larger is "
-                                         "stiffer); 0: a share of the source's diagonal (offset_share)"))
+    offset: FloatProperty(**_core("offset", name="Stiffness", subtype='DISTANCE', precision=4, step=0.1,
+                                  description="Offset of the cages from the cells (larger is stiffer)"))
+    auto_offset: BoolProperty(**_auto("offset", description="Offset the cages by a share of the source's diagonal "
+                                                            "(offset_share)"))
     conform: FloatProperty(**_core("conform", name="Conform", subtype='FACTOR'))
     precision: IntProperty(**_core("precision", name="Precision", default=0, min=0,
                                    description="MeshDeform precision; 0: the add-on preferences' default"))
-    frames: IntProperty(**_core("representatives", name="Representative Frames", soft_max=12))
+    representatives: IntProperty(**_core("representatives", name="Representative Frames", soft_max=12))
     viewport_vertices: IntProperty(**_core("viewport_vertices", name="Viewport Vertices", soft_max=5000))
     excluded_shapes: CollectionProperty(type=ANIMCOLLAGE_PG_name)
     user_collection: PointerProperty(name="User Shapes", type=bpy.types.Collection,
@@ -127,10 +146,35 @@ class ANIMCOLLAGE_PG_settings(bpy.types.PropertyGroup):
 
 classes = (ANIMCOLLAGE_PG_name, ANIMCOLLAGE_PG_cell, ANIMCOLLAGE_PG_settings)
 
+RENAMED = {"frames": "representatives", "offset_radius": "offset"}
+"""Settings renamed to the core's names, by the name files saved before hold them under: their values are taken
+over when such a file opens (:func:`read_old_names`)."""
+
+
+@bpy.app.handlers.persistent
+def read_old_names(_=None):
+    """Take over the values of :data:`RENAMED` settings that the open file's scenes hold under the old names (a
+    load_post handler). The old ``offset_radius`` 0 meant the core's default: Auto."""
+    for scene in bpy.data.scenes:
+        s = scene.animcollage
+        for old, new in RENAMED.items():
+            if old not in s.keys():
+                continue
+            value = s[old]
+            del s[old]
+            if new == "offset":
+                s.auto_offset = not value > 0
+                if value > 0:
+                    s.offset = value
+            else:
+                setattr(s, new, value)
+
 
 def register():
     bpy.types.Scene.animcollage = PointerProperty(type=ANIMCOLLAGE_PG_settings)
+    bpy.app.handlers.load_post.append(read_old_names)
 
 
 def unregister():
+    bpy.app.handlers.load_post.remove(read_old_names)
     del bpy.types.Scene.animcollage

@@ -46,9 +46,13 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         row = col.row(align=True)
         row.prop(s, "seed")
         row.operator("animcollage.shuffle_seed", text="", icon='FILE_REFRESH')
-        col.prop(s, "frames")
+        col.prop(s, "representatives")
         col = layout.column(align=True)
-        col.prop(s, "offset_radius")
+        row = col.row(align=True)
+        sub = row.row(align=True)
+        sub.enabled = not s.auto_offset
+        sub.prop(s, "offset")
+        row.prop(s, "auto_offset", toggle=True)
         col.prop(s, "conform", slider=True)
         col.prop(s, "precision")
         if not s.precision:

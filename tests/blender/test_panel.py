@@ -108,12 +108,14 @@ def _cube(scene, name, collection=None, open_top=False):
 def test_panel_properties_take_defaults_ranges_and_help_from_the_core_settings():
     props = operators.state.ANIMCOLLAGE_PG_settings.bl_rna.properties
     options = animcollage.settings.OPTIONS
-    for prop, setting in (("samples", "samples"), ("seed", "seed"), ("frames", "representatives")):
+    for prop, setting in (("samples", "samples"), ("seed", "seed"), ("representatives", "representatives")):
         option = options[setting]
         assert props[prop].default == option.default and props[prop].hard_min == option.metadata["low"], prop
         assert props[prop].description.lower() == option.metadata["help"].lower()
-    assert props["auto_k"].default is True  # the core's k is "auto"
-    assert props["k"].hard_min == options["k"].metadata["low"]
+    assert options["k"].default == "auto" and options["offset"].default is None  # the core chooses: Auto on
+    assert props["auto_k"].default is True and props["auto_offset"].default is True
+    for prop in ("k", "offset"):  # the number, with Auto off, starts at the core's low end
+        assert props[prop].default == props[prop].hard_min == options[prop].metadata["low"], prop
     assert props["precision"].hard_max == options["precision"].metadata["high"]
     assert props["viewport_vertices"].default == options["viewport_vertices"].default
     assert props["viewport_vertices"].hard_min == options["viewport_vertices"].metadata["low"]
@@ -126,13 +128,38 @@ def test_panel_properties_take_defaults_ranges_and_help_from_the_core_settings()
 
 def test_the_panel_settings_reach_the_core(scene):
     s = scene.animcollage
-    s.k, s.auto_k, s.samples, s.seed, s.frames, s.offset_radius, s.conform = 9, False, 700, 3, 5, 0.02, 0.25
+    s.k, s.auto_k, s.samples, s.seed, s.representatives, s.conform = 9, False, 700, 3, 5, 0.25
+    s.auto_offset, s.offset = False, 0.02
     s.viewport_vertices = 250
     core = stages.core_settings(s)
     assert (core.k, core.samples, core.seed, core.representatives, core.viewport_vertices) == (9, 700, 3, 5, 250)
     assert core.offset == pytest.approx(0.02) and core.conform == pytest.approx(0.25)
-    s.offset_radius = 0.0  # unset: the core's share of the diagonal
+    s.auto_offset = True  # the core's share of the diagonal
     assert stages.core_settings(s).offset is None
+
+
+def test_a_file_saved_with_the_old_setting_names_opens_with_their_values(scene, tmp_path):
+    """``frames`` and ``offset_radius`` (their names before they took the core's) are read on opening a file; an old
+    ``offset_radius`` of 0 (the core's default then) opens as Auto."""
+    for frames, radius, auto in ((6, 0.03, False), (2, 0.0, True)):
+        s = scene.animcollage
+        s["frames"], s["offset_radius"] = frames, radius  # as a file saved before holds them (no property now)
+        s.auto_offset, s.offset, s.representatives = not auto, 0.5, 4
+        path = tmp_path / f"old-{frames}.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(path))
+        bpy.ops.wm.open_mainfile(filepath=str(path))
+        scene = bpy.context.scene
+        s = scene.animcollage
+        assert (s.representatives, s.auto_offset) == (frames, auto) and not {"frames", "offset_radius"} & set(s.keys())
+        assert s.offset == pytest.approx(0.5 if auto else radius)
+
+
+def test_switching_auto_k_off_starts_the_slider_at_the_patches_segmented(scene):
+    s = scene.animcollage
+    s.auto_k, s.k = True, 3
+    s.patches = 12  # as the eigengap chose them
+    s.auto_k = False
+    assert s.k == 12
 
 
 def test_every_panel_draws_before_anything_ran(scene):
@@ -151,8 +178,8 @@ def test_every_panel_draws_before_anything_ran(scene):
     assert [b["op"].values for b in buttons[-7:-5]] == [{}, {"animation": True}]  # image, animation
     assert [b["op"].values for b in buttons[-2:]] == [{"mode": 'FRAME'}, {"mode": 'SHAPE_KEYS'}]
     props = [(b["data"], b["property"]) for n, b in main if n == "prop"]
-    assert {"source", "k", "auto_k", "samples", "seed", "offset_radius", "conform", "precision",
-            "frames", "viewport_vertices"} <= {name for _, name in props}
+    assert {"source", "k", "auto_k", "samples", "seed", "offset", "auto_offset", "conform", "precision",
+            "representatives", "viewport_vertices"} <= {name for _, name in props}
     assert (scene.render, "engine") in props and (scene.cycles, "samples") not in props  # EEVEE has its own
     scene.render.engine = 'CYCLES'
     scene.animcollage.source = _cube(scene, "horse")
