@@ -8,8 +8,8 @@ ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("animcollage", "operators", "panels")
 
 
-def import_graph(root, packages=PACKAGES):
-    """{module: set of the modules of ``packages`` it imports} for every module below ``root``'s ``packages``.
+def imports(root, packages=PACKAGES):
+    """{module: set of the absolute names it imports} for every module below ``root``'s ``packages``.
 
     Counts ``import`` and ``from … import`` anywhere in a module (inside functions too); ``from . import x`` is an
     import of module ``x`` when there is one, else of the package.
@@ -32,8 +32,13 @@ def import_graph(root, packages=PACKAGES):
                     base = node.module
                 for a in node.names:
                     imported.add(f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base)
-        graph[name] = {m for m in imported if m in modules and m != name}
+        graph[name] = imported - {name}
     return graph
+
+
+def import_graph(imported):
+    """The graph of ``imported`` (:func:`imports`) among its own modules."""
+    return {name: {m for m in names if m in imported} for name, names in imported.items()}
 
 
 def circles(graph):
@@ -68,20 +73,16 @@ def test_the_finder_finds_a_circle_broken_by_an_import_inside_a_function(tmp_pat
     (package / "a.py").write_text("from . import b\n")
     (package / "b.py").write_text("def f():\n    from .a import x\n")
     (package / "c.py").write_text("from .a import b\n")
-    graph = import_graph(tmp_path, ("pkg",))
+    graph = import_graph(imports(tmp_path, ("pkg",)))
     assert graph == {"pkg": set(), "pkg.a": {"pkg.b"}, "pkg.b": {"pkg.a"}, "pkg.c": {"pkg.a"}}
     assert circles(graph) == [["pkg.a", "pkg.b"]]
 
 
 def test_no_import_circles_and_the_core_never_imports_blender():
-    graph = import_graph(ROOT)
+    imported = imports(ROOT)
+    graph = import_graph(imported)
     assert len(graph) > 60 and "operators.bake" in graph["operators.bake_file"]
     assert circles(graph) == []
-    for module, imported in graph.items():
+    for module, names in imported.items():
         if module.split(".")[0] == "animcollage":
-            assert not {m for m in imported if m.split(".")[0] != "animcollage"}, module
-    for path in (ROOT / "animcollage").rglob("*.py"):
-        tree = ast.parse(path.read_text())
-        absolute = {a.name for node in ast.walk(tree) if isinstance(node, ast.Import) for a in node.names}
-        absolute |= {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and not node.level}
-        assert not {m.split(".")[0] for m in absolute} & {"bpy", "mathutils", "bmesh"}, path
+            assert not {m.split(".")[0] for m in names} & {"operators", "panels", "bpy", "mathutils", "bmesh"}, module
