@@ -18,17 +18,18 @@ demo: $(VENV)/.installed
 	$(PY) -m animcollage bake demo -k auto -o out/demo.blend --render out/demo.png --frame 12
 
 # `make test`: the whole suite on the pinned Blender (bpy 5.0.1), and on every other supported
-# release (RELEASES) the bad-input cases and the extension's install with Run All (on 5.2 the core
-# too), two jobs at a time. `make test-core`: the Blender-free core only (tests/core); `make
-# test-blender`: the Blender layer (tests/blender, the extension linked into bpy). The pinned suite
-# is those two, run as two processes so that both cores stay busy. The jobs start in the order of
-# TEST_JOBS as a core frees: each long one (the pinned Blender layer, the cores) beside short ones,
-# so that both cores end about together. The extension zips are built once (`make extension`) and
-# every Blender installs the same zip. `make test-fast`: the core without the tests marked slow
-# (pyproject.toml has the markers), for the edit-test loop.
-TEST_JOBS := test-blender test-core test-bpy-4.2 test-core-5.2 test-bpy-4.5 test-bpy-5.2
+# release (RELEASES) the bad-input cases and the extension's install with Run All (on 5.2 also the
+# core without its slow tests: CORE_RELEASES), two jobs at a time. `make test-core`: the Blender-free
+# core only (tests/core); `make test-blender`: the Blender layer (tests/blender, the extension linked
+# into bpy). The pinned suite is those two, run as two processes so that both cores stay busy.
+# Packing: test-core starts at once, beside the extension's build (`make extension`: the zips every
+# Blender installs, built once); every other job waits for that build (AFTER_EXTENSION), so that the
+# jobs then start in the order of TEST_JOBS as a core frees (make would otherwise start the jobs that
+# need no zip first, and the longest, the pinned Blender layer, last). `make test-fast`: the core
+# without the tests marked slow (pyproject.toml has the markers), for the edit-test loop.
+TEST_JOBS := test-blender test-core test-core-5.2 test-bpy-4.2 test-bpy-4.5 test-bpy-5.2
 test:
-	$(MAKE) --no-print-directory -j2 -Otarget $(TEST_JOBS)
+	$(MAKE) --no-print-directory -j2 -Otarget AFTER_EXTENSION=extension $(TEST_JOBS)
 
 test-fast: $(VENV)/.installed
 	$(PY) -m pytest -q -m "not slow" tests/core
@@ -61,8 +62,10 @@ BLENDER_RELEASE_TESTS := tests/blender/test_extension.py \
   tests/blender/test_batch.py::test_unknown_option_is_one_error \
   tests/blender/test_bake.py::test_bake_writes_a_playing_collage \
   tests/blender/test_bake.py::test_a_sheet_part_rides_its_cell_by_surface_deform
-# The core on the releases whose Python or numpy differ from the pinned run's: 5.2 (Python 3.13, numpy 2).
-# 4.2 and 4.5 have the pinned run's Python, numpy and other packages, so there it would only repeat that run.
+# The core on the releases whose Python or numpy differ from the pinned run's: 5.2 (Python 3.13, numpy 2),
+# every module's tests but not those marked slow (whole pipelines on real sequences, which the pinned run
+# has run on the same functions). 4.2 and 4.5 have the pinned run's Python, numpy and other packages, so
+# there it would only repeat that run.
 CORE_RELEASES := 5.2
 
 .venv-bpy-%/.installed: requirements.txt
@@ -81,9 +84,9 @@ test-bpy-%: .venv-bpy-%/.installed extension
 	@echo "Blender $* (bpy from .venv-bpy-$*):"
 	ANIMCOLLAGE_DIST=$(DIST) .venv-bpy-$*/bin/python -m pytest -q $(BLENDER_RELEASE_TESTS)
 
-test-core-%: .venv-bpy-%/.installed
-	@echo "The core with Blender $*'s Python and packages (.venv-bpy-$*):"
-	.venv-bpy-$*/bin/python -m pytest -q tests/core
+test-core-%: .venv-bpy-%/.installed $(AFTER_EXTENSION)
+	@echo "The core with Blender $*'s Python and packages (.venv-bpy-$*), without the slow tests:"
+	.venv-bpy-$*/bin/python -m pytest -q -m "not slow" tests/core
 
 # Debian's POV-Ray, which the POV-Ray export tests render with (installed as root when missing).
 povray:
