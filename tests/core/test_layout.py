@@ -12,7 +12,8 @@ def imports(root, packages=PACKAGES):
     """{module: set of the absolute names it imports} for every module below ``root``'s ``packages``.
 
     Counts ``import`` and ``from … import`` anywhere in a module (inside functions too); ``from . import x`` is an
-    import of module ``x`` when there is one, else of the package.
+    import of module ``x`` when there is one, else of the package; and ``x.y.z`` on an imported package ``x`` is an
+    import of its module ``x.y`` (the packages load their modules on first use: :mod:`animcollage.lazy`).
     """
     modules = {}
     for package in packages:
@@ -22,16 +23,29 @@ def imports(root, packages=PACKAGES):
     graph = {}
     for name, path in modules.items():
         here = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
-        imported = set()
-        for node in ast.walk(ast.parse(path.read_text())):
+        imported, aliases = set(), {}
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 imported |= {a.name for a in node.names}
+                aliases.update({a.asname or a.name.split(".")[0]: a.name if a.asname else a.name.split(".")[0]
+                                for a in node.names})
             elif isinstance(node, ast.ImportFrom):
                 base = ".".join(here[:len(here) - node.level + 1] + ([node.module] if node.module else []))
                 if not node.level:
                     base = node.module
                 for a in node.names:
-                    imported.add(f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base)
+                    full = f"{base}.{a.name}" if base else a.name
+                    imported.add(full if full in modules else base)
+                    aliases[a.asname or a.name] = full
+        for node in ast.walk(tree):
+            chain = []
+            while isinstance(node, ast.Attribute):
+                chain, node = [node.attr] + chain, node.value
+            if chain and isinstance(node, ast.Name) and node.id in aliases:
+                dotted = [aliases[node.id]] + chain
+                known = [".".join(dotted[:n]) for n in range(len(dotted), 0, -1) if ".".join(dotted[:n]) in modules]
+                imported |= set(known[:1])
         graph[name] = imported - {name}
     return graph
 
@@ -73,9 +87,12 @@ def test_the_finder_finds_a_circle_broken_by_an_import_inside_a_function(tmp_pat
     (package / "a.py").write_text("from . import b\n")
     (package / "b.py").write_text("def f():\n    from .a import x\n")
     (package / "c.py").write_text("from .a import b\n")
+    (package / "d.py").write_text("from .. import pkg\n\ndef f():\n    return pkg.e.g\n")  # a lazy attribute
+    (package / "e.py").write_text("from . import d\n")
     graph = import_graph(imports(tmp_path, ("pkg",)))
-    assert graph == {"pkg": set(), "pkg.a": {"pkg.b"}, "pkg.b": {"pkg.a"}, "pkg.c": {"pkg.a"}}
-    assert circles(graph) == [["pkg.a", "pkg.b"]]
+    assert graph == {"pkg": set(), "pkg.a": {"pkg.b"}, "pkg.b": {"pkg.a"}, "pkg.c": {"pkg.a"},
+                     "pkg.d": {"pkg", "pkg.e"}, "pkg.e": {"pkg.d"}}
+    assert circles(graph) == [["pkg.a", "pkg.b"], ["pkg.d", "pkg.e"]]
 
 
 def test_no_import_circles_and_the_core_never_imports_blender():
