@@ -25,9 +25,10 @@ demo: $(VENV)/.installed
 # Packing: test-core starts at once, beside the extension's build (`make extension`: the zips every
 # Blender installs, built once); every other job waits for that build (AFTER_EXTENSION), so that the
 # jobs then start in the order of TEST_JOBS as a core frees (make would otherwise start the jobs that
-# need no zip first, and the longest, the pinned Blender layer, last). `make test-fast`: the core
-# without the tests marked slow (pyproject.toml has the markers), for the edit-test loop.
-TEST_JOBS := test-blender test-core test-core-5.2 test-bpy-4.2 test-bpy-4.5 test-bpy-5.2
+# need no zip first, and the longest, the pinned Blender layer, last): the two long ones, then the
+# short ones in turn, so that both cores end about together. `make test-fast`: the core without the
+# tests marked slow (pyproject.toml has the markers), for the edit-test loop.
+TEST_JOBS := test-blender test-core test-bpy-4.2 test-core-5.2 test-bpy-4.5 test-bpy-5.2
 test:
 	$(MAKE) --no-print-directory -j2 -Otarget AFTER_EXTENSION=extension $(TEST_JOBS)
 

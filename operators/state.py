@@ -154,9 +154,12 @@ over when such a file opens (:func:`read_old_names`)."""
 @bpy.app.handlers.persistent
 def read_old_names(_=None):
     """Take over the values of :data:`RENAMED` settings that the open file's scenes hold under the old names (a
-    load_post handler). The old ``offset_radius`` 0 meant the core's default: Auto."""
+    load_post handler). The old ``offset_radius`` 0 meant the core's default: Auto. A k never set with Auto off
+    (the slider's old start, 17, which a file does not hold) is the patch count segmented, when there is one."""
     for scene in bpy.data.scenes:
         s = scene.animcollage
+        if not s.auto_k and "k" not in s.keys() and s.patches:
+            s.k = s.patches
         for old, new in RENAMED.items():
             if old not in s.keys():
                 continue

@@ -154,6 +154,17 @@ def test_a_file_saved_with_the_old_setting_names_opens_with_their_values(scene, 
         assert s.offset == pytest.approx(0.5 if auto else radius)
 
 
+def test_a_file_segmented_at_the_old_slider_start_opens_with_that_k(scene, tmp_path):
+    """A file saved with Auto off and k never moved (the old start, 17, not held in the file) segmented at 17."""
+    s = scene.animcollage
+    s["auto_k"], s["patches"] = False, 17  # set as stored values: no update callback runs, as in such a file
+    assert "k" not in s.keys()
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "old.blend"))
+    bpy.ops.wm.open_mainfile(filepath=str(tmp_path / "old.blend"))
+    s = bpy.context.scene.animcollage
+    assert (s.auto_k, s.k) == (False, 17)
+
+
 def test_switching_auto_k_off_starts_the_slider_at_the_patches_segmented(scene):
     s = scene.animcollage
     s.auto_k, s.k = True, 3
