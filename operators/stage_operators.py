@@ -2,7 +2,7 @@
 
 Stage operators are :class:`.jobs.JobOperator` s over :mod:`.stages`: progress, Esc to cancel,
 the scene put back on failure or cancel, one undo step. A part is picked by selecting its
-object in the viewport (parts carry ``animcollage_cell`` and ``animcollage_shape``). Every
+object in the viewport (parts carry :data:`names.CELL` and :data:`names.SHAPE`). Every
 operator's button is greyed out, its tooltip saying why, until what it needs is there (:mod:`.needs`).
 """
 
@@ -11,31 +11,42 @@ import random
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from . import bake, render, shapes, stages
+from . import collages, names, render, shapes, stages
 from .. import animcollage
 from .jobs import JobOperator
 from .needs import Needs
 
 
-def _show_face_colours(context):
-    """Solid-mode 3D views show attribute colours, so the previews' patches are visible."""
-    space = context.space_data
-    if space is not None and space.type == 'VIEW_3D' and space.shading.type == 'SOLID':
-        space.shading.color_type = 'ATTRIBUTE'
-
-
 class _Stage(Needs, JobOperator):
+    """An operator running the job generator of :mod:`.stages` named ``stage`` (its subclass says which)."""
+
     needs = ("idle", "object_mode", "source")
+    stage = ""
 
     def make_job(self, context, backup):
         return stages.Job(context, backup)
 
+    def run(self, job):
+        return (yield from getattr(stages, self.stage)(job))
 
-class ANIMCOLLAGE_OT_segment(_Stage, bpy.types.Operator):
+
+class _Preview(_Stage):
+    """A stage that shows a preview coloured by patch: solid-mode 3D views are switched to attribute colours
+    when it starts, so that the patches are visible."""
+
+    def invoke(self, context, event):
+        space = context.space_data
+        if space is not None and space.type == 'VIEW_3D' and space.shading.type == 'SOLID':
+            space.shading.color_type = 'ATTRIBUTE'
+        return super().invoke(context, event)
+
+
+class ANIMCOLLAGE_OT_segment(_Preview, bpy.types.Operator):
     """Cut the source animation into near-rigid patches and show them on a preview copy"""
 
     bl_idname = "animcollage.segment"
     bl_label = "Segment"
+    stage = "segment"
 
     live: BoolProperty(name="Live", options={'HIDDEN', 'SKIP_SAVE'},
                        description="Take the animations from the cache of the last Segment (a new k on the slider)")
@@ -43,27 +54,14 @@ class ANIMCOLLAGE_OT_segment(_Stage, bpy.types.Operator):
     def make_job(self, context, backup):
         return stages.Job(context, backup, live=self.live)
 
-    def invoke(self, context, event):
-        _show_face_colours(context)
-        return super().invoke(context, event)
 
-    def run(self, job):
-        return (yield from stages.segment(job))
-
-
-class ANIMCOLLAGE_OT_cells_preview(_Stage, bpy.types.Operator):
+class ANIMCOLLAGE_OT_cells_preview(_Preview, bpy.types.Operator):
     """Show the closed animation cells of the current frame as one preview object"""
 
     bl_idname = "animcollage.cells_preview"
     bl_label = "Cells"
     needs = (*_Stage.needs, "segmentation")
-
-    def invoke(self, context, event):
-        _show_face_colours(context)
-        return super().invoke(context, event)
-
-    def run(self, job):
-        return (yield from stages.cells_preview(job))
+    stage = "cells_preview"
 
 
 class ANIMCOLLAGE_OT_match(_Stage, bpy.types.Operator):
@@ -72,9 +70,7 @@ class ANIMCOLLAGE_OT_match(_Stage, bpy.types.Operator):
     bl_idname = "animcollage.match"
     bl_label = "Match"
     needs = (*_Stage.needs, "segmentation")
-
-    def run(self, job):
-        return (yield from stages.match(job))
+    stage = "match"
 
 
 class ANIMCOLLAGE_OT_bake(_Stage, bpy.types.Operator):
@@ -83,9 +79,7 @@ class ANIMCOLLAGE_OT_bake(_Stage, bpy.types.Operator):
     bl_idname = "animcollage.bake"
     bl_label = "Bake"
     needs = (*_Stage.needs, "segmentation", "match")
-
-    def run(self, job):
-        return (yield from stages.bake(job))
+    stage = "bake"
 
 
 class ANIMCOLLAGE_OT_run_all(_Stage, bpy.types.Operator):
@@ -93,16 +87,14 @@ class ANIMCOLLAGE_OT_run_all(_Stage, bpy.types.Operator):
 
     bl_idname = "animcollage.run_all"
     bl_label = "Run All"
-
-    def run(self, job):
-        return (yield from stages.run_all(job))
+    stage = "run_all"
 
 
 def _picked(context, cell):
     """Cell labels to act on: ``cell`` if >= 0, else those of the selected (and active) part objects."""
     if cell >= 0:
         return [cell]
-    cells = sorted({o["animcollage_cell"] for o in stages.picked_parts(context)})
+    cells = sorted({o[names.CELL] for o in stages.picked_parts(context)})
     if not cells:
         raise animcollage.InputError("no part picked: select a part of the collage in the viewport")
     return cells
@@ -124,9 +116,9 @@ class ANIMCOLLAGE_OT_swap_shape(_Stage, bpy.types.Operator):
         cell = self.cell
         if cell < 0:
             active = bpy.context.active_object
-            if active is None or "animcollage_cell" not in active:
+            if active is None or names.CELL not in active:
                 raise animcollage.InputError("no part picked: make a part of the collage the active object")
-            cell = active["animcollage_cell"]
+            cell = active[names.CELL]
         shape = self.shape or job.settings.picked_shape
         if not shape:
             raise animcollage.InputError("no shape chosen: pick one in the shape picker")
@@ -193,7 +185,7 @@ class ANIMCOLLAGE_OT_frame_subject(Needs, bpy.types.Operator):
     def execute(self, context):
         try:
             scene = context.scene
-            camera = render.frame_subject(scene, bake.collage_points(scene, scene.animcollage.source), remake=True)
+            camera = render.frame_subject(scene, collages.collage_points(scene, scene.animcollage.source), remake=True)
         except animcollage.InputError as e:
             self.report({'ERROR'}, f"{self.bl_label}: {e}")
             return {'CANCELLED'}
@@ -281,12 +273,12 @@ class ANIMCOLLAGE_OT_toggle_tag(_Setting):
 
     def execute(self, context):
         settings = context.scene.animcollage
-        names = [s.name for s in shapes.library(settings)[0] if self.tag in s.tags]
-        if not names:
+        tagged = [s.name for s in shapes.library(settings)[0] if self.tag in s.tags]
+        if not tagged:
             self.report({'ERROR'}, f"{self.bl_label}: no shape has the tag {self.tag!r}")
             return {'CANCELLED'}
-        on = all(shapes.is_included(settings, n) for n in names)
-        shapes.set_included(settings, names, not on)
+        on = all(shapes.is_included(settings, n) for n in tagged)
+        shapes.set_included(settings, tagged, not on)
         return {'FINISHED'}
 
 

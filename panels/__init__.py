@@ -10,7 +10,7 @@ toggles), Cells (the per-cell list) and Part (swap, lock and rebind the picked p
 import bpy
 
 from .. import animcollage
-from ..operators import preferences, render, shapes, stages, thumbnails
+from ..operators import names, preferences, render, shapes, stages, thumbnails
 
 
 class _Collage:
@@ -46,9 +46,13 @@ class ANIMCOLLAGE_PT_main(_Collage, bpy.types.Panel):
         row = col.row(align=True)
         row.prop(s, "seed")
         row.operator("animcollage.shuffle_seed", text="", icon='FILE_REFRESH')
-        col.prop(s, "frames")
+        col.prop(s, "representatives")
         col = layout.column(align=True)
-        col.prop(s, "offset_radius")
+        row = col.row(align=True)
+        sub = row.row(align=True)
+        sub.enabled = not s.auto_offset
+        sub.prop(s, "offset")
+        row.prop(s, "auto_offset", toggle=True)
         col.prop(s, "conform", slider=True)
         col.prop(s, "precision")
         if not s.precision:
@@ -143,11 +147,9 @@ class ANIMCOLLAGE_PT_part(_Collage, bpy.types.Panel):
     bl_parent_id = "ANIMCOLLAGE_PT_main"
 
     def draw(self, context):
-        layout = self.layout
-        s = context.scene.animcollage
-        obj = context.active_object
-        picked = obj is not None and "animcollage_cell" in obj
-        entry = stages.entries(s).get(obj["animcollage_cell"]) if picked else None
+        layout, s, obj = self.layout, context.scene.animcollage, context.active_object
+        picked = obj is not None and names.CELL in obj
+        entry = stages.entries(s).get(obj[names.CELL]) if picked else None
         if entry is None:
             layout.label(text="Select a part of the collage in the viewport", icon='RESTRICT_SELECT_OFF')
             return

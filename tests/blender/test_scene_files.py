@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from bl_ext.dev.animcollage.operators import bake, batch, scene_io
+from bl_ext.dev.animcollage.operators import batch, collages, names, scene_io
 from bl_ext.dev.animcollage.operators.commands import main
 from test_extension import _rigged_tube
 
@@ -71,9 +71,9 @@ def _parts_at(frames):
     """{part name: (V, 3) world positions} of the open file's collage (whole shapes, as rendered) at each scene
     frame of ``frames``."""
     scene = bpy.context.scene
-    parts = bake.collage_parts(scene)
+    parts = collages.collage_parts(scene)
     out = []
-    with bake.whole_in_viewport(parts):
+    with collages.whole_in_viewport(parts):
         for frame in frames:
             scene.frame_set(frame)
             dg = bpy.context.evaluated_depsgraph_get()
@@ -85,7 +85,7 @@ def test_fbx_bake_plays_the_rig_on_the_actions_frames(baked):
     bpy.ops.wm.open_mainfile(filepath=str(baked / "rig.blend"))
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, 8)
-    source = bpy.data.collections["Source Animation"].objects[0]
+    source = bpy.data.collections[names.SOURCE_ANIMATION].objects[0]
     assert source.name == "Tube" and len(source.data.shape_keys.key_blocks) == 8
     first, last = _parts_at((1, 8))
     top = [name for name in first if first[name][:, 2].mean() > 1.1]
@@ -117,7 +117,7 @@ def test_export_operators(baked, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(baked / "rig.blend"))
     assert bpy.ops.animcollage.export_usd(filepath=str(tmp_path / "c.usda")) == {'FINISHED'}
     text = (tmp_path / "c.usda").read_text()
-    assert "timeSamples" in text and all(o.name in text for o in bake.collage_parts(bpy.context.scene))
+    assert "timeSamples" in text and all(o.name in text for o in collages.collage_parts(bpy.context.scene))
     bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
     assert not bpy.ops.animcollage.export_alembic.poll()  # greyed out, saying why:
     with pytest.raises(RuntimeError, match="Bake the collage first"):
@@ -135,7 +135,7 @@ def test_batch_jobs_take_scene_files(files):
     assert lines[0].startswith("[1/2] rig-s: ok") and "2 animated meshes (Flag, Tube)" in lines[1], lines
     bpy.ops.wm.open_mainfile(filepath=str(files / "batch" / "rig-s.blend"))
     assert (bpy.context.scene.frame_start, bpy.context.scene.frame_end) == (1, 8)
-    assert bpy.data.collections["Source Animation"].objects[0].name == "Tube"
+    assert bpy.data.collections[names.SOURCE_ANIMATION].objects[0].name == "Tube"
 
 
 def test_scene_file_errors(files, tmp_path, capsys):
