@@ -18,7 +18,7 @@ from ..voxel import voxelize
 from .choose import _QUALITY_RESOLUTION, _occupancy_lookup, _scoring_grid
 from .register import _samples
 
-def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, settings: Settings = DEFAULTS,
+def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, settings: Settings = DEFAULTS,
                   inside_body=None) -> np.ndarray:
     """Bend a placed shape toward its cell's surface, keeping the shape's own detail.
 
@@ -45,7 +45,7 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, s
     cell_vertices : (n, 3) float
     cell_faces : (m, 3) int
         The cell at the same frame.
-    strength : float
+    conform : float
         Share of the gap to the cell closed over all steps, 0..1 (``Settings.conform``): 0 leaves
         the shape as it is, 1 wraps it onto the cell.
     settings : Settings
@@ -53,7 +53,7 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, s
         ``conform_neighbours``, ``conform_smoothing``, and ``seed`` (of the samples).
     inside_body : callable, optional
         ``inside_body(points (P, 3)) -> (P,)`` occupancy (0..1) of the body at that frame. Each
-        vertex's share of the gap is ``strength + (1 - strength) * outside``, with ``outside`` its
+        vertex's share of the gap is ``conform + (1 - conform) * outside``, with ``outside`` its
         share outside the body smoothed over the shape's edges as the moves are (so no crease
         runs along the body's surface).
 
@@ -63,7 +63,7 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, s
         The bent shape's vertices.
     """
     moved = np.asarray(vertices, float).copy()
-    if strength <= 0:
+    if conform <= 0:
         return moved
     rng = np.random.default_rng(settings.seed)
     target = _samples(cell_vertices, cell_faces, settings.conform_samples, rng)
@@ -78,7 +78,7 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, strength: float, s
         for _ in range(settings.conform_smoothing):
             outside = 0.5 * (outside + mean_of_neighbours @ outside)
         outside = np.clip(outside, 0.0, 1.0)  # (the smoothing's rounding may pass 1)
-    share = strength + (1.0 - strength) * outside  # outside the body, the whole gap
+    share = conform + (1.0 - conform) * outside  # outside the body, the whole gap
     step = (1.0 - (1.0 - share) ** (1.0 / settings.conform_steps))[:, None]
     for _ in range(settings.conform_steps):
         source = _samples(moved, faces, settings.conform_samples, rng)

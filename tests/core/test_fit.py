@@ -155,15 +155,15 @@ def test_fit_cells_matches_and_fits(two_cells, tmp_path):
 
 
 def test_conform_bends_a_shape_into_its_cell_and_keeps_its_detail():
-    """An apple placed in a long box fills more of it the higher the strength; its bumps ride along."""
+    """An apple placed in a long box fills more of it the higher its conform; its bumps ride along."""
     apple = select_shapes(builtin_shapes(), "apple")[0]
     box = trimesh.creation.box((3.0, 1.0, 1.0))
     cell = Cell(0, box.faces.astype(np.int32), box.vertices[None].astype(np.float32), np.arange(8, dtype=np.int32))
     fit = Fit(0, "apple", 0, fit_shape(apple.vertices, apple.faces, box.vertices, box.faces), 0.0, 0.0)
     affine = place(apple, fit, cell, Settings(conform=0.0))
     np.testing.assert_allclose(affine, apple.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3])
-    ious = [volume_iou(place(apple, fit, cell, Settings(conform=strength)), apple.faces, box.vertices, box.faces, 32)
-            for strength in (0.0, 0.5, 1.0)]
+    ious = [volume_iou(place(apple, fit, cell, Settings(conform=conform)), apple.faces, box.vertices, box.faces, 32)
+            for conform in (0.0, 0.5, 1.0)]
     assert ious[0] < ious[1] < ious[2] and ious[2] > 0.85
     # the deformation is smooth: neighbouring vertices keep their offsets (edge vectors barely turn or stretch)
     bent = place(apple, fit, cell, Settings(conform=0.5))
@@ -201,7 +201,7 @@ def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
     assert np.count_nonzero(held & voxelize(grown, apple.faces, grid)) > 0.98 * np.count_nonzero(held)
     assert signed_volume(apple.faces, grown) >= signed_volume(apple.faces, affine)
     np.testing.assert_allclose(place(apple, fit, cell, Settings(conform=0.0), body=(box.faces, box.vertices[None])),
-                               place(apple, fit, cell, Settings(conform=0.0)))  # strength 0 keeps the library shape (the paper)
+                               place(apple, fit, cell, Settings(conform=0.0)))  # conform 0 keeps the library shape (the paper)
 
 
 def test_assignments_override_matching(two_cells, tmp_path):
