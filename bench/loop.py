@@ -36,8 +36,8 @@ time, worker rows scaled by the animate step's wall over the workers' sum. The r
 
 - read the source: frame changes and evaluated meshes of the Source, every frame (``scene_io.read_steps``;
   a frame change also evaluates the baked collage);
-- pipeline (intake), digest of cells: the core pipeline made from the scene (weld, clean), the key of the cells'
-  in-memory cache (the cells themselves are built only by the first stage that needs them);
+- pipeline (intake), digests: the core pipeline made from the scene (weld, clean), the keys of the cells'
+  in-memory cache and of the parts (``operators.reuse``) (the cells themselves are built only by the first stage that needs them);
 - segment, build cells: the core's stages;
 - match: ``fit.fit_cells``, its main thread's wait for its workers, and in the workers: the library's descriptors
   (cached), each cell's descriptors at its representative frames and the ranking (``match_cell``), the quality
@@ -182,7 +182,7 @@ ANIMATE_WALL = "animate (wall, main thread waits)"
 MATCH_WALL = "match (wall of fit_cells, main waits)"
 WAITS = {"match": MATCH_WALL, "animate": ANIMATE_WALL}
 """Per stage that runs its cells in worker threads, the row of the main thread's wait for them."""
-ROWS = (("read the source", None), ("pipeline (intake)", None), ("digest of cells", None), ("segment", None),
+ROWS = (("read the source", None), ("pipeline (intake)", None), ("digests (cells, part keys)", None), ("segment", None),
         ("build cells", None), (MATCH_WALL, None), ("match: library descriptors", None),
         ("match: cell descriptors, ranking (match_cell)", "match"), ("match: quality grids", "match"),
         ("match: fit_shape, models", "match"), ("match: fit_quality", "match"), ("match: volume_iou", "match"),
@@ -199,8 +199,9 @@ ROWS = (("read the source", None), ("pipeline (intake)", None), ("digest of cell
 def instrument(installed, timers):
     """Wrap the installed extension's functions that do the operators' work (see the module docstring)."""
     load = installed.load
-    stages, bake = load("operators.stages"), load("operators.bake")
-    scene_io, materials, render, jobs = (load(f"operators.{m}") for m in ("scene_io", "materials", "render", "jobs"))
+    bake = load("operators.bake")
+    scene_io, materials, render, jobs, collages = (load(f"operators.{m}") for m in
+                                                   ("scene_io", "materials", "render", "jobs", "collages"))
     core = [load(name) for name in CORE]
 
     def wrap_core(name, category):
@@ -211,7 +212,7 @@ def instrument(installed, timers):
 
     timers.wrap_generator(scene_io, "read_steps", "read the source")
     timers.wrap(load("animcollage.pipeline").Pipeline, "__init__", "pipeline (intake)")
-    timers.wrap(stages, "_digest", "digest of cells")
+    timers.wrap(load("operators.reuse"), "digest", "digests (cells, part keys)")
     for name, category in (("segment", "segment"), ("build_cells", "build cells"), ("fit_cells", MATCH_WALL),
                            ("cached_descriptor", "match: library descriptors"),
                            ("match_cell", "match: cell descriptors, ranking (match_cell)"),
@@ -237,9 +238,9 @@ def instrument(installed, timers):
     timers.wrap_generator(bake, "bind_parts", "binding: frame changes")
     for name in ("set_aside", "discard", "restore"):
         timers.wrap(jobs.Backup, name, "old collage aside, deleted")
-    timers.wrap(bake, "remove_collage", "old collage aside, deleted")
+    timers.wrap(collages, "remove_collage", "old collage aside, deleted")
     timers.wrap(render, "frame_subject", "framing")
-    timers.wrap(bake, "collage_points", "framing")
+    timers.wrap(collages, "collage_points", "framing")
 
 
 def split(seconds, wall):
