@@ -45,12 +45,13 @@ time, worker rows scaled by the animate step's wall over the workers' sum. The r
   and conformed (``fit.place``), its ``volume_iou``;
 - place (fit -> vertices): the panel keeps only a fit's matrix, so Bake places each shape in its cell again
   (``fit.place`` from ``collage.animate_parts``, conform included);
+- bounds: the parts' bounding boxes over the frames (``Part.bounds``, the shape's hull carried by MVC) in
+  worker threads after the animate stage (``stages._animated``; their MVC is under "shape MVC");
 - cage building (offset_cage), cage MVC (surface_following: the cage following its cell), shape MVC
   (mean_value_coordinates: the shape's probes and hull in its cage), IoU (part_iou and its probes),
   rest of animate_part (rigid fit, kept share, volumes): the animate stage per cell (``collage.animate_part``);
 - objects: the cage objects with a shape key per frame (``scene_io.animation_to_object``), the viewport meshes
-  (decimate, ``bake._viewport_copy``), looks (``materials.assign``), the rest of ``bake.add_part`` (bounds:
-  the shape's hull carried through the frames by MVC are under "shape MVC");
+  (decimate, ``bake._viewport_copy``), looks (``materials.assign``), the rest of ``bake.add_part``;
 - binding: ``bpy.ops.object.meshdeform_bind`` (Surface Deform on sheets) per part, with the bind fallbacks
   (``bake.bind``'s own time) and the frame changes to each reference frame (``bake.bind_parts``);
 - old collage aside and deleted (``jobs.Backup``), framing (``render.frame_subject``, ``bake.collage_points``);
@@ -187,7 +188,7 @@ ROWS = (("read the source", None), ("pipeline (intake)", None), ("digests (cells
         ("match: cell descriptors, ranking (match_cell)", "match"), ("match: quality grids", "match"),
         ("match: fit_shape, models", "match"), ("match: fit_quality", "match"), ("match: volume_iou", "match"),
         ("match: rest of fit_cells", "match"), ("match: place (conform)", "match"),
-        (ANIMATE_WALL, None), ("place (fit -> vertices)", "animate"), ("cage building (offset_cage)", "animate"),
+        (ANIMATE_WALL, None), ("bounds (wall, main thread waits)", None), ("place (fit -> vertices)", "animate"), ("cage building (offset_cage)", "animate"),
         ("cage MVC (surface_following)", "animate"), ("shape MVC (mean_value_coordinates)", "animate"),
         ("IoU (part_iou, probes)", "animate"), ("rest of animate_part", "animate"),
         ("objects: cages' shape keys", None), ("objects: viewport meshes", None), ("objects: looks", None),
@@ -235,6 +236,7 @@ def instrument(installed, timers):
     timers.wrap(bake, "add_part", "objects: rest of add_part")
     timers.wrap(bake, "_bind_modifier", "binding: meshdeform_bind")
     timers.wrap(bake, "bind", "binding: fallbacks, bind()")
+    timers.wrap(load("operators.stages"), "_animated", "bounds (wall, main thread waits)")  # less animate_parts
     timers.wrap_generator(bake, "bind_parts", "binding: frame changes")
     for name in ("set_aside", "discard", "restore"):
         timers.wrap(jobs.Backup, name, "old collage aside, deleted")

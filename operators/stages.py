@@ -21,6 +21,7 @@ import os
 import bpy
 import numpy as np
 from mathutils import Matrix
+from threadpoolctl import threadpool_limits
 
 from .. import animcollage
 from . import bake as baking
@@ -452,7 +453,8 @@ def _animated(pipeline, cells):
     """The Parts of ``cells`` (``pipeline.animate``) and each one's bounding boxes (N, 2, 3) over the frames
     (``Part.bounds``), on every core."""
     parts = pipeline.animate(cells)
-    return parts, animcollage.parallel.map_cells(lambda part: part.bounds(), parts)
+    with threadpool_limits(1, user_api="blas"):  # as the core animates: BLAS threads on top of the workers cost time
+        return parts, animcollage.parallel.map_cells(lambda part: part.bounds(), parts)
 
 
 def _animate(job, cells, lo, hi):

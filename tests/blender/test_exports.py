@@ -77,7 +77,8 @@ def test_an_export_reads_back_with_the_collages_motion_and_shading(exported, whi
     bpy.context.scene.frame_start, bpy.context.scene.frame_end = FRAMES[0], FRAMES[-1]
     meshes = [o for o in bpy.context.scene.objects if o.type == 'MESH']
     read = _evaluated(meshes)
-    names = {name: next(o.name for o in meshes if o.name.endswith(name) or name in o.name) for name in expected[0]}
+    # a part "<cell>_<shape>" by its shape (the toy's are all different): USD names may not start with a digit
+    names = {name: next(o.name for o in meshes if o.name.endswith("_" + name.split("_", 1)[1])) for name in expected[0]}
     everything = np.concatenate([v[0] for v in expected[0].values()])
     tolerance = 1e-4 * np.linalg.norm(np.ptp(everything, axis=0))
     for frame, (want, got) in enumerate(zip(expected, read)):
