@@ -6,9 +6,10 @@ MeshDeform modifier bound to an offset cage, or, for a sheet (a feather: ``Part.
 the cage plays its animation through one absolute shape key per frame, so the .blend plays on its
 own. The modifier costs per vertex and per cage vertex, so a shape of more than
 ``Settings.viewport_vertices`` vertices plays in the viewport as its *viewport mesh*, a
-decimated copy bound to the same cage; renders (and the exports) show the whole shape. Where the
-parts live and how they are found again is :mod:`.collages`. A file holds a collage per source;
-re-baking replaces only that source's, and nothing the artist made is touched.
+decimated copy bound to the same cage (a precision lower: :func:`viewport_precision`); renders (and
+the exports) show the whole shape. Where the parts live and how they are found again is
+:mod:`.collages`. A file holds a collage per source; re-baking replaces only that source's (what of it
+is unchanged is kept: :mod:`.reuse`), and nothing the artist made is touched.
 """
 
 import warnings
