@@ -43,8 +43,6 @@ horse, >= 30 fps on 200 frames. Segmentation quality against Dem Bones is in ben
 """
 
 import argparse
-import importlib
-import importlib.util
 import json
 import math
 import pickle
@@ -69,6 +67,7 @@ from animcollage.library.catalogue import builtin_shapes
 from animcollage.metrics import coverage_precision  # noqa: E402
 from animcollage.pipeline import make_collage  # noqa: E402
 from animcollage.settings import Settings  # noqa: E402
+from bench.extension import blender_module  # noqa: E402
 from bench.segment import dem_bones  # noqa: E402
 
 # name: (input, base, k, Loop subdivisions, frames x (played forward and back), seconds goal of the four stages,
@@ -146,16 +145,6 @@ def run_pipeline(path, base, k, out):
     print(json.dumps(result), flush=True)  # the parent stops measuring memory here: the pickling is the bench's own
     with open(out, "wb") as f:
         pickle.dump((anim, collage), f)
-
-
-def blender_module(name):
-    """A module of the extension's Blender layer (e.g. "operators.bake_file"), the repo root loaded as the package."""
-    if "animcollage_extension" not in sys.modules:
-        spec = importlib.util.spec_from_file_location("animcollage_extension", ROOT / "__init__.py",
-                                                      submodule_search_locations=[str(ROOT)])
-        sys.modules[spec.name] = package = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(package)
-    return importlib.import_module(f"animcollage_extension.{name}")
 
 
 def run_bake(pickled):

@@ -94,7 +94,7 @@ from animcollage.library.load import library_shapes
 from animcollage.mesh import face_components  # noqa: E402
 from animcollage.pipeline import Pipeline  # noqa: E402
 from animcollage.settings import DEFAULTS, Settings  # noqa: E402
-from bench.collage import blender_module  # noqa: E402  (the extension's Blender layer)
+from bench.extension import blender_module  # noqa: E402  (the extension's Blender layer)
 from bench.rigs import BODIES, FRAMES, rig, scale  # noqa: E402
 
 CACHE = Path(os.environ.get("ANIMCOLLAGE_CORPUS", "~/.cache/animcollage/corpus")).expanduser()

@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from animcollage.output import framing
-from collage import blender_module  # noqa: E402 (bench/collage.py)
+from extension import blender_module  # noqa: E402 (bench/extension.py)
 from animcollage.animation import MeshAnimation  # noqa: E402
 from animcollage.data.creature import make_creature
 from animcollage.io import load_animation  # noqa: E402

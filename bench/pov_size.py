@@ -42,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data"
 
-from bench.collage import blender_module  # noqa: E402  (the extension's Blender layer: operators.compat)
+from bench.extension import blender_module  # noqa: E402  (the extension's Blender layer: operators.compat)
 
 SEQUENCES = {"demo": (["demo", "-k", "auto"], ("pov",)),
              "horse": ([str(DATA / "horse-gallop"), "-k", "35"], ("pov", "alembic", "usd")),
