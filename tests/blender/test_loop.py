@@ -69,7 +69,7 @@ def test_a_new_stiffness_recages_every_part_as_a_bake_from_scratch_and_keeps_the
     monkeypatch.setattr(animcollage.pipeline.Pipeline, "fit", lambda self: pytest.fail("matched again"))
     monkeypatch.setattr(scene_io, "read_steps", lambda *a, **k: pytest.fail("the source read again"))
     diagonal = float(np.linalg.norm(np.ptp(creature.positions[0], axis=0)))
-    s.offset_radius = 0.04 * diagonal  # the default is 1.5 % of it
+    s.auto_offset, s.offset = False, 0.04 * diagonal  # the default is 1.5 % of it
     assert bpy.ops.animcollage.bake() == {'FINISHED'}
     after = parts(scene)
     assert fits(scene) == matched and after.keys() == before.keys()
