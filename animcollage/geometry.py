@@ -65,14 +65,21 @@ def tetra_volumes(faces: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Signed volume of the tetrahedron from the origin to every triangle, cubic scene units.
 
     ``points`` is (V, 3) or (N, V, 3); returns (T,) or (N, T). Their sum is the volume a closed,
-    outward-oriented surface encloses (divergence theorem). Frames are done one at a time: a (N, T, 3)
-    gather of many frames leaves the cache.
+    outward-oriented surface encloses (divergence theorem). Frames are done a block at a time, about
+    2**17 triangles each: a (N, T, 3) gather of many frames leaves the cache, one frame of a small
+    mesh (a cage) is all call overhead.
     """
     p = np.asarray(points)
-    if p.ndim == 3:
-        return np.stack([tetra_volumes(faces, q) for q in p]) if len(p) else np.zeros((0, len(faces)))
-    a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
-    return np.einsum("ti,ti->t", a, cross(b, c)) / 6.0
+    if p.ndim == 2:
+        a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
+        return np.einsum("ti,ti->t", a, cross(b, c)) / 6.0
+    out = np.empty((len(p), len(faces)))
+    block = max(1, 2 ** 17 // max(len(faces), 1))
+    for start in range(0, len(p), block):
+        q = p[start:start + block]
+        a, b, c = q[:, faces[:, 0]], q[:, faces[:, 1]], q[:, faces[:, 2]]
+        out[start:start + block] = np.einsum("nti,nti->nt", a, cross(b, c)) / 6.0
+    return out
 
 
 def signed_volume(faces: np.ndarray, points: np.ndarray):

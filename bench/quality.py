@@ -10,6 +10,8 @@ bones; the cases are made once, by Blender, in the corpus cache), then prints on
 coverage, precision
     Mean over the sampled frames of the body's volume inside the union of parts, and of the
     parts' volume inside the body.
+prec min
+    The least precision of a sampled frame.
 protrude
     Share of parts with less than 70 % of their own volume inside the body at some sampled frame.
 dominant
@@ -52,7 +54,9 @@ triangles), pdance 20 (a human: head, torso, two segments per limb plus hands an
 4 (its four bones), the chicken 45 (more than its 41 separate pieces), pcow 12, face 12, the demo
 creature 'auto', a corpus rig its bones. Two more rows are the horse sampled otherwise, k=35:
 horse-half with every second frame (24), horse-sub Loop-subdivided once (67k triangles); a
-constant tied to the frame count or the mesh density shows there. ``--k 10,45`` runs every
+constant tied to the frame count or the mesh density shows there. horse-melt is the gallop
+melting as it plays (:func:`melted`), cut by the gallop's own segmentation (the paper's Sect. 8):
+its thickness changes over time. ``--k 10,45`` runs every
 selected sequence at each of those patch counts instead of its own. Rows run ``--jobs`` at a time,
 each in a process of its own.
 """
@@ -105,6 +109,23 @@ def _every_second_frame(anim):
     return MeshAnimation(anim.faces, anim.positions[::2], name=f"{anim.name}-half", fps=anim.fps / 2)
 
 
+def melted(anim: MeshAnimation, height: float = 0.35, up: int = 1) -> MeshAnimation:
+    """``anim`` melting as it plays (the paper's Sect. 8): at frame f of N its height above its lowest point is
+    scaled by s = 1 - (1 - ``height``) f / (N - 1) (1 at the first frame, ``height`` at the last), and it spreads
+    across the ground, its lowest parts most: horizontal offsets from the frame's centre scaled by
+    1 + 2 (s^-1/2 - 1) (1 - h), h the height share (0 at the ground, 1 at the top). ``up`` is the vertical axis."""
+    out = np.array(anim.positions, float)
+    flat = [a for a in range(3) if a != up]
+    for f, x in enumerate(out):
+        s = 1 - (1 - height) * f / max(anim.n_frames - 1, 1)
+        ground, top = x[:, up].min(), x[:, up].max()
+        h = (x[:, up] - ground) / max(top - ground, 1e-300)
+        centre = x[:, flat].mean(axis=0)
+        x[:, flat] = centre + (x[:, flat] - centre) * (1 + 2 * (s ** -0.5 - 1) * (1 - h))[:, None]
+        x[:, up] = ground + (x[:, up] - ground) * s
+    return MeshAnimation(anim.faces, out, name=f"{anim.name}-melting", fps=anim.fps)
+
+
 SEQUENCES = {  # name: (loader, k)
     "horse": (lambda: load_animation(DATA / "horse-gallop"), 35),
     "lion": (lambda: load_animation(DATA / "lion-poses"), 25),
@@ -119,7 +140,11 @@ SEQUENCES = {  # name: (loader, k)
     # the horse sampled otherwise: a constant tied to the frame count or the mesh density shows here
     "horse-half": (lambda: _every_second_frame(load_animation(DATA / "horse-gallop")), 35),
     "horse-sub": (lambda: subdivided(load_animation(DATA / "horse-gallop")), 35),
+    # the paper's Sect. 8: a melting horse cut as the gallop is (TRANSFERRED)
+    "horse-melt": (lambda: melted(load_animation(DATA / "horse-gallop")), 35),
 }
+TRANSFERRED = {"horse-melt": lambda: load_animation(DATA / "horse-gallop")}
+"""Runs segmented by another animation of the same mesh (``--segmentation`` of its cut): its loader."""
 
 
 def _inside_share(body_v, body_f, part_v, part_f):
@@ -171,6 +196,7 @@ def measure(anim, collage, cells, shapes, n_frames, resolution):
     shape_of = np.array([deviation(p.vertices.astype(float), shapes[p.shape].vertices) for p in collage.parts])
     caged = np.array([p.binding == "cage" for p in collage.parts])
     return {"parts": len(names), "coverage": float(np.mean(cov)), "precision": float(np.mean(prec)),
+            "precision_min": float(np.min(prec)),
             "protrude": float(np.mean(inside < INSIDE)), "dominant": float(counts.max() / len(names)),
             "iou_mean": float(ious.mean()), "iou_min": float(ious.min()),
             "r_mean": float(shape_of[:, 0].mean()), "r_max": float(shape_of[caged, 0].max(initial=0.0)),
@@ -188,8 +214,8 @@ def _mark(goals, key, value, parts):
     return " " if (value >= limit if op == ">=" else value <= limit) else "!"
 
 
-COLUMNS = (("coverage", "coverage"), ("precision", "precision"), ("protrude", "protrude"), ("dominant", "dominant"),
-           ("iou_mean", "IoU mean"), ("iou_min", "IoU min"), ("r_mean", "R mean"), ("r_max", "R max"),
+COLUMNS = (("coverage", "coverage"), ("precision", "precision"), ("precision_min", "prec min"),
+           ("protrude", "protrude"), ("dominant", "dominant"), ("iou_mean", "IoU mean"), ("iou_min", "IoU min"), ("r_mean", "R mean"), ("r_max", "R max"),
            ("sheets", "sheets"), ("kappa", "kappa"))
 
 
@@ -229,7 +255,9 @@ def run(label, k, settings, n_frames, resolution, with_stiffness=False):
     library = {s.name: s for s in library_shapes()}
     chosen = list(library.values()) if not style else select_shapes(list(library.values()), style)
     pipeline = Pipeline(loader(), chosen, settings.replace(k=k))
-    collage = pipeline.run()
+    if name in TRANSFERRED:
+        pipeline.segment(TRANSFERRED[name]())
+    collage = pipeline.run("cells" if name in TRANSFERRED else "segment")
     figures = measure(pipeline.mesh, collage, pipeline.cells, library, n_frames, resolution)
     return figures, stiffness(pipeline.mesh, collage, pipeline.cells) if with_stiffness else None
 

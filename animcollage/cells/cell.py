@@ -31,14 +31,18 @@ def is_sheet(volumes, areas, breadths, sheet: float) -> bool:
     return bool(np.median(thickness / np.maximum(breadths, 1e-300)) < sheet)
 
 
-def sheet_pieces(faces: np.ndarray, positions: np.ndarray, components: np.ndarray, sheet: float) -> np.ndarray:
+def sheet_pieces(faces: np.ndarray, positions: np.ndarray, components: np.ndarray, sheet: float,
+                 sums=None) -> np.ndarray:
     """(pieces,) bool: the separate pieces of a mesh that are sheets (:func:`is_sheet` below ``sheet``: a feather,
     thin and closed), from their own volume and area in every frame. ``faces`` (T, 3) int, ``positions``
-    (N, V, 3), ``components`` (T,) int the piece of every triangle, 0..pieces-1."""
+    (N, V, 3), ``components`` (T,) int the piece of every triangle, 0..pieces-1; ``sums``, optional, the pieces'
+    signed volumes and areas (both (N, pieces) float) when the caller has them."""
     n = int(components.max()) + 1
-    member = csr_matrix((np.ones(len(faces)), (components, np.arange(len(faces)))), shape=(n, len(faces)))
-    volume = (member @ tetra_volumes(faces, positions).T).T  # (N, pieces)
-    area = (member @ (0.5 * norm(triangle_normals(faces, positions))).T).T
+    if sums is None:
+        member = csr_matrix((np.ones(len(faces)), (components, np.arange(len(faces)))), shape=(n, len(faces)))
+        sums = ((member @ tetra_volumes(faces, positions).T).T,
+                (member @ (0.5 * norm(triangle_normals(faces, positions))).T).T)
+    volume, area = sums
     order = np.argsort(components, kind="stable")
     return np.array([is_sheet(volume[:, p], area[:, p], breadth(positions[:, np.unique(faces[f])]), sheet)
                      for p, f in enumerate(np.split(order, np.cumsum(np.bincount(components, minlength=n))[:-1]))])

@@ -174,17 +174,52 @@ def _cuts(faces, patch_of_face, loops, n_patches):
     return np.array(out, bool)
 
 
-def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, depth, positions, skeleton_frames,
-                          block, n_patches):
-    """The vertices the loops' closures add, the closed volumes of all patches and the areas the closures take,
-    a block of frames at a time.
+def _sums(faces, groups, n_groups, positions):
+    """((N, n_groups) float, (N, n_groups) float): the signed volume (cubic scene units) and the area (square scene
+    units) of each group's triangles at every frame, a block of frames at a time.
+
+    ``faces`` (T, 3) int on ``positions`` (N, V, 3) float; ``groups`` is (T,) int, each triangle's group
+    0..n_groups-1, or (k, T) int for a triangle in k groups at once (its patch and its piece).
+    """
+    groups = np.atleast_2d(groups)
+    n_frames, count = len(positions), len(faces)
+    membership = csr_matrix((np.ones(groups.size), (np.tile(np.arange(count), len(groups)), groups.ravel())),
+                            shape=(count, n_groups)).T.tocsr()
+    volumes, areas = np.zeros((n_frames, n_groups)), np.zeros((n_frames, n_groups))
+    block = frame_block(count)
+    for start in range(0, n_frames, block):
+        x = positions[start:start + block]
+        volumes[start:start + block] = (membership @ tetra_volumes(faces, x).T).T
+        areas[start:start + block] = (membership @ (0.5 * norm(triangle_normals(faces, x))).T).T
+    return volumes, areas
+
+
+def _fans(loops, positions):
+    """(N, loops) float: the area of a flat fan from the centroid of each loop's vertices (the least a closure of
+    it takes) at every frame, square scene units. ``loops`` as in :func:`_closures`."""
+    if not loops:
+        return np.zeros((len(positions), 0))
+    stacked = np.concatenate(loops)
+    sizes = np.array([len(loop) for loop in loops], int)
+    firsts = np.cumsum(sizes) - sizes
+    loop_of = np.repeat(np.arange(len(loops)), sizes)
+    nxt = np.arange(len(stacked)) + 1
+    nxt[firsts + sizes - 1] = firsts  # a loop's last vertex is followed by its first
+    fans = np.zeros((len(positions), len(loops)))
+    block = frame_block(len(stacked))
+    for start in range(0, len(positions), block):
+        own = positions[start:start + block, stacked]
+        middle = np.add.reduceat(own, firsts, axis=1) / sizes[None, :, None]
+        sides = cross(own - middle[:, loop_of], own[:, nxt] - middle[:, loop_of])
+        fans[start:start + block] = np.add.reduceat(0.5 * norm(sides), firsts, axis=1)
+    return fans
+
+
+def _closures(loops, patch_of_loop, ribbons, depth, positions, skeleton, n_patches):
+    """The vertices the loops' closures add, and the volumes and areas the closures take.
 
     Parameters
     ----------
-    faces : (T, 3) int
-        Outward-oriented triangles of the mesh.
-    patch_of_face : (T,) int
-        Patch index 0 .. n_patches - 1 of every triangle.
     loops : list of (L,) int
         Boundary loops of all patches (mesh vertex indices, in the patch triangles' direction).
     patch_of_loop : (loops,) int
@@ -196,11 +231,9 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, d
         point: 1 to the skeleton (the paper's), 0 a flat fan from the centroid of the loop's vertices.
     positions : (N, V, 3) float
         Mesh positions, scene units.
-    skeleton_frames : callable
-        ``skeleton_frames(start, stop)`` is the (stop - start, M, 3) medial skeleton of those
-        frames at the M loop vertices ``np.unique(np.concatenate(loops))``.
-    block : int
-        Frames per call of ``skeleton_frames``.
+    skeleton : (N, M, 3) float
+        The medial skeleton at the M loop vertices ``np.unique(np.concatenate(loops))``, every frame.
+    n_patches : int
 
     Returns
     -------
@@ -210,16 +243,16 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, d
     owner : (A,) int
         The patch of each added vertex.
     volumes : (N, n_patches) float
-        Signed volume of every patch closed as :func:`_closed_cell` closes it, cubic scene units.
-    areas : (N, n_patches) float
-        Area of every patch's own triangles, square scene units.
-    closure, fans : (N, loops) float
-        Area of every loop's closure, and of a flat fan from the centroid of its vertices (the least a
-        closure of it takes), square scene units.
+        Signed volume of every patch's closure triangles (with the patch's own, the volume of the patch closed
+        as :func:`_closed_cell` closes it), cubic scene units.
+    closure : (N, loops) float
+        Area of every loop's closure, square scene units.
     """
     n_frames, n_vertices = positions.shape[:2]
-    stacked = np.concatenate(loops) if loops else np.zeros(0, int)  # all loops end to end
-    point = np.unique(stacked, return_inverse=True)[1]  # index of each among skeleton_frames' M vertices
+    if not loops:
+        return np.zeros((n_frames, 0, 3)), np.zeros(0, int), np.zeros((n_frames, n_patches)), np.zeros((n_frames, 0))
+    stacked = np.concatenate(loops)  # all loops end to end
+    points, point = np.unique(stacked, return_inverse=True)  # skeleton's M vertices, and each loop vertex's
     sizes = np.array([len(loop) for loop in loops], int)
     firsts = np.cumsum(sizes) - sizes
     loop_of = np.repeat(np.arange(len(loops)), sizes)
@@ -229,36 +262,20 @@ def _closures_and_volumes(faces, patch_of_face, loops, patch_of_loop, ribbons, d
     on_ribbon = np.repeat(ribbons, sizes)
     skeleton_slot = (np.repeat(starts - firsts, sizes) + np.arange(len(stacked)))[on_ribbon]
     centre_slot = starts + np.where(ribbons, sizes, 0)
-    # every closure triangle, indexing the mesh's vertices and then the added ones
+    # every closure triangle, on the loop vertices (0..M-1) then the added ones
     closing = _closed_cell(np.zeros((0, 3), np.int64), loops, ribbons, n_vertices)
+    closing = np.where(closing < n_vertices, np.searchsorted(points, np.minimum(closing, n_vertices - 1)),
+                       closing - n_vertices + len(points))
     closing_loop = np.repeat(np.arange(len(loops)), np.where(ribbons, 3, 1) * sizes)
-    all_faces = np.vstack([faces, closing])
-    patch_of = np.concatenate([patch_of_face, patch_of_loop[closing_loop]])
-    membership = csr_matrix((np.ones(len(all_faces)), (np.arange(len(all_faces)), patch_of)),
-                            shape=(len(all_faces), n_patches))
+    own = positions[:, stacked]
+    s = own + depth[loop_of][None, :, None] * (skeleton[:, point] - own)
     added = np.zeros((n_frames, int(count.sum()), 3))
-    volumes, areas = np.zeros((n_frames, n_patches)), np.zeros((n_frames, n_patches))
-    closure, fans = np.zeros((n_frames, len(loops))), np.zeros((n_frames, len(loops)))
-    for start in range(0, n_frames, block):
-        end = min(start + block, n_frames)
-        x = positions[start:end]
-        if loops:
-            own = x[:, stacked]
-            s = own + depth[loop_of][None, :, None] * (skeleton_frames(start, end)[:, point] - own)
-            added[start:end, skeleton_slot] = s[:, on_ribbon]
-            middle = np.add.reduceat(own, firsts, axis=1) / sizes[None, :, None]
-            added[start:end, centre_slot] = np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None]
-            nxt = np.arange(len(stacked)) + 1
-            nxt[firsts + sizes - 1] = firsts  # a loop's last vertex is followed by its first
-            sides = cross(own - middle[:, loop_of], x[:, stacked[nxt]] - middle[:, loop_of])
-            fans[start:end] = np.add.reduceat(0.5 * norm(sides), firsts, axis=1)
-        x = np.concatenate([x, added[start:end]], axis=1)
-        volumes[start:end] = membership.T.dot(tetra_volumes(all_faces, x).T).T
-        area = 0.5 * norm(triangle_normals(all_faces, x))
-        areas[start:end] = membership[:len(faces)].T.dot(area[:, :len(faces)].T).T
-        if loops:
-            closure[start:end] = np.stack([np.bincount(closing_loop, a, len(loops)) for a in area[:, len(faces):]])
-    return added, np.repeat(patch_of_loop, count), volumes, areas, closure, fans
+    added[:, skeleton_slot] = s[:, on_ribbon]
+    added[:, centre_slot] = np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None]
+    x = np.concatenate([positions[:, points], added], axis=1)
+    volumes, closure = _sums(closing, np.stack([patch_of_loop[closing_loop], n_patches + closing_loop]),
+                             n_patches + len(loops), x)
+    return added, np.repeat(patch_of_loop, count), volumes[:, :n_patches], closure[:, n_patches:]
 
 
 def _shell(patch_faces, loops, outer, depth):
@@ -323,26 +340,36 @@ def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None,
     loops = [vertices[loop] for vertices, _, patch_loops in parts for loop in patch_loops]  # mesh vertex indices
     patch_of_loop = np.repeat(np.arange(len(parts)), [len(part[2]) for part in parts])
     loop_points = np.unique(np.concatenate(loops)) if loops else np.zeros(0, int)
-    if skeleton is None:
-        medial = MedialSkeleton(anim, reference_frame=reference_frame)
-        skeleton_frames = medial.at(loop_points).frames
+    if skeleton is None and not loops:  # closed pieces only: no closure, no skeleton
+        loop_skeleton = np.zeros((anim.n_frames, 0, 3))
+    elif skeleton is None:
+        medial = MedialSkeleton(anim, reference_frame=reference_frame, depth_frames=settings.depth_frames,
+                                vertices=loop_points)
+        block = frame_block(anim.n_faces)
+        loop_skeleton = np.concatenate([medial.frames(start, start + block) for start in range(0, anim.n_frames, block)])
 
-        def reference_skeleton():
-            return medial.frames(reference_frame, reference_frame + 1)[0]
+        def reference_skeleton(vertices):
+            return MedialSkeleton(anim, reference_frame=reference_frame, depth_frames=1,
+                                  vertices=vertices).frames(reference_frame, reference_frame + 1)[0]
     else:
-        def skeleton_frames(start, stop):
-            return skeleton[start:stop, loop_points]
+        loop_skeleton = skeleton[:, loop_points]  # the closures need the loop vertices' only
 
-        def reference_skeleton():
-            return skeleton[reference_frame]
+        def reference_skeleton(vertices):
+            return skeleton[reference_frame, vertices]
+    # the patches' own triangles and the mesh's pieces, once: only the closures change as they go less deep
+    piece = face_components(faces)
+    n_pieces = int(piece.max()) + 1
+    own_volumes, own_areas = _sums(faces, np.stack([patch_of_face, len(patches) + piece]),
+                                   len(patches) + n_pieces, anim.positions)
+    areas, fans = own_areas[:, :len(patches)], _fans(loops, anim.positions)
     cuts, depth = _cuts(faces, patch_of_face, loops, len(patches)), np.ones(len(loops))
-    added, owner, volumes, areas, closure, fans = _closures_and_volumes(
-        faces, patch_of_face, loops, patch_of_loop, cuts, depth, anim.positions, skeleton_frames,
-        frame_block(anim.n_faces), len(patches))
+    added, owner, volumes, closure = _closures(loops, patch_of_loop, cuts, depth, anim.positions, loop_skeleton,
+                                               len(patches))
+    volumes = volumes + own_volumes[:, :len(patches)]
     # whether a patch is a sheet: most of it on a sheet piece of the mesh (a feather cut in two), or thin itself,
     # closed down to the skeleton (the body's depth there: an ear)
-    piece = face_components(faces)
-    on_sheet = sheet_pieces(faces, anim.positions, piece, settings.sheet)[piece]
+    on_sheet = sheet_pieces(faces, anim.positions, piece, settings.sheet,
+                            (own_volumes[:, len(patches):], own_areas[:, len(patches):]))[piece]
     share = np.bincount(patch_of_face, on_sheet, len(parts)) / np.bincount(patch_of_face, minlength=len(parts))
     sheets = [share[i] > 0.5 or is_sheet(volumes[:, i], areas[:, i], breadth(anim.positions[:, part[0]]), settings.sheet)
               for i, part in enumerate(parts)]
@@ -352,9 +379,9 @@ def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None,
         if not loose.any():
             break
         depth[loose] = np.where(depth[loose] > settings.closure_shallowest, depth[loose] / 2, 0.0)
-        added, owner, volumes, areas, closure, fans = _closures_and_volumes(
-            faces, patch_of_face, loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions, skeleton_frames,
-            frame_block(anim.n_faces), len(patches))
+        added, owner, volumes, closure = _closures(loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions,
+                                                   loop_skeleton, len(patches))
+        volumes = volumes + own_volumes[:, :len(patches)]
     ribbons = cuts & (depth > 0)
     owners = np.split(np.argsort(owner, kind="stable"), np.cumsum(np.bincount(owner, minlength=len(parts)))[:-1])
     cells = []
@@ -364,7 +391,7 @@ def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None,
         source = np.concatenate([vertices, np.full(positions.shape[1] - len(vertices), -1)])
         area, volume = areas[reference_frame, i], volumes[:, i]
         if patch_loops and volume.min() <= settings.min_volume_ratio * area ** 1.5:
-            inward = norm(reference_skeleton()[vertices] - anim.positions[reference_frame, vertices])
+            inward = norm(reference_skeleton(vertices) - anim.positions[reference_frame, vertices])
             floor = settings.shell_thickness * np.sqrt(area)
             cell_faces, shell_positions = _shell(local, patch_loops, anim.positions[:, vertices],
                                                  np.maximum(0.5 * inward, floor))

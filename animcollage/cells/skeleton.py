@@ -3,20 +3,26 @@
 The skeleton mesh has the surface's connectivity; vertex ``v`` sits at the centre of the
 largest empty ball touching the surface at ``v`` from inside. Method:
 
-1. **Medial depth once, at the reference frame.** For every vertex the radius ``r_v`` of the
+1. **Medial depth at key frames.** For every vertex the radius ``r_v`` of the
    inner medial ball tangent at ``v`` (centre ``v - r_v n_v``) by the shrinking-ball method
    (Ma, Bai and Chen 2012): start with the smallest ball through ``v`` and a mesh neighbour
    and repeatedly shrink it to the ball through ``v`` and the vertex nearest to its centre
    (a k-d tree query for all vertices at once) until it holds no vertex. It is the empty-ball
    counterpart of the inner Voronoi pole of Amenta et al., with the centre kept on the normal
-   line, so ``r_v`` is exactly the depth the per-frame formula needs.
+   line, so ``r_v`` is exactly the depth the per-frame formula needs. The paper measures its
+   skeleton in every frame; here the depths are measured at ``Settings.depth_frames`` key frames
+   spread over the sequence (the reference frame one of them) and interpolated linearly in time
+   between them, so a body whose thickness changes (melting, squashing, breathing, a bent joint)
+   has the depth of each frame, at a cost that does not grow with the frame count. A key frame's
+   shrinking starts from the balls' contacts at the reference frame, so most vertices need one
+   k-d tree query; only the vertices whose skeleton is asked for, and their rings, are measured.
 2. **Spike filter.** ``r_v <- min(r_v, spike_factor * mean of the neighbours' r)``: it only
    shrinks balls, and a smaller ball tangent at the same point lies inside the larger one,
    so it stays empty.
-3. **Every frame, vectorised over blocks of frames.** ``S_t(v) = v_t - r_v n_t(v)`` with the
+3. **Every frame, vectorised over blocks of frames.** ``S_t(v) = v_t - r_v(t) n_t(v)`` with the
    area-weighted vertex normals of frame ``t``: the ball rides along with the local surface.
 4. **Ball-constrained Laplacian smoothing** of ``S_t`` over the mesh edges; after every step a
-   point is pulled back into the ball of radius ``ball_fraction * r_v`` around its unsmoothed
+   point is pulled back into the ball of radius ``ball_fraction * r_v(t)`` around its unsmoothed
    position, so smoothing removes jitter without leaving the medial ball (and thus the shape).
    Unconstrained smoothing, plain or tangential (normal component removed), pushes points
    out of thin parts within a few steps. A caller that needs few vertices
@@ -37,6 +43,7 @@ from scipy.spatial import cKDTree
 from ..errors import InputError
 from ..geometry import cross, norm, signed_volume
 from ..mesh import face_edges, vertex_adjacency, vertex_face_incidence
+from ..settings import DEFAULTS
 
 
 def vertex_normals(faces: np.ndarray, positions: np.ndarray, incidence: sp.spmatrix = None) -> np.ndarray:
@@ -74,8 +81,8 @@ def outward_faces(anim, frame: int = 0) -> np.ndarray:
 
 
 def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max_radius: float,
-                 max_iterations: int = 100) -> np.ndarray:
-    """Radius of the inner medial ball at every point by the shrinking-ball method.
+                 max_iterations: int = 100, guess: np.ndarray = None, which: np.ndarray = None):
+    """Radius of the inner medial ball at every point by the shrinking-ball method, and the sample it touches.
 
     Parameters
     ----------
@@ -93,12 +100,19 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max
         (an open sheet) keep it.
     max_iterations : int
         Cap on shrinking steps (a smooth body needs a few tens at most).
+    guess : (V,) int, optional
+        A sample per point (-1: none) whose ball bounds the answer too: the contacts found at another
+        frame, where most balls still touch the same sample, so most points need one query.
+    which : (V,) bool, optional
+        The points whose balls are wanted (default all); every sample still bounds them.
 
     Returns
     -------
-    (V,) float
+    radius : (V,) float
         ``r`` such that the ball of centre ``points - r * normals`` and radius ``r`` holds no
-        sample, scene units.
+        sample, scene units (``max_radius`` where not ``which``).
+    contact : (V,) int
+        The sample on that ball's sphere besides the point itself (-1 for a point that kept ``max_radius``).
     """
 
     def ball_through(p, q):
@@ -110,19 +124,29 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max
     # a centre's nearest samples lie all over its sphere, so the query visits many leaves:
     # leaves of 64 points make it faster than the default 16 (bench/RESULTS.md)
     tree = cKDTree(points, leafsize=64)
+    wanted = np.ones(len(points), bool) if which is None else np.asarray(which, bool)
     r = np.full(len(points), float(max_radius))
+    contact = np.full(len(points), -1)
     pairs = np.concatenate([edges, edges[:, ::-1]])
-    np.minimum.at(r, pairs[:, 0], ball_through(pairs[:, 0], pairs[:, 1]))
-    active = np.arange(len(points))
+    if guess is not None:
+        known = np.flatnonzero((guess >= 0) & (guess != np.arange(len(points))))
+        pairs = np.concatenate([pairs, np.stack([known, guess[known]], axis=1)])
+    pairs = pairs[wanted[pairs[:, 0]]]
+    through = ball_through(pairs[:, 0], pairs[:, 1])
+    np.minimum.at(r, pairs[:, 0], through)
+    hit = through <= r[pairs[:, 0]]
+    contact[pairs[hit, 0]] = pairs[hit, 1]
+    active = np.flatnonzero(wanted)
     for _ in range(max_iterations):
         _, nearest = tree.query(points[active] - r[active, None] * normals[active])
         shrunk = ball_through(active, nearest)
         smaller = shrunk < r[active] * (1 - 1e-9)
         r[active[smaller]] = shrunk[smaller]
+        contact[active[smaller]] = nearest[smaller]
         active = active[smaller]
         if len(active) == 0:
             break
-    return r
+    return r, contact
 
 
 #: Float64 values of a (T, block, 3) temporary: 2**19 (4 MB) is cache-sized (as fast from 2**17 to 2**20).
@@ -134,11 +158,23 @@ def frame_block(n_faces: int) -> int:
     return max(1, BLOCK_VALUES // (3 * max(n_faces, 1)))
 
 
+def _interpolated(key_frames: np.ndarray, values: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(n, ...) float: ``values`` (K, ...) given at increasing ``key_frames`` (K,), interpolated linearly at
+    ``frames`` (n,) in ``key_frames[0] .. key_frames[-1]``."""
+    if len(key_frames) == 1:
+        return np.repeat(values, len(frames), axis=0)
+    t = np.asarray(frames)
+    upper = np.clip(np.searchsorted(key_frames, t, side="right"), 1, len(key_frames) - 1)
+    lower = upper - 1
+    w = ((t - key_frames[lower]) / (key_frames[upper] - key_frames[lower])).reshape(-1, *[1] * (values.ndim - 1))
+    return (1 - w) * values[lower] + w * values[upper]
+
+
 class MedialSkeleton:
     """Medial skeleton mesh of an animation, one block of frames at a time.
 
-    Construction does the frame-independent work: the medial depths ``r`` (V,) at the
-    reference frame, the spike filter and the 1-ring mean. :meth:`frames` then gives the
+    Construction does the work that is not per frame: the medial depths at the key frames, the
+    spike filter and the 1-ring mean. :meth:`frames` then gives the
     skeleton of any range of frames; blocks of :func:`frame_block` frames keep the temporaries
     cache-sized and the memory at O(block x triangles). :func:`medial_skeleton` is all frames.
     :meth:`at` restricts the work to the few vertices a caller needs.
@@ -148,7 +184,7 @@ class MedialSkeleton:
     anim : MeshAnimation
         Open or slightly non-manifold is fine; inward-oriented faces are flipped first.
     reference_frame : int
-        Frame where the medial depths are measured.
+        A key frame, always; its balls' contacts start the shrinking at the other key frames.
     smoothing_iterations : int
         Laplacian smoothing steps on the skeleton mesh (0 = none).
     smoothing_step : float
@@ -159,13 +195,24 @@ class MedialSkeleton:
         A depth larger than this multiple of the neighbours' mean depth is cut down to it.
     spike_iterations : int
         Passes of the spike filter.
+    depth_frames : int
+        ``Settings.depth_frames``: key frames where the medial depths are measured, spread evenly over the
+        sequence (all frames when it has fewer), the reference frame added; 1 keeps the reference frame's
+        depths in every frame.
+    vertices : (M,) int, optional
+        The only vertices whose skeleton will be asked for (:meth:`at`); default all.
 
     Attributes
     ----------
     faces : (T, 3) int
         The outward-oriented triangles.
-    depth : (V,) float
-        Medial depth ``r`` of every vertex after the spike filter, scene units.
+    key_frames : (K,) int
+        Increasing frames where the medial depths were measured and kept; the reference frame is one.
+    depths : (K, V) float
+        Medial depth ``r`` of every vertex at each key frame, after the spike filter, scene units (0 where
+        not :attr:`known`); a frame between two key frames interpolates theirs linearly.
+    known : (V,) bool
+        The vertices with depths: ``vertices`` and the rings their skeleton points depend on.
     mean : (V, V) sparse float
         Mean over the 1-ring.
     order : (W,) int
@@ -174,22 +221,42 @@ class MedialSkeleton:
     """
 
     def __init__(self, anim, reference_frame: int = 0, smoothing_iterations: int = 10, smoothing_step: float = 0.5,
-                 ball_fraction: float = 0.5, spike_factor: float = 1.5, spike_iterations: int = 3):
+                 ball_fraction: float = 0.5, spike_factor: float = 1.5, spike_iterations: int = 3,
+                 depth_frames: int = DEFAULTS.depth_frames, vertices: np.ndarray = None):
         if not 0 <= reference_frame < anim.n_frames:
             raise InputError(f"{anim.name}: reference frame {reference_frame} outside 0..{anim.n_frames - 1}")
         self.anim, self.faces = anim, outward_faces(anim, reference_frame)
         self.iterations, self.step, self.ball_fraction = smoothing_iterations, smoothing_step, ball_fraction
-        ref = anim.positions[reference_frame]
-        normals = vertex_normals(self.faces, ref)
-        r = medial_depth(ref, normals, face_edges(self.faces), max_radius=anim.diagonal(reference_frame))
-        r[~normals.any(axis=1)] = 0.0
         self.adjacency = vertex_adjacency(self.faces, anim.n_vertices)
         degree = np.asarray(self.adjacency.sum(axis=1)).ravel()
         self.mean = (sp.diags(1.0 / np.maximum(degree, 1)) @ self.adjacency.astype(float)).tocsr()  # 1-ring mean
-        for _ in range(spike_iterations):
-            r = np.minimum(r, spike_factor * (self.mean @ r))
-        self.depth = r
-        self._focus(np.arange(anim.n_vertices))
+        targets = np.arange(anim.n_vertices) if vertices is None else np.asarray(vertices, np.int64)
+        # the depths smoothing reads (rings 0..k+1), and the spike filter's rings beyond them
+        self.known = self._rings(targets, smoothing_iterations + 1) <= smoothing_iterations + 1
+        measured = self._rings(np.flatnonzero(self.known), spike_iterations) <= spike_iterations
+        self.key_frames = np.union1d(np.linspace(0, anim.n_frames - 1, min(depth_frames, anim.n_frames)).round(),
+                                     [reference_frame]).astype(np.int64)
+        self.depths, contact = np.zeros((len(self.key_frames), anim.n_vertices)), None
+        for i in np.argsort(self.key_frames != reference_frame, kind="stable"):  # the reference frame first
+            x = anim.positions[self.key_frames[i]]
+            normals = vertex_normals(self.faces, x)
+            r, found = medial_depth(x, normals, face_edges(self.faces), max_radius=anim.diagonal(self.key_frames[i]),
+                                    guess=contact, which=measured)
+            contact = found if contact is None else contact
+            r[~normals.any(axis=1) | ~measured] = 0.0
+            for _ in range(spike_iterations):
+                r = np.minimum(r, spike_factor * (self.mean @ r))
+            self.depths[i] = np.where(self.known, r, 0.0)
+        self._focus(targets)
+
+    def _rings(self, vertices, most):
+        """(V,) int: how many edges away from ``vertices`` each vertex is, up to ``most``; ``most + 1`` beyond."""
+        ring = np.full(self.anim.n_vertices, most + 1)
+        ring[vertices] = 0
+        for d in range(1, most + 1):
+            reached = ring < d
+            ring[(self.adjacency @ reached) & ~reached] = d
+        return ring
 
     def at(self, vertices: np.ndarray) -> "MedialSkeleton":
         """This skeleton, with :meth:`frames` giving only ``vertices`` (M,) int (distinct), in that order.
@@ -198,18 +265,16 @@ class MedialSkeleton:
         point depends only on its ``smoothing_iterations``-ring: only that ring is computed,
         each step on one ring fewer. The values are the same, bit for bit.
         """
-        focused = copy.copy(self)
-        focused._focus(np.asarray(vertices, np.int64))
+        focused, vertices = copy.copy(self), np.asarray(vertices, np.int64)
+        if not self.known[vertices].all():
+            raise ValueError("MedialSkeleton.at: vertices outside those the skeleton was made for")
+        focused._focus(vertices)
         return focused
 
     def _focus(self, vertices):
         """Set up :meth:`frames` for ``vertices``: the rings around them, in ring order, and the shrinking means."""
         k, v = self.iterations, self.anim.n_vertices
-        ring = np.full(v, k + 2)
-        ring[vertices] = 0
-        for d in range(1, k + 2):  # ring k + 1: the far corners of the triangles around ring k
-            reached = ring < d
-            ring[(self.adjacency @ reached) & ~reached] = d
+        ring = self._rings(vertices, k + 1)  # ring k + 1: the far corners of the triangles around ring k
         rest = np.flatnonzero((ring > 0) & (ring <= k + 1))
         self.order = np.concatenate([vertices, rest[np.argsort(ring[rest], kind="stable")]])  # (W,) mesh vertices
         self.n_targets = len(vertices)
@@ -227,8 +292,7 @@ class MedialSkeleton:
             end = rows.indptr[m]
             self.means.append(sp.csr_matrix((rows.data[:end], rows.indices[:end], rows.indptr[:m + 1]),
                                             shape=(m, within[k - j + 1])))
-        self.region_depth = self.depth[self.order]
-        self.limit = (self.ball_fraction * self.region_depth)[:, None]
+        self.region_depths = self.depths[:, self.order]  # (K, W)
 
     def frames(self, start: int, stop: int) -> np.ndarray:
         """(stop - start, M, 3) float: skeleton points of frames ``start`` .. ``stop - 1``, scene units.
@@ -239,7 +303,11 @@ class MedialSkeleton:
         # moves of axes around vertex_normals (which works vertex-major inside) copy nothing
         x = np.moveaxis(self.anim.positions[start:stop], 1, 0)[self.order]
         normals = np.moveaxis(vertex_normals(self.region_faces, np.moveaxis(x, 0, 1), self.incidence), 1, 0)
-        centre = x - self.region_depth[:, None, None] * normals
+        depth = _interpolated(self.key_frames, self.region_depths, np.arange(start, start + x.shape[1])).T  # (W, n)
+        if len(self.key_frames) == 1:
+            depth = depth[:, :1]  # the same depth in every frame
+        centre = x - depth[..., None] * normals
+        limit = self.ball_fraction * depth
         n = centre.shape[1]
         skeleton, offset = centre.copy(), np.empty_like(centre)
         for mean in self.means:
@@ -253,7 +321,7 @@ class MedialSkeleton:
             np.subtract(points, centre[:m], out=offset[:m])
             scale = norm(offset[:m])
             np.maximum(scale, 1e-300, out=scale)
-            np.divide(self.limit[:m], scale, out=scale)
+            np.divide(limit[:m], scale, out=scale)
             np.minimum(scale, 1.0, out=scale)
             np.multiply(offset[:m], scale[..., None], out=points)
             points += centre[:m]

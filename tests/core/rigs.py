@@ -81,3 +81,12 @@ def flat_shaded(anim: MeshAnimation) -> MeshAnimation:
     """``anim`` as a flat-shaded export writes it: every triangle its own three vertices."""
     return MeshAnimation(np.arange(3 * anim.n_faces).reshape(-1, 3), anim.positions[:, anim.faces.ravel()],
                          name=anim.name, fps=anim.fps)
+
+
+def shrinking_tube(frames: int = 12, end: float = 0.4) -> MeshAnimation:
+    """:func:`tube` (radius 0.3, length 3 along z, centre caps) whose radius shrinks linearly from 1 to ``end``
+    times its own over ``frames`` frames; its axis stays where it is."""
+    vertices, faces = tube(around=32, rows=14, caps="centre")
+    radius = np.linspace(1, end, frames)[:, None, None]
+    return MeshAnimation(faces, vertices * np.concatenate([radius, radius, np.ones_like(radius)], axis=2),
+                         name="shrinking-tube")

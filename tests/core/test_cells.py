@@ -75,7 +75,7 @@ def test_medial_depth_is_the_largest_empty_inner_ball(cylinder):
     anim, _ = cylinder
     p, faces = anim.positions[2], anim.faces
     n = vertex_normals(faces, p)
-    r = medial_depth(p, n, mesh.face_edges(faces), max_radius=anim.diagonal(2))
+    r, contact = medial_depth(p, n, mesh.face_edges(faces), max_radius=anim.diagonal(2))
     # brute force: the smallest ball through v and any other sample q, centred on v's inner normal line
     d = p[:, None] - p[None]
     along = 2 * np.einsum("vqi,vi->vq", d, n)
@@ -94,10 +94,56 @@ def test_skeleton_blocks_are_the_whole_skeleton(cylinder):
 
 def test_skeleton_at_a_few_vertices_is_the_same_as_everywhere(horse):
     few = np.array([4000, 17, 8000, 18])  # any order; neighbours share their rings
-    for medial in (MedialSkeleton(horse), MedialSkeleton(horse, smoothing_iterations=0)):
+    for smoothing in (10, 0):
+        medial = MedialSkeleton(horse, smoothing_iterations=smoothing)
         focused = medial.at(few)
         assert len(focused.order) < horse.n_vertices
         np.testing.assert_array_equal(focused.frames(3, 7), medial.frames(3, 7)[:, few])
+        # made for those vertices alone (depths measured on their rings only): the same again
+        alone = MedialSkeleton(horse, smoothing_iterations=smoothing, vertices=few)
+        assert not alone.known.all()
+        np.testing.assert_array_equal(alone.frames(3, 7), focused.frames(3, 7))
+    with pytest.raises(ValueError):
+        alone.at([1000])
+
+
+def test_a_shrinking_tube_s_skeleton_stays_on_its_axis_in_every_frame():
+    """A tube whose radius shrinks to 0.4 of its own: the medial depth follows each frame, so the skeleton stays
+    on the axis; the reference frame's depth alone would carry it past the axis, out of the thin tube."""
+    from rigs import shrinking_tube
+
+    anim = shrinking_tube()
+    radius = np.linalg.norm(anim.positions[:, :32, :2], axis=2).mean(axis=1)  # (N,) the rim's radius
+    inner = (anim.positions[0, :, 2] > 0.5) & (anim.positions[0, :, 2] < 2.5)
+    medial = MedialSkeleton(anim)
+    assert len(medial.key_frames) == anim.n_frames  # fewer frames than Settings.depth_frames: every one
+    off_axis = np.linalg.norm(medial_skeleton(anim)[:, inner, :2], axis=2).max(axis=1)
+    assert (off_axis < 0.1 * radius).all()
+    kept = np.linalg.norm(medial_skeleton(anim, depth_frames=1)[-1, inner, :2], axis=1).max()
+    assert kept > radius[-1]  # the first frame's depth in the last frame: outside the tube
+
+
+def test_melting_horse_cells_stay_in_each_frame_s_body(horse):
+    """The paper's Sect. 8: the gallop melting (bench/quality.py's horse-melt) cut by the gallop's segmentation.
+    Every cell is sound in every frame, and at the frames where the body is flattest almost none of a cell lies
+    outside that frame's body (with the reference frame's depth, closures of the flattened body reach out of it)."""
+    from animcollage.metrics import solid_occupancy
+    from animcollage.segment.stage import segment
+    from animcollage.voxel import Grid, voxelize
+    from bench.quality import melted
+
+    anim = melted(horse)
+    cells = build_cells(anim, segment(horse, Settings(k=35, samples=400)).face_labels)
+    assert len(cells) == 35
+    for cell in cells:
+        _assert_sound(cell)
+    for f in (anim.n_frames // 2, anim.n_frames - 1):
+        grid = Grid.around(np.stack([anim.positions[f].min(axis=0), anim.positions[f].max(axis=0)]),
+                           anim.diagonal(f) / 96, pad=4)
+        body = solid_occupancy(anim.positions[f], anim.faces, grid)
+        for cell in cells:
+            solid = voxelize(cell.positions[f].astype(float), cell.faces, grid)
+            assert np.count_nonzero(solid & ~body) <= 0.03 * np.count_nonzero(solid)
 
 
 def test_cylinder_cells_are_closed_and_fill_the_cylinder(cylinder_cells):
