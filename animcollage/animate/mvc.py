@@ -40,10 +40,13 @@ _VERTEX = 1e-12
 # Point-triangle pairs per batch (about 50 float64 numbers each are alive at once, 6.5 MB: cache-sized; larger
 # batches were slower, smaller ones no faster).
 _PAIRS = 1 << 14
+# Fewest points per batch: the (vertex, coordinate, point) arrays are gathered by rows of a batch's points, and
+# a row shorter than a cache line (8 float64) costs a call's overhead per row (a large cell: 1 or 2 points).
+_ROW = 8
 
 
 def _chunks(n_points: int, n_faces: int, chunk):
-    size = chunk if chunk else max(1, _PAIRS // max(n_faces, 1))
+    size = chunk if chunk else max(_ROW, _PAIRS // max(n_faces, 1))
     return [slice(s, min(s + size, n_points)) for s in range(0, n_points, size)]
 
 
