@@ -234,14 +234,14 @@ class MedialSkeleton:
         # the depths smoothing reads (rings 0..k+1), and the spike filter's rings beyond them
         self.known = self._rings(targets, smoothing_iterations + 1) <= smoothing_iterations + 1
         measured = self._rings(np.flatnonzero(self.known), spike_iterations) <= spike_iterations
-        self.key_frames = np.union1d(np.linspace(0, anim.n_frames - 1, min(depth_frames, anim.n_frames)).round(),
-                                     [reference_frame]).astype(np.int64)
-        self.depths, contact = np.zeros((len(self.key_frames), anim.n_vertices)), None
+        spread = np.linspace(0, anim.n_frames - 1, min(depth_frames, anim.n_frames)).round() if depth_frames > 1 else []
+        self.key_frames = np.union1d(spread, [reference_frame]).astype(np.int64)
+        self.depths, contact, edges = np.zeros((len(self.key_frames), anim.n_vertices)), None, face_edges(self.faces)
         for i in np.argsort(self.key_frames != reference_frame, kind="stable"):  # the reference frame first
             x = anim.positions[self.key_frames[i]]
             normals = vertex_normals(self.faces, x)
-            r, found = medial_depth(x, normals, face_edges(self.faces), max_radius=anim.diagonal(self.key_frames[i]),
-                                    guess=contact, which=measured)
+            r, found = medial_depth(x, normals, edges, max_radius=anim.diagonal(self.key_frames[i]), guess=contact,
+                                    which=measured)
             contact = found if contact is None else contact
             r[~normals.any(axis=1) | ~measured] = 0.0
             for _ in range(spike_iterations):

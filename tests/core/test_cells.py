@@ -437,3 +437,13 @@ def test_a_thin_piece_cut_in_two_is_two_sheets(shared_data):
     labels = np.where(piece == thin, 100 + (centre[:, 0] > np.median(centre[piece == thin, 0])), piece)
     cells = {c.patch: c for c in build_cells(anim, labels)}
     assert cells[100].binding == cells[101].binding == "surface"
+
+
+def test_one_depth_frame_is_the_reference_frame_s_depth_in_every_frame(cylinder):
+    anim, _ = cylinder
+    one = MedialSkeleton(anim, reference_frame=2, depth_frames=1)
+    np.testing.assert_array_equal(one.key_frames, [2])
+    every = MedialSkeleton(anim, reference_frame=2)
+    np.testing.assert_array_equal(every.key_frames, np.arange(anim.n_frames))
+    np.testing.assert_array_equal(one.depths[0], every.depths[2])  # the same balls at the reference frame
+    assert not np.allclose(every.depths[0], every.depths[2])  # the cylinder bends: its depths change
