@@ -13,6 +13,7 @@ from ..errors import InputError
 from ..geometry import breadth, norm, signed_volume, tetra_volumes, triangle_normals
 from ..io import atomic_output, read_arrays
 from ..settings import DEFAULTS
+from .skeleton import frame_block
 
 BINDINGS = ("cage", "surface")
 """The values of :attr:`Cell.binding`."""
@@ -31,6 +32,26 @@ def is_sheet(volumes, areas, breadths, sheet: float) -> bool:
     return bool(np.median(thickness / np.maximum(breadths, 1e-300)) < sheet)
 
 
+def group_sums(faces, groups, n_groups, positions):
+    """((N, n_groups) float, (N, n_groups) float): the signed volume (cubic scene units) and the area (square scene
+    units) of each group's triangles at every frame, a block of frames at a time.
+
+    ``faces`` (T, 3) int on ``positions`` (N, V, 3) float; ``groups`` is (T,) int, each triangle's group
+    0..n_groups-1, or (k, T) int for a triangle in k groups at once (its patch and its piece).
+    """
+    groups = np.atleast_2d(groups)
+    n_frames, count = len(positions), len(faces)
+    membership = csr_matrix((np.ones(groups.size), (np.tile(np.arange(count), len(groups)), groups.ravel())),
+                            shape=(count, n_groups)).T.tocsr()
+    volumes, areas = np.zeros((n_frames, n_groups)), np.zeros((n_frames, n_groups))
+    block = frame_block(count)
+    for start in range(0, n_frames, block):
+        x = positions[start:start + block]
+        volumes[start:start + block] = (membership @ tetra_volumes(faces, x).T).T
+        areas[start:start + block] = (membership @ (0.5 * norm(triangle_normals(faces, x))).T).T
+    return volumes, areas
+
+
 def sheet_pieces(faces: np.ndarray, positions: np.ndarray, components: np.ndarray, sheet: float,
                  sums=None) -> np.ndarray:
     """(pieces,) bool: the separate pieces of a mesh that are sheets (:func:`is_sheet` below ``sheet``: a feather,
@@ -38,11 +59,7 @@ def sheet_pieces(faces: np.ndarray, positions: np.ndarray, components: np.ndarra
     (N, V, 3), ``components`` (T,) int the piece of every triangle, 0..pieces-1; ``sums``, optional, the pieces'
     signed volumes and areas (both (N, pieces) float) when the caller has them."""
     n = int(components.max()) + 1
-    if sums is None:
-        member = csr_matrix((np.ones(len(faces)), (components, np.arange(len(faces)))), shape=(n, len(faces)))
-        sums = ((member @ tetra_volumes(faces, positions).T).T,
-                (member @ (0.5 * norm(triangle_normals(faces, positions))).T).T)
-    volume, area = sums
+    volume, area = group_sums(faces, components, n, positions) if sums is None else sums
     order = np.argsort(components, kind="stable")
     return np.array([is_sheet(volume[:, p], area[:, p], breadth(positions[:, np.unique(faces[f])]), sheet)
                      for p, f in enumerate(np.split(order, np.cumsum(np.bincount(components, minlength=n))[:-1]))])

@@ -34,10 +34,10 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import InputError, InputWarning
-from ..geometry import breadth, cross, norm, signed_volume, tetra_volumes, triangle_normals
+from ..geometry import breadth, cross, norm, signed_volume, triangle_normals
 from ..mesh import face_components, face_edges, unique_edges
 from ..settings import DEFAULTS, Settings
-from .cell import Cell, is_sheet, sheet_pieces
+from .cell import Cell, group_sums, is_sheet, sheet_pieces
 from .skeleton import MedialSkeleton, frame_block, outward_faces, vertex_normals
 
 
@@ -174,26 +174,6 @@ def _cuts(faces, patch_of_face, loops, n_patches):
     return np.array(out, bool)
 
 
-def _sums(faces, groups, n_groups, positions):
-    """((N, n_groups) float, (N, n_groups) float): the signed volume (cubic scene units) and the area (square scene
-    units) of each group's triangles at every frame, a block of frames at a time.
-
-    ``faces`` (T, 3) int on ``positions`` (N, V, 3) float; ``groups`` is (T,) int, each triangle's group
-    0..n_groups-1, or (k, T) int for a triangle in k groups at once (its patch and its piece).
-    """
-    groups = np.atleast_2d(groups)
-    n_frames, count = len(positions), len(faces)
-    membership = csr_matrix((np.ones(groups.size), (np.tile(np.arange(count), len(groups)), groups.ravel())),
-                            shape=(count, n_groups)).T.tocsr()
-    volumes, areas = np.zeros((n_frames, n_groups)), np.zeros((n_frames, n_groups))
-    block = frame_block(count)
-    for start in range(0, n_frames, block):
-        x = positions[start:start + block]
-        volumes[start:start + block] = (membership @ tetra_volumes(faces, x).T).T
-        areas[start:start + block] = (membership @ (0.5 * norm(triangle_normals(faces, x))).T).T
-    return volumes, areas
-
-
 def _fans(loops, positions):
     """(N, loops) float: the area of a flat fan from the centroid of each loop's vertices (the least a closure of
     it takes) at every frame, square scene units. ``loops`` as in :func:`_closures`."""
@@ -273,7 +253,7 @@ def _closures(loops, patch_of_loop, ribbons, depth, positions, skeleton, n_patch
     added[:, skeleton_slot] = s[:, on_ribbon]
     added[:, centre_slot] = np.add.reduceat(s, firsts, axis=1) / sizes[None, :, None]
     x = np.concatenate([positions[:, points], added], axis=1)
-    volumes, closure = _sums(closing, np.stack([patch_of_loop[closing_loop], n_patches + closing_loop]),
+    volumes, closure = group_sums(closing, np.stack([patch_of_loop[closing_loop], n_patches + closing_loop]),
                              n_patches + len(loops), x)
     return added, np.repeat(patch_of_loop, count), volumes[:, :n_patches], closure[:, n_patches:]
 
@@ -359,7 +339,7 @@ def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None,
     # the patches' own triangles and the mesh's pieces, once: only the closures change as they go less deep
     piece = face_components(faces)
     n_pieces = int(piece.max()) + 1
-    own_volumes, own_areas = _sums(faces, np.stack([patch_of_face, len(patches) + piece]),
+    own_volumes, own_areas = group_sums(faces, np.stack([patch_of_face, len(patches) + piece]),
                                    len(patches) + n_pieces, anim.positions)
     areas, fans = own_areas[:, :len(patches)], _fans(loops, anim.positions)
     cuts, depth = _cuts(faces, patch_of_face, loops, len(patches)), np.ones(len(loops))
