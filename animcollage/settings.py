@@ -107,9 +107,13 @@ class Settings:
                                  "surface)", "of the breadth", 0.0, 1.0,
                            chosen="every sequence of ../shared/data (the chicken's feathers below, every other cell "
                                   "well above); checked on the corpus")
-    depth_frames: int = _option(16, "frames where the cells' medial depth is measured, spread over the sequence "
-                                    "(the depth of a frame between them is interpolated; 1: the reference "
-                                    "frame's depth in every frame)", "frames", 1, None, chosen="TBD")
+    depth_frames: int = _option(1, "frames where the cells' medial depth is measured, spread over the sequence, the "
+                                   "depth of a frame between them interpolated (1: the reference frame's depth in "
+                                   "every frame; more for a body whose thickness changes: a melting, squashing or "
+                                   "growing body, a segmentation transferred from another motion)", "frames", 1, None,
+                                chosen="1 on horse, lion, cylinder (per-frame depths lower their coverage: an "
+                                       "articulated body's depths jitter from pose to pose); 4 or 16 raise horse-melt's "
+                                       "coverage, IoU and kappa")
     closure_area: float = _option(3.0, "most area a loop's closure may take, times a flat fan across the loop",
                                   "", 1.0, None, chosen="the issue's bound")
     closure_shallowest: float = _option(0.125, "shallowest closure, a share of the way down to the skeleton, before "

@@ -12,8 +12,9 @@ largest empty ball touching the surface at ``v`` from inside. Method:
    line, so ``r_v`` is exactly the depth the per-frame formula needs. The paper measures its
    skeleton in every frame; here the depths are measured at ``Settings.depth_frames`` key frames
    spread over the sequence (the reference frame one of them) and interpolated linearly in time
-   between them, so a body whose thickness changes (melting, squashing, breathing, a bent joint)
-   has the depth of each frame, at a cost that does not grow with the frame count. A key frame's
+   between them, so a body whose thickness changes (melting, squashing, breathing) has the depth
+   of each frame, at a cost that does not grow with the frame count. The default, one key frame,
+   keeps the reference frame's depths: an articulated body's depths jitter from pose to pose. A key frame's
    shrinking starts from the balls' contacts at the reference frame, so most vertices need one
    k-d tree query; only the vertices whose skeleton is asked for, and their rings, are measured.
 2. **Spike filter.** ``r_v <- min(r_v, spike_factor * mean of the neighbours' r)``: it only

@@ -115,9 +115,9 @@ def test_a_shrinking_tube_s_skeleton_stays_on_its_axis_in_every_frame():
     anim = shrinking_tube()
     radius = np.linalg.norm(anim.positions[:, :32, :2], axis=2).mean(axis=1)  # (N,) the rim's radius
     inner = (anim.positions[0, :, 2] > 0.5) & (anim.positions[0, :, 2] < 2.5)
-    medial = MedialSkeleton(anim)
-    assert len(medial.key_frames) == anim.n_frames  # fewer frames than Settings.depth_frames: every one
-    off_axis = np.linalg.norm(medial_skeleton(anim)[:, inner, :2], axis=2).max(axis=1)
+    medial = MedialSkeleton(anim, depth_frames=16)
+    assert len(medial.key_frames) == anim.n_frames  # fewer frames than depth_frames: every one
+    off_axis = np.linalg.norm(medial_skeleton(anim, depth_frames=16)[:, inner, :2], axis=2).max(axis=1)
     assert (off_axis < 0.1 * radius).all()
     kept = np.linalg.norm(medial_skeleton(anim, depth_frames=1)[-1, inner, :2], axis=1).max()
     assert kept > radius[-1]  # the first frame's depth in the last frame: outside the tube
@@ -133,7 +133,7 @@ def test_melting_horse_cells_stay_in_each_frame_s_body(horse):
     from bench.quality import melted
 
     anim = melted(horse)
-    cells = build_cells(anim, segment(horse, Settings(k=35, samples=400)).face_labels)
+    cells = build_cells(anim, segment(horse, Settings(k=35, samples=400)).face_labels, Settings(depth_frames=16))
     assert len(cells) == 35
     for cell in cells:
         _assert_sound(cell)
@@ -441,9 +441,9 @@ def test_a_thin_piece_cut_in_two_is_two_sheets(shared_data):
 
 def test_one_depth_frame_is_the_reference_frame_s_depth_in_every_frame(cylinder):
     anim, _ = cylinder
-    one = MedialSkeleton(anim, reference_frame=2, depth_frames=1)
+    one = MedialSkeleton(anim, reference_frame=2)  # the default: one key frame
     np.testing.assert_array_equal(one.key_frames, [2])
-    every = MedialSkeleton(anim, reference_frame=2)
+    every = MedialSkeleton(anim, reference_frame=2, depth_frames=16)
     np.testing.assert_array_equal(every.key_frames, np.arange(anim.n_frames))
     np.testing.assert_array_equal(one.depths[0], every.depths[2])  # the same balls at the reference frame
     assert not np.allclose(every.depths[0], every.depths[2])  # the cylinder bends: its depths change
