@@ -156,3 +156,12 @@ def quadruped(leg_bones: int = 3, voxel: float = 0.03, blend: float = 0.3, frame
         positions.append(moved)
     truth = weights[faces].sum(axis=1).argmax(axis=1)
     return MeshAnimation(faces.astype(np.int64), np.stack(positions), name="quadruped"), truth, len(bones)
+
+
+def shrinking_tube(frames: int = 12, end: float = 0.4) -> MeshAnimation:
+    """:func:`tube` (radius 0.3, length 3 along z, centre caps) whose radius shrinks linearly from 1 to ``end``
+    times its own over ``frames`` frames; its axis stays where it is."""
+    vertices, faces = tube(around=32, rows=14, caps="centre")
+    radius = np.linspace(1, end, frames)[:, None, None]
+    return MeshAnimation(faces, vertices * np.concatenate([radius, radius, np.ones_like(radius)], axis=2),
+                         name="shrinking-tube")

@@ -75,7 +75,7 @@ def test_medial_depth_is_the_largest_empty_inner_ball(cylinder):
     anim, _ = cylinder
     p, faces = anim.positions[2], anim.faces
     n = vertex_normals(faces, p)
-    r = medial_depth(p, n, mesh.face_edges(faces), max_radius=anim.diagonal(2))
+    r, contact = medial_depth(p, n, mesh.face_edges(faces), max_radius=anim.diagonal(2))
     # brute force: the smallest ball through v and any other sample q, centred on v's inner normal line
     d = p[:, None] - p[None]
     along = 2 * np.einsum("vqi,vi->vq", d, n)
@@ -95,10 +95,56 @@ def test_skeleton_blocks_are_the_whole_skeleton(cylinder):
 @pytest.mark.slow
 def test_skeleton_at_a_few_vertices_is_the_same_as_everywhere(horse):
     few = np.array([4000, 17, 8000, 18])  # any order; neighbours share their rings
-    for medial in (MedialSkeleton(horse), MedialSkeleton(horse, smoothing_iterations=0)):
+    for smoothing in (10, 0):
+        medial = MedialSkeleton(horse, smoothing_iterations=smoothing)
         focused = medial.at(few)
         assert len(focused.order) < horse.n_vertices
         np.testing.assert_array_equal(focused.frames(3, 7), medial.frames(3, 7)[:, few])
+        # made for those vertices alone (depths measured on their rings only): the same again
+        alone = MedialSkeleton(horse, smoothing_iterations=smoothing, vertices=few)
+        assert not alone.known.all()
+        np.testing.assert_array_equal(alone.frames(3, 7), focused.frames(3, 7))
+    with pytest.raises(ValueError):
+        alone.at([1000])
+
+
+def test_a_shrinking_tube_s_skeleton_stays_on_its_axis_in_every_frame():
+    """A tube whose radius shrinks to 0.4 of its own: the medial depth follows each frame, so the skeleton stays
+    on the axis; the reference frame's depth alone would carry it past the axis, out of the thin tube."""
+    from rigs import shrinking_tube
+
+    anim = shrinking_tube()
+    radius = np.linalg.norm(anim.positions[:, :32, :2], axis=2).mean(axis=1)  # (N,) the rim's radius
+    inner = (anim.positions[0, :, 2] > 0.5) & (anim.positions[0, :, 2] < 2.5)
+    medial = MedialSkeleton(anim, depth_frames=16)
+    assert len(medial.key_frames) == anim.n_frames  # fewer frames than depth_frames: every one
+    off_axis = np.linalg.norm(medial_skeleton(anim, depth_frames=16)[:, inner, :2], axis=2).max(axis=1)
+    assert (off_axis < 0.1 * radius).all()
+    kept = np.linalg.norm(medial_skeleton(anim, depth_frames=1)[-1, inner, :2], axis=1).max()
+    assert kept > radius[-1]  # the first frame's depth in the last frame: outside the tube
+
+
+def test_melting_horse_cells_stay_in_each_frame_s_body(horse):
+    """The paper's Sect. 8: the gallop melting (bench/quality.py's horse-melt) cut by the gallop's segmentation.
+    Every cell is sound in every frame, and at the frames where the body is flattest almost none of a cell lies
+    outside that frame's body (with the reference frame's depth, closures of the flattened body reach out of it)."""
+    from animcollage.metrics import solid_occupancy
+    from animcollage.segment.stage import segment
+    from animcollage.voxel import Grid, voxelize
+    from bench.quality import melted
+
+    anim = melted(horse)
+    cells = build_cells(anim, segment(horse, Settings(k=35, samples=400)).face_labels, Settings(depth_frames=16))
+    assert len(cells) == 35
+    for cell in cells:
+        _assert_sound(cell)
+    for f in (anim.n_frames // 2, anim.n_frames - 1):
+        grid = Grid.around(np.stack([anim.positions[f].min(axis=0), anim.positions[f].max(axis=0)]),
+                           anim.diagonal(f) / 96, pad=4)
+        body = solid_occupancy(anim.positions[f], anim.faces, grid)
+        for cell in cells:
+            solid = voxelize(cell.positions[f].astype(float), cell.faces, grid)
+            assert np.count_nonzero(solid & ~body) <= 0.03 * np.count_nonzero(solid)
 
 
 def test_cylinder_cells_are_closed_and_fill_the_cylinder(cylinder_cells):
@@ -392,3 +438,13 @@ def test_a_thin_piece_cut_in_two_is_two_sheets(shared_data):
     labels = np.where(piece == thin, 100 + (centre[:, 0] > np.median(centre[piece == thin, 0])), piece)
     cells = {c.patch: c for c in build_cells(anim, labels)}
     assert cells[100].binding == cells[101].binding == "surface"
+
+
+def test_one_depth_frame_is_the_reference_frame_s_depth_in_every_frame(cylinder):
+    anim, _ = cylinder
+    one = MedialSkeleton(anim, reference_frame=2)  # the default: one key frame
+    np.testing.assert_array_equal(one.key_frames, [2])
+    every = MedialSkeleton(anim, reference_frame=2, depth_frames=16)
+    np.testing.assert_array_equal(every.key_frames, np.arange(anim.n_frames))
+    np.testing.assert_array_equal(one.depths[0], every.depths[2])  # the same balls at the reference frame
+    assert not np.allclose(every.depths[0], every.depths[2])  # the cylinder bends: its depths change
