@@ -12,6 +12,7 @@ sum along the ray.
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 # Column centres are shifted by this fraction of the pitch so that rays never run exactly
 # through the edges or vertices of meshes built on round coordinates.
@@ -73,6 +74,21 @@ class Grid:
         return self.pitch ** 3
 
 
+def interpolate(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """(P,) float: ``values`` (X, Y, Z) interpolated trilinearly at ``index`` (P, 3) (voxel index units), 0 beyond.
+
+    The same numbers as :func:`scipy.ndimage.map_coordinates` (order 1, mode "constant", cval 0: 0 at every
+    point outside ``[0, n - 1]`` along some axis), which is asked only about the points within the grid:
+    quicker where the grid (a shape's) holds a small share of the points asked about (below about half).
+    """
+    within = np.ones(len(index), bool)
+    for axis, n in enumerate(values.shape):
+        within &= (index[:, axis] >= 0) & (index[:, axis] <= n - 1)
+    out = np.zeros(len(index))
+    out[within] = ndimage.map_coordinates(values, index[within].T, order=1, cval=0.0)
+    return out
+
+
 def _along_rays(x, y, z, first, span, origin_z: float, pitch: float, shape, nonzero: bool) -> np.ndarray:
     """Occupancy from the crossings of rays along one axis: their parity, or (``nonzero``) their
     count signed by the triangles' facing (a winding number along the ray).
@@ -114,7 +130,8 @@ def ray_votes(vertices: np.ndarray, faces: np.ndarray, grid: Grid, nonzero: bool
 
     ``nonzero`` as ``union`` of :func:`voxelize`. Only the triangles whose box meets the grid's
     (one voxel beyond) along two axes can cross a ray, and along each axis only those whose box
-    covers a column centre: the others cost little (a fine mesh on a coarse grid has many).
+    covers a column centre and does not lie wholly beyond the grid along the ray: the others cost
+    little (a fine mesh on a coarse grid has many).
     """
     vertices, faces = np.asarray(vertices, float), np.asarray(faces)
     units = (vertices - grid.origin) / grid.pitch  # voxel index coordinates
@@ -137,7 +154,8 @@ def ray_votes(vertices: np.ndarray, faces: np.ndarray, grid: Grid, nonzero: bool
         first = np.clip(np.ceil(lo[:, [u, w]] - _JITTER), 0, None).astype(np.int64)
         last = np.minimum(np.floor(hi[:, [u, w]] - _JITTER), [shape[0] - 1, shape[1] - 1]).astype(np.int64)
         span = np.maximum(last - first + 1, 0)
-        live = np.flatnonzero(span[:, 0] * span[:, 1])
+        # a triangle wholly beyond the grid along the ray flips no voxel of it
+        live = np.flatnonzero((span[:, 0] * span[:, 1] > 0) & (lo[:, axis] < grid.shape[axis]))
         if len(live):
             near = corners[live]
             occ = _along_rays(near[:, :, u] - _JITTER[0], near[:, :, w] - _JITTER[1], vertices[faces[live], axis],

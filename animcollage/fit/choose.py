@@ -12,7 +12,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ..geometry import kabsch
 from ..settings import Settings
-from ..voxel import Grid, voxelize
+from ..voxel import Grid, interpolate, voxelize
 
 _QUALITY_RESOLUTION = 16  # voxels along a cell's longest side when candidates are scored
 _QUALITY_MARGIN = 0.25  # the scoring grid reaches this fraction of the cell's size beyond it
@@ -98,14 +98,15 @@ def fit_quality(shape_model, matrix, cell_faces, cell_positions, reference_frame
     grid_s, occupancy_s = shape_model["grid"], shape_model["occupancy"]
     expected = shape_model["volume"] * abs(np.linalg.det(linear))
     ref = np.asarray(cell_positions[reference_frame], float)
+    # the cell's rigid motion from the reference frame to every frame, in one batch
+    rots, shifts = kabsch(ref, np.asarray(np.asarray(cell_positions)[[t for t, *_ in grids]], float))
     ious, outside = [], []
-    for t, grid, centres, cell, in_body in grids:
-        rot, shift = kabsch(ref, np.asarray(cell_positions[t], float))
+    for (t, grid, centres, cell, in_body), rot, shift in zip(grids, rots, shifts):
         # back to the shape's own coordinates, ((centres - shift) @ rot - matrix[:3, 3]) @ inverse.T,
         # in its grid's index units
         to_grid = rot @ inverse.T / grid_s.pitch
         index = centres @ to_grid - ((shift @ rot + matrix[:3, 3]) @ inverse.T + grid_s.origin) / grid_s.pitch
-        inside = ndimage.map_coordinates(occupancy_s, index.T, order=1, cval=0.0)
+        inside = interpolate(occupancy_s, index)
         voxel = grid.voxel_volume
         held = inside.sum() * voxel
         both = inside[cell].sum() * voxel
