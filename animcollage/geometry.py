@@ -65,19 +65,14 @@ def tetra_volumes(faces: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Signed volume of the tetrahedron from the origin to every triangle, cubic scene units.
 
     ``points`` is (V, 3) or (N, V, 3); returns (T,) or (N, T). Their sum is the volume a closed,
-    outward-oriented surface encloses (divergence theorem). Frames are done a batch of about
-    :data:`_TETRA_BATCH` triangles at a time: a (N, T, 3) gather of many frames leaves the cache.
+    outward-oriented surface encloses (divergence theorem). Frames are done one at a time: a (N, T, 3)
+    gather of many frames leaves the cache.
     """
     p = np.asarray(points)
     if p.ndim == 3:
-        step = max(1, _TETRA_BATCH // max(len(faces), 1))
-        if len(p) > step:
-            return np.concatenate([tetra_volumes(faces, p[s:s + step]) for s in range(0, len(p), step)])
-    a, b, c = p[..., faces[:, 0], :], p[..., faces[:, 1], :], p[..., faces[:, 2], :]
-    return np.einsum("...ti,...ti->...t", a, cross(b, c)) / 6.0
-
-
-_TETRA_BATCH = 1 << 15  # triangles (over all frames) per batch of tetra_volumes
+        return np.stack([tetra_volumes(faces, q) for q in p]) if len(p) else np.zeros((0, len(faces)))
+    a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
+    return np.einsum("ti,ti->t", a, cross(b, c)) / 6.0
 
 
 def signed_volume(faces: np.ndarray, points: np.ndarray):
