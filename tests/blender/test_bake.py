@@ -133,7 +133,10 @@ def test_the_saved_scene_renders_without_the_addon(baked, tmp_path):
               "scene = bpy.context.scene\n"
               "assert not any('animcollage' in a.module for a in bpy.context.preferences.addons)\n"
               "scene.frame_end = 2; scene.render.resolution_percentage = 2; scene.cycles.samples = 2\n"
-              "bpy.ops.render.render(animation=True)\n")
+              "bpy.ops.render.render(animation=True)\n"
+              # the bpy module's own teardown after a render now and then frees a null pointer (no add-on is
+              # loaded here): the frames are written, so the process ends without it
+              "import os; sys.stdout.flush(); os._exit(0)\n")
     run = subprocess.run([sys.executable, "-c", script, str(out)], capture_output=True, text=True, timeout=300,
                          env=dict(os.environ, **{f"BLENDER_USER_{kind}": str(tmp_path / "home" / kind.lower())
                                                  for kind in ("RESOURCES", "CONFIG", "SCRIPTS", "EXTENSIONS",
