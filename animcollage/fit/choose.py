@@ -132,9 +132,9 @@ def assign_with_variety(scores, shape_of, repetition: float, max_share: float, l
     exactly, as an assignment of cells to copies of shapes (:func:`scipy.optimize.linear_sum_assignment`).
     The j-th cell (from 0) that uses a shape costs ``repetition * j / (cells - 1)``, at most
     ``repetition``: a shape that fits nearly as well as the one most cells use thus takes some of its
-    cells; one that fits worse by more than ``repetition`` never does. Beyond ``max(1, floor(max_share * cells))`` cells a further use costs 1 more (a whole IoU,
-    the scores' unit): a shape exceeds its share only where every other candidate of the cell fits
-    worse than not at all, or where the cell has no other candidate.
+    cells; one that fits worse by more than ``repetition`` never does. Beyond :func:`share_bound` cells
+    a further use costs 1 more (a whole IoU, the scores' unit): a shape exceeds its share only where
+    every other candidate of the cell fits worse than not at all, or where the cell has no other candidate.
 
     Parameters
     ----------
@@ -156,7 +156,7 @@ def assign_with_variety(scores, shape_of, repetition: float, max_share: float, l
     n = len(scores)
     shapes = sorted({shape for row in shape_of for shape in row})
     column = {shape: i for i, shape in enumerate(shapes)}
-    cap = max(1, int(np.floor(max_share * n + 1e-9)))
+    cap = share_bound(n, max_share)
     uses = np.arange(n)
     use_cost = repetition * uses / max(n - 1, 1) + (uses >= cap)  # (n,) the j-th use of a shape
     big = 1e6  # a candidate the cell does not have
@@ -177,12 +177,16 @@ def assign_with_variety(scores, shape_of, repetition: float, max_share: float, l
     return choice
 
 
+def share_bound(cells: int, max_share: float) -> int:
+    """The most cells one shape may take: ``max(1, floor(max_share * cells))``."""
+    return max(1, int(np.floor(max_share * cells + 1e-9)))
+
+
 def over_share(choice, shape_of, max_share: float) -> list:
-    """Cells (indices) whose chosen shape more than ``max(1, floor(max_share * cells))`` cells use.
+    """Cells (indices) whose chosen shape more than :func:`share_bound` cells use.
 
     ``choice`` (cells,) int and ``shape_of`` as :func:`assign_with_variety` takes and returns them.
     """
-    n = len(choice)
-    cap = max(1, int(np.floor(max_share * n + 1e-9)))
     used = [shape_of[i][c] for i, c in enumerate(choice)]
+    cap = share_bound(len(choice), max_share)
     return [i for i, shape in enumerate(used) if used.count(shape) > cap]

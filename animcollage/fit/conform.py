@@ -11,12 +11,14 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..animate.mvc import closest_points
-from ..geometry import cross, thickness
+from ..cells.skeleton import vertex_normals
+from ..geometry import thickness
 from ..mesh import vertex_adjacency, vertex_face_incidence
 from ..settings import DEFAULTS, Settings
 from ..voxel import voxelize
 from .choose import _QUALITY_RESOLUTION, _occupancy_lookup, _scoring_grid
 from .register import _samples
+
 
 def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, settings: Settings = DEFAULTS,
                   inside_body=None) -> np.ndarray:
@@ -68,9 +70,9 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, se
     rng = np.random.default_rng(settings.seed)
     target = _samples(cell_vertices, cell_faces, settings.conform_samples, rng)
     target_tree = cKDTree(target)
-    neighbours = vertex_adjacency(np.asarray(faces), len(moved)).astype(float)
-    mean_of_neighbours = sp.diags(1.0 / np.maximum(np.asarray(neighbours.sum(axis=1)).ravel(), 1.0)) @ neighbours
     faces = np.asarray(faces)
+    neighbours = vertex_adjacency(faces, len(moved)).astype(float)
+    mean_of_neighbours = sp.diags(1.0 / np.maximum(np.asarray(neighbours.sum(axis=1)).ravel(), 1.0)) @ neighbours
     incidence = vertex_face_incidence(faces, len(moved))
     outside = np.zeros(len(moved))  # (V,) share of each vertex outside the body, smoothed over the edges
     if inside_body is not None:
@@ -97,9 +99,7 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, se
         if inside_body is not None:
             # inside the body a shape only grows toward its cell: pulled in there, it would uncover the
             # neighbouring cell it reaches into; out of the body the whole move stays
-            tri = moved[faces]
-            normals = incidence @ cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # outward, area-weighted
-            normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+            normals = vertex_normals(faces, moved, incidence)  # outward: library shapes enclose positive volume
             inward = np.minimum(np.einsum("ij,ij->i", move, normals), 0.0)
             move -= ((1.0 - outside) * inward)[:, None] * normals
         moved += step * move

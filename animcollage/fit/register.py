@@ -219,7 +219,7 @@ def fit_shape(shape_vertices, shape_faces, cell_vertices, cell_faces, settings: 
             rots = np.broadcast_to(rot, (len(d), 3, 3))
             placed = np.concatenate([(interior * e) @ r.T + t for r, e in zip(rots, d)])
             outside = 1.0 - inside_body(placed).reshape(len(d), -1).mean(axis=1)
-            precision = (1 - settings.spill) * precision + settings.spill * np.minimum(1.0 - outside, 1.0)
+            precision = (1 - settings.spill) * precision + settings.spill * (1.0 - outside)
         f = weight * coverage * precision / np.maximum(fill ** 2 * precision + coverage, 1e-30)
         return f - settings.protrusion_weight * np.maximum(outside - settings.protrusion_tolerance, 0.0)
 
