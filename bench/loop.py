@@ -36,8 +36,8 @@ time, worker rows scaled by the animate step's wall over the workers' sum. The r
 
 - read the source: frame changes and evaluated meshes of the Source, every frame (``scene_io.read_steps``;
   a frame change also evaluates the baked collage);
-- pipeline (intake), digest of cells: the core pipeline made from the scene (weld, clean), the key of the cells'
-  in-memory cache (the cells themselves are built only by the first stage that needs them);
+- pipeline (intake), digests: the core pipeline made from the scene (weld, clean), the keys of the cells'
+  in-memory cache and of the parts (``operators.reuse``) (the cells themselves are built only by the first stage that needs them);
 - segment, build cells: the core's stages;
 - match: ``fit.fit_cells``, its main thread's wait for its workers, and in the workers: the library's descriptors
   (cached), each cell's descriptors at its representative frames and the ranking (``match_cell``), the quality
@@ -45,12 +45,13 @@ time, worker rows scaled by the animate step's wall over the workers' sum. The r
   and conformed (``fit.place``), its ``volume_iou``;
 - place (fit -> vertices): the panel keeps only a fit's matrix, so Bake places each shape in its cell again
   (``fit.place`` from ``collage.animate_parts``, conform included);
+- bounds: the parts' bounding boxes over the frames (``Part.bounds``, the shape's hull carried by MVC) in
+  worker threads after the animate stage (``stages._animated``; their MVC is under "shape MVC");
 - cage building (offset_cage), cage MVC (surface_following: the cage following its cell), shape MVC
   (mean_value_coordinates: the shape's probes and hull in its cage), IoU (part_iou and its probes),
   rest of animate_part (rigid fit, kept share, volumes): the animate stage per cell (``collage.animate_part``);
 - objects: the cage objects with a shape key per frame (``scene_io.animation_to_object``), the viewport meshes
-  (decimate, ``bake._viewport_copy``), looks (``materials.assign``), the rest of ``bake.add_part`` (bounds:
-  the shape's hull carried through the frames by MVC are under "shape MVC");
+  (decimate, ``bake._viewport_copy``), looks (``materials.assign``), the rest of ``bake.add_part``;
 - binding: ``bpy.ops.object.meshdeform_bind`` (Surface Deform on sheets) per part, with the bind fallbacks
   (``bake.bind``'s own time) and the frame changes to each reference frame (``bake.bind_parts``);
 - old collage aside and deleted (``jobs.Backup``), framing (``render.frame_subject``, ``bake.collage_points``);
@@ -182,12 +183,12 @@ ANIMATE_WALL = "animate (wall, main thread waits)"
 MATCH_WALL = "match (wall of fit_cells, main waits)"
 WAITS = {"match": MATCH_WALL, "animate": ANIMATE_WALL}
 """Per stage that runs its cells in worker threads, the row of the main thread's wait for them."""
-ROWS = (("read the source", None), ("pipeline (intake)", None), ("digest of cells", None), ("segment", None),
+ROWS = (("read the source", None), ("pipeline (intake)", None), ("digests (cells, part keys)", None), ("segment", None),
         ("build cells", None), (MATCH_WALL, None), ("match: library descriptors", None),
         ("match: cell descriptors, ranking (match_cell)", "match"), ("match: quality grids", "match"),
         ("match: fit_shape, models", "match"), ("match: fit_quality", "match"), ("match: volume_iou", "match"),
         ("match: rest of fit_cells", "match"), ("match: place (conform)", "match"),
-        (ANIMATE_WALL, None), ("place (fit -> vertices)", "animate"), ("cage building (offset_cage)", "animate"),
+        (ANIMATE_WALL, None), ("bounds (wall, main thread waits)", None), ("place (fit -> vertices)", "animate"), ("cage building (offset_cage)", "animate"),
         ("cage MVC (surface_following)", "animate"), ("shape MVC (mean_value_coordinates)", "animate"),
         ("IoU (part_iou, probes)", "animate"), ("rest of animate_part", "animate"),
         ("objects: cages' shape keys", None), ("objects: viewport meshes", None), ("objects: looks", None),
@@ -199,8 +200,9 @@ ROWS = (("read the source", None), ("pipeline (intake)", None), ("digest of cell
 def instrument(installed, timers):
     """Wrap the installed extension's functions that do the operators' work (see the module docstring)."""
     load = installed.load
-    stages, bake = load("operators.stages"), load("operators.bake")
-    scene_io, materials, render, jobs = (load(f"operators.{m}") for m in ("scene_io", "materials", "render", "jobs"))
+    bake = load("operators.bake")
+    scene_io, materials, render, jobs, collages = (load(f"operators.{m}") for m in
+                                                   ("scene_io", "materials", "render", "jobs", "collages"))
     core = [load(name) for name in CORE]
 
     def wrap_core(name, category):
@@ -211,7 +213,7 @@ def instrument(installed, timers):
 
     timers.wrap_generator(scene_io, "read_steps", "read the source")
     timers.wrap(load("animcollage.pipeline").Pipeline, "__init__", "pipeline (intake)")
-    timers.wrap(stages, "_digest", "digest of cells")
+    timers.wrap(load("operators.reuse"), "digest", "digests (cells, part keys)")
     for name, category in (("segment", "segment"), ("build_cells", "build cells"), ("fit_cells", MATCH_WALL),
                            ("cached_descriptor", "match: library descriptors"),
                            ("match_cell", "match: cell descriptors, ranking (match_cell)"),
@@ -234,12 +236,13 @@ def instrument(installed, timers):
     timers.wrap(bake, "add_part", "objects: rest of add_part")
     timers.wrap(bake, "_bind_modifier", "binding: meshdeform_bind")
     timers.wrap(bake, "bind", "binding: fallbacks, bind()")
+    timers.wrap(load("operators.stages"), "_animated", "bounds (wall, main thread waits)")  # less animate_parts
     timers.wrap_generator(bake, "bind_parts", "binding: frame changes")
     for name in ("set_aside", "discard", "restore"):
         timers.wrap(jobs.Backup, name, "old collage aside, deleted")
-    timers.wrap(bake, "remove_collage", "old collage aside, deleted")
+    timers.wrap(collages, "remove_collage", "old collage aside, deleted")
     timers.wrap(render, "frame_subject", "framing")
-    timers.wrap(bake, "collage_points", "framing")
+    timers.wrap(collages, "collage_points", "framing")
 
 
 def split(seconds, wall):

@@ -16,11 +16,12 @@ Alembic and USD (issue 30): the file's size over the bytes of the parts' positio
 vertices × frames × 12 bytes: float32 x, y, z), ``x positions``, with the goal <= 1.5 x (the issue
 measured 183 MB = 5.1 x on the horse, 397 MB on the cow); USD's images written beside the file
 (``textures/``) are counted apart. The parts' vertices and frames are read from the baked .blend
-in bpy (each render-visible part's mesh: MeshDeform keeps its vertex count).
+in bpy (each render-visible part's mesh: MeshDeform keeps its vertex count; the export's edge split at sharp
+edges adds vertices to the file, not to the positions counted).
 
 With ``--options``, where the bytes go: the baked .blend is opened again and its parts exported by
-Blender's exporters with the bake's own arguments (``operators.collage_export``) and one option
-changed at a time (Alembic: ``normals``, ``uvs``, ``orcos`` (generated coordinates),
+Blender's exporters with the arguments the bake used before issue 30 (``operators.collage_export``
+without its edge split and with normals: "as baked" is the old export) and one option changed at a time (Alembic: ``normals``, ``uvs``, ``orcos`` (generated coordinates),
 ``export_custom_properties`` off; USD: ``export_normals``, ``export_uvmaps``, ``export_materials``,
 ``export_custom_properties`` off), then all of them off together (what is left: positions, topology,
 transforms), then none off but every shape smooth-shaded (its sharp edges cleared, so that its normals
@@ -180,7 +181,7 @@ def main():
               "textures MB | goal |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|")
         print("\n".join(rows))
     if variants:
-        print("\nWith exporter options off (the bake's own export arguments otherwise):\n\n"
+        print("\nWith exporter options off (the export before issue 30 otherwise: normals, no edge split):\n\n"
               "| sequence | format | options off | file MB | x positions |\n|---|---|---|---:|---:|")
         print("\n".join(variants))
     if rows:

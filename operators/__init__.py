@@ -7,8 +7,8 @@ Modules reach the core by relative import (``from .. import animcollage``). To a
 
 import bpy
 
-from . import (collage_export, commands, import_obj_sequence, pov_export, preferences, shapes, stage_operators,
-               state, thumbnails)
+from . import (collage_export, commands, import_obj_sequence, pov_export, preferences, reuse, shapes,
+               stage_operators, state, thumbnails)
 
 _command = []  # its handle, between register() and unregister()
 
@@ -28,6 +28,7 @@ def register():
     state.register()
     thumbnails.register()
     shapes.register()
+    reuse.register()
     bpy.types.TOPBAR_MT_file_import.append(import_obj_sequence.menu_func_import)
     bpy.types.TOPBAR_MT_file_export.append(pov_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_export.append(collage_export.menu_func_export)
@@ -38,6 +39,7 @@ def unregister():
     for handle in _command:
         bpy.utils.unregister_cli_command(handle)
     _command.clear()
+    reuse.unregister()
     shapes.unregister()
     bpy.types.TOPBAR_MT_file_export.remove(collage_export.menu_func_export)
     bpy.types.TOPBAR_MT_file_export.remove(pov_export.menu_func_export)

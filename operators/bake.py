@@ -6,9 +6,10 @@ MeshDeform modifier bound to an offset cage, or, for a sheet (a feather: ``Part.
 the cage plays its animation through one absolute shape key per frame, so the .blend plays on its
 own. The modifier costs per vertex and per cage vertex, so a shape of more than
 ``Settings.viewport_vertices`` vertices plays in the viewport as its *viewport mesh*, a
-decimated copy bound to the same cage; renders (and the exports) show the whole shape. Where the
-parts live and how they are found again is :mod:`.collages`. A file holds a collage per source;
-re-baking replaces only that source's, and nothing the artist made is touched.
+decimated copy bound to the same cage (a precision lower: :func:`viewport_precision`); renders (and
+the exports) show the whole shape. Where the parts live and how they are found again is
+:mod:`.collages`. A file holds a collage per source; re-baking replaces only that source's (what of it
+is unchanged is kept: :mod:`.reuse`), and nothing the artist made is touched.
 """
 
 import warnings
@@ -26,6 +27,17 @@ DEFAULT_PRECISION = animcollage.settings.DEFAULTS.precision
 """MeshDeform precision of new parts (the core's ``Settings.precision``)."""
 VIEWPORT_VERTICES = animcollage.settings.DEFAULTS.viewport_vertices
 """Vertex budget of a part in the viewport (the core's ``Settings.viewport_vertices``)."""
+def viewport_precision(precision: int) -> int:
+    """The MeshDeform precision of a viewport mesh whose part binds at ``precision``: one lower, down to the lowest.
+
+    A bind costs about as much for the few vertices of a viewport mesh as for its whole part (the
+    cage's grid is the cost), and one precision lower costs a third to a quarter; the viewport mesh, a
+    decimated stand-in the viewport shows while renders and exports show the part, then follows its
+    cage about as closely as the decimation follows the shape.
+    """
+    return max(precision - 1, animcollage.settings.OPTIONS["precision"].metadata["low"])
+
+
 BIND_OPERATORS = {'MESH_DEFORM': "meshdeform_bind", 'SURFACE_DEFORM': "surfacedeform_bind"}
 """Per type of a :data:`collages.DEFORMS` modifier: the operator that binds it (and, called again, unbinds it)."""
 
@@ -78,16 +90,16 @@ def _mesh_deform_fallbacks(obj):
     """Changes to a MeshDeform part that may let it bind, each yielding what it did: a finer precision, up to the
     highest, then a coarser cage (the convex hull of its cage) at the part's own precision."""
     modifiers = [modifier for _, modifier in _targets(obj)]
-    first = modifiers[0].precision
-    for precision in range(first + 1, animcollage.settings.OPTIONS["precision"].metadata["high"] + 1):
+    first = [modifier.precision for modifier in modifiers]
+    for precision in range(first[0] + 1, animcollage.settings.OPTIONS["precision"].metadata["high"] + 1):
         for modifier in modifiers:
             modifier.precision = precision
         yield f"bound at precision {precision}"
     frames = scene_io.played_frames(cage_of(modifiers[0]))
     faces, vertices = animcollage.animate.cage.hull_cage(frames, obj[names.REFERENCE_FRAME])
     _new_cage(obj, faces, frames[:, vertices])
-    for modifier in modifiers:
-        modifier.precision = first
+    for modifier, precision in zip(modifiers, first):
+        modifier.precision = precision
     yield "bound to a coarser cage (the convex hull of its cage)"
 
 
@@ -174,13 +186,19 @@ def _viewport_group():
     return group
 
 
-def _viewport_copy(obj, budget, collection):
-    """A copy of part ``obj`` (its mesh and looks) decimated by edge collapse to about ``budget`` vertices, in
-    ``collection``, as a child of ``obj`` in its place."""
-    light = bpy.data.objects.new(names.viewport_copy_name(obj.name), obj.data.copy())
+def _viewport_object(obj, mesh, collection):
+    """The viewport mesh object of part ``obj`` with ``mesh``, in ``collection``, as a child of ``obj`` in its place."""
+    light = bpy.data.objects.new(names.viewport_copy_name(obj.name), mesh)
     light.data.name = light.name
     collection.objects.link(light)
     light.parent = obj  # it follows the part when the artist moves it
+    return light
+
+
+def _viewport_copy(obj, budget, collection):
+    """A copy of part ``obj`` (its mesh and looks) decimated by edge collapse to about ``budget`` vertices, in
+    ``collection``, as a child of ``obj`` in its place."""
+    light = _viewport_object(obj, obj.data.copy(), collection)
     decimate = light.modifiers.new("Decimate", 'DECIMATE')
     decimate.ratio = budget / len(obj.data.vertices)
     decimate.use_collapse_triangulate = True
@@ -210,7 +228,7 @@ def _show_in_viewport(obj, light):
 
 
 def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matrix=None, frame_start: int = 1,
-             viewport_vertices: int = VIEWPORT_VERTICES):
+             viewport_vertices: int = VIEWPORT_VERTICES, bounds=None, like=None):
     """The objects of one part, named ``<cell>_<shape>``: returns its shape object (in ``root``), not yet bound.
 
     The shape object holds ``part.vertices`` (the shape at its reference frame), the looks of ``shape``
@@ -221,30 +239,48 @@ def add_part(part, shape, root, cages, precision: int = DEFAULT_PRECISION, matri
     plays ``part.cage_positions`` on scene frames ``frame_start`` … ``frame_start + N - 1``.
     ``matrix`` (4, 4), optional, is the world matrix of both. A shape of more than
     ``viewport_vertices`` vertices gets a viewport mesh ``<name>_viewport`` (in ``cages``) of about
-    that many (:func:`_viewport_copy`), which the viewport shows instead (:func:`_show_in_viewport`).
+    that many (:func:`_viewport_copy`; bound at :func:`viewport_precision`), which the viewport shows
+    instead (:func:`_show_in_viewport`).
+
+    ``bounds`` (N, 2, 3), optional, are ``part.bounds()`` when known. ``like``, optional, is an earlier
+    part object (set aside, no longer in ``root``) of the same placed shape, made for the same
+    ``viewport_vertices``: the new part shares its mesh, looks included, and its viewport mesh's
+    mesh, which are not made again.
     """
     name = names.part_name(part.cell, part.shape)
     cage = scene_io.animation_to_object(
         animcollage.MeshAnimation(part.cage_faces, part.cage_positions, name=names.cage_name(name)), cages,
         names.cage_name(name), frame_start)
     cage.display_type = 'WIRE'
-    obj = scene_io.mesh_object(part.vertices, part.faces, root, name)
+    if like is None:
+        obj = scene_io.mesh_object(part.vertices, part.faces, root, name)
+    else:
+        obj = bpy.data.objects.new(name, like.data)
+        obj.data.name = name
+        root.objects.link(obj)
     if matrix is not None:
         cage.matrix_world = obj.matrix_world = Matrix(np.asarray(matrix).tolist())
-    materials.assign(obj, shape)
-    light = _viewport_copy(obj, viewport_vertices, cages) if len(part.vertices) > viewport_vertices else None
+    light = None
+    if like is None:
+        materials.assign(obj, shape)
+        if len(part.vertices) > viewport_vertices:
+            light = _viewport_copy(obj, viewport_vertices, cages)
+    elif viewport_mesh(like) is not None:
+        light = _viewport_object(obj, viewport_mesh(like).data, cages)
     obj[names.CELL] = part.cell
     obj[names.SHAPE] = part.shape
     obj[names.REFERENCE_FRAME] = part.reference_frame
     obj[names.FRAME_START] = frame_start
-    obj[names.BOUNDS] = part.bounds().ravel().tolist()
+    obj[names.VIEWPORT_BUDGET] = viewport_vertices
+    obj[names.BOUNDS] = (part.bounds() if bounds is None else np.asarray(bounds)).ravel().tolist()
     if part.iou is not None:
         obj[names.IOU] = [float(v) for v in part.iou]
     modifier_name, kind = collages.DEFORMS[part.binding]
     for target in filter(None, (obj, light)):
         modifier = target.modifiers.new(modifier_name, kind)
         if kind == 'MESH_DEFORM':
-            modifier.object, modifier.precision = cage, precision
+            modifier.object = cage
+            modifier.precision = precision if target is obj else viewport_precision(precision)
         else:
             modifier.target = cage
     if light is not None:
@@ -274,8 +310,9 @@ def bind_parts(scene, objects):
 
 
 def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix=None,
-              viewport_vertices: int = VIEWPORT_VERTICES, source=None):
-    """:func:`bake_collage` as a generator yielding the fraction of parts bound; see there."""
+              viewport_vertices: int = VIEWPORT_VERTICES, source=None, bounds=None):
+    """:func:`bake_collage` as a generator yielding the fraction of parts bound; see there. ``bounds``, optional:
+    each part's ``bounds()`` (N, 2, 3), when known."""
     low, high = (animcollage.settings.OPTIONS["precision"].metadata[k] for k in ("low", "high"))
     if not low <= precision <= high:
         raise animcollage.InputError(f"MeshDeform precision must be {low}..{high}, got {precision}")
@@ -288,8 +325,8 @@ def iter_bake(scene, collage, shapes, precision: int = DEFAULT_PRECISION, matrix
     cages.hide_render = True
     start = scene.frame_start  # the animation's first frame, as it was read from the scene
     scene.frame_end = start + collage.parts[0].cage_positions.shape[0] - 1
-    objects = [add_part(part, shapes[part.shape], root, cages, precision, matrix, start, viewport_vertices)
-               for part in collage.parts]
+    objects = [add_part(part, shapes[part.shape], root, cages, precision, matrix, start, viewport_vertices, box)
+               for part, box in zip(collage.parts, bounds or [None] * len(collage.parts))]
     yield from bind_parts(scene, objects)
     for layer in scene.view_layers:
         layer.layer_collection.children[root.name].children[cages.name].hide_viewport = True

@@ -3,9 +3,15 @@
 File > Export > Animation Collage (Alembic / USD), and ``bake … --alembic OUT.abc --usd OUT.usdc``.
 The exporters evaluate each part (its MeshDeform on the shape-keyed cage) on every frame of the
 scene's range and write the meshes as they deform, so other tools need neither the cages nor
-the add-on.
+the add-on. A part's topology never changes (its render mesh is the whole shape, never its viewport
+mesh), so both formats keep its faces, UVs and materials once and its positions per frame; no normals
+are written (they would be a face-corner normal per corner and frame, six times the positions): each
+part is split along its sharp edges while it is exported (:func:`split_sharp_edges`), so that smooth
+shading of what is written, which importers and renderers give a mesh without normals, is Blender's
+shading of the part.
 """
 
+import contextlib
 from pathlib import Path
 
 import bpy
@@ -18,6 +24,25 @@ from .collages import collage_parts
 from .needs import Needs
 
 USD_SUFFIXES = (".usd", ".usdc", ".usda")
+EDGE_SPLIT = "Export Edge Split"
+"""The Edge Split modifier a part has while it is exported (:func:`split_sharp_edges`)."""
+
+
+@contextlib.contextmanager
+def split_sharp_edges(parts):
+    """Meanwhile each of ``parts`` is split along its sharp edges in renders (an Edge Split modifier at the end of its
+    stack, renders only): its normals are then those of its points, smooth, as an importer shades a mesh without
+    normals. The vertex count changes only with the sharp edges, which do not change from frame to frame."""
+    added = []
+    try:
+        for obj in parts:
+            modifier = obj.modifiers.new(EDGE_SPLIT, 'EDGE_SPLIT')
+            modifier.use_edge_angle, modifier.use_edge_sharp, modifier.show_viewport = False, True, False
+            added.append((obj, modifier))
+        yield
+    finally:
+        for obj, modifier in added:
+            obj.modifiers.remove(modifier)
 
 
 def export_collage(scene, path, source=None):
@@ -25,9 +50,9 @@ def export_collage(scene, path, source=None):
     (``.usd``, ``.usdc``, ``.usda``), atomically.
 
     Every part is written with its mesh as evaluated (render settings) on each frame of the
-    scene's range, in world space and scene units, with its UVs and materials (USD: images
-    written beside the file, in ``textures/``). Only the parts are selected during the export;
-    the selection is restored after it.
+    scene's range, split along its sharp edges and without normals (:func:`split_sharp_edges`), in
+    world space and scene units, with its UVs and materials (USD: images written beside the file, in
+    ``textures/``). Only the parts are selected during the export; the selection is restored after it.
 
     Returns
     -------
@@ -45,14 +70,15 @@ def export_collage(scene, path, source=None):
         for obj in layer.objects:
             obj.select_set(obj in parts)
         layer.objects.active = parts[0]
-        with animcollage.io.atomic_output(path) as tmp:
+        with animcollage.io.atomic_output(path) as tmp, split_sharp_edges(parts):
             if suffix == ".abc":
                 done = bpy.ops.wm.alembic_export(filepath=str(tmp), selected=True, start=scene.frame_start,
-                                                 end=scene.frame_end, evaluation_mode='RENDER', as_background_job=False)
+                                                 end=scene.frame_end, evaluation_mode='RENDER', normals=False,
+                                                 as_background_job=False)
             else:
                 done = bpy.ops.wm.usd_export(filepath=str(tmp), selected_objects_only=True, export_animation=True,
                                              evaluation_mode='RENDER', convert_world_material=False,
-                                             **compat.usd_texture_export())
+                                             export_normals=False, **compat.usd_texture_export())
             if done != {'FINISHED'}:
                 raise animcollage.InputError(f"{path}: Blender's exporter did not finish ({', '.join(done)})")
     finally:

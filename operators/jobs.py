@@ -306,6 +306,7 @@ class JobOperator:
     def _end(self, context, level, message, restore):
         try:
             self._backup.restore() if restore else self._backup.discard()
+            context.view_layer.update()  # the job's own changes evaluated while it still runs (see reuse.read_cache)
         except Exception as e:
             level, message = {'ERROR'}, f"{message}; the scene could not be fully put back ({e})"
         finally:

@@ -15,16 +15,17 @@ hand-picked shapes) is the pipeline's rule, not this module's:
 - :func:`swap` and :func:`rebind`: the per-part edits.
 """
 
-import hashlib
+import dataclasses
 import os
 
 import bpy
 import numpy as np
 from mathutils import Matrix
+from threadpoolctl import threadpool_limits
 
 from .. import animcollage
 from . import bake as baking
-from . import collages, compat, live_k, names, preferences, render, scene_io, shapes
+from . import collages, compat, live_k, names, preferences, render, reuse, scene_io, shapes
 from .jobs import Work
 from .state import IDENTITY
 
@@ -50,6 +51,8 @@ class Job:
     anim, motion : MeshAnimation or None
         The source's animation over the scene's frame range; the animation whose motion is
         segmented (the labels' source's, else the source's). None until :meth:`read`.
+    cells_key : str or None
+        A digest of the animation and labels of :meth:`cells` (what the cells depend on); None until then.
     """
 
     def __init__(self, context, backup, live=False):
@@ -57,7 +60,7 @@ class Job:
         self.view_layer = context.view_layer
         self.span = (0.0, 1.0)
         self.live = live and live_k.ready(self.scene)
-        self.anim = self.motion = self._library = self._pipeline = None
+        self.anim = self.motion = self._library = self._pipeline = self.cells_key = None
 
     def progress(self, fraction, text):
         lo, hi = self.span
@@ -80,19 +83,31 @@ class Job:
                 self.motion = yield from self._read(other)
 
     def _read(self, obj):
-        """Job steps reading the animation of object ``obj`` over the scene's frames, in the first 5 % of the span."""
+        """Job steps reading the animation of object ``obj`` over the scene's frames, in the first 5 % of the span;
+        the last reading when nothing about ``obj`` changed since (:func:`reuse.read_cache`). The extension's
+        collages and previews are left out of the scene's evaluation meanwhile (:func:`reuse.unevaluated`)."""
         if obj is None:
             raise animcollage.InputError("no source object: pick the animated mesh in the Collage panel")
+        if obj.type == 'MESH':
+            anim = reuse.read_cache(self.scene, self.view_layer, obj)
+            if anim is not None:
+                return anim
+        left_out = reuse.unevaluated(self.scene, self.view_layer)
+        for layer in left_out:
+            layer.exclude = True
         steps = scene_io.read_steps(self.scene, obj)
         try:
             while True:
                 try:
                     fraction = next(steps)
                 except StopIteration as done:
+                    reuse.remember_read(self.scene, obj, done.value)
                     return done.value
                 yield self.progress(0.05 * fraction, f"reading {obj.name}")
         finally:
             steps.close()
+            for layer in left_out:
+                layer.exclude = False
 
     def library(self):
         """Every shape of the scene's library by name (included or not)."""
@@ -137,22 +152,16 @@ class Job:
         Bake) takes them from memory (:data:`_cells`).
         """
         labels, p = self.face_labels(), self.pipeline()
+        if p.cells is None or self.cells_key is None:
+            self.cells_key = reuse.digest(self.anim.faces, self.anim.positions, labels)
         if p.cells is None:
-            key = _digest(self.anim.faces, self.anim.positions, labels)
+            key = self.cells_key
             if _cells.get("key") == key:
                 p.cells = _cells["cells"]
             else:
                 yield Work(p.build_cells)
                 _cells.update(key=key, cells=p.cells)
         return p.cells
-
-
-def _digest(*arrays) -> str:
-    """A digest of the bytes of ``arrays``."""
-    h = hashlib.sha1()
-    for array in arrays:
-        h.update(np.ascontiguousarray(array).tobytes())
-    return h.hexdigest()
 
 
 def core_settings(settings):
@@ -365,7 +374,12 @@ def _write_fit(entry, fit):
 
 
 def match(job):
-    """Give every cell its shape by the pipeline's rules: locked cells kept, hand-picked shapes refitted."""
+    """Give every cell its shape by the pipeline's rules: locked cells kept, hand-picked shapes refitted.
+
+    A cell matched freely by an earlier match of the same cells and settings, among candidates that
+    held all of today's, keeps that fit while its shape is still a candidate (:func:`reuse.base_fits`):
+    after shapes were left out, only the cells whose shape left are matched again.
+    """
     s = job.settings
     yield from job.read()
     yield job.progress(0.05, "building cells")
@@ -373,8 +387,19 @@ def match(job):
     p = job.pipeline()
     if not p.candidates:
         raise animcollage.InputError("no shapes included: switch some on in the Shapes panel")
-    yield job.progress(0.1, f"matching {len(cells)} cells")
+    key = reuse.match_key(job.cells_key, p.settings, job.library())
+    base, candidates = reuse.base_fits(key, p.candidates), set(p.candidates)
+    free, kept = [], set()
+    for cell in cells:
+        choice = p.choices.get(cell.patch, animcollage.pipeline.Choice())
+        if choice.shape is None and not (choice.locked and choice.fit is not None):
+            free.append(cell.patch)
+            if cell.patch in base and base[cell.patch].shape in candidates:  # kept as a lock, for this match only
+                p.choices[cell.patch] = animcollage.pipeline.Choice(locked=True, fit=base[cell.patch])
+                kept.add(cell.patch)
+    yield job.progress(0.1, f"matching {len(cells) - len(kept)} cells")
     fits = yield Work(p.fit)
+    reuse.remember_match(key, p.candidates, {f.cell: f for f in fits if f.cell in free})
     existing = {c.patch for c in cells}
     for i in reversed(range(len(s.cells))):
         if s.cells[i].cell not in existing:
@@ -386,11 +411,27 @@ def match(job):
         elif entry.shape != fit.shape:
             entry.offset = IDENTITY  # the artist's move was for another shape
         _write_fit(entry, fit)
+        _use_entry_fit(job, entry, fit)
+        reuse.remember_placed(_placement_key(job, cells, entry), fit.vertices)
     _sort_entries(s.cells)
     s.match_version += 1
     s.match_input = s.segment_version
-    locked = sum(p.choices[c.patch].locked for c in cells)
-    return f"{len(fits) - locked} cells matched" + (f", {locked} locked" if locked else "")
+    locked = sum(p.choices[c.patch].locked for c in cells) - len(kept)
+    return (f"{len(fits) - locked - len(kept)} cells matched" + (f", {len(kept)} kept" if kept else "")
+            + (f", {locked} locked" if locked else ""))
+
+
+def _use_entry_fit(job, entry, fit):
+    """The pipeline goes on with the fit as ``entry`` holds it (its matrix in single precision, as a later job reads
+    it), placed as ``fit`` was."""
+    job.pipeline().choices[entry.cell].fit = dataclasses.replace(_fit_of(entry), vertices=fit.vertices)
+
+
+def _placement_key(job, cells, entry):
+    """The :func:`reuse.placement_key` of the fit of ``entry`` in its cell (one of ``cells``)."""
+    cell = next(c for c in cells if c.patch == entry.cell)
+    fit = _fit_of(entry)
+    return reuse.placement_key(cell, job.library()[fit.shape], fit, job.pipeline().settings)
 
 
 def _write_ious(settings, parts):
@@ -411,15 +452,36 @@ def _sort_entries(items):
 
 # ----------------------------------------------------------------------------- bake
 
+def _animated(pipeline, cells):
+    """The Parts of ``cells`` (``pipeline.animate``) and each one's bounding boxes (N, 2, 3) over the frames
+    (``Part.bounds``), on every core."""
+    parts = pipeline.animate(cells)
+    with threadpool_limits(1, user_api="blas"):  # as the core animates: BLAS threads on top of the workers cost time
+        return parts, animcollage.parallel.map_cells(lambda part: part.bounds(), parts)
+
+
 def _animate(job, cells, lo, hi):
-    """Job steps animating the cells' fitted shapes, one cell per core at a time; gives the Parts."""
+    """Job steps animating the cells' fitted shapes, one cell per core at a time, with shapes placed already
+    (:func:`reuse.with_placed`) not placed again; gives the Parts and their bounds (see :func:`_animated`)."""
+    p = job.pipeline()
+    for cell in cells:
+        choice = p.choices.get(cell.patch)
+        if choice is not None and choice.fit is not None and choice.fit.shape in p.library:
+            key = reuse.placement_key(cell, p.library[choice.fit.shape], choice.fit, p.settings)
+            choice.fit = reuse.with_placed(choice.fit, key)
     batch = os.cpu_count() or 1
-    parts = []
+    parts, bounds = [], []
     for i in range(0, len(cells), batch):
         last = min(i + batch, len(cells))
         yield job.progress(lo + (hi - lo) * i / len(cells), f"animating parts {i + 1}-{last} of {len(cells)}")
-        parts += yield Work(job.pipeline().animate, cells[i:last])
-    return parts
+        done = yield Work(_animated, p, cells[i:last])
+        parts += done[0]
+        bounds += done[1]
+    for cell, part in zip(cells, parts):
+        fit = p.choices[cell.patch].fit
+        if fit.vertices is None:
+            reuse.remember_placed(reuse.placement_key(cell, p.library[part.shape], fit, p.settings), part.vertices)
+    return parts, bounds
 
 
 def _bind(job, objects, lo, hi):
@@ -432,20 +494,49 @@ def _bind(job, objects, lo, hi):
         steps.close()
 
 
-def _apply_offsets(job, root):
-    """Put the parts the artist moved back where they were and rebind them (job steps)."""
+def _apply_offsets(job, objects):
+    """Put those of part ``objects`` the artist moved back where they were and rebind them (job steps)."""
     known = entries(job.settings)
-    moved = [obj for obj in root.objects if names.CELL in obj and obj[names.CELL] in known
-             and not np.allclose(known[obj[names.CELL]].offset, IDENTITY)]
+    moved = [obj for obj in objects if obj[names.CELL] in known and not np.allclose(known[obj[names.CELL]].offset, IDENTITY)]
     for obj in moved:
         obj.matrix_world = Matrix(matrix_of(known[obj[names.CELL]].offset).tolist())
     yield from _bind(job, moved, 0.95, 1.0)
     return len(moved)
 
 
+def _part_keys(job, cells):
+    """``{cell label: (placement key, cage key)}`` (:mod:`.reuse`) of the cells with a fit of a library shape."""
+    p = job.pipeline()
+    radius = p.settings.offset_radius(p.mesh.diagonal(0))
+    keys = {}
+    for cell in cells:
+        fit = p.fits.get(cell.patch)
+        if fit is not None and fit.shape in p.library:
+            placement = reuse.placement_key(cell, p.library[fit.shape], fit, p.settings)
+            keys[cell.patch] = placement, reuse.cage_key(placement, radius, p.settings, job.scene.frame_start)
+    return keys
+
+
+def _mark(job, cell, obj, keys=None):
+    """Give part ``obj`` of ``cell`` its :mod:`.reuse` keys (``keys``: (placement, cage), computed when not given)."""
+    obj[names.PLACEMENT], obj[names.CAGE_KEY] = keys or _part_keys(job, [cell])[cell.patch]
+
+
+def _unchanged(obj, keys, settings) -> bool:
+    """Whether part ``obj`` is as a Bake with its cell's ``keys`` and core ``settings`` would make it."""
+    modifier = collages.deform_modifier(obj)
+    return (keys is not None and obj.get(names.CAGE_KEY) == keys[1]
+            and obj.get(names.VIEWPORT_BUDGET) == settings.viewport_vertices
+            and (modifier is None or modifier.type != 'MESH_DEFORM' or modifier.precision == settings.precision))
+
+
 def bake(job):
-    """Animate every cell's shape and bake the source's collage (replacing its previous one), moves re-applied,
-    framed, ready for F12.
+    """Animate every cell's shape and bake the source's collage, moves re-applied, framed, ready for F12.
+
+    The parts of the source's collage that are as this bake would make them (:mod:`.reuse`: the same
+    cell, fit, cage settings and precision) are kept, objects and bindings as they are; a part whose
+    shape is placed as before (a new Stiffness) gets a new cage and binding, its meshes kept; the other
+    parts are made anew, and those of cells no longer there removed. Without a collage, one is made.
 
     Of what the stages made or read, only the collage renders: the source (and the labels' source)
     are switched off in renders (the panel's Show Source switches the source back on), the
@@ -456,24 +547,55 @@ def bake(job):
     yield from job.read()
     yield job.progress(0.05, "building cells")
     cells = yield from job.cells()
-    parts = yield from _animate(job, cells, 0.1, 0.75)
-    first = not collages.collages(job.scene)
-    old = collages.collage_of(job.scene, s.source)
-    if old is not None:
-        job.backup.set_aside(old)
-    collage = animcollage.animate.collage.Collage(parts, job.face_labels())
     core = job.pipeline().settings
-    steps = baking.iter_bake(job.scene, collage, job.library(), core.precision,
-                             viewport_vertices=core.viewport_vertices, source=s.source)
-    try:
-        for fraction in steps:
-            yield job.progress(0.75 + 0.2 * fraction, f"binding parts ({round(fraction * len(parts))}/{len(parts)})")
-    finally:
-        steps.close()
-        root = collages.collage_of(job.scene, s.source)
-        if root is not None:
-            job.backup.track(root)
-    moved = yield from _apply_offsets(job, root)
+    keys = _part_keys(job, cells)
+    first = not collages.collages(job.scene)
+    root = collages.collage_of(job.scene, s.source)
+    if root is not None and collages.cages_of(root) is None:
+        job.backup.set_aside(root)  # not one this bake can add to
+        root = None
+    old = {obj[names.CELL]: obj for obj in part_objects(job.scene)} if root is not None else {}
+    kept = {label for label, obj in old.items() if _unchanged(obj, keys.get(label), core)}
+    todo = [cell for cell in cells if cell.patch not in kept]
+    parts, bounds = yield from _animate(job, todo, 0.1, 0.75)
+    library = job.library()
+    if root is None:
+        collage = animcollage.animate.collage.Collage(parts, job.face_labels())
+        steps = baking.iter_bake(job.scene, collage, library, core.precision, viewport_vertices=core.viewport_vertices,
+                                 source=s.source, bounds=bounds)
+        try:
+            for fraction in steps:
+                yield job.progress(0.75 + 0.2 * fraction, f"binding parts ({round(fraction * len(parts))}/{len(parts)})")
+        finally:
+            steps.close()
+            root = collages.collage_of(job.scene, s.source)
+            if root is not None:
+                job.backup.track(root)
+        made = [obj for obj in root.objects if names.CELL in obj]
+        for obj in made:
+            obj[names.PLACEMENT], obj[names.CAGE_KEY] = keys[obj[names.CELL]]
+    else:
+        like = {}
+        for label, obj in old.items():
+            if label in kept:
+                continue
+            if obj.get(names.PLACEMENT) == keys.get(label, (None,))[0] \
+                    and obj.get(names.VIEWPORT_BUDGET) == core.viewport_vertices:
+                like[label] = obj  # its meshes serve the new part
+            for done in (obj, *collages.helpers(obj)):
+                job.backup.set_aside(done)
+        cages = collages.cages_of(root)
+        made = []
+        for part, box in zip(parts, bounds):
+            obj = baking.add_part(part, library[part.shape], root, cages, core.precision,
+                                  frame_start=job.scene.frame_start, viewport_vertices=core.viewport_vertices,
+                                  bounds=box, like=like.get(part.cell))
+            obj[names.PLACEMENT], obj[names.CAGE_KEY] = keys[part.cell]
+            for new in (obj, *collages.helpers(obj)):
+                job.backup.track(new)
+            made.append(obj)
+        yield from _bind(job, made, 0.75, 0.95)
+    moved = yield from _apply_offsets(job, made)
     framed = render.frame_subject(job.scene, collages.collage_points(job.scene, s.source), track=job.backup.track)
     _write_ious(s, parts)
     for obj in {s.source, s.segmentation_source} - {None}:
@@ -485,8 +607,8 @@ def bake(job):
     if layer is not None:
         layer.hide_viewport = True  # the collage in sight
     s.bake_input = s.match_version
-    return (f"{len(parts)} parts baked" + (f", {moved} moved by hand" if moved else "")
-            + ("" if framed else ", your camera kept"))
+    return (f"{len(parts)} parts baked" + (f", {len(kept)} kept" if kept else "")
+            + (f", {moved} moved by hand" if moved else "") + ("" if framed else ", your camera kept"))
 
 
 # ----------------------------------------------------------------------------- per part
@@ -518,6 +640,7 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     fit = yield Work(job.pipeline().choose, cell, shape_name)
     was_current = s.bake_input == s.match_version
     _write_fit(entry, fit)
+    _use_entry_fit(job, entry, fit)
     entry.chosen, entry.offset, entry.iou_mean, entry.iou_min = True, IDENTITY, 0.0, 0.0
     s.match_version += 1
     root = collages.collage_of(job.scene, s.source)
@@ -529,7 +652,7 @@ def swap(job, cell_label, shape_name, rebake_all=False):
     cages = collages.cages_of(root)
     if cages is None:
         raise animcollage.InputError("the collage has no cages collection: bake it again")
-    parts = yield from _animate(job, [cell], 0.3, 0.8)
+    parts, bounds = yield from _animate(job, [cell], 0.3, 0.8)
     for old in part_objects(job.scene, {cell_label}):
         helpers = collages.helpers(old)
         job.backup.set_aside(old)
@@ -537,7 +660,9 @@ def swap(job, cell_label, shape_name, rebake_all=False):
             job.backup.set_aside(helper)
     core = job.pipeline().settings
     obj = baking.add_part(parts[0], library[shape_name], root, cages, core.precision,
-                          frame_start=job.scene.frame_start, viewport_vertices=core.viewport_vertices)
+                          frame_start=job.scene.frame_start, viewport_vertices=core.viewport_vertices,
+                          bounds=bounds[0])
+    _mark(job, cell, obj)
     for made in (obj, *collages.helpers(obj)):
         job.backup.track(made)
     yield from _bind(job, [obj], 0.8, 1.0)

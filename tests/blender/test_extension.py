@@ -272,9 +272,9 @@ def test_run_all_leaves_a_scene_ready_for_f12_and_the_artists_things_alone(insta
     assert all(getattr(bpy.ops.animcollage, name).poll() for name in EXPORTS)
 
     kept = set(first.objects)
-    assert bpy.ops.animcollage.bake() == {'FINISHED'}  # a re-bake: the tube's collage anew, the artist's as it was
+    assert bpy.ops.animcollage.bake() == {'FINISHED'}  # a re-bake of nothing changed: both collages as they were
     again = collages.collage_of(scene, tube)
-    assert collages.collages(scene) == [again] and not set(again.objects) & kept
+    assert collages.collages(scene) == [again] and set(again.objects) == kept
     assert list(mine.objects) == [chair] and rendered(scene) == set(again.objects) | {chair}
 
 

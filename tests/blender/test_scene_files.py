@@ -5,9 +5,9 @@ import hashlib
 import json
 
 import bpy
-import numpy as np
 import pytest
 import trimesh
+from scipy.spatial import cKDTree
 
 from bl_ext.dev.animcollage.operators import batch, collages, names, scene_io
 from bl_ext.dev.animcollage.operators.commands import main
@@ -107,8 +107,9 @@ def test_alembic_round_trip_matches_the_bake(baked):
         dg = bpy.context.evaluated_depsgraph_get()
         meshes = {o.name: scene_io.evaluated_mesh(o, dg)[0] for o in scene.objects if o.type == 'MESH'}
         assert sorted(meshes) == sorted(parts)
-        for name, positions in parts.items():
-            np.testing.assert_allclose(meshes[name], positions, atol=1e-4)
+        for name, positions in parts.items():  # the same points; one on a sharp edge is written once per side
+            assert cKDTree(positions).query(meshes[name])[0].max() < 1e-4
+            assert cKDTree(meshes[name]).query(positions)[0].max() < 1e-4
     assert (baked / "rig.usdc").stat().st_size > 1000
 
 
