@@ -2,8 +2,7 @@
 
 - The source's animation as read (:func:`read_cache`): read again only after the source (or what
   moves it) was edited (a depsgraph update names it), for another frame range or frame rate, or when
-  its mesh at the current frame is not the one read; the extension's collections (collages, previews)
-  are left out of the scene's evaluation while it is read (:func:`unevaluated`).
+  its mesh at the current frame is not the one read.
 - The fits of the last matches, by their candidate shapes (:func:`base_fits`): once shapes are left
   out, Match refits only the cells whose shape left; the others keep their fits.
 - Placed shapes (a fit's vertices after conforming), by their :func:`placement_key`.
@@ -22,7 +21,7 @@ import bpy
 import numpy as np
 
 from .. import animcollage
-from . import jobs, names, scene_io
+from . import jobs, scene_io
 
 CAGE_ONLY = ("offset", "offset_share", "cage_resolution", "cage_vertices", "stray")
 """Settings that change a part's cage (and its motion), not where its shape is placed."""
@@ -107,13 +106,6 @@ def _forget_all(*_):
     _reads.clear()
     _placed.clear()
     _matches.clear()
-
-
-def unevaluated(scene, view_layer):
-    """The layer collections of ``view_layer`` to exclude while the source is read, so that its frame changes do not
-    evaluate the extension's collages and previews (their parts' modifiers are the costly part)."""
-    ours = {c.name for c in scene.collection.children_recursive if c.get(names.OWNER) in (names.COLLAGE, names.PREVIEWS)}
-    return [layer for layer in view_layer.layer_collection.children if layer.name in ours and not layer.exclude]
 
 
 # ----------------------------------------------------------------------------- matching

@@ -84,17 +84,17 @@ class Job:
 
     def _read(self, obj):
         """Job steps reading the animation of object ``obj`` over the scene's frames, in the first 5 % of the span;
-        the last reading when nothing about ``obj`` changed since (:func:`reuse.read_cache`). The extension's
-        collages and previews are left out of the scene's evaluation meanwhile (:func:`reuse.unevaluated`)."""
+        the last reading when nothing about ``obj`` changed since (:func:`reuse.read_cache`), the scene then
+        evaluated once at its current frame."""
         if obj is None:
             raise animcollage.InputError("no source object: pick the animated mesh in the Collage panel")
         if obj.type == 'MESH':
             anim = reuse.read_cache(self.scene, self.view_layer, obj)
             if anim is not None:
+                # the whole scene evaluated at its frame, as a reading leaves it: bpy 5.0 corrupted its heap now
+                # and then when a bake followed a cached reading without it (bench/RESULTS.md)
+                self.scene.frame_set(self.scene.frame_current, subframe=self.scene.frame_subframe)
                 return anim
-        left_out = reuse.unevaluated(self.scene, self.view_layer)
-        for layer in left_out:
-            layer.exclude = True
         steps = scene_io.read_steps(self.scene, obj)
         try:
             while True:
@@ -106,8 +106,6 @@ class Job:
                 yield self.progress(0.05 * fraction, f"reading {obj.name}")
         finally:
             steps.close()
-            for layer in left_out:
-                layer.exclude = False
 
     def library(self):
         """Every shape of the scene's library by name (included or not)."""
