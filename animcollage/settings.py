@@ -160,6 +160,15 @@ class Settings:
                                           "that scale)", "samples", 1, None, chosen="with conform_samples")
     conform_smoothing: int = _option(10, "times each vertex's bend is averaged with its neighbours'", "passes", 0,
                                      None)
+    max_deviation: float = _option(0.1, "largest non-affine deviation R of a placed shape bound by a cage (RMS of its "
+                                        "distance to its best affine image of the library shape, over that image's "
+                                        "RMS radius): the bend is taken back until it holds", "", 0.0, None,
+                                   chosen="horse, lion, cat, chicken, cylinder and the corpus's torus and suzanne "
+                                          "(blend, abc, obj), against 0.25: the same coverage (within 0.003)")
+    max_anisotropy: float = _option(3.0, "largest anisotropy (largest / smallest singular value) of a placed shape's "
+                                         "best affine map from the library shape, for a shape bound by a cage: the "
+                                         "bend is taken back until it holds", "", 1.0, None,
+                                    chosen="issue 29's bound of a recognisable shape (kappa <= 3)")
     # animation (animcollage.animate)
     stray: float = _option(0.1, "how far a stiff part may stray from its cell's motion, a share of the cell's "
                                 "thickness plus the cage offset", "", 0.0, None,

@@ -77,6 +77,7 @@ sys.path.insert(0, str(ROOT))
 from animcollage.animation import MeshAnimation  # noqa: E402
 from animcollage.animate.collage import animate_part
 from animcollage.data.creature import make_creature
+from animcollage.fit.conform import deviation
 from animcollage.fit.register import volume_iou
 from animcollage.io import load_animation, read_obj  # noqa: E402
 from animcollage.library.load import library_shapes
@@ -157,17 +158,6 @@ def _inside_share(body_v, body_f, part_v, part_f):
     return np.count_nonzero(part & solid_occupancy(body_v, body_f, grid)) / np.count_nonzero(part)
 
 
-def deviation(placed, library):
-    """(R, kappa): the non-affine deviation of a shape's placed vertices (n, 3) from its library vertices (n, 3),
-    and the anisotropy of their best affine map (see the module docstring)."""
-    s = np.column_stack([library, np.ones(len(library))])
-    solution = np.linalg.lstsq(s, placed, rcond=None)[0]
-    q = s @ solution
-    spread = np.sqrt(((q - q.mean(axis=0)) ** 2).sum(axis=1).mean())
-    sigma = np.linalg.svd(solution[:3], compute_uv=False)
-    return np.sqrt(((placed - q) ** 2).sum(axis=1).mean()) / max(spread, 1e-300), sigma[0] / max(sigma[-1], 1e-300)
-
-
 def measure(anim, collage, cells, shapes, n_frames, resolution):
     """Per-run figures on ``n_frames`` frames spread over the sequence (see the module doc); ``anim`` is the body
     the stages ran on, ``shapes`` the library by name."""
@@ -193,7 +183,7 @@ def measure(anim, collage, cells, shapes, n_frames, resolution):
         prec.append(both / max(np.count_nonzero(union), 1))
     names = [p.shape for p in collage.parts]
     _, counts = np.unique(names, return_counts=True)
-    shape_of = np.array([deviation(p.vertices.astype(float), shapes[p.shape].vertices) for p in collage.parts])
+    shape_of = np.array([deviation(shapes[p.shape].vertices, p.vertices.astype(float)) for p in collage.parts])
     caged = np.array([p.binding == "cage" for p in collage.parts])
     return {"parts": len(names), "coverage": float(np.mean(cov)), "precision": float(np.mean(prec)),
             "precision_min": float(np.min(prec)),

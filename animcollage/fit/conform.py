@@ -2,8 +2,9 @@
 
 :func:`conform_shape` bends the shape ``Settings.conform`` of the way toward its cell (its outline
 fills the cell better, its own detail stays); :func:`place` makes a fit's placed vertices: the
-affine fit, then the bend, all the way where the shape would stick out of the body; a sheet's
-shape is pressed onto it.
+affine fit, then the bend, all the way where the shape would stick out of the body, what is still
+outside pressed onto the cell, all of it no further than the shape stays itself
+(:func:`recognisable`); a sheet's shape is pressed onto it.
 """
 
 import numpy as np
@@ -107,7 +108,8 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, se
 
 
 def place(shape, fit, cell, settings: Settings = DEFAULTS, body=None) -> np.ndarray:
-    """(V, 3) float: ``shape``'s vertices as ``fit`` places them in ``cell``: the affine fit, then :func:`conform_shape`.
+    """(V, 3) float: ``shape``'s vertices as ``fit`` places them in ``cell``: the affine fit, then :func:`conform_shape`
+    and the press, as far as the shape stays itself (:func:`recognisable`).
 
     ``shape`` has ``vertices`` (V, 3) and ``faces``; ``cell`` has ``faces`` and ``positions``
     (N, n, 3); the cell is taken at ``fit.reference_frame``. ``body`` ((T, 3) int, (N, V, 3)
@@ -142,7 +144,43 @@ def place(shape, fit, cell, settings: Settings = DEFAULTS, body=None) -> np.ndar
         out = inside(moved) < 0.5
         if out.any():
             moved[out] = closest_points(moved[out], cell_vertices, cell.faces)
-    return moved
+    return recognisable(shape.vertices, placed, moved, settings)
+
+
+def deviation(library, placed):
+    """(R, kappa) of ``placed`` (V, 3) against the ``library`` vertices (V, 3) it was made from.
+
+    With ``q = A s + b`` the least-squares affine image of the library vertices ``s``, R is
+    RMS ``|placed - q|`` over RMS ``|q - mean(q)|`` (0 for an affine placement) and kappa is
+    ``sigma_max(A) / sigma_min(A)`` (1 for a similarity).
+    """
+    s = np.column_stack([np.asarray(library, float), np.ones(len(library))])
+    solution = np.linalg.lstsq(s, placed, rcond=None)[0]
+    q = s @ solution
+    spread = np.sqrt(((q - q.mean(axis=0)) ** 2).sum(axis=1).mean())
+    sigma = np.linalg.svd(solution[:3], compute_uv=False)
+    return np.sqrt(((placed - q) ** 2).sum(axis=1).mean()) / max(spread, 1e-300), sigma[0] / max(sigma[-1], 1e-300)
+
+
+def recognisable(library, affine, bent, settings: Settings = DEFAULTS, steps: int = 8) -> np.ndarray:
+    """(V, 3) float: ``affine + t (bent - affine)`` with the largest ``t`` in 0..1 (to 1/2**``steps``) whose
+    :func:`deviation` from the ``library`` vertices is within ``settings.max_deviation`` and ``max_anisotropy``.
+
+    ``affine`` (V, 3) is the library shape under its fit's affine map, ``bent`` (V, 3) the same
+    vertices after :func:`conform_shape`; a bend that would make the shape another shape is taken
+    back part of the way, all of it at worst (where the affine fit's own stretch passes the bound).
+    """
+    def holds(t):
+        r, kappa = deviation(library, affine + t * (bent - affine))
+        return r <= settings.max_deviation and kappa <= settings.max_anisotropy
+
+    if holds(1.0):
+        return bent
+    low, high = 0.0, 1.0
+    for _ in range(steps):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if holds(middle) else (low, middle)
+    return affine + low * (bent - affine)
 
 
 _BODY_VOXELS = 4  # place() looks the body up on a grid with this many voxels across the cell's thickness

@@ -12,7 +12,7 @@ from animcollage.fit.stage import Fit, fit_cells
 from animcollage.fit.choose import assign_with_variety
 from animcollage.fit.register import fit_shape, volume_iou
 from animcollage.fit.match import match_cell, representative_frames
-from animcollage.fit.conform import place
+from animcollage.fit.conform import deviation, place
 from animcollage.geometry import signed_volume
 from animcollage.library.catalogue import builtin_shapes
 from animcollage.library.model import select_shapes
@@ -173,10 +173,40 @@ def test_conform_bends_a_shape_into_its_cell_and_keeps_its_detail():
     assert np.median(change) < 0.15
 
 
+def test_the_bend_stops_where_the_shape_would_stop_being_itself():
+    """An apple wrapped onto a long box (conform 1) would become the box: its bend is taken back until its
+    deviation from its best affine image and that image's anisotropy are within the bounds, and the part of
+    the bend left is the most that stays within them; a bend within the bounds is kept whole."""
+    apple = select_shapes(builtin_shapes(), "apple")[0]
+    box = trimesh.creation.box((6.0, 1.0, 1.0))
+    cell = Cell(0, box.faces.astype(np.int32), box.vertices[None].astype(np.float32), np.arange(8, dtype=np.int32))
+    fit = Fit(0, "apple", 0, fit_shape(apple.vertices, apple.faces, box.vertices, box.faces), 0.0, 0.0)
+    free = Settings(conform=1.0, max_deviation=np.inf, max_anisotropy=np.inf)
+    wrapped = place(apple, fit, cell, free)
+    r, kappa = deviation(apple.vertices, wrapped)
+    assert r > 0.1 or kappa > 3  # unbounded, the apple is no longer an apple
+    for bounds in (dict(max_deviation=0.1), dict(max_anisotropy=2.5), dict(max_deviation=0.05, max_anisotropy=2.2)):
+        kept = place(apple, fit, cell, free.replace(**bounds))
+        r, kappa = deviation(apple.vertices, kept)
+        assert r <= free.replace(**bounds).max_deviation + 1e-9
+        assert kappa <= free.replace(**bounds).max_anisotropy + 1e-9
+        assert not np.allclose(kept, wrapped)
+        affine = apple.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
+        # the most of the bend that holds: a little more of it breaks a bound
+        t = np.linalg.norm(kept - affine) / np.linalg.norm(wrapped - affine)
+        r, kappa = deviation(apple.vertices, affine + min(t + 0.02, 1.0) * (wrapped - affine))
+        assert r > free.replace(**bounds).max_deviation or kappa > free.replace(**bounds).max_anisotropy
+    mild = Settings(conform=0.5, max_deviation=np.inf, max_anisotropy=np.inf)
+    r, kappa = deviation(apple.vertices, place(apple, fit, cell, mild))
+    np.testing.assert_array_equal(place(apple, fit, cell, mild.replace(max_deviation=r + 1e-6, max_anisotropy=kappa + 1e-6)),
+                                  place(apple, fit, cell, mild))
+
+
 def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
     """Where the body is the cell itself, the parts of an apple outside it are bent fully onto it, and what
-    the bending leaves outside is pressed onto its surface: no vertex ends outside; inside a body far larger
-    than the apple, the apple only grows toward the cell."""
+    the bending leaves outside is pressed onto its surface: no vertex ends outside (no bound on the bend), or
+    less of it (the default bounds); inside a body far larger than the apple, the apple only grows toward the
+    cell."""
     apple = select_shapes(builtin_shapes(), "apple")[0]
     box = trimesh.creation.box((3.0, 1.0, 1.0))
     cell = Cell(0, box.faces.astype(np.int32), box.vertices[None].astype(np.float32), np.arange(8, dtype=np.int32))
@@ -187,11 +217,17 @@ def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
         points = grid.points(voxelize(vertices, apple.faces, grid))
         return np.mean(np.all(np.abs(points) <= [1.5, 0.5, 0.5], axis=1))
 
-    plain = place(apple, fit, cell, Settings(conform=0.5))
-    pulled = place(apple, fit, cell, Settings(conform=0.5), body=(box.faces, box.vertices[None]))
+    free = Settings(conform=0.5, max_deviation=np.inf, max_anisotropy=np.inf)  # no bound on the bend
+    plain = place(apple, fit, cell, free)
+    pulled = place(apple, fit, cell, free, body=(box.faces, box.vertices[None]))
     assert inside(plain) < 0.7 and inside(pulled) > 0.99 and np.all(np.abs(pulled) <= np.array([1.5, 0.5, 0.5]) + 1e-9)
+    # within the default bounds the apple stays an apple, and sticks out less than it did
+    bounded = place(apple, fit, cell, Settings(conform=0.5), body=(box.faces, box.vertices[None]))
+    r, kappa = deviation(apple.vertices, bounded)
+    assert r <= DEFAULTS.max_deviation + 1e-9 and kappa <= DEFAULTS.max_anisotropy + 1e-9
+    assert inside(plain) < inside(bounded) < inside(pulled)
     big = trimesh.creation.box((30.0, 10.0, 10.0))
-    grown = place(apple, fit, cell, Settings(conform=0.5), body=(big.faces, big.vertices[None]))
+    grown = place(apple, fit, cell, free, body=(big.faces, big.vertices[None]))
     affine = apple.vertices @ fit.matrix[:3, :3].T + fit.matrix[:3, 3]
     # inside a body far larger than the apple, the bend only grows the apple toward the box: the grown apple
     # holds the placed one
