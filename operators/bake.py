@@ -50,7 +50,8 @@ def _set_cage(modifier, cage):
 
 
 def _bind_modifier(target, modifier) -> bool:
-    """Bind ``modifier`` of object ``target`` to its cage as the cage is now; whether it is bound."""
+    """Bind ``modifier`` of object ``target`` to its cage as the cage is now; whether it is bound (a MeshDeform also
+    has to :func:`_follow` its cage)."""
     operator = getattr(bpy.ops.object, BIND_OPERATORS[modifier.type])
     shown, modifier.show_viewport = modifier.show_viewport, True  # binding happens in the viewport's evaluation
     with bpy.context.temp_override(object=target, active_object=target, selected_objects=[target]):
@@ -59,8 +60,39 @@ def _bind_modifier(target, modifier) -> bool:
         operator(modifier=modifier.name)
         if not modifier.is_bound:  # a failed Surface Deform bind leaves the toggle on: this call turns it off
             operator(modifier=modifier.name)
+    bound = modifier.is_bound and (modifier.type != 'MESH_DEFORM' or _follow(target, modifier))
     modifier.show_viewport = shown
-    return modifier.is_bound
+    return bound
+
+
+FOLLOW_SHIFT = 0.1
+"""The test shift of :func:`_follow`, a share of the cage's largest side."""
+
+
+def _follow(target, modifier) -> bool:
+    """Whether ``target`` follows its bound MeshDeform ``modifier`` (shown in the viewport) when the cage moves.
+    Blender leaves the vertices its grid (2^precision cells across the cage) sees outside the cage without
+    weights, and reports the bind a success: where the grid is too coarse for a thin cage, the part stays still
+    however the cage moves. The cage is shifted by :data:`FOLLOW_SHIFT` of its size for the test, and back; the
+    part follows when some vertex moves with it (a few vertices the grid sees outside stay still at any
+    precision, so they are no reason to bind finer)."""
+    cage = cage_of(modifier)
+    later = [m for m in list(target.modifiers)[list(target.modifiers).index(modifier) + 1:] if m.show_viewport]
+    for m in later:  # the viewport mesh's node modifier would show another mesh
+        m.show_viewport = False
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    size = FOLLOW_SHIFT * float(np.ptp(np.array(cage.bound_box), axis=0).max())
+    before = scene_io.evaluated_mesh(target, depsgraph)[0]
+    shift = cage.modifiers.new("Follow test", 'DISPLACE')  # no texture: every vertex moves by strength
+    shift.direction, shift.space, shift.mid_level, shift.strength = 'X', 'LOCAL', 0.0, size
+    depsgraph.update()
+    after = scene_io.evaluated_mesh(target, depsgraph)[0]
+    cage.modifiers.remove(shift)
+    for m in later:
+        m.show_viewport = True
+    depsgraph.update()
+    expected = np.array(cage.matrix_world)[:3, 0] * size  # in world space, as evaluated_mesh gives
+    return bool((((after - before) @ expected) > 0.5 * (expected @ expected)).any())
 
 
 def _targets(obj):
@@ -69,8 +101,19 @@ def _targets(obj):
 
 
 def _bound(obj) -> bool:
-    """Bind part ``obj`` and its viewport mesh; whether both are bound."""
-    return all(_bind_modifier(target, modifier) for target, modifier in _targets(obj))
+    """Bind part ``obj`` and its viewport mesh; whether both are bound. A viewport mesh that does not bind a
+    precision lower (:func:`viewport_precision`) binds at its part's."""
+    (part, modifier), *light = _targets(obj)
+    if not _bind_modifier(part, modifier):
+        return False
+    for target, low in light:
+        if not _bind_modifier(target, low):
+            if low.type != 'MESH_DEFORM' or low.precision == modifier.precision:
+                return False
+            low.precision = modifier.precision
+            if not _bind_modifier(target, low):
+                return False
+    return True
 
 
 def _new_cage(obj, faces, positions):

@@ -69,6 +69,41 @@ def test_a_part_that_binds_nowhere_plays_frames_of_its_own(toy_collage, monkeypa
     assert caught == [] and collages.deform_modifier(first) is None and len(first.data.shape_keys.key_blocks) == 4
 
 
+def test_a_bind_that_leaves_the_part_still_is_a_failed_bind():
+    """MeshDeform says it bound a ball beside its cage, but the ball stays still however the cage moves: that is
+    a failed bind. The same ball inside the cage binds and follows."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    collection = bpy.context.scene.collection
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    cage = scene_io.mesh_object(sphere.vertices, sphere.faces, collection, "Cage")
+    for where, follows in ((0.0, True), (3.0, False)):
+        ball = scene_io.mesh_object(0.3 * sphere.vertices + [where, 0, 0], sphere.faces, collection, f"Ball {where}")
+        modifier = ball.modifiers.new("MeshDeform", 'MESH_DEFORM')
+        modifier.object, modifier.precision = cage, 3
+        assert bake._bind_modifier(ball, modifier) is follows
+        assert modifier.is_bound  # what Blender says either way
+
+
+def test_a_viewport_mesh_still_a_precision_lower_binds_at_its_parts(toy_collage, monkeypatch):
+    """A viewport mesh (the banana, over the vertex budget) that its lower precision leaves still binds at its
+    part's precision, without a warning; its part keeps its own."""
+    collage, shapes = toy_collage
+    real = bake._follow
+    monkeypatch.setattr(bake, "_follow", lambda target, modifier: modifier.precision > 3 and real(target, modifier))
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    scene = bpy.context.scene
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", InputWarning)
+        bake.bake_collage(scene, collage, shapes, precision=4, viewport_vertices=200)
+    assert [w for w in caught if issubclass(w.category, InputWarning)] == []
+    lights = [collages.viewport_mesh(p) for p in collages.collage_root(scene).objects]
+    assert any(lights)
+    for part, light in zip(collages.collage_root(scene).objects, lights):
+        assert collages.deform_modifier(part).is_bound and collages.deform_modifier(part).precision == 4
+        if light is not None:
+            assert collages.deform_modifier(light).is_bound and collages.deform_modifier(light).precision == 4
+
+
 def sheet_part(sliver: bool):
     """A shape pressed onto a bending sheet, its cell with (``sliver``) or without a zero-area triangle under the
     shape (Surface Deform looks at the triangles near what it binds): triangle (a, b, c) split at the midpoint m of
