@@ -55,8 +55,8 @@ def offset_cage(vertices, faces, radius: float, resolution: int, max_vertices: i
         Taubin smoothing iterations (0 for the raw marching-cubes surface).
     holds : ((n, 3) float, (t, 3) int), optional
         Another closed, outward-oriented mesh the cage must hold too (a shape bulging out of its
-        cell): the offset is taken from the union of both solids. Its vertices are checked at
-        voxel precision, the cell's exactly.
+        cell): the offset is taken from the union of both solids, and its vertices are held exactly
+        as the cell's are (MeshDeform leaves a vertex outside its cage still).
 
     Returns
     -------
@@ -76,7 +76,6 @@ def offset_cage(vertices, faces, radius: float, resolution: int, max_vertices: i
         raise ValueError(f"offset radius must be positive, got {radius}")
     if pitch is None and max_vertices < 20 or pitch is not None and not 0 < pitch <= 1:
         raise ValueError(f"need max_vertices >= 20 or 0 < pitch <= 1, got {max_vertices}, {pitch}")
-    cell = v
     if holds is not None:
         v, f = np.concatenate([v, holds[0]]), np.concatenate([f, np.asarray(holds[1], np.int64) + len(v)])
     lo, hi = v.min(axis=0), v.max(axis=0)
@@ -114,19 +113,20 @@ def offset_cage(vertices, faces, radius: float, resolution: int, max_vertices: i
         lift = np.zeros(len(smooth))  # extra level per vertex, where the coarse cage cuts into the cell
         for push in range(_PUSHES):
             cv = _project(smooth, distance, grid, level + lift, coarse)
-            # the cell's voxels with a margin, and its vertices exactly (sharp corners fall between voxel centres)
+            # the solid's voxels with a margin, and its vertices exactly (sharp corners fall between voxel centres;
+            # MeshDeform leaves a vertex outside its cage still)
             outside = distance <= 0.5 * radius
             box, near = _box(grid, outside)
             held = voxelize(cv, cf, near)
             outside[box] &= ~held
             # a vertex whose voxel and its 26 neighbours are held is inside (the cage has no dents smaller
             # than its pitch, >= a fine voxel); the others are checked exactly
-            unsure = ~ndimage.binary_erosion(held, np.ones((3, 3, 3), bool))[tuple(_voxel_of(near, cell).T)]
-            loose = np.zeros(len(cell), bool)
-            loose[unsure] = winding_numbers(cv, cf, cell[unsure]) <= 0.5
+            unsure = ~ndimage.binary_erosion(held, np.ones((3, 3, 3), bool))[tuple(_voxel_of(near, v).T)]
+            loose = np.zeros(len(v), bool)
+            loose[unsure] = winding_numbers(cv, cf, v[unsure]) <= 0.5
             if not outside.any() and not loose.any():
                 return cv, cf
-            bad = np.concatenate([grid.points(outside), cell[loose]])
+            bad = np.concatenate([grid.points(outside), v[loose]])
             # lift only the cage around the offending spots, by 1, 2, 4, ... fine voxels: the rest stays at the radius
             hit = np.unique(np.concatenate(cKDTree(cv).query_ball_point(bad, 1.5 * coarse)).astype(np.int64))
             lift[hit] += h * 2 ** push

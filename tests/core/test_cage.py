@@ -133,3 +133,21 @@ def test_cage_holds_a_shape_bulging_out_of_its_cell():
     assert winding_numbers(cv, cf, np.concatenate([cell.vertices, shape.vertices])).min() > 0.5
     alone, alone_faces = offset_cage(cell.vertices, cell.faces, 0.1, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices)
     assert winding_numbers(alone, alone_faces, shape.vertices).max() < 0.5  # without it, the box ends are outside
+
+
+def test_cage_holds_every_vertex_of_a_shape_exactly():
+    """MeshDeform leaves a vertex outside its cage still, so a held shape's corners must be inside the cage exactly,
+    not only their voxels: boxes turned every way in a sphere, at small radii (one of these left a corner out
+    when held shapes were checked at voxel precision)."""
+    from scipy.spatial.transform import Rotation
+
+    cell = trimesh.creation.icosphere(subdivisions=3)
+    for seed in (11, 12, 13):
+        rng = np.random.default_rng(seed)
+        shape = trimesh.creation.box(extents=rng.uniform(0.3, 1.4, 3))
+        turn = Rotation.random(random_state=seed).as_matrix()
+        shape.apply_transform(np.vstack([np.column_stack([turn, rng.normal(0, 0.1, 3)]), [0, 0, 0, 1]]))
+        radius = rng.uniform(0.005, 0.05)
+        cv, cf = offset_cage(cell.vertices, cell.faces, radius, DEFAULTS.cage_resolution, DEFAULTS.cage_vertices,
+                             holds=(shape.vertices, shape.faces))
+        assert winding_numbers(cv, cf, np.concatenate([cell.vertices, shape.vertices])).min() > 0.5, seed
