@@ -43,20 +43,24 @@ bones, k
     the patch they ride with.
 parts bound
     Parts of the baked .blend (objects with ``operators.names.CELL``) whose MeshDeform or Surface
-    Deform is bound, or that have no such modifier and move; of all parts. Goal: all.
+    Deform is bound, or that have none, and whose every vertex moves, their viewport mesh's too
+    (:data:`CHECK_PARTS`); of all parts. Goal: all.
 ARI
     Adjusted Rand index of the segmentation (the bake's own segment stage, in this process, at
     the same k and seed) against the dominant bones, over the main piece's triangles. Goal >= 0.8.
 closure
     The cells' worst closure area ratio over cells and frames, :func:`animcollage.cells.closure.closure_ratios`
-    (the closure's area over that of flat fans from each cut loop's centroid; n/a while the core has
-    none). Goal <= 3.
+    (the closure's area over that of flat fans from each cut loop's centroid). Goal <= 3.
 seconds
     Wall time of the bake command.
 result
     ``ok``, or the bake's ``error:`` line. Its ``warning:`` lines are listed under the table.
 
 A missed goal is marked ``!``. The exit code is 0 even when cases fail: it is a benchmark.
+
+``--shared`` adds the shared sequences of ``../shared/data`` (:data:`SHARED`), baked the same way from their own
+files at ``bench/quality.py``'s k, with their parts bound and worst closure ratio (no bones: ARI n/a; the
+cylinder's is in ``bench/segment.py``). ``--only`` takes their names too.
 
 For ``bench/quality.py``: :func:`corpus_rows` gives ``{"corpus/NAME": (loader, k)}`` like its
 ``SEQUENCES`` (the loader reads the cached ``animation.npz``; missing cases are generated first, in a
@@ -87,7 +91,7 @@ from sklearn.metrics import adjusted_rand_score
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from animcollage import cells as cells_module  # noqa: E402
+from animcollage.cells.closure import closure_ratios  # noqa: E402
 from animcollage.intake import weld_map  # noqa: E402
 from animcollage.io import load_animation, read_npz  # noqa: E402
 from animcollage.library.load import library_shapes
@@ -97,6 +101,7 @@ from animcollage.settings import DEFAULTS, Settings  # noqa: E402
 from bench.extension import blender_module  # noqa: E402  (the extension's Blender layer)
 from bench.rigs import BODIES, FRAMES, rig, scale  # noqa: E402
 
+DATA = ROOT.parent / "shared" / "data"
 CACHE = Path(os.environ.get("ANIMCOLLAGE_CORPUS", "~/.cache/animcollage/corpus")).expanduser()
 GENERATOR = 4
 """Version of the generated files: bump it when a change here changes them, and every case is made again."""
@@ -153,6 +158,42 @@ CASES = [Case(*spec) for spec in (
 QUICK = ("cylinder-blend-1", "cylinder-fbx-1", "cylinder-glb-flat-1", "torus-abc-100", "suzanne-obj-1000",
          "character-glb-smooth-0.001")
 """``--quick``: every format, four bodies, three scales."""
+
+
+@dataclass(frozen=True)
+class Shared:
+    """A shared sequence baked as a row (``--shared``): its input under :data:`DATA`, the extra bake arguments
+    (paths under :data:`DATA`), k as ``bench/quality.py`` bakes it."""
+
+    name: str
+    input: str
+    base: str | None
+    k: int
+    scale = 1
+
+    @property
+    def format(self) -> str:
+        return Path(self.input).suffix[1:] or "obj"
+
+    @property
+    def folder(self) -> Path:
+        return CACHE / "shared" / self.name
+
+    def info(self) -> dict:
+        """The row's ``info`` as :func:`stamp` gives a case's (triangles from the file as the core or bpy reads it)."""
+        path = DATA / self.input
+        anim = scene_animation(path) if self.format in ("abc", "glb") else \
+            load_animation(path, base=None if self.base is None else DATA / self.base)
+        return dict(input=str(path), object=None, k=self.k, bones="-", triangles=anim.n_faces, match=None,
+                    arguments=[] if self.base is None else ["--base", str(DATA / self.base)], animation=anim)
+
+
+SHARED = [Shared(*spec) for spec in (
+    ("horse", "horse-gallop", None, 35), ("lion", "lion-poses", None, 25), ("cat", "cat-poses", None, 25),
+    ("chicken", "chicken-crossing/chicken.pc2", "chicken-crossing/base.obj", 45),
+    ("pdance", "pdance/pdance.mdd", "pdance/base.obj", 20), ("pcow", "pcow/pcow.abc", None, 12),
+    ("face", "face-poses/face.glb", None, 12), ("cylinder", "cylinder", None, 4),
+)]
 
 
 # ----------------------------------------------------------------------------- generation (bpy)
@@ -324,27 +365,34 @@ import numpy as np
 bpy.ops.wm.open_mainfile(filepath=sys.argv[1], load_ui=False)
 cell = sys.argv[2]  # the parts' key, operators.names.CELL
 scene = bpy.context.scene
-depsgraph = bpy.context.evaluated_depsgraph_get()
 parts = [o for o in bpy.data.objects if cell in o]
-def positions(obj):
+deforms = ("MESH_DEFORM", "SURFACE_DEFORM")
+shown = {o: [o] + [c for c in o.children if c.type == "MESH"] for o in parts}  # a part and its viewport mesh
+for o in (t for ts in shown.values() for t in ts):
+    for m in o.modifiers:  # each evaluated by its own deform modifier, as renders see the part
+        m.show_viewport = m.type in deforms or m.type != "NODES" and m.show_viewport
+def positions(obj, depsgraph):
     mesh = obj.evaluated_get(depsgraph).to_mesh()
     co = np.empty(3 * len(mesh.vertices), np.float32)
     mesh.vertices.foreach_get("co", co)
     obj.evaluated_get(depsgraph).to_mesh_clear()
-    return co
-loose = [o for o in parts if not any(m.type in ("MESH_DEFORM", "SURFACE_DEFORM") for m in o.modifiers)]
+    return co.reshape(-1, 3)
 frames = {}
 for f in (scene.frame_start, (scene.frame_start + scene.frame_end) // 2, scene.frame_end):
     scene.frame_set(f)
-    for o in loose:
-        frames.setdefault(o.name, []).append(positions(o))
-bound = sum(all(m.is_bound for m in o.modifiers if m.type in ("MESH_DEFORM", "SURFACE_DEFORM")) for o in parts
-            if o not in loose)
-moving = sum(any(not np.array_equal(p, seen[0]) for p in seen[1:]) for seen in frames.values())
-print("CORPUS " + json.dumps({"parts": len(parts), "bound": bound + moving}))
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    for t in (t for ts in shown.values() for t in ts):
+        frames.setdefault(t, []).append(positions(t, depsgraph))
+def follows(t):  # every vertex moves between the first, middle and last frame
+    first, *rest = frames[t]
+    return bool(np.any([np.any(p != first, axis=1) for p in rest], axis=0).all())
+bound = sum(all(m.is_bound for t in ts for m in t.modifiers if m.type in deforms) and all(map(follows, ts))
+            for ts in shown.values())
+print("CORPUS " + json.dumps({"parts": len(parts), "bound": bound}))
 """
-"""Run by the bake's interpreter on ``out.blend``: the parts and those bound (a part without a deform modifier
-counts when it moves between the first, middle and last frame)."""
+"""Run by the bake's interpreter on ``out.blend``: the parts and those bound, a part counting when its deform
+modifiers and its viewport mesh's are bound (or it has none) and every vertex of both moves between the first,
+middle and last frame (a bind can leave vertices still)."""
 
 
 def _shown(path) -> str:
@@ -357,8 +405,9 @@ def bake(case, info, python, keep):
     """Bake ``case`` with ``python -m animcollage bake``; returns a dict: seconds, error, warnings, parts, bound."""
     out = case.folder / "out.blend"
     out.unlink(missing_ok=True)
+    case.folder.mkdir(parents=True, exist_ok=True)
     command = [python, "-m", "animcollage", "bake", str(case.folder / info["input"]), "-k", str(info["k"]),
-               "-o", str(out), "--timings", str(case.folder / "timings.json"), "--quiet"]
+               "-o", str(out), "--timings", str(case.folder / "timings.json"), "--quiet"] + info.get("arguments", [])
     if info["object"] is not None:
         command[5:5] = ["--object", info["object"]]
     result = dict(command=f"cd {ROOT} && {' '.join([_shown(python)] + command[1:])}", parts=None, bound=None)
@@ -386,18 +435,19 @@ def bake(case, info, python, keep):
 
 
 def segmentation(case, info, shapes):
-    """(ARI over the main piece, worst closure ratio or None) from the bake's own segment and cells stages."""
-    anim = read_npz(case.folder / "animation.npz")
-    truth = np.load(case.folder / "truth.npz")
+    """(ARI over the main piece or None, worst closure ratio) from the bake's own segment and cells stages."""
+    anim = info["animation"] if "animation" in info else read_npz(case.folder / "animation.npz")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # InputWarnings, e.g. more pieces than k
         pipeline = Pipeline(anim, shapes, Settings().replace(k=info["k"]))
         pipeline.segment()
         cells = pipeline.build_cells()
+    closure = max(float(closure_ratios(c).max()) for c in cells)  # (N,) per cell: one per frame
+    if info["match"] is None or info["match"] > MATCH:
+        return None, closure
+    truth = np.load(case.folder / "truth.npz")
     main = truth["main"]
-    ari = adjusted_rand_score(truth["face_bone"][main], pipeline.face_labels[main]) if info["match"] <= MATCH else None
-    closure_ratios = getattr(cells_module, "closure_ratios", None)  # (N,) per cell: one ratio per frame
-    return ari, None if closure_ratios is None else max(float(closure_ratios(c).max()) for c in cells)
+    return adjusted_rand_score(truth["face_bone"][main], pipeline.face_labels[main]), closure
 
 
 # ----------------------------------------------------------------------------- the table
@@ -435,6 +485,7 @@ def main():
     ap.add_argument("--only", help=f"comma-separated case names ({', '.join(c.name for c in CASES)}), bodies "
                                    f"({', '.join(BODIES)}) or formats ({', '.join(FORMATS)})")
     ap.add_argument("--quick", action="store_true", help=f"only {', '.join(QUICK)}")
+    ap.add_argument("--shared", action="store_true", help=f"also the shared sequences ({', '.join(s.name for s in SHARED)})")
     ap.add_argument("--regenerate", action="store_true", help="make the cases again even if they are up to date")
     ap.add_argument("--keep", action="store_true", help="keep each case's out.blend")
     ap.add_argument("--python", default=sys.executable, help="interpreter with bpy that runs the bakes")
@@ -444,14 +495,17 @@ def main():
     if args.read_scene:
         return _read_scene(*args.read_scene)
     names = set(args.only.split(",")) if args.only else set(QUICK) if args.quick else None
-    unknown = (names or set()) - {c.name for c in CASES} - set(BODIES) - set(FORMATS)
+    unknown = (names or set()) - {c.name for c in CASES + SHARED} - set(BODIES) - set(FORMATS)
     if unknown:
         ap.error(f"unknown case(s) {', '.join(sorted(unknown))}")
-    chosen = [c for c in CASES if names is None or names & {c.name, c.body, c.format}]
+    chosen = [c for c in CASES if names is None or names & {c.name, c.body, c.format}] + \
+        [s for s in SHARED if (args.shared and names is None) or s.name in (names or ())]
     began = time.perf_counter()
     rows, shapes = [], None
     for case in chosen:
-        info = None if args.regenerate else stamp(case)
+        if args.generate_only and isinstance(case, Shared):
+            continue
+        info = case.info() if isinstance(case, Shared) else None if args.regenerate else stamp(case)
         if info is None:
             print(f"  generating {case.name} in {case.folder}", file=sys.stderr, flush=True)
             try:
@@ -465,8 +519,9 @@ def main():
         print(f"  baking {case.name} ...", file=sys.stderr, flush=True)
         result = bake(case, info, args.python, args.keep)
         shapes = shapes or library_shapes()
-        result["notes"] = [f"the file's vertices move up to {info['match']:.2g} of the diagonal from the rig's"
-                           f"{': no ground truth' if info['match'] > MATCH else ''}"] * (info["match"] > EXACT) + \
+        result["notes"] = [] if isinstance(case, Shared) else \
+            [f"the file's vertices move up to {info['match']:.2g} of the diagonal from the rig's"
+             f"{': no ground truth' if info['match'] > MATCH else ''}"] * (info["match"] > EXACT) + \
             [f"{info['unweighted']} vertices without bone weights"] * bool(info["unweighted"])
         try:
             result["ari"], result["closure"] = segmentation(case, info, shapes)
