@@ -129,7 +129,8 @@ class Settings:
     closure_shallowest: float = _option(0.125, "shallowest closure, a share of the way down to the skeleton, before "
                                                "a flat fan", "", 0.0, 1.0, chosen="three halvings")
     min_volume_ratio: float = _option(1e-3, "a closure of less volume than this times its patch's area^1.5 in some "
-                                            "frame is degenerate (closed as a shell)", "", 0.0, None)
+                                            "frame is degenerate (its loops go less deep; closed as a shell where "
+                                            "flat fans leave it that little too)", "", 0.0, None)
     shell_thickness: float = _option(0.05, "least thickness of a shell, a share of the square root of its patch's "
                                            "area", "", 0.0, None)
     # fit (animcollage.fit)

@@ -9,10 +9,7 @@ loop that cuts the patch off a neighbour is closed by a ribbon from the loop dow
 vertices' skeleton points, then a fan from those points to their centroid; the neighbour has
 the very same ribbon, so the cells meet inside the body. A loop on
 holes of the input only keeps the paper's fan. The added vertices move with the skeleton in
-every frame; the connectivity is the same in every frame. A patch whose closure has (nearly)
-no volume in some frame, e.g. a flat or single-triangle patch, is instead closed as a shell:
-the patch, a copy pushed inward along its normals, and side walls along its loops; a warning
-says so.
+every frame; the connectivity is the same in every frame.
 
 A closure must stay near its cut: a loop whose closure takes more than ``Settings.closure_area`` times the
 area of a flat fan from the centroid of its own vertices, at some frame, goes less deep, half the way
@@ -20,6 +17,15 @@ to the skeleton, a quarter, down to ``Settings.closure_shallowest``, else it is 
 (both sides of a cut make the same choice, so their cells still meet). A small patch on a thick body, whose ribbon would be far
 deeper than the patch is wide, so keeps a cell about as deep as it is wide; a jagged cut across long,
 thin triangles, where the ribbon's pleats grow, is closed flat.
+
+A closure must leave its patch a volume. The skeleton keeps the reference frame's medial depth, so where
+the body is thinner in some frame (squashed on landing, flattened), a patch's skeleton points can lie
+past the body's middle or outside it, and the closures of two of its cuts reach past each other: the
+patch closes to (nearly) no volume there (``Settings.min_volume_ratio``). Its loops then go less deep,
+halving as above, with every loop across the same cuts (so the cells still meet), until it has volume in
+every frame. Only a patch that flat fans leave no volume in some frame, e.g. a flat or single-triangle
+patch, or a flap that folds through itself, is closed as a shell: the patch, a copy pushed inward along
+its normals, and side walls along its loops; a warning says so.
 
 A patch without boundary loops is a closed piece of the input (a feather, an eye, a button):
 its cell is the piece itself, however thin, even in frames where it passes through itself
@@ -174,6 +180,24 @@ def _cuts(faces, patch_of_face, loops, n_patches):
     return np.array(out, bool)
 
 
+def _across(loops, n_vertices) -> np.ndarray:
+    """(loops,) int: a group per set of loops joined by a shared side (the two sides of a cut, and on), 0..groups-1.
+
+    ``loops`` as in :func:`_closures` (mesh vertex indices below ``n_vertices``)."""
+    if not loops:
+        return np.zeros(0, int)
+    stacked = np.concatenate(loops).astype(np.int64)
+    sizes = np.array([len(loop) for loop in loops], int)
+    loop_of = np.repeat(np.arange(len(loops)), sizes)
+    following = np.concatenate([np.roll(loop, -1) for loop in loops]).astype(np.int64)
+    side = np.minimum(stacked, following) * n_vertices + np.maximum(stacked, following)
+    order = np.argsort(side, kind="stable")
+    same = np.flatnonzero(side[order][1:] == side[order][:-1])
+    pairs = np.stack([loop_of[order][same], loop_of[order][same + 1]])
+    graph = csr_matrix((np.ones(pairs.shape[1]), pairs), shape=(len(loops), len(loops)))
+    return connected_components(graph, directed=False)[1]
+
+
 def _fans(loops, positions):
     """(N, loops) float: the area of a flat fan from the centroid of each loop's vertices (the least a closure of
     it takes) at every frame, square scene units. ``loops`` as in :func:`_closures`."""
@@ -287,9 +311,10 @@ def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None,
         ``closure_area`` and ``closure_shallowest`` (how deep a loop's closure may go, see the module
         docstring); ``sheet`` (which patches are sheets, :func:`~.cell.is_sheet`); ``min_volume_ratio`` (a
         closure whose volume in some frame is at most this times (patch area at the reference frame)^1.5 is
-        degenerate and replaced by a shell, with a warning; a patch with no boundary loop, a closed piece,
-        never is: its cell is the piece) and ``shell_thickness`` (the least shell thickness, a share of
-        sqrt(patch area); it is otherwise half the vertex's skeleton depth).
+        degenerate: its loops go less deep, and where even flat fans leave that little, it is replaced by a
+        shell, with a warning; a patch with no boundary loop, a closed piece, never is: its cell is the piece)
+        and ``shell_thickness`` (the least shell thickness, a share of sqrt(patch area); it is otherwise half
+        the vertex's skeleton depth).
 
     Returns
     -------
@@ -359,6 +384,22 @@ def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None,
         if not loose.any():
             break
         depth[loose] = np.where(depth[loose] > settings.closure_shallowest, depth[loose] / 2, 0.0)
+        added, owner, volumes, closure = _closures(loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions,
+                                                   loop_skeleton, len(patches))
+        volumes = volumes + own_volumes[:, :len(patches)]
+    # a patch that its closures leave (nearly) no volume in some frame, though flat fans leave it some, has them go
+    # less deep with every loop across its cuts, halving, down to flat fans
+    least = settings.min_volume_ratio * areas[reference_frame] ** 1.5  # (patches,)
+    flat = _closures(loops, patch_of_loop, np.zeros(len(loops), bool), np.zeros(len(loops)), anim.positions,
+                     loop_skeleton, len(patches))[2] + own_volumes[:, :len(patches)]
+    sound = (flat > least).all(axis=0)
+    group = _across(loops, anim.n_vertices)
+    while True:
+        empty = sound & (volumes <= least).any(axis=0)
+        deep = (depth > 0) & np.isin(group, group[empty[patch_of_loop]])
+        if not deep.any():
+            break
+        depth[deep] = np.where(depth[deep] > settings.closure_shallowest, depth[deep] / 2, 0.0)
         added, owner, volumes, closure = _closures(loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions,
                                                    loop_skeleton, len(patches))
         volumes = volumes + own_volumes[:, :len(patches)]

@@ -165,3 +165,16 @@ def shrinking_tube(frames: int = 12, end: float = 0.4) -> MeshAnimation:
     radius = np.linspace(1, end, frames)[:, None, None]
     return MeshAnimation(faces, vertices * np.concatenate([radius, radius, np.ones_like(radius)], axis=2),
                          name="shrinking-tube")
+
+
+def squashed_barrel(squash: float = 0.25) -> MeshAnimation:
+    """A barrel (:func:`tube` of radius 0.5 and length 3 along z, its radius 0.5 sqrt(1 - ((z - 1.5) / 1.6)^2)),
+    three frames: as made, squashed along its length to ``squash`` of it about its middle and bulging sideways by
+    ``squash``^-1/2 (a cartoon body landing: its volume kept), as made again."""
+    vertices, faces = tube(around=32, rows=31, radius=0.5, caps="centre")
+    profile = np.sqrt(np.clip(1 - ((vertices[:, 2] - 1.5) / 1.6) ** 2, 0, 1))
+    barrel = vertices * np.column_stack([profile, profile, np.ones_like(profile)])
+    squashed = barrel.copy()
+    squashed[:, 2] = 1.5 + squash * (barrel[:, 2] - 1.5)
+    squashed[:, :2] /= np.sqrt(squash)
+    return MeshAnimation(faces, np.stack([barrel, squashed, barrel]), name="squashed-barrel")

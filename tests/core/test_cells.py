@@ -124,6 +124,28 @@ def test_a_shrinking_tube_s_skeleton_stays_on_its_axis_in_every_frame():
     assert kept > radius[-1]  # the first frame's depth in the last frame: outside the tube
 
 
+def test_a_band_of_a_squashed_body_closes_to_a_volume_in_every_frame():
+    """A barrel cut into three bands lands: squashed along its length to a quarter, it bulges sideways. At the first
+    frame's medial depth the middle band's two closures reach past each other there, and close it to no volume;
+    they go less deep instead (with the neighbours' across the same cuts), and every cell is closed, with volume,
+    in every frame: none is a shell."""
+    from rigs import squashed_barrel
+
+    anim = squashed_barrel()
+    middle = anim.positions[0][anim.faces].mean(axis=1)[:, 2]
+    labels = np.digitize(middle, [1.25, 1.75])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputWarning)  # no shell
+        cells = build_cells(anim, labels)
+    for cell in cells:
+        assert_closed_cell(cell)
+        assert cell.binding == "cage"
+        assert len(cell.source_vertex) < 2 * np.count_nonzero(cell.source_vertex >= 0)  # not the double layer of a shell
+    # the three cells still meet: their volumes add up to the body's in every frame
+    total = sum(geometry.signed_volume(c.faces, c.positions.astype(float)) for c in cells)
+    np.testing.assert_allclose(total, geometry.signed_volume(anim.faces, anim.positions), rtol=1e-4)
+
+
 def test_melting_horse_cells_stay_in_each_frame_s_body(horse):
     """The paper's Sect. 8: the gallop melting (bench/quality.py's horse-melt) cut by the gallop's segmentation.
     Every cell is sound in every frame, and at the frames where the body is flattest almost none of a cell lies
