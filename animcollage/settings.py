@@ -165,7 +165,7 @@ class Settings:
                                         "distance to its best affine image of the library shape, over that image's "
                                         "RMS radius): the bend is taken back until it holds", "", 0.0, None,
                                    chosen="horse, lion, cat, chicken, cylinder and the corpus's torus and suzanne "
-                                          "(blend, abc, obj), against 0.25: the same coverage (within 0.003)")
+                                          "(blend, abc, obj), against 0.25 and no bound (bench/RESULTS.md)")
     max_anisotropy: float = _option(3.0, "largest anisotropy (largest / smallest singular value) of a placed shape's "
                                          "best affine map from the library shape, for a shape bound by a cage: the "
                                          "bend is taken back until it holds", "", 1.0, None,

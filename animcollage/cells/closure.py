@@ -368,9 +368,18 @@ def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None,
                                    len(patches) + n_pieces, anim.positions)
     areas, fans = own_areas[:, :len(patches)], _fans(loops, anim.positions)
     cuts, depth = _cuts(faces, patch_of_face, loops, len(patches)), np.ones(len(loops))
-    added, owner, volumes, closure = _closures(loops, patch_of_loop, cuts, depth, anim.positions, loop_skeleton,
-                                               len(patches))
-    volumes = volumes + own_volumes[:, :len(patches)]
+
+    def close(depth):
+        """The closures at ``depth`` (loops,): (added, owner, volumes with the patches' own, closure areas)."""
+        added, owner, volumes, closure = _closures(loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions,
+                                                   loop_skeleton, len(patches))
+        return added, owner, volumes + own_volumes[:, :len(patches)], closure
+
+    def shallower(loose):
+        """Halve the depth of the ``loose`` loops (loops,) bool, down to ``closure_shallowest``, then a flat fan."""
+        depth[loose] = np.where(depth[loose] > settings.closure_shallowest, depth[loose] / 2, 0.0)
+
+    added, owner, volumes, closure = close(depth)
     # whether a patch is a sheet: most of it on a sheet piece of the mesh (a feather cut in two), or thin itself,
     # closed down to the skeleton (the body's depth there: an ear)
     on_sheet = sheet_pieces(faces, anim.positions, piece, settings.sheet,
@@ -379,30 +388,22 @@ def build_cells(anim, face_labels, settings: Settings = DEFAULTS, skeleton=None,
     sheets = [share[i] > 0.5 or is_sheet(volumes[:, i], areas[:, i], breadth(anim.positions[:, part[0]]), settings.sheet)
               for i, part in enumerate(parts)]
     # a loop whose closure takes too much area goes less deep, halving, down to a flat fan
-    while True:
-        loose = (depth > 0) & ~(closure <= settings.closure_area * fans).all(axis=0)
-        if not loose.any():
-            break
-        depth[loose] = np.where(depth[loose] > settings.closure_shallowest, depth[loose] / 2, 0.0)
-        added, owner, volumes, closure = _closures(loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions,
-                                                   loop_skeleton, len(patches))
-        volumes = volumes + own_volumes[:, :len(patches)]
+    while (loose := (depth > 0) & ~(closure <= settings.closure_area * fans).all(axis=0)).any():
+        shallower(loose)
+        added, owner, volumes, closure = close(depth)
     # a patch that its closures leave (nearly) no volume in some frame, though flat fans leave it some, has them go
     # less deep with every loop across its cuts, halving, down to flat fans
     least = settings.min_volume_ratio * areas[reference_frame] ** 1.5  # (patches,)
-    flat = _closures(loops, patch_of_loop, np.zeros(len(loops), bool), np.zeros(len(loops)), anim.positions,
-                     loop_skeleton, len(patches))[2] + own_volumes[:, :len(patches)]
-    sound = (flat > least).all(axis=0)
-    group = _across(loops, anim.n_vertices)
-    while True:
-        empty = sound & (volumes <= least).any(axis=0)
-        deep = (depth > 0) & np.isin(group, group[empty[patch_of_loop]])
-        if not deep.any():
-            break
-        depth[deep] = np.where(depth[deep] > settings.closure_shallowest, depth[deep] / 2, 0.0)
-        added, owner, volumes, closure = _closures(loops, patch_of_loop, cuts & (depth > 0), depth, anim.positions,
-                                                   loop_skeleton, len(patches))
-        volumes = volumes + own_volumes[:, :len(patches)]
+    if (volumes <= least).any():
+        sound = (close(np.zeros(len(loops)))[2] > least).all(axis=0)
+        group = _across(loops, anim.n_vertices)
+        while True:
+            empty = sound & (volumes <= least).any(axis=0)  # (patches,)
+            deep = (depth > 0) & np.isin(group, group[empty[patch_of_loop]])
+            if not deep.any():
+                break
+            shallower(deep)
+            added, owner, volumes, closure = close(depth)
     ribbons = cuts & (depth > 0)
     owners = np.split(np.argsort(owner, kind="stable"), np.cumsum(np.bincount(owner, minlength=len(parts)))[:-1])
     cells = []
