@@ -37,7 +37,8 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, se
     which takes out the ripples of the random pairing. With the body (``inside_body``), a shape
     inside it only grows toward its cell (the inward part of a move is dropped: a shape that reaches
     into a neighbouring cell keeps covering it), and where it sticks out of the body it closes the
-    whole gap instead: a shape may keep its form inside the body, not beyond it.
+    whole gap instead: a shape may keep its form inside the body, not beyond it. With the body, no
+    vertex moves further in a step than its distance to the cell's surface.
 
     Parameters
     ----------
@@ -103,6 +104,11 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, se
             normals = vertex_normals(faces, moved, incidence)  # outward: library shapes enclose positive volume
             inward = np.minimum(np.einsum("ij,ij->i", move, normals), 0.0)
             move -= ((1.0 - outside) * inward)[:, None] * normals
+            # no further than the cell's surface: a mean of pulls can be many times a vertex's own gap (a
+            # bulge's pull spreads over the shape), and such a move carries the shape past the cell
+            gap = np.linalg.norm(closest_points(moved, cell_vertices, cell_faces) - moved, axis=1)
+            length = np.linalg.norm(move, axis=1)
+            move *= (np.minimum(length, gap) / np.maximum(length, 1e-300))[:, None]
         moved += step * move
     return moved
 
