@@ -59,12 +59,12 @@ class Settings:
     shapes_dir: object = _option(None, "folder of user shapes (OBJ, glTF, PLY, STL or OFF files) added to the "
                                        "built-in library", "", None, None,
                                  "--shapes-dir")
-    conform: float = _option(0.5, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
+    conform: float = _option(0.9, "how far each fitted shape is bent toward its cell's surface: 0 keeps the "
                                   "library shape as it is (the paper), 1 wraps it onto the cell; above 0, "
                                   "fully where the shape sticks out of the body",
                              "share of the gap", 0.0, 1.0, "--conform",
-                             chosen="horse, cat, pcow and the corpus's cylinder, animal and torus, against 0, 0.3, "
-                                    "0.35 and 0.7: the most coverage with the non-affine deviation R at most 0.1")
+                             chosen="every bench/quality row but face, corpus included, against 0.5, 0.8 and 1: the "
+                                    "most bend whose mean deviation R stays within 0.1 on every row")
     fill: float = _option(3.0, "weight of coverage against precision in the fit's scale search", "", 0.0, None,
                           chosen="every bench/quality row, with candidates")
     max_stretch: float = _option(2.0, "bound on uneven scaling of a fitted shape (largest / smallest axis scale)",

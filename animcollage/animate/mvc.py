@@ -411,13 +411,14 @@ def surface_attachment(vertices, surface_vertices, surface_faces, near: int = AT
     return {"faces": f[faces], "bary": bary[pick], "local": local, "weight": weight}
 
 
-def closest_points(points, surface_vertices, surface_faces, inset: float = 0.0) -> np.ndarray:
+def closest_points(points, surface_vertices, surface_faces, inset: float = 0.0,
+                   near: int = ATTACH_TRIANGLES) -> np.ndarray:
     """(p, 3) float: for each of ``points`` (p, 3), the nearest point of the closed surface (on its nearest
-    triangle among those of its nearest corners and centres: :func:`surface_attachment`), moved ``inset``
-    (scene units) inward, along the normals of its nearest triangles blended by the attachment's weights
-    (beside an edge or a corner, into the solid, not along the edge)."""
+    triangle among those of its ``4 * near`` nearest corners and centres: :func:`surface_attachment`), moved
+    ``inset`` (scene units) inward, along the normals of its ``near`` nearest triangles blended by the
+    attachment's weights (beside an edge or a corner, into the solid, not along the edge)."""
     v = np.asarray(surface_vertices, float)
-    a = surface_attachment(points, v, surface_faces)
+    a = surface_attachment(points, v, surface_faces, near)
     normals = triangle_normals(a["faces"].reshape(-1, 3), v).reshape(*a["faces"].shape[:2], 3)
     normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-300)
     inward = -np.einsum("pn,pnd->pd", a["weight"], normals) * (np.sign(signed_volume(surface_faces, v)) or 1.0)

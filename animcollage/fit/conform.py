@@ -38,7 +38,7 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, se
     inside it only grows toward its cell (the inward part of a move is dropped: a shape that reaches
     into a neighbouring cell keeps covering it), and where it sticks out of the body it closes the
     whole gap instead: a shape may keep its form inside the body, not beyond it. With the body, no
-    vertex moves further in a step than its distance to the cell's surface.
+    vertex moves in all further than its share of its distance to the cell's surface.
 
     Parameters
     ----------
@@ -83,6 +83,9 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, se
             outside = 0.5 * (outside + mean_of_neighbours @ outside)
         outside = np.clip(outside, 0.0, 1.0)  # (the smoothing's rounding may pass 1)
     share = conform + (1.0 - conform) * outside  # outside the body, the whole gap
+    if inside_body is not None:  # (V,) how far each vertex may move in all: its share of its distance to the cell
+        start = moved.copy()
+        limit = share * np.linalg.norm(closest_points(moved, cell_vertices, cell_faces, near=_GAP_NEAR) - moved, axis=1)
     step = (1.0 - (1.0 - share) ** (1.0 / settings.conform_steps))[:, None]
     for _ in range(settings.conform_steps):
         source = _samples(moved, faces, settings.conform_samples, rng)
@@ -104,12 +107,13 @@ def conform_shape(vertices, faces, cell_vertices, cell_faces, conform: float, se
             normals = vertex_normals(faces, moved, incidence)  # outward: library shapes enclose positive volume
             inward = np.minimum(np.einsum("ij,ij->i", move, normals), 0.0)
             move -= ((1.0 - outside) * inward)[:, None] * normals
-            # no further than the cell's surface: a mean of pulls can be many times a vertex's own gap (a
-            # bulge's pull spreads over the shape), and such a move carries the shape past the cell
-            gap = np.linalg.norm(closest_points(moved, cell_vertices, cell_faces) - moved, axis=1)
-            length = np.linalg.norm(move, axis=1)
-            move *= (np.minimum(length, gap) / np.maximum(length, 1e-300))[:, None]
         moved += step * move
+        if inside_body is not None:
+            # in all, no further than its share of the gap: a mean of pulls can be many times a vertex's own
+            # gap (a bulge's pull spreads over the shape), and such a move carries the shape through the cell
+            shift = moved - start
+            length = np.linalg.norm(shift, axis=1)
+            moved = start + shift * (np.minimum(length, limit) / np.maximum(length, 1e-300))[:, None]
     return moved
 
 
@@ -189,5 +193,6 @@ def recognisable(library, affine, bent, settings: Settings = DEFAULTS, steps: in
     return affine + low * (bent - affine)
 
 
+_GAP_NEAR = 2  # conform_shape finds a vertex's distance to its cell on the triangles of its 4 * this nearest samples
 _BODY_VOXELS = 4  # place() looks the body up on a grid with this many voxels across the cell's thickness
 _BODY_RESOLUTION = 64  # ... but at most this many along the cell's longest side (as the scoring grid counts)

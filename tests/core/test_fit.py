@@ -242,11 +242,11 @@ def test_conform_pulls_what_sticks_out_of_the_body_onto_the_cell():
 
 
 def test_the_bend_moves_no_vertex_past_its_cell_surface():
-    """In the body, a step of the bend moves each vertex by at most its share of its distance to the cell's
-    surface (conform inside the body, all of it outside): a mean of the pulls near a vertex would carry it
-    many times that far, through the cell (a shape pulled in from a neighbouring cell loses what it covered)."""
+    """In the body, the bend moves each vertex by at most its share of its distance to the cell's surface
+    (conform inside the body, all of it outside), in one step or several: a mean of the pulls near a vertex
+    would carry it many times that far, through the cell (a shape pulled in from a neighbouring cell loses
+    what it covered)."""
     box = trimesh.creation.box((3.0, 1.0, 1.0))
-    one_step = Settings(conform_steps=1)
     for name in ("apple", "barrel", "banana"):
         shape = select_shapes(builtin_shapes(), name)[0]
         m = fit_shape(shape.vertices, shape.faces, box.vertices, box.faces)
@@ -256,9 +256,12 @@ def test_the_bend_moves_no_vertex_past_its_cell_surface():
         assert 0 < np.count_nonzero(in_box) < len(affine)  # the fit reaches out of the box: both rules are met
         for body, share in ((lambda p: np.ones(len(p)), 0.5),  # all inside a body: conform's share
                             (lambda p: np.all(np.abs(p) <= [1.5, 0.5, 0.5], axis=1).astype(float), 1.0)):
-            bent = conform_shape(affine, shape.faces, box.vertices, box.faces, 0.5, one_step, body)
-            assert np.all(np.linalg.norm(bent - affine, axis=1) <= share * gap * (1 + 1e-9) + 1e-12)
-            assert np.count_nonzero(np.linalg.norm(bent - affine, axis=1) > 1e-3) > len(affine) / 2  # it does bend
+            for steps in (1, 3):
+                bent = conform_shape(affine, shape.faces, box.vertices, box.faces, 0.5, Settings(conform_steps=steps),
+                                     body)
+                moved = np.linalg.norm(bent - affine, axis=1)
+                assert np.all(moved <= share * gap * (1 + 1e-9) + 1e-12)
+                assert np.count_nonzero(moved > 1e-3) > len(affine) / 2  # it does bend
 
 
 def test_assignments_override_matching(two_cells, tmp_path):
