@@ -82,6 +82,9 @@ class Pipeline:
     analysis : segment.MotionAnalysis, optional
         The motion analysis of an earlier segmentation: :meth:`segment` reuses it when it fits
         (same animation, samples and seed), so a new k costs only the clustering onwards.
+    intake : intake.Intake, optional
+        :func:`~.intake.clean` of ``anim`` made before with the same ``weld`` and ``zero_area`` settings
+        (made here when not given).
 
     Attributes
     ----------
@@ -106,11 +109,11 @@ class Pipeline:
     """
 
     def __init__(self, anim, shapes, settings: Settings = DEFAULTS, candidates=None, cache_dir=None,
-                 face_labels=None, choices=None, analysis=None):
+                 face_labels=None, choices=None, analysis=None, intake=None):
         if not shapes:
             raise InputError("no shapes to build the collage from (check --shapes / --shapes-dir)")
         self.anim, self.settings, self.cache_dir = anim, settings.check(), cache_dir
-        self.intake = clean(anim, self.settings)
+        self.intake = clean(anim, self.settings) if intake is None else intake
         self.mesh = self.intake.mesh
         self.library = {s.name: s for s in shapes}
         self.candidates = list(self.library) if candidates is None else list(candidates)

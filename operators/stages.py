@@ -31,6 +31,9 @@ from .state import IDENTITY
 
 _cells = {}
 """The cells built last: ``key`` (a digest of the animation and the labels) and ``cells``."""
+_intake = {}
+"""The source cleaned last: ``anim`` (the animation read, :func:`reuse.read_cache` gives the same object while it
+is unchanged), ``settings`` (the weld and zero-area settings) and ``intake`` (:func:`animcollage.intake.clean`)."""
 
 
 class Job:
@@ -129,11 +132,16 @@ class Job:
             choices = {} if labels is None else {
                 e.cell: animcollage.pipeline.Choice(e.shape if e.chosen and e.shape in library else None, e.locked,
                                                     _fit_of(e)) for e in s.cells}
+            core = core_settings(s)
+            cleaning = (core.weld, core.zero_area)
+            same = _intake.get("anim") is anim and _intake.get("settings") == cleaning
             self._pipeline = animcollage.pipeline.Pipeline(
-                anim, list(library.values()), core_settings(s),
+                anim, list(library.values()), core,
                 candidates=[x.name for x in shapes.included(s, library.values())],
                 cache_dir=preferences.cache_dir(), face_labels=labels, choices=choices,
-                analysis=live_k.cache.get("analysis"))  # used only if made from the same motion, samples and seed
+                analysis=live_k.cache.get("analysis"),  # used only if made from the same motion, samples and seed
+                intake=_intake["intake"] if same else None)
+            _intake.update(anim=anim, settings=cleaning, intake=self._pipeline.intake)
         return self._pipeline
 
     def face_labels(self):

@@ -129,22 +129,23 @@ def test_a_shape_left_out_refits_and_rebakes_only_the_cells_that_had_it(creature
     assert bpy.ops.animcollage.match() == {'FINISHED'} and fits(scene) == matched
 
 
-def test_the_source_is_read_again_only_when_it_changed(creature, monkeypatch):
+def test_the_source_is_read_and_cleaned_again_only_when_it_changed(creature, monkeypatch):
     scene = baked_scene(creature)
     s = scene.animcollage
-    reads = []
-    original = scene_io.read_steps
+    reads, cleans = [], []
+    original, clean = scene_io.read_steps, animcollage.pipeline.clean
 
     def read_steps(scene_, obj, *args):
         reads.append(obj.name)
         return (yield from original(scene_, obj, *args))
 
     monkeypatch.setattr(scene_io, "read_steps", read_steps)
-    assert bpy.ops.animcollage.bake() == {'FINISHED'} and reads == []
-    s.source.location.x += 0.5  # an edit of the source: read again
+    monkeypatch.setattr(animcollage.pipeline, "clean", lambda anim, settings: cleans.append(anim) or clean(anim, settings))
+    assert bpy.ops.animcollage.bake() == {'FINISHED'} and reads == [] and cleans == []
+    s.source.location.x += 0.5  # an edit of the source: read and cleaned again
     bpy.context.view_layer.update()
-    assert bpy.ops.animcollage.bake() == {'FINISHED'} and reads == [s.source.name]
-    assert bpy.ops.animcollage.bake() == {'FINISHED'} and len(reads) == 1
+    assert bpy.ops.animcollage.bake() == {'FINISHED'} and reads == [s.source.name] and len(cleans) == 1
+    assert bpy.ops.animcollage.bake() == {'FINISHED'} and len(reads) == 1 and len(cleans) == 1
     s.source.data.shape_keys.key_blocks[1].data[0].co.z += 0.1  # frame 0's mesh, not the current frame's
     s.source.data.update()
     bpy.context.view_layer.update()
