@@ -141,6 +141,10 @@ def smooth_min(a, b, k: float):
 
 def inflate(faces: np.ndarray, points: np.ndarray, normals: np.ndarray, volume: float) -> np.ndarray:
     """(V, 3) float: ``points`` moved by one distance along their unit ``normals`` (V, 3) so that the closed
-    surface ``faces`` encloses ``volume`` (to first order: the volume grows by the area times the distance)."""
+    surface ``faces`` encloses ``volume`` (to first order: the volume grows by the area times the distance), by
+    at most the surface's mean edge length: as far as collapsing edges moves a surface. A thin or folded
+    surface's volume says little about where it went (a flattened shape decimated to a few hundred vertices
+    encloses next to nothing), and moving it by what the volume asks would blow it up many times over."""
     gap = (volume - signed_volume(faces, points)) / triangle_areas(faces, points).sum()
-    return points + gap * normals
+    reach = float(np.linalg.norm(points[faces] - points[np.roll(faces, -1, axis=1)], axis=-1).mean())
+    return points + np.clip(gap, -reach, reach) * normals

@@ -68,6 +68,11 @@ def test_inflate_reaches_the_volume_along_the_normals():
     grown = inflate(sphere.faces, sphere.vertices, sphere.vertex_normals, volume)
     np.testing.assert_allclose(np.linalg.norm(grown, axis=1), 1.1, rtol=0.01)
     assert volume < signed_volume(sphere.faces, grown) < 1.03 * volume  # to first order: the area grows as it moves
+    # a flat copy (a sphere squashed to a disc) asked for the sphere's volume moves by no more than an edge
+    flat = sphere.vertices * [1.0, 1.0, 1e-3]
+    edge = np.linalg.norm(flat[sphere.faces] - flat[np.roll(sphere.faces, -1, axis=1)], axis=-1).mean()
+    moved = np.linalg.norm(inflate(sphere.faces, flat, sphere.vertex_normals, volume) - flat, axis=1)
+    np.testing.assert_allclose(moved, edge)
 
 
 def test_thickness_and_breadth_of_boxes():
