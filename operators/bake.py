@@ -129,12 +129,25 @@ def _new_cage(obj, faces, positions):
     cage.name = cage.data.name = names.cage_name(obj.name)
 
 
+def resolving_precision(cage) -> int:
+    """The MeshDeform precision whose grid (2^precision cells across the cage's largest side) has cells half as
+    wide as the ``cage`` object is thick (:func:`animcollage.geometry.thickness`: a slab's thickness, a tube's
+    radius): a finer grid sees no more of the cage's inside."""
+    vertices = scene_io.vertex_positions(cage.data)
+    thick = float(animcollage.geometry.thickness(scene_io.loop_triangles(cage.data), vertices))
+    return int(np.ceil(np.log2(2 * float(np.ptp(vertices, axis=0).max()) / max(thick, 1e-300))))
+
+
 def _mesh_deform_fallbacks(obj):
     """Changes to a MeshDeform part that may let it bind, each yielding what it did: a finer precision, up to the
-    highest, then a coarser cage (the convex hull of its cage) at the part's own precision."""
+    one its cage needs (:func:`resolving_precision`; at least one step, at most the highest), then a coarser cage
+    (the convex hull of its cage) at the part's own precision. Each step up costs about 8 times the bind's time
+    and memory: a part the grid is not the reason for goes on to the coarser cage instead."""
     modifiers = [modifier for _, modifier in _targets(obj)]
     first = [modifier.precision for modifier in modifiers]
-    for precision in range(first[0] + 1, animcollage.settings.OPTIONS["precision"].metadata["high"] + 1):
+    top = min(max(first[0] + 1, resolving_precision(cage_of(modifiers[0]))),
+              animcollage.settings.OPTIONS["precision"].metadata["high"])
+    for precision in range(first[0] + 1, top + 1):
         for modifier in modifiers:
             modifier.precision = precision
         yield f"bound at precision {precision}"

@@ -6,6 +6,7 @@ import bpy
 import numpy as np
 import trimesh
 
+from bl_ext.dev.animcollage import animcollage
 from bl_ext.dev.animcollage.animcollage.animate.collage import Collage
 from bl_ext.dev.animcollage.animcollage.errors import InputWarning
 from bl_ext.dev.animcollage.operators import bake, collages, names, scene_io
@@ -50,11 +51,12 @@ def test_a_part_whose_first_bind_fails_binds_at_the_next_precision(toy_collage, 
 
 
 def test_a_part_that_binds_nowhere_plays_frames_of_its_own(toy_collage, monkeypatch):
-    """Every MeshDeform attempt fails for the first part (precisions 4..10, then the coarser cage): it plays the
-    core's frames by shape keys, without a modifier or a cage left behind; the others bind as usual; binding it
-    again does nothing and says nothing."""
+    """Every MeshDeform attempt fails for the first part (its precision 4, the one above it, then the coarser cage:
+    its round cage, a sixth as thick as wide, needs no grid finer than 3): it plays the core's frames by shape keys,
+    without a modifier or a cage left behind; the others bind as usual; binding it again does nothing and says
+    nothing."""
     collage, shapes = toy_collage
-    attempts = 1 + 6 + 1  # its precision, the six above it, the coarser cage
+    attempts = 1 + 1 + 1  # its precision, one above it, the coarser cage
     scene, parts, said = bake_with_failures(collage, shapes, attempts, monkeypatch)
     first = parts[0]
     assert len(said) == 1 and said[0].startswith(first.name) and "frames of its own" in said[0], said
@@ -67,6 +69,18 @@ def test_a_part_that_binds_nowhere_plays_frames_of_its_own(toy_collage, monkeypa
         warnings.simplefilter("always", InputWarning)
         bake.bind(first)
     assert caught == [] and collages.deform_modifier(first) is None and len(first.data.shape_keys.key_blocks) == 4
+
+
+def test_the_precision_a_cage_needs_resolves_its_thickness():
+    """A grid of 2^precision cells across a cage has cells half its thickness: 3 for a ball (thickness a third of
+    its width), 7 for a slab a fortieth as thick as it is wide."""
+    bpy.ops.wm.read_homefile(use_empty=True, use_factory_startup=True)
+    precisions = []
+    for mesh in (trimesh.creation.icosphere(subdivisions=3), trimesh.creation.box((4.0, 4.0, 0.1))):
+        anim = animcollage.MeshAnimation(mesh.faces, np.stack([mesh.vertices] * 2))
+        precisions.append(bake.resolving_precision(scene_io.animation_to_object(anim, bpy.context.scene.collection,
+                                                                                "cage")))
+    assert precisions == [3, 7]
 
 
 def test_a_bind_that_leaves_the_part_still_is_a_failed_bind():
