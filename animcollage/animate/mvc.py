@@ -419,11 +419,14 @@ def closest_points(points, surface_vertices, surface_faces, inset: float = 0.0,
     attachment's weights (beside an edge or a corner, into the solid, not along the edge)."""
     v = np.asarray(surface_vertices, float)
     a = surface_attachment(points, v, surface_faces, near)
+    foot = np.einsum("pk,pkd->pd", a["bary"][:, 0], v[a["faces"][:, 0]])
+    if not inset:
+        return foot
     normals = triangle_normals(a["faces"].reshape(-1, 3), v).reshape(*a["faces"].shape[:2], 3)
     normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-300)
     inward = -np.einsum("pn,pnd->pd", a["weight"], normals) * (np.sign(signed_volume(surface_faces, v)) or 1.0)
     inward /= np.maximum(np.linalg.norm(inward, axis=1, keepdims=True), 1e-300)
-    return np.einsum("pk,pkd->pd", a["bary"][:, 0], v[a["faces"][:, 0]]) + inset * inward
+    return foot + inset * inward
 
 
 def attached(attachment, surface_positions) -> np.ndarray:
