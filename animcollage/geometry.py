@@ -4,6 +4,8 @@ rigid fits, smooth minimum). Scene units throughout; ``faces`` is (T, 3) int.
 
 import numpy as np
 
+from .mesh import face_edges
+
 
 def cross(u: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Cross product over the last axis of two (..., 3) arrays (np.cross is ~8x slower on large stacks)."""
@@ -146,5 +148,6 @@ def inflate(faces: np.ndarray, points: np.ndarray, normals: np.ndarray, volume: 
     surface's volume says little about where it went (a flattened shape decimated to a few hundred vertices
     encloses next to nothing), and moving it by what the volume asks would blow it up many times over."""
     gap = (volume - signed_volume(faces, points)) / triangle_areas(faces, points).sum()
-    reach = float(np.linalg.norm(points[faces] - points[np.roll(faces, -1, axis=1)], axis=-1).mean())
+    edges = face_edges(faces)
+    reach = float(np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1).mean())
     return points + np.clip(gap, -reach, reach) * normals

@@ -52,7 +52,7 @@ def test_a_part_whose_first_bind_fails_binds_at_the_next_precision(toy_collage, 
 
 def test_a_part_that_binds_nowhere_plays_frames_of_its_own(toy_collage, monkeypatch):
     """Every MeshDeform attempt fails for the first part (its precision 4, the one above it, then the coarser cage:
-    its round cage, a sixth as thick as wide, needs no grid finer than 3): it plays the core's frames by shape keys,
+    its round cage, a third as thick as wide, needs no grid finer than 3): it plays the core's frames by shape keys,
     without a modifier or a cage left behind; the others bind as usual; binding it again does nothing and says
     nothing."""
     collage, shapes = toy_collage
