@@ -51,7 +51,7 @@ def breadth(points: np.ndarray):
     thickness, a sheet's width. ``points`` (N, n, 3) gives (N,) float, one per frame."""
     p = np.asarray(points, float)
     centred = p - p.mean(axis=-2, keepdims=True)
-    cov = np.einsum("...ni,...nj->...ij", centred, centred) / p.shape[-2]
+    cov = np.swapaxes(centred, -1, -2) @ centred / p.shape[-2]
     return 2 * np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[..., 1], 0.0))
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 
 from ..errors import InputError
-from ..geometry import breadth, norm, signed_volume, tetra_volumes, triangle_normals
+from ..geometry import breadth, cross, norm, signed_volume, triangle_normals
 from ..io import atomic_output, read_arrays
 from ..settings import DEFAULTS
 from .skeleton import frame_block
@@ -47,8 +47,11 @@ def group_sums(faces, groups, n_groups, positions):
     block = frame_block(count)
     for start in range(0, n_frames, block):
         x = positions[start:start + block]
-        volumes[start:start + block] = (membership @ tetra_volumes(faces, x).T).T
-        areas[start:start + block] = (membership @ (0.5 * norm(triangle_normals(faces, x))).T).T
+        a = x[:, faces[:, 0]]
+        normal = cross(x[:, faces[:, 1]] - a, x[:, faces[:, 2]] - a)  # (n, T, 3), twice the area
+        # the tetrahedron from the origin: a . (b x c) = a . ((b - a) x (c - a))
+        volumes[start:start + block] = (membership @ (np.einsum("nti,nti->nt", a, normal) / 6.0).T).T
+        areas[start:start + block] = (membership @ (0.5 * norm(normal)).T).T
     return volumes, areas
 
 

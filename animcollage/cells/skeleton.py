@@ -123,7 +123,7 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max
         return np.where(along > 0, np.einsum("ij,ij->i", d, d) / np.where(along > 0, along, 1.0), np.inf)
 
     # a centre's nearest samples lie all over its sphere, so the query visits many leaves:
-    # leaves of 64 points make it faster than the default 16 (bench/RESULTS.md)
+    # leaves of 64 points make it faster than the default 16 (bench/RESULTS.md); the queries run on every core
     tree = cKDTree(points, leafsize=64)
     wanted = np.ones(len(points), bool) if which is None else np.asarray(which, bool)
     r = np.full(len(points), float(max_radius))
@@ -139,7 +139,7 @@ def medial_depth(points: np.ndarray, normals: np.ndarray, edges: np.ndarray, max
     contact[pairs[hit, 0]] = pairs[hit, 1]
     active = np.flatnonzero(wanted)
     for _ in range(max_iterations):
-        _, nearest = tree.query(points[active] - r[active, None] * normals[active])
+        _, nearest = tree.query(points[active] - r[active, None] * normals[active], workers=-1)
         shrunk = ball_through(active, nearest)
         smaller = shrunk < r[active] * (1 - 1e-9)
         r[active[smaller]] = shrunk[smaller]

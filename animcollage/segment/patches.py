@@ -230,8 +230,10 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
     moments = analysis.motion.moments(_membership(faces, labels, len(analysis.motion.x0)))
     error = _fit_errors(moments)
     adj = analysis.graph.tocoo()
-    pairs = [np.stack([labels[adj.row], labels[adj.col]], axis=1)]
-    pairs = np.unique(np.sort(np.concatenate(pairs), axis=1), axis=0)
+    a, b = labels[adj.row], labels[adj.col]
+    # one int64 key per (smaller, larger) pair sorts like the pair, far faster than np.unique(axis=0)
+    keys = np.unique(np.minimum(a, b) * n + np.maximum(a, b))
+    pairs = np.stack([keys // n, keys % n], axis=1)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     neighbours = [set() for _ in range(n)]
     for a, b in pairs.tolist():
