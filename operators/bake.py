@@ -87,10 +87,9 @@ def _follow(target, modifier) -> bool:
     shift.direction, shift.space, shift.mid_level, shift.strength = 'X', 'LOCAL', 0.0, size
     depsgraph.update()
     after = scene_io.evaluated_mesh(target, depsgraph)[0]
-    cage.modifiers.remove(shift)
+    cage.modifiers.remove(shift)  # the next evaluation (a bind, a frame change) sees the cage back in place
     for m in later:
         m.show_viewport = True
-    depsgraph.update()
     expected = np.array(cage.matrix_world)[:3, 0] * size  # in world space, as evaluated_mesh gives
     return bool((((after - before) @ expected) > 0.5 * (expected @ expected)).any())
 
