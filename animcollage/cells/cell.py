@@ -46,7 +46,7 @@ def group_sums(faces, groups, n_groups, positions):
     volumes, areas = np.zeros((n_frames, n_groups)), np.zeros((n_frames, n_groups))
     block = frame_block(count)
     for start in range(0, n_frames, block):
-        x = positions[start:start + block]
+        x = np.asarray(positions[start:start + block], float)
         a = x[:, faces[:, 0]]
         normal = cross(x[:, faces[:, 1]] - a, x[:, faces[:, 2]] - a)  # (n, T, 3), twice the area
         # the tetrahedron from the origin: a . (b x c) = a . ((b - a) x (c - a))

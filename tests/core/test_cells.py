@@ -10,7 +10,7 @@ import trimesh
 from animcollage import cli, geometry, mesh
 from animcollage.animation import MeshAnimation
 from animcollage.cells.closure import boundary_loops, build_cells, closure_ratios
-from animcollage.cells.cell import Cell, load_cells, save_cells
+from animcollage.cells.cell import Cell, group_sums, load_cells, save_cells
 from animcollage.errors import InputError, InputWarning
 from animcollage.io import write_npz
 from animcollage.cells.skeleton import MedialSkeleton, frame_block, medial_depth, medial_skeleton, vertex_normals
@@ -69,6 +69,24 @@ def test_vertex_face_incidence_sums_triangle_values_onto_corners():
     np.testing.assert_array_equal(incidence @ np.array([1.0, 10.0]), [11, 1, 11, 10, 0])
     points = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0.5], [3, 3, 3]])
     np.testing.assert_array_equal(vertex_normals(faces, points, incidence), vertex_normals(faces, points))
+
+
+def test_group_sums_are_each_groups_volume_and_area_in_every_frame():
+    """A 1 x 2 x 3 box and a unit cube far from the origin, the cube twice as large in frame 1: per group and frame
+    the volume enclosed and the area; two groupings at once (each piece, then all in one group) sum alike."""
+    box = trimesh.creation.box((1.0, 2.0, 3.0))
+    cube = trimesh.creation.box((1.0, 1.0, 1.0))
+    faces = np.concatenate([box.faces, cube.faces + len(box.vertices)])
+    rest = np.concatenate([box.vertices, cube.vertices + [50.0, 0, 0]])
+    grown = np.concatenate([box.vertices, 2 * cube.vertices + [50.0, 0, 0]])
+    piece = np.repeat([0, 1], [len(box.faces), len(cube.faces)])
+    volumes, areas = group_sums(faces, piece, 2, np.stack([rest, grown]))
+    np.testing.assert_allclose(volumes, [[6, 1], [6, 8]], rtol=1e-12)
+    np.testing.assert_allclose(areas, [[22, 6], [22, 24]], rtol=1e-12)
+    both, both_areas = group_sums(faces, np.stack([piece, np.full_like(piece, 2)]), 3, np.stack([rest, grown]))
+    np.testing.assert_allclose(both[:, :2], volumes, rtol=1e-12)
+    np.testing.assert_allclose(both[:, 2], volumes.sum(axis=1), rtol=1e-12)
+    np.testing.assert_allclose(both_areas[:, 2], areas.sum(axis=1), rtol=1e-12)
 
 
 def test_medial_depth_is_the_largest_empty_inner_ball(cylinder):
