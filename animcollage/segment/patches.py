@@ -230,9 +230,9 @@ def merge_patches(analysis, face_labels: np.ndarray, k: int) -> np.ndarray:
     moments = analysis.motion.moments(_membership(faces, labels, len(analysis.motion.x0)))
     error = _fit_errors(moments)
     adj = analysis.graph.tocoo()
-    a, b = labels[adj.row], labels[adj.col]
+    one, other = labels[adj.row], labels[adj.col]
     # one int64 key per (smaller, larger) pair sorts like the pair, far faster than np.unique(axis=0)
-    keys = np.unique(np.minimum(a, b) * n + np.maximum(a, b))
+    keys = np.unique(np.minimum(one, other) * n + np.maximum(one, other))
     pairs = np.stack([keys // n, keys % n], axis=1)
     pairs = pairs[pairs[:, 0] != pairs[:, 1]]
     neighbours = [set() for _ in range(n)]
